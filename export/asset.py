@@ -1,0 +1,164 @@
+"""The format-neutral asset every writer (URDF, MJCF, USD) serialises, built once from a twin.
+
+Link frames: every link frame keeps the world's orientation at the canonical configuration (all
+joints 0). The root link's frame is the world origin, so the asset sits in the twin's (the
+capture's) world frame. A revolute child's frame sits on its joint axis, at the point of the axis
+closest to the part's centre; a prismatic child's frame at the centre of its part's bounding box.
+Meshes and collision pieces are stored in their link's frame.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+import trimesh
+
+from export.collision import Decomposition, decompose_all
+from export.mass import MassProperties, check, from_pieces, regularised
+from export.options import ExportOptions, JointDynamics
+from twin.errors import InputError
+from twin.model import Twin
+
+
+@dataclass
+class LinkSpec:
+    """One link: geometry and mass in its own frame.
+
+    Attributes:
+        origin: (3,) the link frame's origin in the world at the canonical configuration (m).
+        visual: the part's visual mesh in the link frame (vertex colours kept where present).
+        color: (3,) RGB in [0, 1] for formats that take one colour.
+        collision: convex pieces in the link frame.
+        inertial: mass properties in the link frame.
+    """
+
+    name: str
+    origin: np.ndarray
+    visual: trimesh.Trimesh
+    color: tuple[float, float, float]
+    collision: list[trimesh.Trimesh]
+    inertial: MassProperties
+    decomposition: Decomposition
+
+
+@dataclass
+class JointSpec:
+    """One joint in parent-link terms.
+
+    Attributes:
+        xyz: (3,) child frame origin in the parent frame at the canonical configuration (m).
+        axis: (3,) unit axis in the parent (= child, = world at canonical) orientation.
+        lower, upper: limits (rad or m).
+    """
+
+    name: str
+    type: str
+    parent: str
+    child: str
+    xyz: np.ndarray
+    axis: np.ndarray
+    lower: float
+    upper: float
+    dynamics: JointDynamics
+
+
+@dataclass
+class Asset:
+    """Links in tree order (root first), joints in the same order, and the observed states."""
+
+    name: str
+    links: list[LinkSpec]
+    joints: list[JointSpec]
+    states: dict[str, dict[str, float]] = field(default_factory=dict)
+    notes: list[str] = field(default_factory=list)
+
+    def link(self, name: str) -> LinkSpec:
+        return next(lk for lk in self.links if lk.name == name)
+
+    @property
+    def root(self) -> LinkSpec:
+        return self.links[0]
+
+    def world_link_poses(self, config: dict[str, float]) -> dict[str, np.ndarray]:
+        """(4,4) world pose of every link frame at joint values ``config`` (missing: 0)."""
+        from twin.geometry import joint_motion
+
+        poses = {self.root.name: np.eye(4)}
+        poses[self.root.name][:3, 3] = self.root.origin
+        for j in self.joints:
+            T = poses[j.parent].copy()
+            T[:3, 3] = T[:3, :3] @ j.xyz + T[:3, 3]
+            # Joint motion about the child frame's origin along the (parent-frame) axis.
+            M = joint_motion(j.type, np.zeros(3), j.axis, float(config.get(j.name, 0.0)))
+            poses[j.child] = T @ M
+        return poses
+
+
+def link_origins(twin: Twin) -> dict[str, np.ndarray]:
+    """World position (3,) of every link frame at the canonical configuration (see module doc)."""
+    origins = {twin.root.name: np.zeros(3)}
+    for j in twin.joints:
+        bounds = twin.mesh(j.child).bounds
+        centre = bounds.mean(axis=0)
+        if j.type == "revolute":
+            d = j.axis / np.linalg.norm(j.axis)
+            origins[j.child] = j.origin + np.dot(centre - j.origin, d) * d
+        else:
+            origins[j.child] = centre
+    return origins
+
+
+def build_asset(twin: Twin, opts: ExportOptions | None = None,
+                progress: Callable[[str, Decomposition], None] | None = None) -> Asset:
+    """Decompose, weigh and arrange every part of ``twin`` for the writers."""
+    opts = opts or ExportOptions()
+    twin.validate(twin.root_dir)
+    origins = link_origins(twin)
+    meshes = {}
+    for p in twin.parts:
+        m = twin.mesh(p)
+        if not np.all(np.isfinite(m.vertices)):
+            raise InputError(twin.root_dir, f"mesh of part {p.name!r} has non-finite vertices", f"parts[{p.name}].mesh")
+        local = m.copy()
+        local.apply_translation(-origins[p.name])
+        meshes[p.name] = local
+    decomp = decompose_all(meshes, opts.collision, progress)
+    densities = {p.name: opts.part_density.get(p.name, p.density or opts.density) for p in twin.parts}
+    inertials = {}
+    for p in twin.parts:
+        mp = from_pieces(decomp[p.name].hulls, densities[p.name])
+        target = opts.part_mass.get(p.name, p.mass)
+        if target is not None:
+            mp = mp.scaled(target / mp.mass)
+        inertials[p.name] = mp
+    if opts.total_mass is not None:
+        fixed = sum(inertials[n].mass for n in inertials if n in opts.part_mass or twin.part(n).mass is not None)
+        free = sum(inertials[n].mass for n in inertials) - fixed
+        if opts.total_mass <= fixed or free <= 0:
+            raise InputError(None, f"total mass {opts.total_mass:g} kg is not more than the parts given a mass "
+                                   f"({fixed:g} kg)", "--total-mass")
+        factor = (opts.total_mass - fixed) / free
+        for n in inertials:
+            if not (n in opts.part_mass or twin.part(n).mass is not None):
+                inertials[n] = inertials[n].scaled(factor)
+    notes = []
+    links = []
+    order = [twin.root.name] + [j.child for j in twin.joints_in_tree_order()]
+    for name in order:
+        p = twin.part(name)
+        mp = regularised(inertials[name], opts.min_inertia)
+        check(mp, name, opts.min_mass, opts.min_inertia)
+        d = decomp[name]
+        if d.method == "hull-fallback":
+            notes.append(f"part {name!r}: {d.note}; used its convex hull instead")
+        links.append(LinkSpec(name=name, origin=origins[name], visual=meshes[name], color=p.color,
+                              collision=d.hulls, inertial=mp, decomposition=d))
+    joints = []
+    for j in twin.joints_in_tree_order():
+        joints.append(JointSpec(name=j.name, type=j.type, parent=j.parent, child=j.child,
+                                xyz=origins[j.child] - origins[j.parent], axis=j.axis / np.linalg.norm(j.axis),
+                                lower=j.lower, upper=j.upper, dynamics=opts.dynamics(j.name, j.type)))
+    states = {s: {j.name: float(j.states[s]) for j in twin.joints if s in j.states} for s in twin.observed_states}
+    return Asset(name=twin.name, links=links, joints=joints, states=states, notes=notes)

@@ -1,0 +1,158 @@
+"""Convex collision geometry per part: CoACD in a subprocess, cached, with a reported fallback.
+
+Each part is decomposed on its own (never the whole object: hulls would bridge parts and glue a
+drawer to its cabinet). Every returned piece is a convex hull, so every simulator accepts it.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+import trimesh
+
+from export.options import CollisionOptions
+from twin.errors import InputError
+
+MIN_PIECE_VOLUME = 1e-10  # m^3; smaller pieces are slivers that give simulators nothing but trouble
+
+
+@dataclass
+class Decomposition:
+    """Convex pieces of one part, in the same frame as the input mesh.
+
+    Attributes:
+        hulls: convex, outward-oriented pieces.
+        method: ``coacd``, ``hull`` (asked for), or ``hull-fallback`` (CoACD failed; see ``note``).
+        note: why a fallback happened.
+        seconds: wall time of the decomposition (0 when read from the cache).
+        cached: read from the cache.
+    """
+
+    hulls: list[trimesh.Trimesh]
+    method: str
+    note: str | None = None
+    seconds: float = 0.0
+    cached: bool = False
+
+    @property
+    def volume(self) -> float:
+        return float(sum(h.volume for h in self.hulls))
+
+
+def convex_pieces(raw: list[tuple[np.ndarray, np.ndarray]]) -> list[trimesh.Trimesh]:
+    """Hull every raw piece (so it is convex and closed) and drop slivers."""
+    out = []
+    for v, f in raw:
+        if len(v) < 4:
+            continue
+        try:
+            h = trimesh.Trimesh(vertices=v, faces=f, process=True).convex_hull
+        except Exception:  # noqa: BLE001 - qhull raises on coplanar input
+            continue
+        if h.volume > MIN_PIECE_VOLUME and h.is_watertight:
+            out.append(h)
+    return out
+
+
+def part_hull(mesh: trimesh.Trimesh, name: str) -> trimesh.Trimesh:
+    """The convex hull of a part; a flat or empty part is an input error."""
+    try:
+        h = mesh.convex_hull
+    except Exception:  # noqa: BLE001
+        h = None
+    if h is None or h.volume <= MIN_PIECE_VOLUME:
+        raise InputError(None, f"part {name!r} is degenerate: its mesh encloses no volume "
+                               f"(flat, a line or a point); it cannot get collision geometry or mass")
+    return h
+
+
+def cache_key(mesh: trimesh.Trimesh, kwargs: dict) -> str:
+    import coacd
+
+    h = hashlib.sha256()
+    h.update(np.ascontiguousarray(mesh.vertices, np.float64).tobytes())
+    h.update(np.ascontiguousarray(mesh.faces, np.int64).tobytes())
+    h.update(json.dumps(kwargs, sort_keys=True).encode())
+    h.update(getattr(coacd, "__version__", "coacd").encode())
+    return h.hexdigest()[:32]
+
+
+def _load_npz(path: Path) -> list[tuple[np.ndarray, np.ndarray]]:
+    data = np.load(path)
+    return [(data[f"v{k}"], data[f"f{k}"]) for k in range(int(data["count"]))]
+
+
+def decompose(mesh: trimesh.Trimesh, name: str, opts: CollisionOptions) -> Decomposition:
+    """Decompose one part. CoACD runs in a child process with a timeout; failures fall back to the hull."""
+    hull = part_hull(mesh, name)
+    if opts.method == "hull":
+        return Decomposition([hull], "hull")
+    if opts.method == "mesh":
+        return Decomposition([mesh], "mesh")
+    kwargs = opts.coacd_kwargs(closed=bool(mesh.is_watertight and mesh.is_winding_consistent))
+    key = cache_key(mesh, kwargs)
+    cached = opts.cache_dir / f"{key}.npz" if opts.cache_dir else None
+    if cached is not None and cached.exists():
+        try:
+            pieces = convex_pieces(_load_npz(cached))
+            if pieces:
+                return Decomposition(pieces, "coacd", cached=True)
+        except Exception:  # noqa: BLE001 - a corrupt cache entry is recomputed
+            pass
+    t0 = time.perf_counter()
+    with tempfile.TemporaryDirectory(prefix="twin-coacd-") as tmp:
+        src, dst = Path(tmp) / "in.npz", Path(tmp) / "out.npz"
+        np.savez(src, vertices=np.asarray(mesh.vertices, np.float64), faces=np.asarray(mesh.faces, np.int64),
+                 kwargs=json.dumps(kwargs))
+        env = dict(os.environ, OMP_NUM_THREADS="1")
+        try:
+            proc = subprocess.run([sys.executable, "-m", "export.coacd_worker", str(src), str(dst)],
+                                  capture_output=True, timeout=opts.timeout_s, env=env,
+                                  cwd=str(Path(__file__).resolve().parent.parent))
+            note = None if proc.returncode == 0 else (
+                f"CoACD exited with code {proc.returncode}: {proc.stderr.decode(errors='replace').strip()[-300:]}")
+        except subprocess.TimeoutExpired:
+            note = f"CoACD ran longer than {opts.timeout_s:g} s"
+        seconds = time.perf_counter() - t0
+        if note is None:
+            raw = _load_npz(dst)
+            pieces = convex_pieces(raw)
+            if not pieces:
+                note = "CoACD returned no usable convex piece"
+            else:
+                if cached is not None:
+                    cached.parent.mkdir(parents=True, exist_ok=True)
+                    tmp_cache = cached.with_suffix(f".{os.getpid()}.tmp.npz")
+                    os.replace(dst, tmp_cache)
+                    os.replace(tmp_cache, cached)
+                return Decomposition(pieces, "coacd", seconds=seconds)
+    return Decomposition([hull], "hull-fallback", note=note, seconds=seconds)
+
+
+def decompose_all(meshes: dict[str, trimesh.Trimesh], opts: CollisionOptions,
+                  progress: Callable[[str, Decomposition], None] | None = None) -> dict[str, Decomposition]:
+    """Decompose every part, several at once (each CoACD run is single-threaded)."""
+    for name, m in meshes.items():
+        part_hull(m, name)  # fail fast on a degenerate part, before any slow work
+    jobs = opts.jobs or os.cpu_count() or 1
+    out: dict[str, Decomposition] = {}
+    # Largest parts first so the slowest decompositions start early.
+    order = sorted(meshes, key=lambda n: -len(meshes[n].faces))
+    with ThreadPoolExecutor(max_workers=max(1, jobs)) as pool:
+        futures = {n: pool.submit(decompose, meshes[n], n, opts) for n in order}
+        for n in order:
+            out[n] = futures[n].result()
+            if progress:
+                progress(n, out[n])
+    return {n: out[n] for n in meshes}

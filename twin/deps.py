@@ -1,0 +1,35 @@
+"""Imports that can fail for reasons outside Python, turned into messages that name the fix."""
+
+from __future__ import annotations
+
+import importlib
+from types import ModuleType
+
+from twin.errors import MissingDependencyError
+
+# Shared library -> Debian package that provides it.
+SYSTEM_PACKAGES = {
+    "libusb-1.0": "libusb-1.0-0",
+    "libGL": "libgl1",
+    "libEGL": "libegl1",
+    "libgomp": "libgomp1",
+    "libX11": "libx11-6",
+}
+
+
+def require(module: str) -> ModuleType:
+    """Import ``module``; a missing shared library raises an error naming the Debian package."""
+    try:
+        return importlib.import_module(module)
+    except ImportError as exc:
+        msg = str(exc)
+        for lib, pkg in SYSTEM_PACKAGES.items():
+            if lib in msg:
+                raise MissingDependencyError(
+                    f"{module} cannot load the system library {lib} ({msg}); install the Debian package "
+                    f"'{pkg}' (as root: apt-get install -y {pkg}, or run `make setup`)") from None
+        raise MissingDependencyError(f"Python package {module!r} is missing or broken ({msg}); run `make setup`") from None
+
+
+def open3d() -> ModuleType:
+    return require("open3d")

@@ -1,0 +1,51 @@
+"""One error hierarchy for everything a user can get wrong.
+
+The CLI catches :class:`TwinError` and prints its message on one line with exit code 2, so every
+message must say *which file*, *which field* and *what was expected* -- never a numpy traceback.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+
+class TwinError(Exception):
+    """Base class: a user-facing problem (bad input, missing file, missing dependency)."""
+
+    exit_code = 2
+
+
+class InputError(TwinError):
+    """A file or field that does not hold what was expected.
+
+    Args:
+        path: the file (or folder) at fault.
+        message: what is wrong and what was expected.
+        field: the JSON key / XML attribute / array at fault, if any.
+    """
+
+    def __init__(self, path: str | Path | None, message: str, field: str | None = None):
+        self.path = None if path is None else Path(path)
+        self.field = field
+        self.detail = message
+        where = "" if path is None else f"{path}"
+        if field:
+            label = field if field.startswith("--") else f"field '{field}'"
+            where = f"{where}: {label}" if where else label
+        super().__init__(f"{where}: {message}" if where else message)
+
+
+class TwinFormatError(InputError):
+    """A twin directory (twin.json and its meshes) is malformed."""
+
+
+class CaptureError(InputError):
+    """A capture directory (transforms_*.json, rgba/depth PNGs, semantic .npy) is malformed."""
+
+
+class AssetError(InputError):
+    """A URDF / MJCF / USD asset given as input is malformed or unsafe."""
+
+
+class MissingDependencyError(TwinError):
+    """A system library or Python package is missing; the message names what to install."""

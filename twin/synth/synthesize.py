@@ -1,0 +1,226 @@
+"""``twin synth``: render a ground-truth twin as a two-state RGB-D capture, with the peers' ``gt/``.
+
+Writes (atomically) the capture in the ArtGS / MPArt-90 layout, ``gt/trans.json`` and the per-state
+ground-truth meshes under the peers' file names, the ground-truth twin in ``gt/twin/`` and the
+object as a URDF with meshes in ``gt/urdf/``.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable, Literal
+
+import numpy as np
+import trimesh
+
+from twin.atomic import atomic_directory
+from twin.camera import Camera
+from twin.capture import STATES, Capture, View, write_capture_into
+from twin.geometry import invert, rotation_about_axis, screw_from_motion
+from twin.model import Twin
+from twin.synth.render import Renderer, sample_cameras
+
+MaskMode = Literal["consistent", "inconsistent", "none"]
+
+
+@dataclass
+class SynthOptions:
+    """How to render a capture. Defaults fit a CPU; :meth:`paper` is the MPArt-90 protocol.
+
+    Attributes:
+        views: training views per state.
+        test_views: test views per state.
+        resolution: image width = height in pixels.
+        masks: part labels written to ``semantic/``: the true part index in every view
+            (``consistent``), per-view relabelled with random merges and splits like a per-view
+            segmenter (``inconsistent``), or none.
+        depth_noise_mm: std of Gaussian depth noise (mm), growing with depth squared from 1 m.
+        depth_holes: fraction of object pixels dropped from the depth map, in blobs.
+        pose_noise_deg, pose_noise_mm: std of the error added to the *written* camera poses.
+        merge_p, split_p: per-view probability that an inconsistent mask merges two parts / splits one.
+        seed: seeds cameras, noise and mask scrambling (the object has its own seed).
+    """
+
+    views: int = 32
+    test_views: int = 8
+    resolution: int = 128
+    masks: MaskMode = "consistent"
+    depth_noise_mm: float = 0.0
+    depth_holes: float = 0.0
+    pose_noise_deg: float = 0.0
+    pose_noise_mm: float = 0.0
+    merge_p: float = 0.15
+    split_p: float = 0.15
+    angle_x: float = 0.8
+    seed: int = 0
+
+    @classmethod
+    def paper(cls, **kw) -> "SynthOptions":
+        return cls(**{"views": 100, "test_views": 20, "resolution": 800, **kw})
+
+
+def object_extent(twin: Twin) -> tuple[np.ndarray, np.ndarray]:
+    """Centre (3,) of the object's bounding box over its rest and observed states, and hull points (N,3)."""
+    pts = []
+    for cfg in (twin.zero_config(), twin.state_config("start"), twin.state_config("end")):
+        for m in twin.posed_meshes(cfg).values():
+            pts.append(m.vertices)
+    pts = np.vstack(pts)
+    center = (pts.min(0) + pts.max(0)) / 2
+    hull = trimesh.convex.convex_hull(pts).vertices
+    return center, np.asarray(hull)
+
+
+def render_capture(twin: Twin, opts: SynthOptions, progress: Callable[[int, int], None] | None = None) -> Capture:
+    """Render train and test views of both observed states."""
+    rng = np.random.default_rng([opts.seed, 7])
+    renderer = Renderer(twin, texture_seed=opts.seed)
+    center, hull_points = object_extent(twin)
+    views: dict[str, dict[str, list[View]]] = {}
+    total = 2 * (opts.views + opts.test_views)
+    done = 0
+    for state in STATES:
+        cfg = twin.state_config(state)
+        views[state] = {}
+        for split, count in (("train", opts.views), ("test", opts.test_views)):
+            cams = sample_cameras(rng, count, center, hull_points, opts.resolution, opts.angle_x)
+            out = []
+            for i, cam in enumerate(cams):
+                r = renderer.render(cam, cfg)
+                depth = _noisy_depth(r.depth, r.alpha > 0.5, opts, rng)
+                labels = _labels(r.labels, opts, rng)
+                written_cam = _perturbed(cam, opts, rng)
+                out.append(View(name=f"{i:04d}", state=state, split=split, camera=written_cam, rgb=r.rgb,
+                                alpha=r.alpha, depth=depth, labels=labels))
+                done += 1
+                if progress:
+                    progress(done, total)
+            views[state][split] = out
+    return Capture(views=views)
+
+
+def _noisy_depth(depth: np.ndarray, mask: np.ndarray, opts: SynthOptions, rng: np.random.Generator) -> np.ndarray:
+    d = depth.copy()
+    if opts.depth_noise_mm > 0:
+        sigma = opts.depth_noise_mm / 1000.0 * np.maximum(d, 0.3) ** 2
+        d = np.where(mask, d + rng.normal(size=d.shape).astype(np.float32) * sigma, 0.0)
+    if opts.depth_holes > 0 and mask.any():
+        H, W = d.shape
+        target = opts.depth_holes * mask.sum()
+        holes = np.zeros_like(mask)
+        ii, jj = np.mgrid[:H, :W]
+        while holes[mask].sum() < target:
+            ci, cj = rng.integers(0, H), rng.integers(0, W)
+            r = rng.uniform(1.0, max(2.0, H / 25))
+            holes |= (ii - ci) ** 2 + (jj - cj) ** 2 <= r * r
+        d[holes] = 0.0
+    return np.clip(d, 0.0, None).astype(np.float32)
+
+
+def _labels(true: np.ndarray, opts: SynthOptions, rng: np.random.Generator) -> np.ndarray | None:
+    if opts.masks == "none":
+        return None
+    if opts.masks == "consistent":
+        return true.copy()
+    return scramble_labels(true, rng, opts.merge_p, opts.split_p)
+
+
+def scramble_labels(true: np.ndarray, rng: np.random.Generator, merge_p: float, split_p: float) -> np.ndarray:
+    """What a per-view segmenter gives: arbitrary ids per view, sometimes two parts merged or one split.
+
+    Args:
+        true: (H,W) int part labels, -1 background.
+    Returns:
+        (H,W) int32 labels whose ids mean nothing across views.
+    """
+    out = true.copy()
+    ids = [int(i) for i in np.unique(true) if i >= 0]
+    next_id = (max(ids) + 1) if ids else 0
+    if len(ids) >= 2 and rng.uniform() < merge_p:
+        a, b = rng.choice(ids, size=2, replace=False)
+        out[true == b] = a
+    if ids and rng.uniform() < split_p:
+        k = int(rng.choice(ids))
+        ii, jj = np.nonzero(true == k)
+        if len(ii) > 20:
+            ang = rng.uniform(0, np.pi)
+            side = (ii - ii.mean()) * np.cos(ang) + (jj - jj.mean()) * np.sin(ang) > 0
+            out[ii[side], jj[side]] = next_id
+    present = [int(i) for i in np.unique(out) if i >= 0]
+    new_ids = rng.permutation(len(present) + 3)[: len(present)]
+    remapped = np.full_like(out, -1)
+    for old, new in zip(present, new_ids):
+        remapped[out == old] = new
+    return remapped.astype(np.int32)
+
+
+def _perturbed(cam: Camera, opts: SynthOptions, rng: np.random.Generator) -> Camera:
+    if opts.pose_noise_deg <= 0 and opts.pose_noise_mm <= 0:
+        return cam
+    axis = rng.normal(size=3)
+    R = rotation_about_axis(axis, np.radians(opts.pose_noise_deg) * rng.normal())
+    c2w = cam.c2w.copy()
+    c2w[:3, :3] = R @ c2w[:3, :3]
+    c2w[:3, 3] += rng.normal(size=3) * opts.pose_noise_mm / 1000.0
+    return Camera(K=cam.K.copy(), c2w=c2w, width=cam.width, height=cam.height)
+
+
+# ---------------------------------------------------------------------------------- ground truth
+def trans_info(twin: Twin) -> list[dict]:
+    """The peers' ``trans.json`` entries, one per movable joint, from the start-to-end motion of its part."""
+    poses = {s: twin.part_poses(twin.state_config(s)) for s in STATES}
+    out = []
+    for j in twin.movable_joints:
+        if j.parent == twin.root.name:
+            d, o = j.axis, j.origin
+            kind = "rotate" if j.type == "revolute" else "translate"
+            a, b = j.states["start"], j.states["end"]
+        else:  # a nested joint: describe the part's world motion as a screw
+            M = poses["end"][j.child] @ invert(poses["start"][j.child])
+            d, o, angle, along = screw_from_motion(M)
+            kind = "rotate" if j.type == "revolute" else "translate"
+            a, b = 0.0, angle if kind == "rotate" else along
+        entry = {"axis": {"o": [float(v) for v in o], "d": [float(v) for v in d]}, "type": kind,
+                 "rotate": {"l": 0.0, "r": 0.0}, "translate": {"l": 0.0, "r": 0.0}}
+        if kind == "rotate":
+            entry["rotate"] = {"l": float(np.degrees(a)), "r": float(np.degrees(b))}
+        else:
+            entry["translate"] = {"l": float(a), "r": float(b)}
+        out.append(entry)
+    return out
+
+
+def write_ground_truth(twin: Twin, gt: Path) -> None:
+    """``gt/trans.json``, ``gt/{state}/*.ply`` (peer names), ``gt/twin/`` and ``gt/urdf/``."""
+    gt.mkdir(parents=True, exist_ok=True)
+    info = trans_info(twin)
+    (gt / "trans.json").write_text(json.dumps({"trans_info": info[0] if len(info) == 1 else info}, indent=2) + "\n")
+    movable = [j.child for j in twin.movable_joints]
+    for state in STATES:
+        posed = twin.posed_meshes(twin.state_config(state))
+        d = gt / state
+        d.mkdir(exist_ok=True)
+        static = [posed[p.name] for p in twin.parts if p.name not in movable]
+        trimesh.util.concatenate(static).export(d / f"{state}_static_rotate.ply")
+        for i, name in enumerate(movable):
+            posed[name].export(d / f"{state}_dynamic_{i}_rotate.ply")
+        trimesh.util.concatenate(list(posed.values())).export(d / f"{state}_rotate.ply")
+    twin.save(gt / "twin")
+    from export.urdf import write_source_urdf  # noqa: PLC0415 - export imports twin; keep the edge one-way at import time
+
+    write_source_urdf(twin, gt / "urdf")
+
+
+def synthesize(twin: Twin, out: str | Path, opts: SynthOptions, overwrite: bool = True,
+               progress: Callable[[int, int], None] | None = None) -> Path:
+    """Render ``twin`` and write capture + ground truth to ``out`` (all or nothing)."""
+    capture = render_capture(twin, opts, progress)
+    with atomic_directory(out, overwrite=overwrite) as tmp:
+        write_capture_into(capture, tmp)
+        write_ground_truth(twin, tmp / "gt")
+        meta = {"generator": "twin synth", "object": twin.provenance, "masks": opts.masks,
+                "options": {k: getattr(opts, k) for k in SynthOptions.__dataclass_fields__}}
+        (tmp / "gt" / "synth.json").write_text(json.dumps(meta, indent=2) + "\n")
+    return Path(out)

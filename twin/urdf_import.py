@@ -1,0 +1,238 @@
+"""Read a URDF (e.g. a PartNet-Mobility model) into a :class:`twin.model.Twin`.
+
+Links joined by fixed joints become one part; revolute, continuous and prismatic joints become
+twin joints with their axes in the world frame at the URDF's zero configuration. Untrusted input is
+treated as such: XML with a DOCTYPE or entity declarations is refused, and mesh paths must stay
+inside the URDF's folder.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from pathlib import Path
+from xml.etree import ElementTree as ET
+
+import numpy as np
+import trimesh
+from scipy.spatial.transform import Rotation
+
+from twin.errors import AssetError
+from twin.model import Joint, Part, Twin
+
+_SUPPORTED = ("revolute", "continuous", "prismatic", "fixed")
+
+
+def read_xml_safely(path: Path) -> ET.Element:
+    """Parse XML that carries no DOCTYPE / entity declarations (no entity expansion, no network)."""
+    try:
+        text = path.read_text()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise AssetError(path, f"cannot read: {exc}") from None
+    if re.search(r"<!\s*(DOCTYPE|ENTITY)", text, re.IGNORECASE):
+        raise AssetError(path, "XML with DOCTYPE or ENTITY declarations is refused (entity expansion is unsafe)")
+    try:
+        return ET.fromstring(text)
+    except ET.ParseError as exc:
+        raise AssetError(path, f"not well-formed XML: {exc}") from None
+
+
+def _floats(el: ET.Element | None, attr: str, n: int, default: list[float], path: Path, where: str) -> np.ndarray:
+    if el is None or el.get(attr) is None:
+        return np.asarray(default, float)
+    try:
+        vals = [float(x) for x in el.get(attr).split()]
+    except ValueError:
+        vals = []
+    if len(vals) != n or not all(math.isfinite(v) for v in vals):
+        raise AssetError(path, f"expected {n} numbers, got {el.get(attr)!r}", f"{where}@{attr}")
+    return np.asarray(vals, float)
+
+
+def _origin(el: ET.Element, path: Path, where: str) -> np.ndarray:
+    o = el.find("origin")
+    T = np.eye(4)
+    T[:3, :3] = Rotation.from_euler("xyz", _floats(o, "rpy", 3, [0, 0, 0], path, where + "/origin")).as_matrix()
+    T[:3, 3] = _floats(o, "xyz", 3, [0, 0, 0], path, where + "/origin")
+    return T
+
+
+def resolve_mesh_path(urdf: Path, filename: str) -> Path:
+    """A mesh path from a URDF, resolved inside the URDF's folder; anything escaping it is refused."""
+    root = urdf.parent.resolve()
+    rel = filename
+    if rel.startswith("package://"):
+        rel = rel[len("package://"):].split("/", 1)[-1]
+    elif rel.startswith("file://"):
+        rel = rel[len("file://"):]
+    p = Path(rel)
+    cand = (p if p.is_absolute() else root / p).resolve()
+    if not cand.is_relative_to(root):
+        raise AssetError(urdf, f"mesh path {filename!r} points outside the asset folder {root}", "mesh@filename")
+    if not cand.is_file():
+        raise AssetError(urdf, f"mesh file {cand} does not exist", "mesh@filename")
+    return cand
+
+
+def _geometry_mesh(urdf: Path, geom: ET.Element, where: str) -> trimesh.Trimesh | None:
+    child = next(iter(geom), None)
+    if child is None:
+        return None
+    if child.tag == "mesh":
+        fn = child.get("filename")
+        if not fn:
+            raise AssetError(urdf, "mesh without a filename", where + "/mesh@filename")
+        mesh_path = resolve_mesh_path(urdf, fn)
+        try:
+            loaded = trimesh.load(mesh_path, force="mesh")
+        except Exception as exc:  # noqa: BLE001
+            raise AssetError(mesh_path, f"cannot read mesh: {exc}") from None
+        m = loaded if isinstance(loaded, trimesh.Trimesh) else None
+        if m is None or len(m.faces) == 0:
+            raise AssetError(mesh_path, "mesh has no triangles")
+        scale = _floats(child, "scale", 3, [1, 1, 1], urdf, where + "/mesh")
+        m = m.copy()
+        if hasattr(m.visual, "to_color"):
+            try:
+                m.visual = m.visual.to_color()
+            except Exception:  # noqa: BLE001 - textures that cannot be sampled keep trimesh's default colour
+                pass
+        m.apply_scale(scale) if np.allclose(scale, scale[0]) else m.apply_transform(np.diag([*scale, 1.0]))
+        return m
+    if child.tag == "box":
+        return trimesh.creation.box(extents=_floats(child, "size", 3, [0, 0, 0], urdf, where + "/box"))
+    if child.tag == "cylinder":
+        r, length = float(child.get("radius", 0)), float(child.get("length", 0))
+        return trimesh.creation.cylinder(radius=r, height=length, sections=32)
+    if child.tag == "sphere":
+        return trimesh.creation.icosphere(subdivisions=2, radius=float(child.get("radius", 0)))
+    raise AssetError(urdf, f"unsupported geometry <{child.tag}>", where)
+
+
+def _rgba(el: ET.Element, materials: dict[str, np.ndarray]) -> np.ndarray | None:
+    mat = el.find("material")
+    if mat is None:
+        return None
+    col = mat.find("color")
+    if col is not None and col.get("rgba"):
+        return np.asarray([float(x) for x in col.get("rgba").split()][:4])
+    return materials.get(mat.get("name", ""))
+
+
+def load_urdf(path: str | Path) -> Twin:
+    """Read a URDF into a twin at the URDF's zero configuration (fixed base at its root link)."""
+    path = Path(path)
+    if not path.is_file():
+        raise AssetError(path, "no such URDF file")
+    root_el = read_xml_safely(path)
+    if root_el.tag != "robot":
+        raise AssetError(path, f"root element is <{root_el.tag}>, expected <robot>")
+    materials = {}
+    for m in root_el.findall("material"):
+        c = m.find("color")
+        if c is not None and c.get("rgba"):
+            materials[m.get("name", "")] = np.asarray([float(x) for x in c.get("rgba").split()][:4])
+    links = {}
+    for i, lk in enumerate(root_el.findall("link")):
+        name = lk.get("name")
+        if not name:
+            raise AssetError(path, "link without a name", f"link[{i}]@name")
+        links[name] = lk
+    if not links:
+        raise AssetError(path, "no <link> elements")
+    joints = []
+    for i, jt in enumerate(root_el.findall("joint")):
+        where = f"joint[{jt.get('name', i)}]"
+        jtype = jt.get("type")
+        if jtype not in _SUPPORTED:
+            raise AssetError(path, f"joint type {jtype!r} is not supported; expected one of {', '.join(_SUPPORTED)}",
+                             where + "@type")
+        parent, child = jt.find("parent"), jt.find("child")
+        if parent is None or child is None or parent.get("link") not in links or child.get("link") not in links:
+            raise AssetError(path, "parent/child must name existing links", where)
+        joints.append((jt, jtype, parent.get("link"), child.get("link"), where))
+    children = {c for _, _, _, c, _ in joints}
+    roots = [n for n in links if n not in children]
+    if len(roots) != 1:
+        raise AssetError(path, f"expected one root link, found {roots}")
+    # Forward kinematics at q = 0: world transform of every link frame.
+    world = {roots[0]: np.eye(4)}
+    pending = list(joints)
+    while pending:
+        progressed = False
+        for item in list(pending):
+            jt, jtype, parent, child, where = item
+            if parent in world:
+                world[child] = world[parent] @ _origin(jt, path, where)
+                pending.remove(item)
+                progressed = True
+        if not progressed:
+            raise AssetError(path, "the joints do not form a tree from the root link")
+    # Fixed joints merge links into parts (union-find towards the parent).
+    group = {n: n for n in links}
+
+    def top(n):
+        while group[n] != n:
+            n = group[n]
+        return n
+
+    for jt, jtype, parent, child, _ in joints:
+        if jtype == "fixed":
+            group[child] = parent
+    part_links: dict[str, list[str]] = {}
+    for n in links:
+        part_links.setdefault(top(n), []).append(n)
+    names = {g: re.sub(r"[^A-Za-z0-9_-]", "_", g) for g in part_links}
+    parts = []
+    for label, (g, members) in enumerate(part_links.items()):
+        meshes = []
+        for n in members:
+            lk = links[n]
+            elems = lk.findall("visual") or lk.findall("collision")
+            for k, el in enumerate(elems):
+                geom = el.find("geometry")
+                if geom is None:
+                    continue
+                m = _geometry_mesh(path, geom, f"link[{n}]/{el.tag}[{k}]/geometry")
+                if m is None:
+                    continue
+                m.apply_transform(world[n] @ _origin(el, path, f"link[{n}]/{el.tag}[{k}]"))
+                rgba = _rgba(el, materials)
+                if rgba is not None:
+                    m.visual = trimesh.visual.ColorVisuals(m, vertex_colors=np.tile((rgba * 255).astype(np.uint8),
+                                                                                     (len(m.vertices), 1)))
+                meshes.append(m)
+        if not meshes:
+            raise AssetError(path, f"link {g!r} (and the links fixed to it) has no visual or collision geometry")
+        mesh = trimesh.util.concatenate(meshes)
+        vc = getattr(mesh.visual, "vertex_colors", None)
+        color = tuple(float(c) for c in (np.asarray(vc)[:, :3].mean(0) / 255.0)) if vc is not None and len(vc) else (0.7, 0.7, 0.7)
+        parts.append(Part(name=names[g], mesh=f"meshes/{names[g]}.ply", color=color, label=label, trimesh=mesh))
+    tjoints = []
+    for jt, jtype, parent, child, where in joints:
+        if jtype == "fixed":
+            continue
+        axis_local = _floats(jt.find("axis"), "xyz", 3, [1, 0, 0], path, where + "/axis")
+        n = np.linalg.norm(axis_local)
+        if n < 1e-9:
+            raise AssetError(path, "joint axis is zero", where + "/axis@xyz")
+        Tw = world[child]  # the joint frame is the child link frame at q = 0
+        axis = Tw[:3, :3] @ (axis_local / n)
+        lim = jt.find("limit")
+        if jtype == "continuous":
+            lower, upper = -math.pi, math.pi
+        else:
+            if lim is None:
+                raise AssetError(path, "revolute/prismatic joint without <limit>", where + "/limit")
+            lower, upper = float(lim.get("lower", 0.0)), float(lim.get("upper", 0.0))
+            if lower > upper:
+                raise AssetError(path, f"lower {lower:g} > upper {upper:g}", where + "/limit")
+        tjoints.append(Joint(name=re.sub(r"[^A-Za-z0-9_-]", "_", jt.get("name", f"joint_{len(tjoints)}")),
+                             type="revolute" if jtype in ("revolute", "continuous") else "prismatic",
+                             parent=names[top(parent)], child=names[top(child)], origin=Tw[:3, 3].copy(),
+                             axis=axis, lower=lower, upper=upper))
+    twin = Twin(name=re.sub(r"[^A-Za-z0-9_-]", "_", root_el.get("name", path.stem)) or "asset",
+                parts=parts, joints=tjoints, canonical_state="rest",
+                provenance={"source": "urdf", "path": str(path)})
+    twin.validate(path)
+    return twin
