@@ -1,0 +1,199 @@
+"""Export a twin (or a plain URDF) to URDF, MJCF and USD with convex collision and real inertials.
+
+Python API::
+
+    from export import export_twin, to_mjcf
+    result = export_twin(twin_or_dir, "out/", formats=("urdf", "mjcf", "usd"))
+    xml_path = to_mjcf(twin, "out/mjcf")
+
+Each format goes into its own self-contained folder (the asset file, its meshes, and
+``twin_export.json`` recording the observed states and link frames), written atomically.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Iterable
+
+import numpy as np
+
+from export.asset import Asset, build_asset
+from export.collision import Decomposition
+from export.options import CollisionOptions, ExportOptions, JointDynamics
+from twin.atomic import atomic_directory
+from twin.errors import InputError
+from twin.model import Twin
+
+FORMATS = ("urdf", "mjcf", "usd")
+MANIFEST = "twin_export.json"
+OVERLAP_EXCLUDE_DEPTH = 1e-3  # m: sibling collision pieces overlapping deeper than this get a contact exclusion
+
+__all__ = ["export_twin", "to_urdf", "to_mjcf", "to_usd", "load_source", "ExportOptions", "CollisionOptions",
+           "JointDynamics", "ExportResult", "FORMATS"]
+
+
+@dataclass
+class ExportResult:
+    """What was written: ``files[format]`` is the asset file; ``asset`` the built asset."""
+
+    asset: Asset
+    files: dict[str, Path] = field(default_factory=dict)
+    seconds: float = 0.0
+    excluded_pairs: list[tuple[str, str]] = field(default_factory=list)
+
+    def summary(self) -> dict:
+        a = self.asset
+        return {
+            "name": a.name,
+            "files": {k: str(v) for k, v in self.files.items()},
+            "seconds": round(self.seconds, 3),
+            "parts": [{"name": lk.name, "mass_kg": lk.inertial.mass, "collision_volume_m3": lk.inertial.volume,
+                       "convex_pieces": len(lk.collision), "decomposition": lk.decomposition.method,
+                       "decomposition_s": round(lk.decomposition.seconds, 3), "cached": lk.decomposition.cached}
+                      for lk in a.links],
+            "joints": [{"name": j.name, "type": j.type, "parent": j.parent, "child": j.child,
+                        "axis": [float(v) for v in j.axis], "lower": j.lower, "upper": j.upper} for j in a.joints],
+            "total_mass_kg": float(sum(lk.inertial.mass for lk in a.links)),
+            "states": a.states,
+            "contact_exclusions": [list(p) for p in self.excluded_pairs],
+            "notes": a.notes,
+        }
+
+
+def load_source(source: Twin | str | Path) -> Twin:
+    """A twin object, a twin directory, or a ``.urdf`` file."""
+    if isinstance(source, Twin):
+        return source
+    p = Path(source)
+    if p.suffix.lower() == ".urdf":
+        from twin.urdf_import import load_urdf
+
+        return load_urdf(p)
+    return Twin.load(p)
+
+
+def _manifest(asset: Asset, fmt: str, file: Path, qpos_order: list[str] | None = None) -> dict:
+    poses = asset.world_link_poses({})
+    return {"format": fmt, "file": file.name, "name": asset.name, "units": {"length": "m", "angle": "rad"},
+            "states": asset.states, "joints": [j.name for j in asset.joints], "qpos_order": qpos_order,
+            "link_frames_at_zero": {lk.name: poses[lk.name][:3, 3].tolist() for lk in asset.links},
+            "root": asset.root.name}
+
+
+def _write_format(asset: Asset, fmt: str, folder: Path, exclude: list[tuple[str, str]]) -> Path:
+    from export import mjcf, urdf, usd
+
+    with atomic_directory(folder) as tmp:
+        qpos = None
+        if fmt == "urdf":
+            f = urdf.write_urdf(asset, tmp)
+        elif fmt == "mjcf":
+            f = mjcf.write_mjcf(asset, tmp, exclude)
+            qpos = mjcf.mjcf_tree(asset, exclude)[1]
+        else:
+            f = usd.write_usd(asset, tmp)
+        (tmp / MANIFEST).write_text(json.dumps(_manifest(asset, fmt, f, qpos), indent=2) + "\n")
+    return folder / f.name
+
+
+def contact_exclusions(asset: Asset, depth: float = OVERLAP_EXCLUDE_DEPTH) -> list[tuple[str, str]]:
+    """MJCF contact exclusions: the static root with each of its children, and overlapping pairs.
+
+    MuJoCo filters parent-child contacts except when the parent is welded to the world, which the
+    static root is; URDF loaders and UsdPhysics joints disable them by default, so the MJCF says so
+    explicitly. Other pairs whose collision pieces overlap deeper than ``depth`` at rest or at an
+    observed state are excluded too (and reported), or the simulation would start by pushing them
+    apart.
+    """
+    root_pairs = {tuple(sorted((j.parent, j.child))) for j in asset.joints if j.parent == asset.root.name}
+    return sorted(root_pairs | set(_overlapping_pairs(asset, depth)))
+
+
+def _overlapping_pairs(asset: Asset, depth: float) -> list[tuple[str, str]]:
+    """Body pairs whose collision pieces overlap deeper than ``depth`` at rest or at an observed state."""
+    import tempfile
+
+    import mujoco
+
+    from export import mjcf
+
+    with tempfile.TemporaryDirectory(prefix="twin-mjcf-") as tmp:
+        path = mjcf.write_mjcf(asset, Path(tmp))
+        model = mujoco.MjModel.from_xml_path(str(path))
+    data = mujoco.MjData(model)
+    pairs: set[tuple[str, str]] = set()
+    configs = [dict()] + list(asset.states.values())
+    for cfg in configs:
+        for j in asset.joints:
+            if j.type != "fixed":
+                data.qpos[model.jnt_qposadr[model.joint(j.name).id]] = cfg.get(j.name, 0.0)
+        mujoco.mj_forward(model, data)
+        for c in data.contact[: data.ncon]:
+            if c.dist < -depth:
+                b1 = model.body(model.geom_bodyid[c.geom1]).name
+                b2 = model.body(model.geom_bodyid[c.geom2]).name
+                pairs.add(tuple(sorted((b1, b2))))
+    return sorted(pairs)
+
+
+def export_twin(source: Twin | str | Path, out_dir: str | Path, formats: Iterable[str] = FORMATS,
+                options: ExportOptions | None = None,
+                progress: Callable[[str, Decomposition], None] | None = None) -> ExportResult:
+    """Write ``out_dir/{urdf,mjcf,usd}/`` for ``source`` (a twin, a twin directory or a URDF file).
+
+    Nothing is written before every part has been decomposed and checked, and each format folder
+    appears whole or not at all.
+    """
+    formats = list(dict.fromkeys(formats))
+    bad = [f for f in formats if f not in FORMATS]
+    if bad:
+        raise InputError(None, f"unknown format(s) {bad}; choose from {', '.join(FORMATS)} or all", "--format")
+    t0 = time.perf_counter()
+    twin = load_source(source)
+    asset = build_asset(twin, options, progress)
+    exclude = contact_exclusions(asset)
+    overlaps = [p for p in _overlapping_pairs(asset, OVERLAP_EXCLUDE_DEPTH)
+                if p not in {tuple(sorted((j.parent, j.child))) for j in asset.joints}]
+    if overlaps:
+        asset.notes.append(f"collision pieces of these part pairs overlap (contacts excluded in MJCF): {overlaps}")
+    out_dir = Path(out_dir)
+    result = ExportResult(asset=asset, excluded_pairs=exclude)
+    for fmt in formats:
+        result.files[fmt] = _write_format(asset, fmt, out_dir / fmt, exclude)
+    result.seconds = time.perf_counter() - t0
+    summary = result.summary()
+    (out_dir / "export.json").write_text(json.dumps(summary, indent=2, default=_json_default) + "\n")
+    return result
+
+
+def _json_default(o):
+    if isinstance(o, (np.floating, np.integer)):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    return str(o)
+
+
+def _single(fmt: str, source, out_dir, options) -> Path:
+    twin = load_source(source)
+    asset = build_asset(twin, options)
+    exclude = contact_exclusions(asset) if fmt == "mjcf" else []
+    return _write_format(asset, fmt, Path(out_dir), exclude)
+
+
+def to_urdf(source: Twin | str | Path, out_dir: str | Path, options: ExportOptions | None = None) -> Path:
+    """Write ``out_dir/NAME.urdf`` with ``out_dir/meshes/``; returns the URDF path."""
+    return _single("urdf", source, out_dir, options)
+
+
+def to_mjcf(source: Twin | str | Path, out_dir: str | Path, options: ExportOptions | None = None) -> Path:
+    """Write ``out_dir/NAME.xml`` with ``out_dir/meshes/``; returns the MJCF path."""
+    return _single("mjcf", source, out_dir, options)
+
+
+def to_usd(source: Twin | str | Path, out_dir: str | Path, options: ExportOptions | None = None) -> Path:
+    """Write ``out_dir/NAME.usda``; returns its path."""
+    return _single("usd", source, out_dir, options)

@@ -15,7 +15,7 @@ from typing import Callable
 import numpy as np
 import trimesh
 
-from export.collision import Decomposition, decompose_all
+from export.collision import Decomposition, carve_pieces, decompose_all
 from export.mass import MassProperties, check, from_pieces, regularised
 from export.options import ExportOptions, JointDynamics
 from twin.errors import InputError
@@ -110,6 +110,41 @@ def link_origins(twin: Twin) -> dict[str, np.ndarray]:
     return origins
 
 
+def _carve_parents(twin: Twin, decomp: dict[str, Decomposition], origins: dict[str, np.ndarray]) -> list[str]:
+    """Cut each parent's convex pieces where its children's pieces sit (at rest and at the observed states).
+
+    A per-part decomposition fills concavities a little: the hulls of a cabinet fill part of the
+    cavity its drawer slides in. Simulators that collide a part with its parent (MuJoCo loading a
+    URDF does, for parts on the fixed base) would then start with the drawer jammed inside.
+    """
+    notes = []
+    configs = [twin.zero_config()] + [twin.state_config(s) for s in twin.observed_states
+                                      if any(s in j.states for j in twin.movable_joints)]
+    for j in twin.joints:
+        cutters = []
+        for cfg in configs:
+            poses = twin.part_poses(cfg)
+            # Child pieces (child link frame) -> world at cfg -> parent link frame at cfg.
+            T = np.linalg.inv(poses[j.parent] @ _translation(origins[j.parent])) @ poses[j.child] @ _translation(origins[j.child])
+            for piece in decomp[j.child].hulls:
+                c = piece.copy()
+                c.apply_transform(T)
+                cutters.append(c)
+        before = decomp[j.parent].volume
+        pieces, n = carve_pieces(decomp[j.parent].hulls, cutters)
+        if n and pieces:
+            decomp[j.parent].hulls = pieces
+            notes.append(f"part {j.parent!r}: carved {n} collision overlaps with {j.child!r} "
+                         f"({(before - decomp[j.parent].volume) * 1e6:.0f} cm^3 removed)")
+    return notes
+
+
+def _translation(t: np.ndarray) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, 3] = t
+    return T
+
+
 def build_asset(twin: Twin, opts: ExportOptions | None = None,
                 progress: Callable[[str, Decomposition], None] | None = None) -> Asset:
     """Decompose, weigh and arrange every part of ``twin`` for the writers."""
@@ -125,6 +160,9 @@ def build_asset(twin: Twin, opts: ExportOptions | None = None,
         local.apply_translation(-origins[p.name])
         meshes[p.name] = local
     decomp = decompose_all(meshes, opts.collision, progress)
+    notes = []
+    if opts.carve_parents:
+        notes += _carve_parents(twin, decomp, origins)
     densities = {p.name: opts.part_density.get(p.name, p.density or opts.density) for p in twin.parts}
     inertials = {}
     for p in twin.parts:
@@ -143,7 +181,6 @@ def build_asset(twin: Twin, opts: ExportOptions | None = None,
         for n in inertials:
             if not (n in opts.part_mass or twin.part(n).mass is not None):
                 inertials[n] = inertials[n].scaled(factor)
-    notes = []
     links = []
     order = [twin.root.name] + [j.child for j in twin.joints_in_tree_order()]
     for name in order:

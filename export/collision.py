@@ -156,3 +156,75 @@ def decompose_all(meshes: dict[str, trimesh.Trimesh], opts: CollisionOptions,
             if progress:
                 progress(n, out[n])
     return {n: out[n] for n in meshes}
+
+
+# ---------------------------------------------------------------------------------------- carving
+def _overlap_volume(a: trimesh.Trimesh, b: trimesh.Trimesh) -> float:
+    import manifold3d as mf
+
+    if np.any(a.bounds[0] > b.bounds[1]) or np.any(b.bounds[0] > a.bounds[1]):
+        return 0.0
+
+    def man(m):
+        return mf.Manifold(mf.Mesh(vert_properties=np.asarray(m.vertices, np.float32),
+                                   tri_verts=np.asarray(m.faces, np.uint32)))
+
+    return float((man(a) ^ man(b)).volume())
+
+
+def _planes(cutter: trimesh.Trimesh) -> list[tuple[np.ndarray, np.ndarray]]:
+    """The distinct face planes (point, outward normal) of a convex mesh."""
+    seen, out = set(), []
+    for n, f in zip(cutter.face_normals, cutter.faces):
+        p = cutter.vertices[f[0]]
+        key = (tuple(np.round(n, 5)), round(float(n @ p), 5))
+        if key not in seen:
+            seen.add(key)
+            out.append((p, n))
+    return out
+
+
+MIN_CARVED_THICKNESS = 5e-4  # m: thinner remnants of a carved piece are slivers, dropped
+
+
+def carve(piece: trimesh.Trimesh, cutter: trimesh.Trimesh, min_volume: float = 1e-9) -> list[trimesh.Trimesh]:
+    """``piece`` minus ``cutter`` (both convex) as convex pieces.
+
+    The piece is split by each face plane of the cutter in turn: what lies outside a plane is kept,
+    the rest goes on to the next plane, and what is left inside every plane (the overlap) is dropped.
+    Remnants thinner than :data:`MIN_CARVED_THICKNESS` (2 V / A) are dropped too: simulators'
+    penetration solvers misbehave on slivers.
+    """
+    out, rest = [], piece
+    for origin, normal in _planes(cutter):
+        try:
+            outside = rest.slice_plane(origin, normal, cap=True)
+            inside = rest.slice_plane(origin, -normal, cap=True)
+        except Exception:  # noqa: BLE001 - a degenerate slice leaves the piece as it is
+            return [piece]
+        if outside is not None and len(outside.faces) and outside.volume > min_volume:
+            out.extend(h for h in convex_pieces([(outside.vertices, outside.faces)])
+                       if 2 * h.volume / h.area > MIN_CARVED_THICKNESS)
+        if inside is None or len(inside.faces) == 0 or inside.volume <= 0:
+            return out
+        rest = inside
+    return out
+
+
+def carve_pieces(pieces: list[trimesh.Trimesh], cutters: list[trimesh.Trimesh],
+                 min_overlap: float = 1e-9) -> tuple[list[trimesh.Trimesh], int]:
+    """Remove from ``pieces`` everything inside any of ``cutters`` (overlaps above ``min_overlap`` m^3).
+
+    Returns the new pieces and how many overlaps were carved.
+    """
+    carved = 0
+    for cutter in cutters:
+        nxt = []
+        for p in pieces:
+            if _overlap_volume(p, cutter) > min_overlap:
+                nxt.extend(carve(p, cutter))
+                carved += 1
+            else:
+                nxt.append(p)
+        pieces = nxt
+    return pieces, carved

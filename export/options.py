@@ -89,6 +89,8 @@ class ExportOptions:
         min_inertia: kg m^2 floor for principal moments of inertia (tiny pieces otherwise make
             simulators stiff or unstable).
         min_mass: kg floor for a moving part's mass.
+        carve_parents: cut a parent's collision pieces where its children's pieces sit (at rest
+            and at the observed states), so no part starts inside its parent.
     """
 
     density: float = DEFAULT_DENSITY
@@ -101,6 +103,7 @@ class ExportOptions:
     collision: CollisionOptions = field(default_factory=CollisionOptions)
     min_inertia: float = 1e-8
     min_mass: float = 1e-4
+    carve_parents: bool = True
 
     def dynamics(self, joint_name: str, joint_type: str) -> JointDynamics:
         if joint_name in self.joint_dynamics:

@@ -1,0 +1,117 @@
+"""What every simulator adapter offers the checks, in one vocabulary.
+
+Poses are (4,4) world transforms of *link frames* (URDF link / MJCF body / USD body prim frames,
+not inertial frames). Joint values are radians / metres, by joint name.
+"""
+
+from __future__ import annotations
+
+import abc
+import contextlib
+import os
+import tempfile
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass
+class JointInfo:
+    """A joint as a simulator sees it: world axis at q = 0, limits in rad / m."""
+
+    name: str
+    type: str  # revolute, prismatic, fixed
+    parent: str
+    child: str
+    axis: np.ndarray
+    lower: float
+    upper: float
+    effort: float | None = None
+
+
+@dataclass
+class Rollout:
+    """What a passive rollout showed.
+
+    Attributes:
+        finite: no NaN / inf in the state at any step.
+        warnings: simulator warnings by name and count.
+        limit_violation: worst excursion beyond a joint limit (rad or m) and the joint.
+        max_speed: fastest body point speed seen (m/s).
+        energy_gain: most the mechanical energy rose above its start plus the work put in (J).
+        energy_scale: a typical energy of the object (J), to judge ``energy_gain`` against.
+        drift: worst distance between a body and where its joints say it is (m); for
+            maximal-coordinate simulators, 0 otherwise.
+    """
+
+    finite: bool
+    warnings: dict[str, int] = field(default_factory=dict)
+    limit_violation: tuple[float, str] = (0.0, "")
+    max_speed: float = 0.0
+    energy_gain: float = 0.0
+    energy_scale: float = 1.0
+    drift: float = 0.0
+    seconds: float = 0.0
+
+
+class Simulator(abc.ABC):
+    """Base class: subclasses fill in what their simulator can do; the optional rest reports ``None``."""
+
+    name = "?"
+
+    @abc.abstractmethod
+    def bodies(self) -> list[str]:
+        """Body (link) names."""
+
+    @abc.abstractmethod
+    def joints(self) -> list[JointInfo]:
+        """Every joint (fixed ones too, where the simulator keeps them)."""
+
+    @abc.abstractmethod
+    def link_poses(self, config: dict[str, float]) -> dict[str, np.ndarray]:
+        """World (4,4) pose of every body's link frame at joint values ``config`` (missing: 0)."""
+
+    def visual_points(self, config: dict[str, float]) -> dict[str, np.ndarray] | None:
+        """World (N,3) vertices of every body's visual geometry at ``config`` (None: not available)."""
+        return None
+
+    def mass_properties(self) -> dict[str, tuple[float, np.ndarray]] | None:
+        """Per body: mass (kg) and principal moments of inertia (3,) (kg m^2)."""
+        return None
+
+    def rollout(self, start: dict[str, float], seconds: float, seed: int) -> Rollout | None:
+        return None
+
+    def penetration(self, config: dict[str, float]) -> dict[tuple[str, str], float] | None:
+        """Deepest overlap (m, positive) of collision geometry per overlapping body pair at ``config``."""
+        return None
+
+    def collides(self, a: str, b: str) -> bool:
+        """Whether this simulator makes bodies ``a`` and ``b`` collide (its contact filters applied)."""
+        return True
+
+
+@contextlib.contextmanager
+def captured_stderr():
+    """Capture what C libraries print on file descriptor 2 (MuJoCo's compiler warnings go there)."""
+    buf = {"text": ""}
+    fd = 2
+    saved = os.dup(fd)
+    with tempfile.TemporaryFile(mode="w+b") as tmp:
+        os.dup2(tmp.fileno(), fd)
+        try:
+            yield buf
+        finally:
+            os.dup2(saved, fd)
+            os.close(saved)
+            tmp.seek(0)
+            buf["text"] = tmp.read().decode(errors="replace")
+
+
+def random_forces(rng: np.random.Generator, steps: int, n: int, smooth: int = 25) -> np.ndarray:
+    """(steps, n) zero-mean random signals of unit std, low-pass filtered like menagerie's noisy controls."""
+    raw = rng.normal(size=(steps + smooth, n))
+    kernel = np.ones(smooth) / smooth
+    out = np.stack([np.convolve(raw[:, i], kernel, mode="valid")[:steps] for i in range(n)], axis=1) if n else raw[:steps, :0]
+    std = out.std(axis=0, keepdims=True) if n else 1.0
+    return out / np.where(std > 0, std, 1.0)

@@ -1,0 +1,527 @@
+"""``twin validate``: load every export in MuJoCo, PyBullet, yourdfpy, usd-core and newton and check it.
+
+Checks (each with its measured figure and threshold in the report):
+
+1. ``structure``: bodies, joints, types, axes and limits equal the twin's (when given) and agree
+   across formats.
+2. ``joint_ranges``: lower < upper, the observed states inside, no absurd range (revolute over
+   2 pi, prismatic longer than the object).
+3. ``replay`` / ``geometry`` / ``depth``: joints set to each observed state put every link frame
+   and its visual geometry where the twin says; with a capture, the posed geometry is compared
+   with the captured depth.
+4. ``stability:*``: a passive 2 s rollout with small random joint forces: no NaN, no simulator
+   warnings, limits held, no part flying away, energy bounded by what was put in.
+5. ``contacts``: the deepest interpenetration between parts at the observed states.
+6. ``mass``: positive masses, valid inertias, no massless moving body.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from sim_tests.report import Check, Report, measured
+from sim_tests.simulator import Simulator
+from twin.errors import InputError
+from twin.geometry import geodesic_angle
+
+# Thresholds, SI units. Pose tolerances are those the exporter is held to (float32 simulators included).
+POSE_TOL_M = 1e-5
+POSE_TOL_RAD = 1e-4
+STRUCT_TOL = 1e-5  # axis components, limits
+LIMIT_SLACK = {"revolute": 0.05, "prismatic": 0.005}  # rad, m beyond a limit during the rollout
+MAX_SPEED = 5.0  # m/s: small random pushes never make a part of a cabinet move faster
+ENERGY_TOL = 0.05  # x the object's energy scale (m g h): passivity, with slack for soft constraints
+DRIFT_TOL = 1e-3  # m, bodies off their joints (maximal-coordinate solvers)
+PENETRATION_TOL = 0.01  # m: deeper than this between parts at an observed state is an error
+DEPTH_MEDIAN_TOL = 0.01  # m, captured depth to posed geometry
+DEPTH_P95_TOL = 0.05
+MIN_MASS = 1e-4  # kg for a moving body
+ROLLOUT_S = 2.0
+
+ASSET_SUFFIXES = {".urdf": "urdf", ".xml": "mjcf", ".usd": "usd", ".usda": "usd", ".usdc": "usd"}
+
+
+@dataclass
+class Reference:
+    """What the assets should be: the twin (if given) and the states to replay."""
+
+    twin: object | None
+    states: dict[str, dict[str, float]]
+    size: float  # m, the object's largest extent (bounds prismatic ranges)
+
+
+def _norm(name: str) -> str:
+    from export.meshfiles import safe_name
+
+    return safe_name(name)
+
+
+def find_assets(path: Path) -> list[tuple[str, Path]]:
+    """Every URDF, MJCF and USD file at ``path`` (a file, or a folder searched two levels deep)."""
+    path = Path(path)
+    if not path.exists():
+        raise InputError(path, "no such file or folder")
+    files = [path] if path.is_file() else sorted(p for p in list(path.glob("*")) + list(path.glob("*/*"))
+                                                   if p.is_file())
+    out = []
+    for f in files:
+        kind = ASSET_SUFFIXES.get(f.suffix.lower())
+        if kind == "mjcf":
+            head = f.read_text(errors="replace")[:2000]
+            if "<mujoco" not in head:
+                continue
+        if kind:
+            out.append((kind, f))
+    if not out:
+        raise InputError(path, "holds no URDF (.urdf), MJCF (.xml) or USD (.usd/.usda/.usdc) asset")
+    return out
+
+
+def _manifest(asset: Path) -> dict | None:
+    m = asset.parent / "twin_export.json"
+    if m.exists():
+        try:
+            return json.loads(m.read_text())
+        except json.JSONDecodeError:
+            return None
+    return None
+
+
+def _mjcf_keyframes(path: Path) -> dict[str, dict[str, float]]:
+    try:
+        import mujoco
+
+        model = mujoco.MjModel.from_xml_path(str(path))
+    except Exception:  # noqa: BLE001 - a broken file is reported by the load check
+        return {}
+    out = {}
+    for k in range(model.nkey):
+        cfg = {}
+        for j in range(model.njnt):
+            cfg[model.joint(j).name] = float(model.key_qpos[k][model.jnt_qposadr[j]])
+        out[model.key(k).name] = cfg
+    return out
+
+
+# ------------------------------------------------------------------------------------------ loading
+def _load(kind: str, path: Path, report: Report) -> list[Simulator]:
+    sims: list[Simulator] = []
+
+    def attempt(name: str, make):
+        try:
+            sim = make()
+        except Exception as exc:  # noqa: BLE001 - any loader failure is a failed check, reported
+            msg = " ".join(str(exc).split())[:300]
+            report.add(Check("load", name, "fail", detail=f"{path.name}: {msg}"))
+            return None
+        warns = getattr(sim, "compile_warnings", [])
+        extra = getattr(sim, "load_problems", [])
+        if warns or extra:
+            report.add(Check("load", name, "fail", value=float(len(warns) + len(extra)), threshold=0.0,
+                             unit="warnings", detail="; ".join((warns + extra))[:300]))
+        else:
+            report.add(Check("load", name, "pass", detail=path.name))
+        sims.append(sim)
+        return sim
+
+    if kind == "mjcf":
+        from sim_tests.mujoco_sim import MujocoSim
+
+        attempt("mujoco/mjcf", lambda: MujocoSim(path, "mjcf"))
+    elif kind == "urdf":
+        from sim_tests.mujoco_sim import MujocoSim
+        from sim_tests.pybullet_sim import PybulletSim
+        from sim_tests.yourdfpy_sim import YourdfpySim
+
+        attempt("mujoco/urdf", lambda: MujocoSim(path, "urdf"))
+        attempt("pybullet/urdf", lambda: PybulletSim(path))
+
+        def yd():
+            sim = YourdfpySim(path)
+            sim.load_problems = ([] if sim.valid else ["yourdfpy: validate() failed"]) + \
+                ([] if sim.files_ok else ["yourdfpy: a mesh file is missing"])
+            return sim
+
+        attempt("yourdfpy/urdf", yd)
+    else:
+        from sim_tests.usd_sim import NewtonSim, usd_static_report
+
+        try:
+            static = usd_static_report(path)
+        except Exception as exc:  # noqa: BLE001
+            report.add(Check("load", "usd-core/usd", "fail", detail=f"{path.name}: {exc}"))
+            return sims
+        errs = static["errors"]
+        report.add(Check("usd_validation", "usd-core/usd", "fail" if errs else "pass", float(len(errs)), 0.0,
+                         "errors", "; ".join(errs)[:400] or f"{path.name}: all pxr.UsdValidation validators"))
+        parsed = static["parsed"]
+        n_art = len(parsed.get("Articulation", []))
+        n_body = len(parsed.get("RigidBody", []))
+        n_joint = sum(len(v) for k, v in parsed.items() if k.endswith("Joint"))
+        report.add(Check("usd_physics_parse", "usd-core/usd", "pass" if n_art == 1 and n_body > 0 else "fail",
+                         float(n_art), 1.0, "articulations", f"{n_body} rigid bodies, {n_joint} joints"))
+        sim = attempt("newton/usd", lambda: NewtonSim(path, static["stage"]))
+        if sim is not None:
+            _fk_vs_authored(sim, static["stage"], report)
+    return sims
+
+
+def _fk_vs_authored(sim, stage, report: Report) -> None:
+    from sim_tests.usd_sim import authored_poses
+
+    authored = authored_poses(stage)
+    fk = sim.link_poses({})
+    worst, where = 0.0, ""
+    for b, T in authored.items():
+        if b in fk:
+            e = float(np.linalg.norm(fk[b][:3, 3] - T[:3, 3])) + geodesic_angle(fk[b][:3, :3], T[:3, :3])
+            if e > worst:
+                worst, where = e, b
+    report.add(measured("fk_vs_authored", sim.name, worst, POSE_TOL_M, "m+rad",
+                        f"newton FK at q=0 against the authored body transforms; worst {where}" if where else
+                        "newton FK at q=0 against the authored body transforms"))
+
+
+# ------------------------------------------------------------------------------------------ checks
+def _movable(joints):
+    return [j for j in joints if j.type in ("revolute", "prismatic")]
+
+
+def check_structure(sim: Simulator, ref: Reference, other: Simulator | None, report: Report) -> None:
+    problems = []
+    worst = 0.0
+    joints = {_norm(j.name): j for j in _movable(sim.joints())}
+    bodies = {_norm(b) for b in sim.bodies()}
+    if ref.twin is not None:
+        tw = ref.twin
+        want_bodies = {_norm(p.name) for p in tw.parts}
+        if bodies != want_bodies:
+            problems.append(f"bodies {sorted(bodies ^ want_bodies)} differ from the twin's parts")
+        for tj in tw.movable_joints:
+            sj = joints.get(_norm(tj.name))
+            if sj is None:
+                problems.append(f"joint {tj.name} missing")
+                continue
+            if sj.type != tj.type:
+                problems.append(f"{tj.name}: type {sj.type}, twin {tj.type}")
+            if (_norm(sj.parent), _norm(sj.child)) != (_norm(tj.parent), _norm(tj.child)):
+                problems.append(f"{tj.name}: {sj.parent} -> {sj.child}, twin {tj.parent} -> {tj.child}")
+            e_axis = float(np.abs(np.asarray(sj.axis) - tj.axis).max())
+            e_lim = max(abs(sj.lower - tj.lower), abs(sj.upper - tj.upper))
+            worst = max(worst, e_axis, e_lim)
+            if e_axis > STRUCT_TOL:
+                problems.append(f"{tj.name}: axis {np.round(sj.axis, 4).tolist()} != twin {np.round(tj.axis, 4).tolist()}")
+            if e_lim > STRUCT_TOL:
+                problems.append(f"{tj.name}: limits [{sj.lower:.4g}, {sj.upper:.4g}] != twin [{tj.lower:.4g}, {tj.upper:.4g}]")
+        extra = set(joints) - {_norm(j.name) for j in tw.movable_joints}
+        if extra:
+            problems.append(f"joints not in the twin: {sorted(extra)}")
+    if other is not None:
+        oj = {_norm(j.name): j for j in _movable(other.joints())}
+        if set(oj) != set(joints):
+            problems.append(f"joints differ from {other.name}: {sorted(set(oj) ^ set(joints))}")
+        for n in set(oj) & set(joints):
+            a, b = joints[n], oj[n]
+            e = max(float(np.abs(np.asarray(a.axis) - b.axis).max()), abs(a.lower - b.lower), abs(a.upper - b.upper))
+            worst = max(worst, e)
+            if a.type != b.type or e > STRUCT_TOL or (_norm(a.parent), _norm(a.child)) != (_norm(b.parent), _norm(b.child)):
+                problems.append(f"{n}: disagrees with {other.name}")
+    against = "the twin" if ref.twin is not None else (other.name if other else "itself")
+    report.add(Check("structure", sim.name, "fail" if problems else "pass", worst, STRUCT_TOL, "max |diff|",
+                     "; ".join(problems)[:400] if problems else f"{len(bodies)} bodies, {len(joints)} joints match {against}"))
+
+
+def check_ranges(sim: Simulator, ref: Reference, report: Report) -> None:
+    problems = []
+    worst = 0.0
+    for j in _movable(sim.joints()):
+        span = j.upper - j.lower
+        if not (math.isfinite(j.lower) and math.isfinite(j.upper)) or span <= 0:
+            problems.append(f"{j.name}: range [{j.lower:.4g}, {j.upper:.4g}] (need lower < upper, finite)")
+            continue
+        cap = 2 * math.pi if j.type == "revolute" else ref.size
+        if span > cap + 1e-6:
+            problems.append(f"{j.name}: range {span:.4g} {'rad' if j.type == 'revolute' else 'm'} is more than "
+                            f"{cap:.3g} ({'2 pi' if j.type == 'revolute' else 'the object size'})")
+        for s, cfg in ref.states.items():
+            q = cfg.get(j.name, cfg.get(_norm(j.name)))
+            if q is None:
+                continue
+            out = max(j.lower - q, q - j.upper, 0.0)
+            worst = max(worst, out)
+            if out > 1e-9:
+                problems.append(f"{j.name}: state {s} = {q:.4g} outside [{j.lower:.4g}, {j.upper:.4g}]")
+    report.add(Check("joint_ranges", sim.name, "fail" if problems else "pass", worst, 0.0, "beyond range",
+                     "; ".join(problems)[:400] if problems else "ranges ordered, sane, states inside"))
+
+
+def _expected_poses(ref: Reference, cfg: dict[str, float], link_origins: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    parts = ref.twin.part_poses(cfg)
+    out = {}
+    for name, T in parts.items():
+        L = np.eye(4)
+        L[:3, 3] = link_origins[_norm(name)]
+        out[_norm(name)] = T @ L
+    return out
+
+
+def check_replay(sim: Simulator, ref: Reference, other: Simulator | None, link_origins, report: Report) -> None:
+    if not ref.states:
+        report.add(Check("replay", sim.name, "skip", detail="no observed states (no --twin, no manifest, no keyframes)"))
+        return
+    worst_p, worst_r, where = 0.0, 0.0, ""
+    for s, cfg in ref.states.items():
+        got = {_norm(k): v for k, v in sim.link_poses(cfg).items()}
+        if ref.twin is not None:
+            origins = link_origins or {k: v[:3, 3] for k, v in
+                                       {_norm(a): b for a, b in sim.link_poses({}).items()}.items()}
+            want = _expected_poses(ref, {j.name: cfg.get(j.name, 0.0) for j in ref.twin.joints}, origins)
+        elif other is not None:
+            want = {_norm(k): v for k, v in other.link_poses(cfg).items()}
+        else:
+            report.add(Check("replay", sim.name, "skip", detail="nothing to compare with (give --twin)"))
+            return
+        for b, W in want.items():
+            G = got.get(b)
+            if G is None:
+                worst_p, where = math.inf, f"{b} missing"
+                continue
+            ep, er = float(np.linalg.norm(G[:3, 3] - W[:3, 3])), geodesic_angle(G[:3, :3], W[:3, :3])
+            if ep > worst_p or er > worst_r:
+                where = f"{b} at {s}"
+            worst_p, worst_r = max(worst_p, ep), max(worst_r, er)
+    against = "the twin" if ref.twin is not None else other.name
+    report.add(measured("replay", sim.name, worst_p, POSE_TOL_M, "m", f"link frames vs {against} at "
+                        f"{', '.join(ref.states)}; worst {where}"))
+    report.add(measured("replay_rotation", sim.name, worst_r, POSE_TOL_RAD, "rad", f"vs {against}"))
+
+
+def check_geometry(sim: Simulator, ref: Reference, report: Report) -> None:
+    """Visual geometry where the twin's part meshes are, at each observed state (catches misplaced meshes)."""
+    if ref.twin is None or not ref.states:
+        return
+    worst, where = 0.0, ""
+    for s, cfg in ref.states.items():
+        pts = sim.visual_points(cfg)
+        if pts is None:
+            return
+        pts = {_norm(k): v for k, v in pts.items()}
+        posed = ref.twin.posed_meshes({j.name: cfg.get(j.name, 0.0) for j in ref.twin.joints})
+        for name, mesh in posed.items():
+            got = pts.get(_norm(name))
+            if got is None:
+                worst, where = math.inf, f"{name}: no visual geometry"
+                continue
+            e = float(np.linalg.norm(got.mean(0) - np.asarray(mesh.vertices).mean(0)))
+            e = max(e, float(np.abs(got.min(0) - mesh.bounds[0]).max()), float(np.abs(got.max(0) - mesh.bounds[1]).max()))
+            if e > worst:
+                worst, where = e, f"{name} at {s}"
+    report.add(measured("geometry", sim.name, worst, POSE_TOL_M, "m",
+                        f"visual mesh centroid and bounds vs the twin's posed meshes; worst {where}"))
+
+
+def check_depth(sim, capture, report: Report) -> None:
+    """Posed visual geometry against the captured depth (back-projected points to surface)."""
+    from twin.deps import open3d
+
+    o3d = open3d()
+    for state in ("start", "end"):
+        cfg = capture["states"].get(state)
+        if cfg is None:
+            continue
+        meshes = sim.visual_meshes(cfg)
+        scene = o3d.t.geometry.RaycastingScene()
+        for m in meshes:
+            scene.add_triangles(o3d.core.Tensor(np.asarray(m.vertices, np.float32)),
+                                o3d.core.Tensor(np.asarray(m.faces, np.uint32)))
+        pts = capture["points"][state]
+        d = scene.compute_distance(o3d.core.Tensor(pts.astype(np.float32))).numpy()
+        med, p95 = float(np.median(d)), float(np.percentile(d, 95))
+        report.add(measured("depth_median", sim.name, med, DEPTH_MEDIAN_TOL, "m",
+                            f"{state}: {len(pts)} captured depth points to the posed visual meshes"))
+        report.add(measured("depth_p95", sim.name, p95, DEPTH_P95_TOL, "m", f"{state}: 95th percentile"))
+
+
+def check_stability(sim: Simulator, ref: Reference, seed: int, report: Report) -> None:
+    joints = _movable(sim.joints())
+    start = dict(ref.states.get("start", {})) or {j.name: 0.5 * (j.lower + j.upper) for j in joints
+                                                  if math.isfinite(j.lower) and math.isfinite(j.upper)}
+    try:
+        r = sim.rollout(start, ROLLOUT_S, seed)
+    except Exception as exc:  # noqa: BLE001 - a simulator that cannot step the asset fails the check
+        report.add(Check("stability:nan", sim.name, "fail", detail=f"rollout raised: {exc}"[:300]))
+        return
+    if r is None:
+        return
+    report.add(Check("stability:nan", sim.name, "pass" if r.finite else "fail", detail=f"{ROLLOUT_S:g} s passive "
+                     f"rollout with random joint pushes ({r.seconds:.2f} s wall)" if r.finite else "NaN/inf in the state"))
+    if r.warnings or sim.name.startswith("mujoco"):
+        n = float(sum(r.warnings.values()))
+        report.add(Check("stability:warnings", sim.name, "fail" if n else "pass", n, 0.0, "warnings",
+                         ", ".join(f"{k} x{v}" for k, v in r.warnings.items()) or "no simulator warnings"))
+    jt = {j.name: j.type for j in joints}
+    slack = LIMIT_SLACK.get(jt.get(r.limit_violation[1], "revolute"), LIMIT_SLACK["revolute"])
+    report.add(measured("stability:limits", sim.name, r.limit_violation[0], slack,
+                        "m" if jt.get(r.limit_violation[1]) == "prismatic" else "rad",
+                        f"worst beyond a limit: {r.limit_violation[1] or 'none'}"))
+    report.add(measured("stability:speed", sim.name, r.max_speed, MAX_SPEED, "m/s", "fastest body"))
+    if sim.name.startswith(("mujoco", "pybullet")):
+        report.add(measured("stability:energy", sim.name, r.energy_gain / r.energy_scale, ENERGY_TOL, "x m g h",
+                            f"energy rise beyond the work put in ({r.energy_gain:.3g} J; scale {r.energy_scale:.3g} J)"))
+    if sim.name.startswith("newton"):
+        report.add(measured("stability:drift", sim.name, r.drift, DRIFT_TOL, "m", "bodies off their joints"))
+
+
+def check_contacts(sim: Simulator, ref: Reference, report: Report) -> None:
+    """Deepest overlap between parts that collide in simulation, at the observed states.
+
+    Pairs the simulator does not collide (MJCF exclusions and MuJoCo's parent filter, PyBullet's
+    parent rule) are reported in the detail but not held against the threshold.
+    """
+    states = ref.states or {"zero": {}}
+    worst, where, worst_j, where_j = 0.0, "", 0.0, ""
+    for s, cfg in states.items():
+        res = sim.penetration(cfg)
+        if res is None:
+            return
+        for pair, depth in res.items():
+            if not sim.collides(*pair):
+                if depth > worst_j:
+                    worst_j, where_j = depth, f"{pair[0]} / {pair[1]} at {s}"
+            elif depth > worst:
+                worst, where = depth, f"{pair[0]} / {pair[1]} at {s}"
+    detail = f"deepest overlap between colliding parts: {where}" if where else "no overlap between colliding parts"
+    if where_j:
+        detail += f"; parts this simulator does not collide overlap up to {worst_j * 1000:.1f} mm ({where_j})"
+    report.add(measured("contacts", sim.name, worst, PENETRATION_TOL, "m", detail))
+
+
+def check_mass(sim: Simulator, report: Report) -> None:
+    props = sim.mass_properties()
+    if props is None:
+        return
+    joints = sim.joints()
+    moving = {j.child for j in _movable(joints)}
+    problems, lightest = [], math.inf
+    for b, (m, I) in props.items():
+        I = np.sort(np.asarray(I, float))
+        if b in moving:
+            lightest = min(lightest, m)
+            if not (m >= MIN_MASS):
+                problems.append(f"{b}: mass {m:.3g} kg")
+        if b in moving or m > 0:
+            if not np.all(np.isfinite(I)) or I[0] <= 0:
+                problems.append(f"{b}: inertia {I} not positive")
+            elif I[0] + I[1] < I[2] * (1 - 1e-6):
+                problems.append(f"{b}: inertia {I} violates A + B >= C")
+    report.add(Check("mass", sim.name, "fail" if problems else "pass", None if lightest == math.inf else lightest,
+                     MIN_MASS, "kg (lightest moving)", "; ".join(problems)[:400] or "masses positive, inertias valid"))
+
+
+# ------------------------------------------------------------------------------------------ driver
+def _object_size(ref_twin, sims: list[Simulator]) -> float:
+    if ref_twin is not None:
+        b = np.vstack([m.bounds for m in ref_twin.posed_meshes({}).values()])
+        return float(np.linalg.norm(b.max(0) - b.min(0)))
+    for s in sims:
+        pts = s.visual_points({})
+        if pts:
+            allp = np.vstack(list(pts.values()))
+            return float(np.linalg.norm(allp.max(0) - allp.min(0)))
+    return math.inf
+
+
+def _capture_points(capture_dir: Path, per_state: int = 20000, seed: int = 0) -> dict:
+    from twin.capture import load_capture
+
+    cap = load_capture(capture_dir, splits=("train",), labels=False)
+    rng = np.random.default_rng(seed)
+    pts = {}
+    for state in ("start", "end"):
+        allp = np.vstack([v.points()[0] for v in cap.train(state)])
+        idx = rng.choice(len(allp), size=min(per_state, len(allp)), replace=False)
+        pts[state] = allp[idx]
+    return pts
+
+
+def validate(path: str | Path, twin: str | Path | object | None = None, capture: str | Path | None = None,
+             seed: int = 0, checks: tuple[str, ...] = ("structure", "ranges", "replay", "stability", "contacts", "mass")) -> Report:
+    """Validate every export at ``path`` (a file or a folder of exports); see the module doc.
+
+    Args:
+        path: an exported .urdf / .xml (MJCF) / .usda file, or a folder holding them (e.g. the
+            ``twin export`` output folder).
+        twin: the twin (directory or object) the exports came from: structure and poses are
+            checked against it. Without it, the formats are checked against each other and the
+            states come from ``twin_export.json`` or the MJCF keyframes.
+        capture: the capture folder: posed geometry is compared with its depth.
+    """
+    from twin.model import Twin
+
+    t0 = time.perf_counter()
+    path = Path(path)
+    report = Report(target=str(path))
+    assets = find_assets(path)
+    report.assets = [str(p) for _, p in assets]
+    tw = twin if (twin is None or isinstance(twin, Twin)) else Twin.load(twin)
+    states: dict[str, dict[str, float]] = {}
+    manifests = {p: _manifest(p) for _, p in assets}
+    if tw is not None:
+        states = {s: tw.state_config(s) for s in tw.observed_states
+                  if any(s in j.states for j in tw.movable_joints)}
+    else:
+        for _, p in assets:
+            if manifests[p] and manifests[p].get("states"):
+                states = manifests[p]["states"]
+                break
+        if not states:
+            for kind, p in assets:
+                if kind == "mjcf":
+                    states = _mjcf_keyframes(p)
+                    break
+    loaded: list[tuple[Path, Simulator]] = []
+    for kind, p in assets:
+        for sim in _load(kind, p, report):
+            loaded.append((p, sim))
+    ref = Reference(twin=tw, states=states, size=_object_size(tw, [s for _, s in loaded]))
+    reference_sim = next((s for _, s in loaded if s.name == "mujoco/mjcf"), loaded[0][1] if loaded else None)
+    cap_pts = None
+    if capture is not None:
+        cap_pts = {"points": _capture_points(Path(capture)), "states": states}
+    for p, sim in loaded:
+        other = None if (sim is reference_sim) else reference_sim
+        origins = None
+        if manifests.get(p) and manifests[p].get("link_frames_at_zero"):
+            origins = {_norm(k): np.asarray(v) for k, v in manifests[p]["link_frames_at_zero"].items()}
+        if "structure" in checks:
+            check_structure(sim, ref, other if tw is None else None, report)
+        if "ranges" in checks:
+            check_ranges(sim, ref, report)
+        if "replay" in checks:
+            check_replay(sim, ref, other, origins, report)
+            check_geometry(sim, ref, report)
+            if cap_pts is not None and sim.name == "mujoco/mjcf":
+                check_depth(sim, cap_pts, report)
+        if "mass" in checks:
+            check_mass(sim, report)
+        if "contacts" in checks:
+            check_contacts(sim, ref, report)
+        if "stability" in checks:
+            check_stability(sim, ref, seed, report)
+    report.seconds = time.perf_counter() - t0
+    return report
+
+
+def assert_valid(path: str | Path, twin=None, capture=None, **kw) -> Report:
+    """For a user's own pytest suite: raise AssertionError naming every failed check."""
+    report = validate(path, twin=twin, capture=capture, **kw)
+    if not report.ok:
+        lines = [f"{c.check} ({c.simulator}): {c.value} > {c.threshold} {c.unit} {c.detail}" for c in report.failures]
+        raise AssertionError(f"{path}: {len(lines)} check(s) failed:\n" + "\n".join(lines))
+    return report
