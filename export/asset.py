@@ -17,7 +17,7 @@ import trimesh
 
 from export.collision import Decomposition, carve_pieces, decompose_all
 from export.mass import MassProperties, check, from_pieces, regularised
-from export.options import ExportOptions, JointDynamics
+from export.options import ExportOptions, JointDynamics, resolve_dynamics
 from twin.errors import InputError
 from twin.model import Twin
 
@@ -139,6 +139,53 @@ def _carve_parents(twin: Twin, decomp: dict[str, Decomposition], origins: dict[s
     return notes
 
 
+def _subtree(twin: Twin, part: str) -> list[str]:
+    out, todo = [], [part]
+    while todo:
+        p = todo.pop()
+        out.append(p)
+        todo += [j.child for j in twin.joints if j.parent == p]
+    return out
+
+
+def _joint_load(twin: Twin, joint, axis: np.ndarray, links: dict[str, "LinkSpec"]) -> tuple[float, float, float]:
+    """What a joint moves: effective inertia at rest, largest gravity load, and weight x lever.
+
+    Revolute: kg m^2 about the axis; the gravity torque about the axis (N m), largest over rest and
+    the observed states; m g times the centre-of-mass distance to the axis (N m).
+    Prismatic: the moving mass (kg); the weight's component along the axis (N); the weight (N).
+    """
+    g = np.array([0.0, 0.0, -9.81])
+    names = _subtree(twin, joint.child)
+    inertia, lever = 0.0, 0.0
+    for name in names:
+        lk = links[name]
+        m, com = lk.inertial.mass, lk.origin + lk.inertial.com  # link frames are world-aligned at rest
+        if joint.type == "prismatic":
+            inertia += m
+            lever += m * 9.81
+        else:
+            r = float(np.linalg.norm(np.cross(com - joint.origin, axis)))
+            inertia += float(axis @ lk.inertial.inertia @ axis) + m * r * r
+            lever += m * 9.81 * r
+    configs = [twin.zero_config()] + [twin.state_config(s) for s in twin.observed_states
+                                      if s in joint.states]
+    load = 0.0
+    for cfg in configs:
+        poses = twin.part_poses(cfg)
+        # The joint axis moves with the joint's parent.
+        Rp, tp = poses[joint.parent][:3, :3], poses[joint.parent][:3, 3]
+        a, o = Rp @ axis, Rp @ joint.origin + tp
+        total = 0.0
+        for name in names:
+            lk = links[name]
+            com = poses[name][:3, :3] @ (lk.origin + lk.inertial.com) + poses[name][:3, 3]
+            f = lk.inertial.mass * g
+            total += float(np.cross(com - o, f) @ a) if joint.type == "revolute" else float(f @ a)
+        load = max(load, abs(total))
+    return inertia, load, lever
+
+
 def _translation(t: np.ndarray) -> np.ndarray:
     T = np.eye(4)
     T[:3, 3] = t
@@ -193,9 +240,15 @@ def build_asset(twin: Twin, opts: ExportOptions | None = None,
         links.append(LinkSpec(name=name, origin=origins[name], visual=meshes[name], color=p.color,
                               collision=d.hulls, inertial=mp, decomposition=d))
     joints = []
+    by_name = {lk.name: lk for lk in links}
     for j in twin.joints_in_tree_order():
+        axis = j.axis / np.linalg.norm(j.axis)
+        dyn = opts.dynamics(j.name, j.type)
+        if j.type != "fixed":
+            inertia, load, lever = _joint_load(twin, j, axis, by_name)
+            dyn = resolve_dynamics(dyn, j.type, inertia, load, lever)
         joints.append(JointSpec(name=j.name, type=j.type, parent=j.parent, child=j.child,
-                                xyz=origins[j.child] - origins[j.parent], axis=j.axis / np.linalg.norm(j.axis),
-                                lower=j.lower, upper=j.upper, dynamics=opts.dynamics(j.name, j.type)))
+                                xyz=origins[j.child] - origins[j.parent], axis=axis,
+                                lower=j.lower, upper=j.upper, dynamics=dyn))
     states = {s: {j.name: float(j.states[s]) for j in twin.joints if s in j.states} for s in twin.observed_states}
     return Asset(name=twin.name, links=links, joints=joints, states=states, notes=notes)

@@ -17,6 +17,10 @@ from export.meshfiles import collision_files, safe_name, visual_file, write_mesh
 
 MESH_DIR = "meshes"
 TIMESTEP = 0.002  # s; with implicitfast integration and the default damping this is calm
+# Joint-limit constraint time constant (s): stiffer than MuJoCo's 0.02 default so a part falling onto
+# its stop (a telescopic handle, an oven door) does not sink centimetres past it; 2 x timestep is
+# the stiffest MuJoCo recommends.
+LIMIT_TIMECONST = 2 * TIMESTEP
 
 
 def _vec(v) -> str:
@@ -63,6 +67,7 @@ def mjcf_tree(asset: Asset, exclude_pairs: list[tuple[str, str]] = ()) -> tuple[
             ET.SubElement(body, "joint", name=joint.name, type=_joint_type(joint.type), pos="0 0 0",
                           axis=_vec(joint.axis), range=_vec([joint.lower, joint.upper]), damping=f"{d.damping:.9g}",
                           frictionloss=f"{d.friction:.9g}", armature=f"{d.armature:.9g}",
+                          solreflimit=f"{LIMIT_TIMECONST:g} 1",
                           actuatorfrcrange=_vec([-d.effort, d.effort]))
             qpos_order.append(joint.name)
         ET.SubElement(body, "geom", {"class": "visual", "name": f"{link.name}_visual",

@@ -60,21 +60,55 @@ class CollisionOptions:
 
 @dataclass
 class JointDynamics:
-    """Joint actuation limits and passive dynamics (SI: N, N m, m/s, rad/s).
+    """Joint actuation limits and passive dynamics (SI: N or N m, m/s or rad/s, N s/m or N m s/rad, kg or kg m^2).
 
-    Defaults keep a passive simulation calm: enough damping and armature that small pushes do not
-    make light parts oscillate or explode, little enough that a robot can still move the joint.
+    A field left ``None`` is derived per joint from the moving part's effective inertia ``I``
+    (kg m^2 about a revolute axis, kg along a prismatic one) and its gravity load, so a 10 g
+    scissor blade and a 60 kg door behave alike (see :func:`resolve_dynamics`). Explicit numbers
+    always win.
     """
 
-    effort: float
-    velocity: float
-    damping: float
-    friction: float
-    armature: float = 0.01
+    effort: float | None = None
+    velocity: float | None = None
+    damping: float | None = None
+    friction: float | None = None
+    armature: float | None = None
 
 
-REVOLUTE_DEFAULTS = JointDynamics(effort=20.0, velocity=2.0, damping=0.2, friction=0.02)
-PRISMATIC_DEFAULTS = JointDynamics(effort=100.0, velocity=0.5, damping=2.0, friction=0.2)
+# Derivation of the defaults (see resolve_dynamics).
+DAMPING_TIMECONST = 0.5  # s: a pushed part coasts for about this long (damping = I / tau)
+ARMATURE_FRACTION = 0.1  # armature = this x I: numerical headroom without changing the motion much
+# Coulomb friction = this x the largest gravity load at rest and at the observed states: the object
+# was captured standing still in both states, so its joints hold their load there.
+FRICTION_HOLD = 1.2
+FRICTION_MIN_FRACTION = 0.02  # ... and at least this x the part's weight times its lever (no drift)
+EFFORT_FACTOR = 3.0  # actuator limit = this x (gravity load + friction), so a controller can move the part
+MIN_EFFORT = {"revolute": 5.0, "prismatic": 20.0}
+DEFAULT_VELOCITY = {"revolute": 2.0, "prismatic": 0.5}
+
+
+def resolve_dynamics(given: JointDynamics, kind: str, inertia: float, gravity_load: float,
+                     weight_lever: float) -> JointDynamics:
+    """Fill the ``None`` fields of ``given`` for a joint of ``kind``.
+
+    Args:
+        inertia: effective inertia, kg m^2 about a revolute axis or kg (the moving mass) along a
+            prismatic one.
+        gravity_load: largest gravity torque (N m) or force (N) along the joint, at rest and at the
+            observed states (0 for a door on a vertical hinge or a level drawer).
+        weight_lever: the moving weight times its centre-of-mass distance to the axis (N m), or the
+            weight (N), whatever the joint's orientation: a scale for the minimum friction.
+    """
+    friction = max(FRICTION_HOLD * gravity_load, FRICTION_MIN_FRACTION * weight_lever)
+    if given.friction is not None:
+        friction = given.friction
+    return JointDynamics(
+        effort=given.effort if given.effort is not None else max(MIN_EFFORT[kind], EFFORT_FACTOR * (gravity_load + friction)),
+        velocity=given.velocity if given.velocity is not None else DEFAULT_VELOCITY[kind],
+        damping=given.damping if given.damping is not None else inertia / DAMPING_TIMECONST,
+        friction=friction,
+        armature=given.armature if given.armature is not None else ARMATURE_FRACTION * inertia,
+    )
 
 
 @dataclass
@@ -85,7 +119,8 @@ class ExportOptions:
         density: kg/m^3 for parts without their own density or mass.
         total_mass: if given (kg), densities are scaled so the whole object weighs this much.
         part_density, part_mass: per-part overrides by part name (the twin's own fields come next).
-        revolute, prismatic: default joint dynamics; ``joint_dynamics`` overrides by joint name.
+        revolute, prismatic: joint dynamics for every joint of that type (``None`` fields are
+            derived from each part's inertia); ``joint_dynamics`` overrides by joint name.
         min_inertia: kg m^2 floor for principal moments of inertia (tiny pieces otherwise make
             simulators stiff or unstable).
         min_mass: kg floor for a moving part's mass.
@@ -97,8 +132,8 @@ class ExportOptions:
     total_mass: float | None = None
     part_density: dict[str, float] = field(default_factory=dict)
     part_mass: dict[str, float] = field(default_factory=dict)
-    revolute: JointDynamics = field(default_factory=lambda: REVOLUTE_DEFAULTS)
-    prismatic: JointDynamics = field(default_factory=lambda: PRISMATIC_DEFAULTS)
+    revolute: JointDynamics = field(default_factory=JointDynamics)
+    prismatic: JointDynamics = field(default_factory=JointDynamics)
     joint_dynamics: dict[str, JointDynamics] = field(default_factory=dict)
     collision: CollisionOptions = field(default_factory=CollisionOptions)
     min_inertia: float = 1e-8

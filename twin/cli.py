@@ -121,6 +121,153 @@ def _written_by_twin(folder: Path) -> bool:
     return any((folder / m).exists() for m in marks)
 
 
+# ----------------------------------------------------------------------------------------- export
+@app.command("export")
+def export_cmd(
+    source: Optional[Path] = typer.Argument(None, help="Twin folder (default: twin reconstruct's output, ./twin_out) or a .urdf file."),
+    fmt: str = typer.Option("all", "--format", help="urdf, mjcf, usd or all (comma-separated list accepted)."),
+    out: Optional[Path] = typer.Option(None, "--out", help="Output folder [default: SOURCE/export]; each format gets a subfolder."),
+    density: Optional[float] = typer.Option(None, "--density", help="kg/m^3 for every part without its own [default: 600]."),
+    total_mass: Optional[float] = typer.Option(None, "--total-mass", help="Scale densities so the object weighs this (kg)."),
+    collision: str = typer.Option("coacd", "--collision", help="coacd (per-part convex decomposition) or hull (one hull per part)."),
+    threshold: Optional[float] = typer.Option(None, "--coacd-threshold", help="CoACD concavity threshold [default: 0.05]."),
+    max_hulls: Optional[int] = typer.Option(None, "--max-hulls", help="CoACD cap on convex pieces per part [default: none]."),
+    preprocess: str = typer.Option("auto", "--preprocess", help="CoACD preprocessing: auto (off for closed meshes), on, off."),
+    fast: bool = typer.Option(False, "--fast", help="Coarser, ~4x faster CoACD search (previews, tests)."),
+    timeout: float = typer.Option(300.0, "--timeout", help="Seconds per part before falling back to its convex hull."),
+    jobs: Optional[int] = typer.Option(None, "--jobs", help="Parts decomposed at once [default: one per core]."),
+    no_cache: bool = typer.Option(False, "--no-cache", help="Do not read or write the decomposition cache."),
+    options_file: Optional[Path] = typer.Option(None, "--options", help="JSON file of export options (joint dynamics, per-part density/mass)."),
+    as_json: bool = typer.Option(False, "--json", help="Print the export summary as JSON."),
+) -> None:
+    """Export a twin (or a URDF) to URDF, MJCF and USD with convex collision and real mass properties."""
+    from export import FORMATS, export_twin
+    from export.options import CollisionOptions, ExportOptions, JointDynamics
+
+    source = source or DEFAULT_TWIN_DIR
+    if not source.exists():
+        raise TwinError(f"{source}: no such twin folder or URDF (run `twin reconstruct` first, or give a path)")
+    formats = list(FORMATS) if fmt == "all" else [f.strip() for f in fmt.split(",") if f.strip()]
+    if out is None:
+        out = (source.parent / f"{source.stem}_export") if source.suffix.lower() == ".urdf" else source / "export"
+    if collision not in ("coacd", "hull") or preprocess not in ("auto", "on", "off"):
+        raise TwinError("--collision takes coacd or hull; --preprocess takes auto, on or off")
+    base = CollisionOptions.fast() if fast else CollisionOptions()
+    copts = CollisionOptions(**{**base.__dict__, "method": collision, "preprocess": preprocess, "timeout_s": timeout,
+                                "jobs": jobs, **({"threshold": threshold} if threshold is not None else {}),
+                                **({"max_convex_hull": max_hulls} if max_hulls is not None else {}),
+                                **({"cache_dir": None} if no_cache else {})})
+    opts = ExportOptions(collision=copts)
+    if options_file is not None:
+        opts = _read_export_options(options_file, opts, JointDynamics)
+    if density is not None:
+        if density <= 0:
+            raise TwinError("--density must be positive")
+        opts.density = density
+    if total_mass is not None:
+        if total_mass <= 0:
+            raise TwinError("--total-mass must be positive")
+        opts.total_mass = total_mass
+    for f in formats:
+        folder = out / f
+        if folder.exists() and any(folder.iterdir()) and not (folder / "twin_export.json").exists():
+            raise TwinError(f"{folder}: exists and was not written by twin export; choose another --out")
+    with _progress() as prog:
+        task = prog.add_task("convex decomposition", total=None)
+        done = []
+
+        def on_part(name, d):
+            done.append(name)
+            prog.update(task, completed=len(done), description=f"decomposed {name} ({len(d.hulls)} pieces, {d.method})")
+
+        result = export_twin(source, out, formats, opts, on_part)
+    summary = result.summary()
+    fallbacks = [p for p in summary["parts"] if p["decomposition"] == "hull-fallback"]
+    lines = [f"{f.upper():5s} {path}" for f, path in result.files.items()]
+    lines.append(f"{len(summary['parts'])} parts, {sum(p['convex_pieces'] for p in summary['parts'])} convex pieces, "
+                 f"{summary['total_mass_kg']:.3g} kg, {result.seconds:.1f} s")
+    lines += [f"note: {n}" for n in summary["notes"]]
+    if fallbacks:
+        lines.append(f"WARNING: {len(fallbacks)} part(s) fell back to a single convex hull: "
+                     f"{', '.join(p['name'] for p in fallbacks)} (see notes)")
+    _emit(summary, as_json, lines)
+
+
+def _read_export_options(path: Path, opts, JointDynamics):
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise TwinError(f"{path}: cannot read export options: {exc}") from None
+    known = {"density", "total_mass", "part_density", "part_mass", "revolute", "prismatic", "joint_dynamics",
+             "min_inertia", "min_mass", "carve_parents"}
+    unknown = set(data) - known
+    if unknown:
+        raise TwinError(f"{path}: unknown option(s) {sorted(unknown)}; known: {sorted(known)}")
+
+    def dyn(d, where):
+        try:
+            return JointDynamics(**d)
+        except TypeError as exc:
+            raise TwinError(f"{path}: {where}: {exc} (fields: effort, velocity, damping, friction, armature)") from None
+
+    for key in ("revolute", "prismatic"):
+        if key in data:
+            data[key] = dyn({**getattr(opts, key).__dict__, **data[key]}, key)
+    if "joint_dynamics" in data:
+        data["joint_dynamics"] = {n: dyn(d, f"joint_dynamics.{n}") for n, d in data["joint_dynamics"].items()}
+    for k, v in data.items():
+        setattr(opts, k, v)
+    return opts
+
+
+# ----------------------------------------------------------------------------------------- validate
+@app.command()
+def validate(
+    path: Path = typer.Argument(..., help="An exported .urdf/.xml/.usda file or a folder of exports."),
+    twin: Optional[Path] = typer.Option(None, "--twin", help="The twin the exports came from (checks structure and poses against it)."),
+    capture: Optional[Path] = typer.Option(None, "--capture", help="The capture: posed geometry is compared with its depth."),
+    json_out: Optional[Path] = typer.Option(None, "--json", help="Also write the report as JSON to this file ('-' for stdout)."),
+    seed: int = typer.Option(0, "--seed", help="Seeds the random joint pushes of the stability rollout."),
+) -> None:
+    """Load every export in MuJoCo, PyBullet, yourdfpy, usd-core and newton and check it (exit 1 on a failed check)."""
+    from sim_tests import validate as run
+
+    report = run(path, twin=twin, capture=capture, seed=seed)
+    if json_out is not None and str(json_out) == "-":
+        print(report.dumps())
+    else:
+        print(report.table())
+        if json_out is not None:
+            from twin.atomic import atomic_write_text
+
+            atomic_write_text(json_out, report.dumps() + "\n")
+    if not report.ok:
+        raise typer.Exit(1)
+
+
+# ----------------------------------------------------------------------------------------- eval
+@app.command("eval")
+def eval_cmd(
+    twin: Path = typer.Argument(..., help="The reconstructed twin folder."),
+    gt: Path = typer.Option(..., "--gt", help="The capture folder holding gt/ (trans.json and per-state meshes)."),
+    json_out: Optional[Path] = typer.Option(None, "--json", help="Write the metrics as JSON to this file ('-' for stdout)."),
+    samples: int = typer.Option(10000, "--samples", help="Points sampled per mesh for Chamfer distances."),
+) -> None:
+    """Score a twin against ground truth with the peers' metrics (axis angle/position, part motion, CD-s/m/w)."""
+    from recon.evaluate import evaluate, format_table
+    from twin.model import Twin
+
+    result = evaluate(Twin.load(twin), gt, n_samples=samples)
+    if json_out is not None and str(json_out) == "-":
+        print(json.dumps(result, indent=2))
+        return
+    print(format_table(result))
+    if json_out is not None:
+        from twin.atomic import atomic_write_text
+
+        atomic_write_text(json_out, json.dumps(result, indent=2) + "\n")
+
+
 # ----------------------------------------------------------------------------------------- entry
 def main(argv: list[str] | None = None) -> int:
     try:

@@ -1,0 +1,226 @@
+"""twin export on ground-truth twins: every format loads, poses agree with the twin, mass is real."""
+
+import json
+import shutil
+
+import numpy as np
+import pytest
+import trimesh
+
+from export import CollisionOptions, ExportOptions, export_twin
+from twin.errors import AssetError, InputError, TwinError, TwinFormatError
+from twin.synth.categories import CATEGORIES
+from twin.synth.objects import make_object
+
+
+@pytest.fixture(scope="session")
+def collision_cache(tmp_path_factory):
+    return tmp_path_factory.mktemp("coacd-cache")
+
+
+def fast_opts(cache, **kw):
+    return ExportOptions(collision=CollisionOptions.fast(cache_dir=cache), **kw)
+
+
+# Every category at its largest part count, and the 20-part storage unit.
+ALL = [(c, allowed[-1]) for c, (_, allowed, _) in CATEGORIES.items()]
+if ("storage", 20) not in ALL:
+    ALL.append(("storage", 20))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("category, parts", ALL)
+def test_every_category_exports_and_validates(category, parts, tmp_path, collision_cache):
+    from sim_tests import validate
+
+    tw = make_object(category, parts, seed=11)
+    res = export_twin(tw, tmp_path / "out", options=fast_opts(collision_cache))
+    assert set(res.files) == {"urdf", "mjcf", "usd"}
+    report = validate(tmp_path / "out", twin=tw)
+    assert report.ok, report.table()
+    names = {c.check for c in report.checks}
+    assert {"load", "structure", "replay", "geometry", "joint_ranges", "mass", "usd_validation",
+            "usd_physics_parse", "fk_vs_authored", "contacts"} <= names
+    # Replay was checked in every simulator that has kinematics.
+    replayed = {c.simulator for c in report.checks if c.check == "replay" and c.status == "pass"}
+    assert replayed == {"mujoco/mjcf", "mujoco/urdf", "pybullet/urdf", "yourdfpy/urdf", "newton/usd"}
+    # Mass = density x collision volume, and every piece is convex.
+    density = ExportOptions().density
+    total = sum(lk.inertial.mass for lk in res.asset.links)
+    volume = sum(p.volume for lk in res.asset.links for p in lk.collision)
+    assert total == pytest.approx(density * volume, rel=0.01)
+    for lk in res.asset.links:
+        for p in lk.collision:
+            assert p.is_convex and p.is_watertight
+
+
+def test_visual_geometry_carries_no_mass(tmp_path, collision_cache):
+    import mujoco
+
+    tw = make_object("storage", 4, seed=2)
+    res = export_twin(tw, tmp_path / "o", formats=["mjcf"], options=fast_opts(collision_cache))
+    m = mujoco.MjModel.from_xml_path(str(res.files["mjcf"]))
+    total = sum(lk.inertial.mass for lk in res.asset.links)
+    assert m.body_mass[1:].sum() == pytest.approx(total, rel=1e-6)
+    vis = [g for g in range(m.ngeom) if m.geom_group[g] == 2]
+    assert vis and all(m.geom_contype[g] == 0 and m.geom_conaffinity[g] == 0 for g in vis)
+    col = [g for g in range(m.ngeom) if m.geom_group[g] == 3]
+    assert len(col) == sum(len(lk.collision) for lk in res.asset.links)
+
+
+def test_total_mass_and_density_overrides(tmp_path, collision_cache):
+    tw = make_object("fridge", 3, seed=1)
+    res = export_twin(tw, tmp_path / "a", formats=["urdf"], options=fast_opts(collision_cache, total_mass=42.0))
+    assert sum(lk.inertial.mass for lk in res.asset.links) == pytest.approx(42.0, rel=1e-9)
+    door = tw.movable_joints[0].child
+    res2 = export_twin(tw, tmp_path / "b", formats=["urdf"],
+                       options=fast_opts(collision_cache, part_density={door: 100.0}))
+    lk = res2.asset.link(door)
+    assert lk.inertial.mass == pytest.approx(100.0 * sum(p.volume for p in lk.collision), rel=1e-9)
+
+
+def test_inertia_is_physical_and_matches_a_box():
+    from export.mass import check, from_pieces
+
+    box = trimesh.creation.box(extents=[0.2, 0.4, 0.6])
+    mp = from_pieces([box], 1000.0)
+    m = 1000.0 * 0.2 * 0.4 * 0.6
+    np.testing.assert_allclose(np.diag(mp.inertia), [m / 12 * (0.4**2 + 0.6**2), m / 12 * (0.2**2 + 0.6**2),
+                                                     m / 12 * (0.2**2 + 0.4**2)], rtol=1e-9)
+    # Two halves give the same as the whole (parallel-axis theorem).
+    a = trimesh.creation.box(extents=[0.2, 0.4, 0.3]); a.apply_translation([0, 0, 0.15])
+    b = trimesh.creation.box(extents=[0.2, 0.4, 0.3]); b.apply_translation([0, 0, -0.15])
+    np.testing.assert_allclose(from_pieces([a, b], 1000.0).inertia, mp.inertia, rtol=1e-9, atol=1e-12)
+    check(mp, "box", 1e-4, 1e-8)
+
+
+def test_coacd_crash_falls_back_to_the_hull_and_says_so(monkeypatch, tmp_path):
+    import export.collision as col
+
+    def crash(*a, **k):
+        import subprocess
+        return subprocess.CompletedProcess(args=a, returncode=-11, stdout=b"", stderr=b"Segmentation fault")
+
+    monkeypatch.setattr(col.subprocess, "run", crash)
+    mesh = trimesh.creation.annulus(r_min=0.1, r_max=0.2, height=0.1)
+    d = col.decompose(mesh, "ring", CollisionOptions(cache_dir=None))
+    assert d.method == "hull-fallback" and "code -11" in d.note
+    assert len(d.hulls) == 1 and d.hulls[0].is_convex
+
+
+def test_coacd_hang_times_out(monkeypatch):
+    import subprocess
+
+    import export.collision as col
+
+    def hang(*a, **k):
+        raise subprocess.TimeoutExpired(cmd="coacd", timeout=k.get("timeout"))
+
+    monkeypatch.setattr(col.subprocess, "run", hang)
+    d = col.decompose(trimesh.creation.box(), "box", CollisionOptions(cache_dir=None, timeout_s=1.5))
+    assert d.method == "hull-fallback" and "longer than 1.5 s" in d.note
+
+
+def test_decomposition_cache_is_used(tmp_path):
+    import export.collision as col
+
+    mesh = trimesh.creation.annulus(r_min=0.1, r_max=0.2, height=0.1)
+    opts = CollisionOptions.fast(cache_dir=tmp_path)
+    first = col.decompose(mesh, "ring", opts)
+    second = col.decompose(mesh, "ring", opts)
+    assert not first.cached and second.cached and first.method == "coacd"
+    assert len(first.hulls) == len(second.hulls) > 1
+
+
+def test_carving_removes_parent_collision_inside_children():
+    from export.collision import _overlap_volume, carve_pieces
+
+    parent = trimesh.creation.box(extents=[1, 1, 1])
+    child = trimesh.creation.box(extents=[0.4, 0.4, 0.4])
+    child.apply_translation([0.4, 0, 0])
+    pieces, n = carve_pieces([parent], [child])
+    assert n == 1
+    assert all(p.is_convex for p in pieces)
+    assert sum(_overlap_volume(p, child) for p in pieces) < 1e-9
+    assert sum(p.volume for p in pieces) == pytest.approx(1.0 - 0.4 * 0.4 * 0.3, rel=1e-6)
+
+
+# ------------------------------------------------------------------------------------------ bad input
+@pytest.fixture
+def saved_twin(tmp_path):
+    tw = make_object("box", 2, seed=0)
+    tw.save(tmp_path / "tw")
+    return tmp_path / "tw"
+
+
+def _edit(twin_dir, fn):
+    p = twin_dir / "twin.json"
+    d = json.loads(p.read_text())
+    fn(d)
+    p.write_text(json.dumps(d))
+
+
+@pytest.mark.parametrize("mutate, err, match", [
+    (lambda d: d["joints"][0].__setitem__("axis", [0, 0, 0]), TwinFormatError, "is zero"),
+    (lambda d: d["joints"][0].__setitem__("axis", [0, 0.5, 0]), TwinFormatError, "expected a unit vector"),
+    (lambda d: d["joints"][0]["limits"].update(lower=2.0, upper=1.0), TwinFormatError, "lower 2 > upper 1"),
+])
+def test_bad_twin_is_refused_with_no_output(saved_twin, tmp_path, mutate, err, match):
+    _edit(saved_twin, mutate)
+    with pytest.raises(err, match=match):
+        export_twin(saved_twin, tmp_path / "out")
+    assert not (tmp_path / "out").exists()
+
+
+def test_missing_mesh_is_refused(saved_twin, tmp_path):
+    next((saved_twin / "meshes").glob("lid*.ply")).unlink()
+    with pytest.raises(TwinFormatError, match="does not exist"):
+        export_twin(saved_twin, tmp_path / "out")
+    assert not (tmp_path / "out").exists()
+
+
+def test_degenerate_part_is_refused(saved_twin, tmp_path):
+    flat = trimesh.Trimesh([[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0]], [[0, 1, 2], [1, 3, 2]])
+    flat.export(next((saved_twin / "meshes").glob("lid*.ply")))
+    with pytest.raises(InputError, match="degenerate"):
+        export_twin(saved_twin, tmp_path / "out")
+    assert not (tmp_path / "out").exists()
+
+
+def test_urdf_input_converts_and_validates(make_capture, tmp_path, collision_cache):
+    from sim_tests import validate
+
+    cap = make_capture("oven3", "oven", 3, seed=3)
+    urdf = next((cap / "gt" / "urdf").glob("*.urdf"))
+    res = export_twin(urdf, tmp_path / "conv", formats=["mjcf", "usd"], options=fast_opts(collision_cache))
+    report = validate(tmp_path / "conv")
+    assert report.ok, report.table()
+    # Proper per-link decomposition: more than one convex piece for the hollow oven body.
+    assert len(res.asset.link("base").collision) > 1
+
+
+@pytest.mark.parametrize("content, match", [
+    ('<robot name="r"><link name="a"><visual><geometry><mesh filename="../../etc/x.obj"/></geometry></visual></link></robot>',
+     "outside the asset folder"),
+    ('<?xml version="1.0"?><!DOCTYPE robot [<!ENTITY e SYSTEM "file:///etc/passwd">]><robot name="&e;"></robot>', "ENTITY"),
+])
+def test_unsafe_urdf_is_refused(tmp_path, content, match):
+    (tmp_path / "m").mkdir()
+    f = tmp_path / "m" / "bad.urdf"
+    f.write_text(content)
+    with pytest.raises(AssetError, match=match):
+        export_twin(f, tmp_path / "out")
+    assert not (tmp_path / "out").exists()
+
+
+def test_cli_export_defaults_and_errors(tmp_path, monkeypatch, capsys):
+    from twin.cli import main
+
+    tw = make_object("laptop", 2, seed=0)
+    monkeypatch.chdir(tmp_path)
+    tw.save(tmp_path / "twin_out")  # where `twin reconstruct` writes by default
+    assert main(["export", "--format", "mjcf", "--collision", "hull"]) == 0
+    assert (tmp_path / "twin_out" / "export" / "mjcf" / f"{tw.name}.xml").exists()
+    assert main(["export", str(tmp_path / "nope")]) == 2
+    assert "no such twin folder" in capsys.readouterr().err
+    assert main(["export", "--format", "obj"]) == 2
