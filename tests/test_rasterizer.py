@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 import torch
 
+import recon.rasterizer as rast
 from recon.rasterizer import ALPHA_MIN, RenderOutput, rasterize
 from recon.rasterizer_reference import rasterize_reference
 
@@ -108,6 +109,9 @@ def test_single_gaussian_matches_closed_form(dtype, tol):
 @pytest.fixture(scope="module")
 def random_case():
     scene = _random_scene(300, seed=0)
+    # three big, nearly opaque Gaussians: a few pixels near their centres hit the 0.99 clamp
+    scene["scales"][:3] = torch.tensor([0.5, 0.4, 0.3])
+    scene["opacities"][:3] = 0.9995
     vm, K = _camera()
     return scene, vm, K, _upstream(scene["features"].shape[1])
 
@@ -117,6 +121,7 @@ def test_images_and_gradients_match_reference(random_case):
     fast, gf = _render_and_grad(rasterize, scene, vm, K, up, min_transmittance=0.0)
     ref, gr = _render_and_grad(rasterize_reference, scene, vm, K, up, min_transmittance=0.0)
     assert fast.num_pairs > 5000 and float(ref.alpha.detach().max()) > 0.99  # a scene with real overlap
+    assert fast.num_pairs == ref.num_pairs
     for a, b in zip(_outputs(fast), _outputs(ref)):
         torch.testing.assert_close(a, b, atol=1e-5, rtol=0)
     torch.testing.assert_close(fast.radii, ref.radii)
@@ -125,6 +130,20 @@ def test_images_and_gradients_match_reference(random_case):
         assert _rel_err(gf[k], gr[k]) <= 1e-4, (k, _rel_err(gf[k], gr[k]))
         scale = float(gr[k].abs().max())
         torch.testing.assert_close(gf[k], gr[k], rtol=1e-4, atol=1e-5 * scale, msg=k)
+
+
+def test_large_image_int32_pixel_keys():
+    # > 32767 pixels: the pixel sort key is int32 instead of int16
+    w, h = 192, 176
+    scene = _random_scene(150, seed=2, log_scale=-2.5)
+    vm, _ = _camera()
+    K = torch.tensor([[180.0, 0.0, 90.0], [0.0, 175.0, 95.0], [0.0, 0.0, 1.0]])
+    assert rast._pixel_key_dtype(w * h) == torch.int32
+    fast = rasterize(**scene, viewmat=vm, K=K, width=w, height=h, min_transmittance=0.0)
+    ref = rasterize_reference(**scene, viewmat=vm, K=K, width=w, height=h, min_transmittance=0.0)
+    assert fast.num_pairs == ref.num_pairs > 10000
+    for a, b in zip(_outputs(fast, True), _outputs(ref, True)):
+        torch.testing.assert_close(a, b, atol=1e-5, rtol=0)
 
 
 def test_median_depth_matches_reference(random_case):
@@ -142,7 +161,10 @@ def test_median_depth_matches_reference(random_case):
     assert torch.isfinite(g).all() and g.abs().sum() > 0
 
 
-def test_early_termination():
+@pytest.mark.parametrize("compact", [True, False], ids=["compact", "zero-alpha"])
+def test_early_termination(compact, monkeypatch):
+    # Both ways of dropping the pairs behind T < 1e-4: removing them, or zeroing their alpha.
+    monkeypatch.setattr(rast, "ET_COMPACT_FRACTION", 0.0 if compact else 1.0)
     # Dense, opaque: many pixels go below T = 1e-4.
     scene = _random_scene(800, seed=3, log_scale=-2.5, opacity=(0.7, 0.99))
     vm, K = _camera()
@@ -151,7 +173,16 @@ def test_early_termination():
     fast_all, _ = _render_and_grad(rasterize, scene, vm, K, up, min_transmittance=0.0)
     ref_all, g_all = _render_and_grad(rasterize_reference, scene, vm, K, up, min_transmittance=0.0)
     ref_et, g_ref_et = _render_and_grad(rasterize_reference, scene, vm, K, up, min_transmittance=1e-4)
-    assert fast_et.num_pairs < 0.8 * fast_all.num_pairs  # it really terminated early
+    assert ref_et.num_pairs < 0.8 * ref_all.num_pairs  # early termination really drops pairs here
+    assert (fast_et.num_pairs, fast_all.num_pairs) == (ref_et.num_pairs, ref_all.num_pairs)
+    # the pair list itself was compacted, or kept whole with the dropped pairs' alpha at 0
+    lists = []
+    build = rast._build_pairs
+    monkeypatch.setattr(rast, "_build_pairs", lambda *a: lists.append(build(*a)) or lists[-1])
+    for mt in (1e-4, 0.0):
+        rasterize(**scene, viewmat=vm, K=K, width=W, height=H, min_transmittance=mt)
+    n_et, n_all = (p.pid.numel() for p in lists)
+    assert (n_et < 0.8 * n_all) if compact else (n_et == n_all)
     for a, b in zip(_outputs(fast_et), _outputs(ref_all)):  # close to the full image
         torch.testing.assert_close(a, b, atol=1e-3, rtol=0)
     for a, b in zip(_outputs(fast_et), _outputs(ref_et)):  # equal to the same rule done densely
@@ -203,6 +234,17 @@ def test_culled_gaussians_contribute_nothing(random_case):
            "opacities": torch.full((m,), 0.9)}
     out = rasterize(**vis, viewmat=vm, K=K, width=W, height=H)
     assert float(out.alpha.max()) > 0.5 and (out.radii > 0).all()
+
+
+def test_nothing_visible(random_case):
+    scene, vm, K, up = random_case
+    behind = {**scene, "means": scene["means"] * torch.tensor([1.0, 1.0, -1.0])}  # all behind the camera
+    out, g = _render_and_grad(rasterize, behind, vm, K, up)
+    assert out.num_pairs == 0 and (out.radii == 0).all()
+    for o in _outputs(out, True):
+        assert o.shape[:2] == (H, W) and (o == 0).all()
+    for k in PARAMS:
+        assert (g[k] == 0).all(), k
 
 
 def test_gradcheck_float64():

@@ -1,0 +1,275 @@
+"""Time the fast rasterizer against the dense reference, in one process, forward + backward.
+
+    python benchmarks/rasterizer.py              # full run, writes docs/rasterizer.md
+    python benchmarks/rasterizer.py --quick      # fewer runs, prints only
+    python benchmarks/rasterizer.py --wait-idle 300   # first wait (up to 300 s) for idle CPUs
+
+Scene: Gaussians on the surface of a 0.8 m box whose centre is 1.5 m in front of the camera,
+rotated so that three faces show (the setting of docs/RASTERIZER.md's prototype figures). Timings
+are the median of ``--runs`` forward + backward passes (loss = a fixed random weighting of every
+output, ``backward()`` to all five parameter tensors) after two warm-up passes. The machine may be
+shared: the CPU load seen before and after the run is printed with the table, and only ratios
+measured in the same run are meaningful.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as _dt
+import math
+import os
+import platform
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import torch
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from recon.rasterizer import rasterize  # noqa: E402
+from recon.rasterizer_reference import rasterize_reference  # noqa: E402
+
+FOV_DEG = 50.0
+D = 7  # RGB + 4 part weights
+
+
+def box_scene(n: int, scale: float, seed: int = 0) -> dict[str, torch.Tensor]:
+    """N Gaussians on the faces of a 0.8 m cube centred at (0, 0, 1.5), log-normal scales around ``scale`` m."""
+    g = torch.Generator().manual_seed(seed)
+    face = torch.randint(0, 6, (n,), generator=g)
+    uv = torch.rand(n, 2, generator=g) * 2 - 1
+    axis, sign = face // 2, (face % 2).float() * 2 - 1
+    p = torch.zeros(n, 3)
+    for a in range(3):
+        m = axis == a
+        others = [b for b in range(3) if b != a]
+        p[m, a] = sign[m]
+        p[m, others[0]], p[m, others[1]] = uv[m, 0], uv[m, 1]
+    means = p * 0.4 + torch.tensor([0.0, 0.0, 1.5])
+    return {
+        "means": means,
+        "quats": torch.randn(n, 4, generator=g),
+        "scales": torch.exp(torch.randn(n, 3, generator=g) * 0.3 + math.log(scale)),
+        "opacities": torch.sigmoid(torch.randn(n, generator=g)),
+        "features": torch.rand(n, D, generator=g),
+    }
+
+
+def camera(size: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """World-to-camera (rotated about the box centre by yaw 0.5, pitch 0.4 rad) and K for a square image."""
+    f = size / (2 * math.tan(math.radians(FOV_DEG) / 2))
+    K = torch.tensor([[f, 0, size / 2], [0, f, size / 2], [0, 0, 1.0]])
+    cy, sy, cp, sp = math.cos(0.5), math.sin(0.5), math.cos(0.4), math.sin(0.4)
+    R = torch.tensor([[cy, 0, sy], [0, 1, 0], [-sy, 0, cy]]) @ torch.tensor([[1, 0, 0], [0, cp, -sp], [0, sp, cp]])
+    vm = torch.eye(4)
+    vm[:3, :3] = R
+    centre = torch.tensor([0.0, 0.0, 1.5])
+    vm[:3, 3] = centre - R @ centre
+    return vm, K
+
+
+def time_run(fn, scene, vm, K, size, runs, backward=True, **kw) -> tuple[float, int]:
+    """Median wall time (ms) of ``runs`` passes after 2 warm-ups, and the number of pairs."""
+    g = torch.Generator().manual_seed(1)
+    up = [torch.randn(size, size, D, generator=g), torch.randn(size, size, generator=g),
+          torch.randn(size, size, generator=g), torch.randn(size, size, generator=g)]
+    times, pairs = [], 0
+    for i in range(runs + 2):
+        leaves = {k: v.clone().requires_grad_(backward) for k, v in scene.items()}
+        t0 = time.perf_counter()
+        out = fn(**leaves, viewmat=vm, K=K, width=size, height=size, **kw)
+        if backward:
+            loss = ((out.features * up[0]).sum() + (out.depth * up[1]).sum() + (out.alpha * up[2]).sum()
+                    + (out.median_depth * up[3]).sum())
+            loss.backward()
+        dt = time.perf_counter() - t0
+        if i >= 2:
+            times.append(dt)
+        pairs = out.num_pairs
+    return statistics.median(times) * 1000.0, pairs
+
+
+def cpu_busy(seconds: float = 1.0) -> float:
+    """Percentage of all CPUs busy over ``seconds`` (from /proc/stat; -1 where unavailable)."""
+    try:
+        def read():
+            vals = [int(x) for x in open("/proc/stat").readline().split()[1:]]
+            return sum(vals), vals[3] + vals[4]
+        t1, i1 = read()
+        time.sleep(seconds)
+        t2, i2 = read()
+        return 100.0 * (1 - (i2 - i1) / max(t2 - t1, 1))
+    except OSError:
+        return -1.0
+
+
+def wait_idle(limit_s: float) -> float:
+    start = time.time()
+    busy = cpu_busy(2.0)
+    while busy > 15 and time.time() - start < limit_s:
+        busy = cpu_busy(2.0)
+    return busy
+
+
+def machine_info() -> dict[str, str]:
+    cpu = "unknown"
+    try:
+        for line in open("/proc/cpuinfo"):
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return {
+        "date": _dt.datetime.now().strftime("%Y-%m-%d %H:%M"),
+        "platform": platform.platform(),
+        "python": platform.python_version(),
+        "torch": torch.__version__,
+        "threads": str(torch.get_num_threads()),
+        "cpu": f"{cpu} ({os.cpu_count()} logical CPUs)",
+    }
+
+
+def main(argv=None) -> str:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--runs", type=int, default=10, help="timed runs per entry (median reported)")
+    ap.add_argument("--quick", action="store_true", help="3 runs per entry, do not write docs/rasterizer.md")
+    ap.add_argument("--wait-idle", type=float, default=0.0, metavar="S",
+                    help="wait up to S seconds for the CPUs to be idle before timing")
+    ap.add_argument("--out", type=Path, default=ROOT / "docs" / "rasterizer.md")
+    args = ap.parse_args(argv)
+    runs = 3 if args.quick else args.runs
+    if args.wait_idle:
+        wait_idle(args.wait_idle)
+    info = machine_info()
+    busy_before = cpu_busy(1.0)
+
+    # 1. fast vs dense reference where the reference fits (64 x 64)
+    common = []
+    vm, K = camera(64)
+    for n in (500, 1000, 2000):
+        scene = box_scene(n, scale=0.012)
+        ref_ms, ref_pairs = time_run(rasterize_reference, scene, vm, K, 64, runs, min_transmittance=0.0)
+        fast_ms, fast_pairs = time_run(rasterize, scene, vm, K, 64, runs, min_transmittance=0.0)
+        common.append((n, fast_pairs, ref_ms, fast_ms))
+
+    # 2. the fast one at 128 x 128
+    big = []
+    vm, K = camera(128)
+    for label, scale, n in (("small", 0.006, 5000), ("small", 0.006, 10000), ("small", 0.006, 20000),
+                            ("large", 0.012, 10000)):
+        scene = box_scene(n, scale=scale)
+        fb_ms, pairs = time_run(rasterize, scene, vm, K, 128, runs)
+        fwd_ms, _ = time_run(rasterize, scene, vm, K, 128, runs, backward=False)
+        noet_ms, pairs_noet = time_run(rasterize, scene, vm, K, 128, runs, min_transmittance=0.0)
+        big.append((label, scale, n, pairs, pairs_noet, fwd_ms, fb_ms, noet_ms))
+    busy_after = cpu_busy(1.0)
+
+    lines = [
+        f"Measured {info['date']} on {info['cpu']}, {info['platform']}, Python {info['python']}, "
+        f"torch {info['torch']}, `torch.get_num_threads()` = {info['threads']}. CPU busy just before / after "
+        f"the run: {busy_before:.0f}% / {busy_after:.0f}% (this machine is shared; only the ratios within "
+        f"one run are meaningful). Median of {runs} runs after 2 warm-ups, forward + backward unless noted.",
+        "",
+        "**Fast vs dense reference, 64 x 64, box scene (Gaussian scale ~12 mm), no early termination**",
+        "",
+        "| Gaussians | pairs | reference (ms) | fast (ms) | reference / fast |",
+        "|---|---|---|---|---|",
+    ]
+    for n, pairs, ref_ms, fast_ms in common:
+        lines.append(f"| {n} | {pairs:,} | {ref_ms:.1f} | {fast_ms:.2f} | {ref_ms / fast_ms:.0f}x |")
+    lines += [
+        "",
+        "**Fast, 128 x 128, box scene** (pairs: composited pairs with / without early termination at T < 1e-4)",
+        "",
+        "| Gaussians | scale | pairs (ET / all) | forward (ms) | forward + backward (ms) | fwd + bwd, no ET (ms) |",
+        "|---|---|---|---|---|---|",
+    ]
+    for label, scale, n, pairs, pairs_noet, fwd_ms, fb_ms, noet_ms in big:
+        lines.append(f"| {n:,} | {scale * 1000:.0f} mm ({label}) | {pairs:,} / {pairs_noet:,} | {fwd_ms:.1f} | "
+                     f"{fb_ms:.1f} | {noet_ms:.1f} |")
+    table = "\n".join(lines)
+    print(table)
+    if not args.quick:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(DOC_HEAD + "\n## Measurements\n\n" + table + "\n\n" + DOC_TAIL)
+        print(f"\nwrote {args.out}")
+    return table
+
+
+DOC_HEAD = """# The rasterizer (`recon/rasterizer.py`)
+
+A differentiable 3D Gaussian rasterizer in plain PyTorch, built for CPUs, gsplat-like API:
+
+```python
+from recon.rasterizer import rasterize
+out = rasterize(means, quats, scales, opacities, features, viewmat, K, width, height,
+                near=0.01, eps2d=0.3, min_transmittance=1e-4, median_depth=True)
+out.features  # [H, W, D]   sum_i T_i a_i f_i
+out.depth     # [H, W]      sum_i T_i a_i z_i (not divided by alpha)
+out.alpha     # [H, W]      sum_i T_i a_i
+out.median_depth  # [H, W]  z where 1 - T first reaches 0.5 (0 if never); None if median_depth=False
+out.radii     # [N] int32   footprint half extent in pixels, 0 = culled
+out.means2d   # [N, 2]      pixel centres; .grad after backward() = densification gradient (pixels)
+out.num_pairs # int         pairs in the list the backward runs over
+```
+
+Conventions: OpenCV camera (+Z forward, +Y down), pixel (row i, col j) centred at (j + 0.5, i + 0.5);
+per pair `a = min(0.99, o exp(-0.5 d^T Sigma2d^-1 d))`, pairs with `a < 1/255` dropped, sorted front to
+back by the camera z of the Gaussian centre; EWA projection with `eps2d` on the 2D covariance and
+x/z, y/z clamped to 1.3x the field of view for the Jacobian. `means2d.grad` is in pixels: multiply
+column 0 by W/2 and column 1 by H/2 for the NDC-unit gradient that 3DGS's densification threshold
+(0.0002) refers to.
+
+## Design: sparse pixel-Gaussian pairs
+
+Tile-padded designs (the CUDA rasterizers' layout) spend nearly all their CPU time on padding
+(docs in `/work/shared/docs/RASTERIZER.md`: 25-100x slower). This one only touches the pairs that
+matter:
+
+1. **Projection** (autograd, per Gaussian, ~2 ms at 10k).
+2. **Pairs, without gradients.** Each visible Gaussian, front to back, is expanded row by row into
+   exactly the pixels of its alpha >= 1/255 ellipse `d^T Sigma2d^-1 d <= 2 ln(255 o)` (per row the
+   span is solved in closed form, so there are no wasted corner candidates); one *stable* sort on an
+   int16 (int32 above 32767 pixels) pixel key groups pairs by pixel and keeps them front to back.
+   Alpha, `log T` (a running sum of `log(1 - a)` in float64, segmented by pixel), the weights
+   `T a`, the median-depth pair and early termination (`T < min_transmittance`) are all computed here.
+3. **Compositing, one autograd node with a hand-written backward.** The weights are a sparse
+   [H*W, M] matrix, so the image is one CSR x dense product with the packed payload
+   (features, z, 1). The backward is two more sparse products (dL/dpayload, and dL/dweight via
+   `sampled_addmm`), a segmented suffix sum for the transmittance terms, the closed-form derivative
+   of alpha w.r.t. (u, v, conic, log opacity), and a CSR product that sums it per Gaussian.
+
+What made it fast, beyond the prototype's list:
+
+- CPU `index_add` (autograd's backward of every gather) is serial, and 5x slower still with int32
+  indices; MKL's CSR products are parallel and ~10x faster. Hence the incidence matrices.
+- The forward of the differentiable pass is free: alpha, T and the weights from step 2 are reused,
+  the backward recomputes nothing but cheap elementwise terms.
+- `torch.where`/`masked_fill` cost ~1.2 ms per 0.5M elements here against ~0.06 ms for
+  `threshold`/`clamp` and ~0.3 ms for multiplying by a bool mask; `log1p` in float64 of values near
+  -1 costs 3 ms against 0.4 ms in float32 (the running sum stays float64).
+- Early termination either compacts the pair list (when it drops more than a third of the pairs) or
+  only sets the dropped pairs' alpha to 0, which removes them from forward and backward alike.
+
+On CUDA the same code runs with `index_add`/`index_select` in place of the CSR products (untested
+here: this machine has no GPU; `tests/test_rasterizer.py::test_cuda_matches_cpu` checks it where
+one exists).
+"""
+
+DOC_TAIL = """Reading the numbers: the 128 x 128 "small" rows have ~20 pairs per Gaussian, like the prototype
+in `/work/shared/docs/RASTERIZER.md` (28 / 40 / 63 ms at 5k / 10k / 20k, ~0.2M pairs at 10k); the
+"large" row has ~2.5x more pairs per Gaussian. The reference is dense (every pixel x every Gaussian),
+so its cost grows with H*W*N while the fast one grows with the number of pairs.
+
+Reproduce: `python benchmarks/rasterizer.py` (add `--wait-idle 300` on a shared machine). Tests:
+`python -m pytest -q tests/test_rasterizer.py` (outputs and gradients against the reference,
+closed form for one Gaussian, float64 gradcheck).
+"""
+
+
+if __name__ == "__main__":
+    main()
