@@ -7,7 +7,8 @@
 Scene: Gaussians on the surface of a 0.8 m box whose centre is 1.5 m in front of the camera,
 rotated so that three faces show (the setting of docs/RASTERIZER.md's prototype figures). Timings
 are the median of ``--runs`` forward + backward passes (loss = a fixed random weighting of every
-output, ``backward()`` to all five parameter tensors) after two warm-up passes. The machine may be
+output, ``backward()`` to all five parameter tensors) after two warm-up passes; the fast-only
+variants compared in one table row take turns run by run. The machine may be
 shared: the CPU load seen before and after the run is printed with the table, and only ratios
 measured in the same run are meaningful.
 """
@@ -71,25 +72,67 @@ def camera(size: int) -> tuple[torch.Tensor, torch.Tensor]:
     return vm, K
 
 
-def time_run(fn, scene, vm, K, size, runs, backward=True, **kw) -> tuple[float, int]:
-    """Median wall time (ms) of ``runs`` passes after 2 warm-ups, and the number of pairs."""
+def _one_pass(fn, scene, vm, K, size, up, backward, kw) -> tuple[float, int]:
+    leaves = {k: v.clone().requires_grad_(backward) for k, v in scene.items()}
+    t0 = time.perf_counter()
+    out = fn(**leaves, viewmat=vm, K=K, width=size, height=size, **kw)
+    if backward:
+        loss = ((out.features * up[0]).sum() + (out.depth * up[1]).sum() + (out.alpha * up[2]).sum()
+                + (out.median_depth * up[3]).sum())
+        loss.backward()
+    return time.perf_counter() - t0, out.num_pairs
+
+
+def time_runs(configs, scene, vm, K, size, runs) -> list[tuple[float, int]]:
+    """Median wall time (ms) and pair count of each ``(fn, backward, kwargs)`` config.
+
+    The configs take turns (round robin, after 2 warm-up rounds), so that a drift in the machine's
+    speed during the run hits them alike.
+    """
     g = torch.Generator().manual_seed(1)
     up = [torch.randn(size, size, D, generator=g), torch.randn(size, size, generator=g),
           torch.randn(size, size, generator=g), torch.randn(size, size, generator=g)]
-    times, pairs = [], 0
+    times = [[] for _ in configs]
+    pairs = [0] * len(configs)
     for i in range(runs + 2):
-        leaves = {k: v.clone().requires_grad_(backward) for k, v in scene.items()}
-        t0 = time.perf_counter()
-        out = fn(**leaves, viewmat=vm, K=K, width=size, height=size, **kw)
-        if backward:
-            loss = ((out.features * up[0]).sum() + (out.depth * up[1]).sum() + (out.alpha * up[2]).sum()
-                    + (out.median_depth * up[3]).sum())
-            loss.backward()
-        dt = time.perf_counter() - t0
-        if i >= 2:
-            times.append(dt)
-        pairs = out.num_pairs
-    return statistics.median(times) * 1000.0, pairs
+        for j, (fn, backward, kw) in enumerate(configs):
+            dt, pairs[j] = _one_pass(fn, scene, vm, K, size, up, backward, kw)
+            if i >= 2:
+                times[j].append(dt)
+    return [(statistics.median(t) * 1000.0, n) for t, n in zip(times, pairs)]
+
+
+def time_run(fn, scene, vm, K, size, runs, backward=True, **kw) -> tuple[float, int]:
+    """Median wall time (ms) of ``runs`` passes after 2 warm-ups, and the number of pairs."""
+    return time_runs([(fn, backward, kw)], scene, vm, K, size, runs)[0]
+
+
+def phase_breakdown(scene, vm, K, size, runs) -> tuple[float, float, float, float]:
+    """Median ms of: projection forward, pair building, whole forward, whole forward + backward."""
+    import recon.rasterizer as R
+
+    leaves = {k: v.clone().requires_grad_(True) for k, v in scene.items()}
+
+    def project():
+        return R._project(leaves["means"], leaves["quats"], leaves["scales"], vm, K, size, size, 0.01, 0.3)
+
+    m2, z, conic, cov, valid = project()
+    geo = R._pack_geometry(m2, conic, leaves["opacities"]).detach()
+
+    def pairs():
+        return R._build_pairs(geo, z.detach(), cov.detach(), valid, size, size, 1e-4, True)
+
+    def med(fn):
+        times = []
+        for i in range(runs + 2):
+            t0 = time.perf_counter()
+            fn()
+            if i >= 2:
+                times.append(time.perf_counter() - t0)
+        return statistics.median(times) * 1000.0
+
+    (fwd, _), (fb, _) = time_runs([(rasterize, False, {}), (rasterize, True, {})], scene, vm, K, size, runs)
+    return med(project), med(pairs), fwd, fb
 
 
 def cpu_busy(seconds: float = 1.0) -> float:
@@ -104,6 +147,30 @@ def cpu_busy(seconds: float = 1.0) -> float:
         return 100.0 * (1 - (i2 - i1) / max(t2 - t1, 1))
     except OSError:
         return -1.0
+
+
+class OtherLoad:
+    """Share of the machine's CPU time used by *other* processes between ``start()`` and ``stop()``
+    (all CPUs' busy time from /proc/stat minus this process's own user + system time)."""
+
+    def _read(self):
+        vals = [int(x) for x in open("/proc/stat").readline().split()[1:]]
+        t = os.times()
+        return sum(vals), sum(vals) - vals[3] - vals[4], (t.user + t.system) * os.sysconf("SC_CLK_TCK")
+
+    def start(self) -> "OtherLoad":
+        try:
+            self.t0 = self._read()
+        except (OSError, ValueError):
+            self.t0 = None
+        return self
+
+    def stop(self) -> float:
+        """Percent of all CPUs' time used by other processes (-1 where unknown)."""
+        if self.t0 is None:
+            return -1.0
+        total, busy, own = (b - a for a, b in zip(self.t0, self._read()))
+        return max(0.0, 100.0 * (busy - own) / max(total, 1))
 
 
 def wait_idle(limit_s: float) -> float:
@@ -139,6 +206,7 @@ def main(argv=None) -> str:
     ap.add_argument("--quick", action="store_true", help="3 runs per entry, do not write docs/rasterizer.md")
     ap.add_argument("--wait-idle", type=float, default=0.0, metavar="S",
                     help="wait up to S seconds for the CPUs to be idle before timing")
+    ap.add_argument("--force", action="store_true", help="write the doc even if the CPUs were busy")
     ap.add_argument("--out", type=Path, default=ROOT / "docs" / "rasterizer.md")
     args = ap.parse_args(argv)
     runs = 3 if args.quick else args.runs
@@ -146,13 +214,16 @@ def main(argv=None) -> str:
         wait_idle(args.wait_idle)
     info = machine_info()
     busy_before = cpu_busy(1.0)
+    others = OtherLoad().start()
 
     # 1. fast vs dense reference where the reference fits (64 x 64)
     common = []
     vm, K = camera(64)
     for n in (500, 1000, 2000):
         scene = box_scene(n, scale=0.012)
-        ref_ms, ref_pairs = time_run(rasterize_reference, scene, vm, K, 64, runs, min_transmittance=0.0)
+        # one after the other, not in turns: the reference's ~1 GB of temporaries slow down whatever
+        # runs right after it (fresh pages from the OS), which would penalise the fast one
+        ref_ms, _ = time_run(rasterize_reference, scene, vm, K, 64, runs, min_transmittance=0.0)
         fast_ms, fast_pairs = time_run(rasterize, scene, vm, K, 64, runs, min_transmittance=0.0)
         common.append((n, fast_pairs, ref_ms, fast_ms))
 
@@ -162,17 +233,19 @@ def main(argv=None) -> str:
     for label, scale, n in (("small", 0.006, 5000), ("small", 0.006, 10000), ("small", 0.006, 20000),
                             ("large", 0.012, 10000)):
         scene = box_scene(n, scale=scale)
-        fb_ms, pairs = time_run(rasterize, scene, vm, K, 128, runs)
-        fwd_ms, _ = time_run(rasterize, scene, vm, K, 128, runs, backward=False)
-        noet_ms, pairs_noet = time_run(rasterize, scene, vm, K, 128, runs, min_transmittance=0.0)
+        (fb_ms, pairs), (fwd_ms, _), (noet_ms, pairs_noet) = time_runs(
+            [(rasterize, True, {}), (rasterize, False, {}), (rasterize, True, {"min_transmittance": 0.0})],
+            scene, vm, K, 128, runs)
         big.append((label, scale, n, pairs, pairs_noet, fwd_ms, fb_ms, noet_ms))
+    phases = phase_breakdown(box_scene(10000, scale=0.006), vm, K, 128, runs)
+    other_pct = others.stop()
     busy_after = cpu_busy(1.0)
 
     lines = [
         f"Measured {info['date']} on {info['cpu']}, {info['platform']}, Python {info['python']}, "
-        f"torch {info['torch']}, `torch.get_num_threads()` = {info['threads']}. CPU busy just before / after "
-        f"the run: {busy_before:.0f}% / {busy_after:.0f}% (this machine is shared; only the ratios within "
-        f"one run are meaningful). Median of {runs} runs after 2 warm-ups, forward + backward unless noted.",
+        f"torch {info['torch']}, `torch.get_num_threads()` = {info['threads']}. Other processes used "
+        f"{other_pct:.1f}% of the CPUs during the run (CPU busy just before / after: {busy_before:.0f}% / "
+        f"{busy_after:.0f}%). Median of {runs} runs after 2 warm-ups, forward + backward unless noted.",
         "",
         "**Fast vs dense reference, 64 x 64, box scene (Gaussian scale ~12 mm), no early termination**",
         "",
@@ -191,8 +264,21 @@ def main(argv=None) -> str:
     for label, scale, n, pairs, pairs_noet, fwd_ms, fb_ms, noet_ms in big:
         lines.append(f"| {n:,} | {scale * 1000:.0f} mm ({label}) | {pairs:,} / {pairs_noet:,} | {fwd_ms:.1f} | "
                      f"{fb_ms:.1f} | {noet_ms:.1f} |")
+    lines += [
+        "",
+        "**Where the time goes** (10,000 small Gaussians, 128 x 128, medians of separate runs, so the parts "
+        "need not add up exactly)",
+        "",
+        "| projection, forward | pair list (no grad) | whole forward | whole forward + backward |",
+        "|---|---|---|---|",
+        "| {:.1f} ms | {:.1f} ms | {:.1f} ms | {:.1f} ms |".format(*phases),
+    ]
     table = "\n".join(lines)
     print(table)
+    if (other_pct > 5 or max(busy_before, busy_after) > 25) and not args.force:
+        print(f"\nother processes used {other_pct:.0f}% of the CPUs during the run: these numbers are not "
+              f"representative, {args.out} not written (rerun on an idle machine, or pass --force)", file=sys.stderr)
+        return table
     if not args.quick:
         args.out.parent.mkdir(parents=True, exist_ok=True)
         args.out.write_text(DOC_HEAD + "\n## Measurements\n\n" + table + "\n\n" + DOC_TAIL)
@@ -214,7 +300,7 @@ out.alpha     # [H, W]      sum_i T_i a_i
 out.median_depth  # [H, W]  z where 1 - T first reaches 0.5 (0 if never); None if median_depth=False
 out.radii     # [N] int32   footprint half extent in pixels, 0 = culled
 out.means2d   # [N, 2]      pixel centres; .grad after backward() = densification gradient (pixels)
-out.num_pairs # int         pairs in the list the backward runs over
+out.num_pairs # int         pairs composited (alpha >= 1/255, in front of the early-termination cut)
 ```
 
 Conventions: OpenCV camera (+Z forward, +Y down), pixel (row i, col j) centred at (j + 0.5, i + 0.5);
@@ -254,10 +340,21 @@ What made it fast, beyond the prototype's list:
   -1 costs 3 ms against 0.4 ms in float32 (the running sum stays float64).
 - Early termination either compacts the pair list (when it drops more than a third of the pairs) or
   only sets the dropped pairs' alpha to 0, which removes them from forward and backward alike.
+  Unlike the CUDA rasterizers, the pair that takes T below the threshold is still composited (the
+  cut is on the transmittance *in front of* a pair), so the dropped tail adds at most
+  `min_transmittance * max|f|` to a pixel.
+- Pixel spans per row instead of a bounding box: no candidate pairs to test and throw away (a box
+  has 27% more candidates for a circle, far more for a thin rotated ellipse).
 
 On CUDA the same code runs with `index_add`/`index_select` in place of the CSR products (untested
 here: this machine has no GPU; `tests/test_rasterizer.py::test_cuda_matches_cpu` checks it where
 one exists).
+
+Limits: no gradients to `viewmat` or `K`; a Gaussian whose footprint covers the whole image adds
+H*W pairs (peak memory is ~240 bytes per pair, all pairs are materialised at once: 3.9M pairs
+(20k large Gaussians at 256 x 256) peaked at ~0.9 GB); early termination only
+saves time when it drops a large share of the pairs (in the scenes below it drops 1-12% and costs as
+much as it saves).
 """
 
 DOC_TAIL = """Reading the numbers: the 128 x 128 "small" rows have ~20 pairs per Gaussian, like the prototype
@@ -265,7 +362,9 @@ in `/work/shared/docs/RASTERIZER.md` (28 / 40 / 63 ms at 5k / 10k / 20k, ~0.2M p
 "large" row has ~2.5x more pairs per Gaussian. The reference is dense (every pixel x every Gaussian),
 so its cost grows with H*W*N while the fast one grows with the number of pairs.
 
-Reproduce: `python benchmarks/rasterizer.py` (add `--wait-idle 300` on a shared machine). Tests:
+Reproduce: `python benchmarks/rasterizer.py` (add `--wait-idle 300` on a shared machine; the
+script does not overwrite this file when other processes took more than 5% of the CPUs during the
+run, since on a busy 2-core machine torch slows down 10-400x). Tests:
 `python -m pytest -q tests/test_rasterizer.py` (outputs and gradients against the reference,
 closed form for one Gaussian, float64 gradcheck).
 """
