@@ -12,6 +12,7 @@ import time
 from pathlib import Path
 from typing import Optional
 
+import numpy as np
 import typer
 
 from twin.errors import TwinError
@@ -119,6 +120,70 @@ def _check_replaceable(out: Path) -> None:
 def _written_by_twin(folder: Path) -> bool:
     marks = ("gt/synth.json", "twin.json", "export.json", "transforms_train_start.json", "report.json")
     return any((folder / m).exists() for m in marks)
+
+
+# ----------------------------------------------------------------------------------------- reconstruct
+BUNDLED_CAPTURE = Path(__file__).resolve().parent.parent / "assets" / "demo_capture"
+
+
+@app.command()
+def reconstruct(
+    capture: Optional[Path] = typer.Argument(None, help="Capture folder [default: the bundled assets/demo_capture]."),
+    out: Path = typer.Option(DEFAULT_TWIN_DIR, "--out", help="Twin folder to write (replaced whole; `twin export` reads ./twin_out)."),
+    profile: str = typer.Option("cpu", "--profile", help="cpu (default, minutes on 2 cores), paper (the paper's schedule, for a GPU) or tiny (seconds; tests)."),
+    device: str = typer.Option("cpu", "--device", help="cpu or cuda."),
+    seed: int = typer.Option(0, "--seed", help="Seeds sampling, initialisation and view order."),
+    masks: Optional[Path] = typer.Option(None, "--masks", help="Folder of your own per-view part masks ({state}/{split}/NNNN.npy or .png)."),
+    labels: str = typer.Option("auto", "--labels", help="Where part labels come from: auto, capture, consistency, motion."),
+    no_sparsity: bool = typer.Option(False, "--no-sparsity", help="Ablation: no KNN sparsity term."),
+    no_trajectory: bool = typer.Option(False, "--no-trajectory", help="Ablation: no trajectory loss."),
+    no_part_init: bool = typer.Option(False, "--no-part-init", help="Ablation: part weights start uniform, not from the masks."),
+    no_motion_init: bool = typer.Option(False, "--no-motion-init", help="Ablation: every motion base starts at the identity."),
+    as_json: bool = typer.Option(False, "--json", help="Print a JSON summary."),
+) -> None:
+    """Reconstruct a simulation-ready twin (part meshes, joints, limits) from a two-state RGB-D capture."""
+    from recon.config import ReconConfig
+    from recon.pipeline import reconstruct as run, save_reconstruction
+    from recon.discovery import part_labels_for
+    from twin.capture import load_capture
+
+    capture = capture or BUNDLED_CAPTURE
+    if not capture.exists():
+        raise TwinError(f"{capture}: no such capture folder")
+    if device not in ("cpu", "cuda"):
+        raise TwinError(f"--device: got {device!r}; expected cpu or cuda")
+    try:
+        cfg = ReconConfig.named(profile, use_sparsity=not no_sparsity, use_trajectory=not no_trajectory,
+                                use_part_init=not no_part_init, motion_init=not no_motion_init)
+    except ValueError as exc:
+        raise TwinError(f"--profile: {exc}") from None
+    _check_replaceable(out)
+    cap = load_capture(capture, splits=("train",))  # test views and gt/ are never read here
+    part_labels = part_labels_for(cap, labels, masks)
+    t0 = time.perf_counter()
+    with _progress() as prog:
+        task = prog.add_task("reconstructing", total=cfg.warmup_steps + cfg.soft_steps + cfg.hard_steps)
+
+        def on_step(i, n, stage, loss):
+            prog.update(task, completed=i, description=f"{stage:8s} loss {loss:.4f}")
+
+        rec = run(cap, part_labels, cfg, device=device, seed=seed, progress=on_step, name=capture.resolve().name)
+    save_reconstruction(rec, out)
+    dt = time.perf_counter() - t0
+    tw = rec.twin
+    summary = {"out": str(out), "name": tw.name, "parts": len(tw.parts), "canonical_state": tw.canonical_state,
+               "part_labels": part_labels.source, "seconds": round(dt, 1),
+               "joints": [{"name": j.name, "type": j.type, "axis": [round(float(v), 5) for v in j.axis],
+                           "origin": [round(float(v), 5) for v in j.origin], "states": j.states,
+                           "limits": [j.lower, j.upper]} for j in tw.joints]}
+    lines = [f"wrote {out} ({len(tw.parts)} parts, labels: {part_labels.source}, canonical state {tw.canonical_state}) "
+             f"in {dt:.0f} s"]
+    for j in tw.joints:
+        unit = "deg" if j.type == "revolute" else "m"
+        moved = {k: (f"{v * 57.29578:.1f}" if j.type == "revolute" else f"{v:.3f}") for k, v in j.states.items()}
+        lines.append(f"  {j.name}: {j.type}, axis {np.round(j.axis, 3).tolist()}, states {moved} {unit}")
+    lines += [f"  note: {n}" for n in part_labels.notes]
+    _emit(summary, as_json, lines)
 
 
 # ----------------------------------------------------------------------------------------- export

@@ -223,17 +223,22 @@ class Twin:
 
     def save(self, directory: str | Path, overwrite: bool = True) -> Path:
         """Write ``twin.json`` and every part mesh; atomic (a temporary folder renamed at the end)."""
-        self.validate()
         directory = Path(directory)
-        meshes = {p.name: self.mesh(p) for p in self.parts}
+        self.validate(directory)
         with atomic_directory(directory, overwrite=overwrite) as tmp:
-            for p in self.parts:
-                target = tmp / p.mesh
-                target.parent.mkdir(parents=True, exist_ok=True)
-                meshes[p.name].export(target)
-            (tmp / TWIN_FILE).write_text(json.dumps(self.to_json(), indent=2) + "\n")
+            self.write_into(tmp)
         self.root_dir = directory
         return directory
+
+    def write_into(self, folder: Path) -> None:
+        """Write ``twin.json`` and the meshes into an existing folder (no atomicity: see :meth:`save`)."""
+        self.validate(folder)
+        meshes = {p.name: self.mesh(p) for p in self.parts}
+        for p in self.parts:
+            target = Path(folder) / p.mesh
+            target.parent.mkdir(parents=True, exist_ok=True)
+            meshes[p.name].export(target)
+        (Path(folder) / TWIN_FILE).write_text(json.dumps(self.to_json(), indent=2) + "\n")
 
     @classmethod
     def load(cls, directory: str | Path) -> "Twin":

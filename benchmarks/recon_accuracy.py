@@ -1,0 +1,169 @@
+"""Reconstruction accuracy and wall time on `twin synth` objects (the acceptance of the reconstruct issue).
+
+For each object group and seed: synthesize the capture (default CPU size: 128 px, 32 views per
+state), reconstruct it with the given profile, score it with `twin eval`'s metrics, and time it.
+Writes a JSON file and a markdown table (means over seeds per group, and every run).
+
+    python benchmarks/recon_accuracy.py --groups acceptance --seeds 3 --out bench_out/recon
+    python benchmarks/recon_accuracy.py --groups large --seeds 1 --out bench_out/recon_large
+    python benchmarks/recon_accuracy.py --groups ablation --seeds 1 --out bench_out/ablation
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import os
+import platform
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+GROUPS = {
+    "acceptance": [
+        ("2-part revolute", "microwave", 2),
+        ("2-part prismatic", "table", 2),
+        ("3-part", "storage", 3),
+        ("5-part", "storage", 5),
+    ],
+    "large": [("10-part", "storage", 10), ("20-part", "storage", 20)],
+    "ablation": [("5-part", "storage", 5)],
+}
+ABLATIONS = {
+    "full": {},
+    "w/o sparsity": {"use_sparsity": False},
+    "w/o trajectory": {"use_trajectory": False},
+    "w/o part init": {"use_part_init": False},
+    "w/o motion init": {"motion_init": False},
+}
+
+
+def machine() -> str:
+    cpu = "unknown CPU"
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    import torch
+
+    return f"{platform.node()}: {cpu}, {os.cpu_count()} cores, torch {torch.__version__} ({torch.get_num_threads()} threads)"
+
+
+def run_one(category: str, parts: int, seed: int, profile: str, work: Path, overrides: dict) -> dict:
+    from recon.config import ReconConfig
+    from recon.evaluate import evaluate
+    from recon.labels import labels_from_capture
+    from recon.pipeline import reconstruct, save_reconstruction
+    from twin.capture import load_capture
+    from twin.synth.objects import make_object
+    from twin.synth.synthesize import SynthOptions, synthesize
+
+    cap_dir = work / f"{category}_{parts}p_s{seed}"
+    if not (cap_dir / "gt" / "trans.json").exists():
+        synthesize(make_object(category, parts, seed), cap_dir, SynthOptions(seed=seed))
+    cap = load_capture(cap_dir, splits=("train",))
+    cfg = ReconConfig.named(profile, **overrides)
+    t0 = time.perf_counter()
+    rec = reconstruct(cap, labels_from_capture(cap), cfg, seed=seed)
+    wall = time.perf_counter() - t0
+    out_dir = work / "twins" / f"{cap_dir.name}_{'_'.join(f'{k}{v}' for k, v in overrides.items()) or 'full'}"
+    save_reconstruction(rec, out_dir)
+    res = evaluate(rec.twin, cap_dir)
+    return {"category": category, "parts": parts, "seed": seed, "wall_s": round(wall, 1), "twin": str(out_dir),
+            "metrics": res["mean"], "joints": res["joints"], "types_correct": res["types_correct"],
+            "part_count_correct": res["part_count"]["correct"], "timings": rec.log["timings_s"]}
+
+
+def _mean(vals):
+    vals = [v for v in vals if v is not None]
+    return float(np.mean(vals)) if vals else None
+
+
+def summarise(rows: list[dict], label_key: str) -> list[dict]:
+    out = []
+    for label in dict.fromkeys(r[label_key] for r in rows):
+        rs = [r for r in rows if r[label_key] == label]
+        joints = [j for r in rs for j in r["joints"]]
+        rev = [j for j in joints if j["gt_type"] == "revolute"]
+        pri = [j for j in joints if j["gt_type"] == "prismatic"]
+        out.append({
+            label_key: label, "runs": len(rs),
+            "axis_ang": _mean([j["axis_ang"] for j in joints]),
+            "axis_pos": _mean([j["axis_pos"] for j in rev]) if rev else 0.0,
+            "motion_deg": _mean([j["part_motion"] for j in rev]) if rev else None,
+            "motion_m": _mean([j["part_motion"] for j in pri]) if pri else None,
+            "cd_s": _mean([r["metrics"]["cd_s"] for r in rs]),
+            "cd_m": _mean([r["metrics"]["cd_m"] for r in rs]),
+            "types_right": f"{sum(r['types_correct'] for r in rs)}/{len(rs)}",
+            "wall_s": _mean([r["wall_s"] for r in rs]),
+        })
+    return out
+
+
+def fmt(v, digits=3):
+    return "–" if v is None else f"{v:.{digits}f}"
+
+
+def table(summary: list[dict], label_key: str) -> str:
+    head = (f"| {label_key} | runs | Axis Ang (°) | Axis Pos (×0.1 m) | Part Motion (°) | Part Motion (m) | CD-s | CD-m "
+            f"| joint types right | wall time (s) |\n|---|---|---|---|---|---|---|---|---|---|\n")
+    lines = [f"| {s[label_key]} | {s['runs']} | {fmt(s['axis_ang'])} | {fmt(s['axis_pos'])} | {fmt(s['motion_deg'])} | "
+             f"{fmt(s['motion_m'], 4)} | {fmt(s['cd_s'])} | {fmt(s['cd_m'])} | {s['types_right']} | {fmt(s['wall_s'], 0)} |"
+             for s in summary]
+    return head + "\n".join(lines) + "\n"
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--groups", default="acceptance", choices=sorted(GROUPS))
+    ap.add_argument("--seeds", type=int, default=3)
+    ap.add_argument("--first-seed", type=int, default=0)
+    ap.add_argument("--profile", default="cpu")
+    ap.add_argument("--out", type=Path, default=Path("bench_out/recon"))
+    args = ap.parse_args(argv)
+    args.out.mkdir(parents=True, exist_ok=True)
+    rows = []
+    variants = ABLATIONS if args.groups == "ablation" else {"full": {}}
+    started = datetime.datetime.now().isoformat(timespec="minutes")
+    for label, category, parts in GROUPS[args.groups]:
+        for seed in range(args.first_seed, args.first_seed + args.seeds):
+            for vname, overrides in variants.items():
+                try:
+                    r = run_one(category, parts, seed, args.profile, args.out, overrides)
+                    r["error"] = None
+                except Exception as exc:  # noqa: BLE001 - a failed run is counted and listed, never dropped
+                    r = {"category": category, "parts": parts, "seed": seed, "error": repr(exc), "joints": [],
+                         "metrics": {"cd_s": None, "cd_m": None}, "types_correct": False, "wall_s": None}
+                r["group"], r["variant"] = label, vname
+                rows.append(r)
+                print(f"{label} seed {seed} {vname}: {r.get('wall_s')} s, {json.dumps(r['metrics'])} "
+                      f"{'ERROR ' + r['error'] if r['error'] else ''}", flush=True)
+                (args.out / "results.json").write_text(json.dumps({"machine": machine(), "started": started,
+                                                                   "profile": args.profile, "rows": rows}, indent=1))
+    ok = [r for r in rows if not r["error"]]
+    key = "variant" if args.groups == "ablation" else "group"
+    md = [f"Machine: {machine()}. Started {started}. Profile `{args.profile}`; captures from `twin synth` at "
+          f"its defaults (128 px, 32 train views per state, consistent masks). Means over "
+          f"{args.seeds} seed(s); failures: {len(rows) - len(ok)} of {len(rows)} runs.\n",
+          table(summarise(ok, key), key)]
+    md.append("\n| group | category | seed | Axis Ang | Axis Pos | Part Motion | CD-s | CD-m | types | wall (s) |\n"
+              "|---|---|---|---|---|---|---|---|---|---|\n")
+    for r in rows:
+        m = r["metrics"]
+        md.append(f"| {r['group']} {r['variant'] if key == 'variant' else ''} | {r['category']} {r['parts']}p | "
+                  f"{r['seed']} | {fmt(m.get('axis_ang'))} | {fmt(m.get('axis_pos'))} | {fmt(m.get('part_motion'), 4)} | "
+                  f"{fmt(m.get('cd_s'))} | {fmt(m.get('cd_m'))} | {r['types_correct']} | {fmt(r['wall_s'], 0)} |"
+                  + (f" error: {r['error']}" if r["error"] else "") + "\n")
+    (args.out / "results.md").write_text("".join(md))
+    print("".join(md))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,117 @@
+"""Every weight, count and threshold of the reconstruction, in one object, with two profiles.
+
+``paper`` keeps the numbers of the GaussianArt paper (supplementary section 11) for a GPU at
+800x800; ``cpu`` (the default) scales the schedule to a 2-core CPU at ~128 px. Lengths are metres,
+angles degrees where the field name says so.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, replace
+from typing import Literal
+
+
+@dataclass
+class ReconConfig:
+    profile: str = "cpu"
+    # ------------------------------------------------------------------ data
+    max_resolution: int = 128  # images larger than this are downscaled (keeps the aspect ratio)
+    views_per_step: int = 1  # training views rendered per optimisation step
+    # ------------------------------------------------------------------ initialisation
+    init_points: int = 6000  # Gaussians initialised from canonical-state RGB-D (paper: 5,000)
+    init_logit: float = 4.0  # one-hot part affinity w' before the softmax (paper eq. 7 uses 1)
+    init_opacity: float = 0.5
+    canonical: Literal["auto", "start", "end"] = "auto"  # "auto": the state with better visibility
+    motion_init: bool = True  # register each part's points between the states before training
+    # ------------------------------------------------------------------ schedule (iterations)
+    warmup_steps: int = 900
+    soft_steps: int = 1100
+    hard_steps: int = 700
+    prismatic_check_step: int = 300  # soft steps after which a part rotating < threshold is prismatic
+    prismatic_threshold_deg: float = 15.0
+    prismatic_residual_guard: bool = True  # also require a pure translation to explain the part's motion
+    # ------------------------------------------------------------------ densification (warm-up only)
+    densify_from: int = 200
+    densify_until: int = 700
+    densify_every: int = 100
+    densify_grad_threshold: float = 0.0002  # view-space positional gradient (NDC units, as 3DGS)
+    densify_percent_dense: float = 0.01  # x scene extent: clone below, split above
+    prune_opacity: float = 0.01
+    max_gaussians: int = 20000
+    # ------------------------------------------------------------------ learning rates
+    lr_position: float = 1.6e-4  # x scene extent (3DGS convention), decayed to lr_position_final
+    lr_position_final: float = 1.6e-6
+    lr_position_min: float = 1e-8  # paper: min_lr 1e-8 at the end of the soft stage
+    lr_scale: float = 5e-3
+    lr_rotation: float = 1e-3
+    lr_opacity: float = 5e-2
+    lr_color: float = 2.5e-3
+    lr_weights: float = 5e-2
+    lr_motion_rotation: float = 3e-3
+    lr_motion_translation: float = 1e-3  # x scene extent
+    # ------------------------------------------------------------------ losses
+    lambda_ssim: float = 0.2
+    lambda_depth: float = 0.5
+    lambda_sem: float = 0.5
+    lambda_sparsity: float = 1.0
+    lambda_traj: float = 1.0
+    knn_k: int = 8  # neighbours in the sparsity term
+    knn_every: int = 100  # steps between neighbour-list updates
+    sparsity_samples: int = 4096  # Gaussians per step the sparsity term is evaluated on (all: 0)
+    ssim_window: int = 11
+    # ------------------------------------------------------------------ correspondences (hard stage)
+    traj_neighbour_views: int = 3  # state-1 views matched against each state-0 view
+    traj_radius: float = 0.01  # r: 3D locality filter neighbourhood (m)
+    traj_radius_out: float = 0.02  # r': a match is kept if its end point is within r' of its neighbours' mean
+    traj_samples: int = 2048  # correspondences per step
+    sift_features: int = 2000
+    sift_ratio: float = 0.75
+    # ------------------------------------------------------------------ ablations
+    use_sparsity: bool = True
+    use_trajectory: bool = True
+    use_part_init: bool = True  # initialise part weights from the masks (else uniform)
+    # ------------------------------------------------------------------ mesh extraction
+    tsdf_voxel: float = 0.005
+    tsdf_trunc: float = 0.04
+    mesh_min_component: float = 0.1  # drop connected components below this fraction of the largest
+    mesh_views_other_state: bool = True  # also fuse part depth rendered at the other state's cameras
+    # ------------------------------------------------------------------ joint limits
+    limit_margin_deg: float = 5.0
+    limit_margin_m: float = 0.01
+
+    @classmethod
+    def cpu(cls, **kw) -> "ReconConfig":
+        return cls(**kw)
+
+    @classmethod
+    def paper(cls, **kw) -> "ReconConfig":
+        """The paper's numbers (GPU, 800x800, 100 views per state)."""
+        base = dict(profile="paper", max_resolution=800, init_points=5000, init_logit=1.0, warmup_steps=6000,
+                    soft_steps=4000, hard_steps=4000, prismatic_check_step=1000, prismatic_residual_guard=False,
+                    densify_from=500, densify_until=6000, max_gaussians=300000, lr_position_final=1e-8,
+                    sparsity_samples=0)
+        base.update(kw)
+        return cls(**base)
+
+    @classmethod
+    def tiny(cls, **kw) -> "ReconConfig":
+        """A seconds-long schedule for tests: still a real reconstruction, just a short one."""
+        base = dict(profile="tiny", max_resolution=64, init_points=2500, warmup_steps=150, soft_steps=250,
+                    hard_steps=120, prismatic_check_step=80, densify_from=50, densify_until=120,
+                    densify_every=50, max_gaussians=5000, knn_every=50, traj_samples=512)
+        base.update(kw)
+        return cls(**base)
+
+    @classmethod
+    def named(cls, profile: str, **kw) -> "ReconConfig":
+        makers = {"cpu": cls.cpu, "paper": cls.paper, "tiny": cls.tiny}
+        if profile not in makers:
+            raise ValueError(f"unknown profile {profile!r}; choose one of {', '.join(makers)}")
+        return makers[profile](**kw)
+
+    def with_(self, **kw) -> "ReconConfig":
+        return replace(self, **kw)
+
+    def to_json(self) -> dict:
+        return asdict(self)
+

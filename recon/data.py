@@ -1,0 +1,85 @@
+"""Training views as tensors: images, depth, masks and part labels at the working resolution."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+import torch
+
+from recon.labels import PartLabels
+from twin.camera import Camera
+from twin.capture import STATES, Capture
+
+
+@dataclass
+class TrainView:
+    """One training view.
+
+    Attributes:
+        rgb: [H, W, 3] float in [0, 1].
+        mask: [H, W] bool object mask.
+        depth: [H, W] float metres, 0 = no measurement.
+        labels: [H, W] int64 part ids, -1 = background / unlabelled.
+        viewmat: [4, 4] world-to-camera (OpenCV).
+        K: [3, 3] intrinsics at the working resolution.
+        camera: the numpy camera (same intrinsics / pose).
+    """
+
+    state: str
+    index: int
+    rgb: torch.Tensor
+    mask: torch.Tensor
+    depth: torch.Tensor
+    labels: torch.Tensor
+    viewmat: torch.Tensor
+    K: torch.Tensor
+    camera: Camera
+
+    @property
+    def width(self) -> int:
+        return self.camera.width
+
+    @property
+    def height(self) -> int:
+        return self.camera.height
+
+
+def _resize(img: np.ndarray, w: int, h: int, nearest: bool) -> np.ndarray:
+    return cv2.resize(img, (w, h), interpolation=cv2.INTER_NEAREST if nearest else cv2.INTER_AREA)
+
+
+def training_views(capture: Capture, labels: PartLabels, max_resolution: int,
+                   device: torch.device | str = "cpu") -> dict[str, list[TrainView]]:
+    """Both states' training views, downscaled so that the longer side is at most ``max_resolution``."""
+    out: dict[str, list[TrainView]] = {}
+    for state in STATES:
+        out[state] = []
+        for i, v in enumerate(capture.train(state)):
+            H, W = v.depth.shape
+            f = min(1.0, max_resolution / max(H, W))
+            cam = v.camera if f == 1.0 else v.camera.scaled(f)
+            w, h = cam.width, cam.height
+            rgb, alpha, depth = v.rgb, v.alpha, v.depth
+            lab = labels.labels[state][i]
+            if f != 1.0:
+                rgb = _resize(rgb, w, h, False)
+                alpha = _resize(alpha, w, h, False)
+                # Nearest for depth: averaging across an occlusion edge invents surfaces.
+                depth = _resize(depth, w, h, True)
+                lab = _resize(lab.astype(np.int32), w, h, True)
+            mask = alpha >= 0.5
+            depth = np.where(mask, depth, 0.0)
+            lab = np.where(mask, lab, -1)
+            t = lambda a, dt=torch.float32: torch.as_tensor(np.ascontiguousarray(a), dtype=dt, device=device)
+            out[state].append(TrainView(state=state, index=i, rgb=t(rgb), mask=t(mask, torch.bool), depth=t(depth),
+                                        labels=t(lab, torch.int64), viewmat=t(cam.w2c), K=t(cam.K), camera=cam))
+    return out
+
+
+def backproject(view: TrainView, mask: torch.Tensor | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """World points (N,3) and their (N,2) pixels (row, col) of a view's valid depth."""
+    depth = view.depth.cpu().numpy()
+    m = None if mask is None else mask.cpu().numpy()
+    return view.camera.backproject(depth, m)

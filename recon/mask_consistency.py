@@ -1,0 +1,253 @@
+"""Multi-view mask consistency (GaussianArt supplementary section 10, after SA3D), made robust.
+
+Input: per-view part masks whose ids mean nothing across views (a per-view segmenter's output),
+sometimes merging two parts or splitting one. Output: labels consistent across views and states.
+
+1. Per state, every mask of a view is lifted to 3D with the view's depth and projected into the
+   ``k`` nearest views; the IoU of the re-projected mask with each target mask (over the pixels
+   both views see) scores the pair, and the Hungarian algorithm matches the masks of neighbouring
+   views, breadth first from an anchor view. Matches above an IoU threshold are the edges of a
+   graph of masks; its connected components are the parts.
+2. Robustness: the one-to-one matching keeps a merged mask from bridging two parts (it matches the
+   larger); a component seen in too few views (a split-off piece) is not a part. Every pixel is
+   then relabelled by a 3D vote over the parts' points, so views whose own masks merged or split
+   parts still get the right labels.
+3. The two states' parts are tied by lifted 2D feature matches between the states (and, for parts
+   without matches, by 3D overlap where they did not move).
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from pathlib import Path
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+from scipy.spatial import cKDTree
+
+from recon.labels import PartLabels
+from twin.capture import STATES, Capture, View
+from twin.errors import CaptureError
+
+NEIGHBOURS = 4  # views each view is matched with
+IOU_EDGE = 0.5  # matched masks with a lower IoU are not linked
+MIN_VIEW_FRACTION = 0.15  # a part must appear in at least this fraction of the views of a state...
+MIN_VIEWS = 3  # ... and in at least this many
+MIN_MASK_PIXELS = 20  # masks smaller than this are ignored (noise)
+VOTE_K = 8  # nearest part points voting for each pixel's label
+DEPTH_TOL = 0.02  # m: a re-projected point is seen by the target view if its depth agrees this well
+
+
+def _neighbours(views: list[View], k: int) -> list[list[int]]:
+    c = np.array([v.camera.center for v in views])
+    d = c - c.mean(0)
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    sim = d @ d.T
+    np.fill_diagonal(sim, -np.inf)
+    return [list(np.argsort(-sim[i])[:k]) for i in range(len(views))]
+
+
+def _project(points: np.ndarray, view: View) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Pixels (row, col) of ``points`` that ``view`` sees (its depth agrees), and the mask of those points."""
+    uv, z = view.camera.project(points)
+    H, W = view.depth.shape
+    j, i = np.floor(uv[:, 0]).astype(int), np.floor(uv[:, 1]).astype(int)
+    ok = (i >= 0) & (i < H) & (j >= 0) & (j < W) & (z > 0)
+    ok[ok] &= np.abs(view.depth[i[ok], j[ok]] - z[ok]) < DEPTH_TOL
+    return i[ok], j[ok], ok
+
+
+def iou_matrix(src: View, src_labels: np.ndarray, dst: View, dst_labels: np.ndarray,
+               src_ids: list[int], dst_ids: list[int]) -> np.ndarray:
+    """IoU of every source mask re-projected into ``dst`` against every ``dst`` mask, over co-visible pixels."""
+    pts, pix = src.camera.backproject(src.depth, src_labels >= 0)
+    lab = src_labels[pix[:, 0], pix[:, 1]]
+    i, j, ok = _project(pts, dst)
+    lab = lab[ok]
+    tgt = dst_labels[i, j]
+    covis = np.zeros(dst_labels.shape, bool)
+    covis[i, j] = True
+    S = np.zeros((len(src_ids), len(dst_ids)))
+    for a, s in enumerate(src_ids):
+        sel = lab == s
+        reproj = np.zeros(dst_labels.shape, bool)
+        reproj[i[sel], j[sel]] = True
+        n_s = reproj.sum()
+        if n_s == 0:
+            continue
+        for b, t in enumerate(dst_ids):
+            tmask = (dst_labels == t) & covis
+            inter = (reproj & tmask).sum()
+            union = n_s + tmask.sum() - inter
+            S[a, b] = inter / union if union else 0.0
+    return S
+
+
+def _mask_ids(labels: np.ndarray) -> list[int]:
+    ids, counts = np.unique(labels[labels >= 0], return_counts=True)
+    return [int(i) for i, c in zip(ids, counts) if c >= MIN_MASK_PIXELS]
+
+
+def state_parts(views: list[View], labels: list[np.ndarray]) -> tuple[list[np.ndarray], int]:
+    """Consistent labels for the views of one state and the number of parts found."""
+    n = len(views)
+    ids = [_mask_ids(lab) for lab in labels]
+    node = {}
+    for v in range(n):
+        for s in ids[v]:
+            node[(v, s)] = len(node)
+    rows, cols = [], []
+    nbrs = _neighbours(views, NEIGHBOURS)
+    # Breadth first from the anchor view (the one seeing the most labelled pixels).
+    anchor = int(np.argmax([(lab >= 0).sum() for lab in labels]))
+    seen_pairs = set()
+    queue, visited = deque([anchor]), {anchor}
+    while queue:
+        a = queue.popleft()
+        for b in nbrs[a]:
+            key = (min(a, b), max(a, b))
+            if key not in seen_pairs and ids[a] and ids[b]:
+                seen_pairs.add(key)
+                S = 0.5 * (iou_matrix(views[a], labels[a], views[b], labels[b], ids[a], ids[b])
+                           + iou_matrix(views[b], labels[b], views[a], labels[a], ids[b], ids[a]).T)
+                ra, cb = linear_sum_assignment(-S)
+                for x, y in zip(ra, cb):
+                    if S[x, y] >= IOU_EDGE:
+                        rows.append(node[(a, ids[a][x])])
+                        cols.append(node[(b, ids[b][y])])
+            if b not in visited:
+                visited.add(b)
+                queue.append(b)
+    # Views the BFS did not reach (isolated cameras) still join through their own nearest pairs.
+    graph = coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(len(node), len(node)))
+    n_comp, comp = connected_components(graph, directed=False)
+    views_per_comp = [set() for _ in range(n_comp)]
+    for (v, s), k in node.items():
+        views_per_comp[comp[k]].add(v)
+    min_views = max(MIN_VIEWS, int(np.ceil(MIN_VIEW_FRACTION * n)))
+    parts = [c for c in range(n_comp) if len(views_per_comp[c]) >= min_views]
+    if not parts:
+        raise CaptureError(None, "the per-view masks could not be matched across views (no part is seen in "
+                                 f"{min_views} views); check the masks' alignment with the depth")
+    # 3D points of each part, from its member masks.
+    part_of = {c: i for i, c in enumerate(parts)}
+    pts_all, lab_all = [], []
+    for v in range(n):
+        pts, pix = views[v].camera.backproject(views[v].depth, labels[v] >= 0)
+        m = labels[v][pix[:, 0], pix[:, 1]]
+        for s in ids[v]:
+            c = comp[node[(v, s)]]
+            if c in part_of:
+                chosen = pts[m == s][::2]
+                pts_all.append(chosen)
+                lab_all.append(np.full(len(chosen), part_of[c]))
+    pts_all, lab_all = np.vstack(pts_all), np.concatenate(lab_all)
+    return vote_labels(views, pts_all, lab_all, len(parts)), len(parts)
+
+
+def vote_labels(views: list[View], points: np.ndarray, point_labels: np.ndarray, n_parts: int) -> list[np.ndarray]:
+    """Relabel every object pixel with the majority label of its ``VOTE_K`` nearest labelled 3D points."""
+    tree = cKDTree(points)
+    out = []
+    for v in views:
+        lab = np.full(v.depth.shape, -1, np.int32)
+        pts, pix = v.points(v.mask)
+        if len(pts):
+            _, idx = tree.query(pts, k=min(VOTE_K, len(points)))
+            votes = point_labels[np.atleast_2d(idx)]
+            counts = np.stack([(votes == k).sum(1) for k in range(n_parts)], 1)
+            lab[pix[:, 0], pix[:, 1]] = counts.argmax(1)
+        out.append(lab)
+    return out
+
+
+def labelled_points(views: list[View], labels: list[np.ndarray], stride: int = 5) -> tuple[np.ndarray, np.ndarray]:
+    """World points (M,3) of every labelled pixel (every ``stride``-th) and their labels (M,)."""
+    pts, labs = [], []
+    for v, lab in zip(views, labels):
+        p, pix = v.points(lab >= 0)
+        pts.append(p[::stride])
+        labs.append(lab[pix[::stride, 0], pix[::stride, 1]])
+    return np.vstack(pts), np.concatenate(labs)
+
+
+def tie_states(capture: Capture, per_state: dict[str, list[np.ndarray]], counts: dict[str, int]) -> dict[str, np.ndarray]:
+    """A map from each state's part ids to shared ids, by lifted feature matches between the states."""
+    from recon.correspondence import match_states
+    from recon.data import TrainView
+    import torch
+
+    def tv(state):
+        out = []
+        for i, v in enumerate(capture.train(state)):
+            t = lambda a, dt=torch.float32: torch.as_tensor(np.ascontiguousarray(a), dtype=dt)
+            out.append(TrainView(state, i, t(v.rgb), t(v.mask, torch.bool), t(v.depth), t(per_state[state][i], torch.int64),
+                                 t(v.camera.w2c), t(v.camera.K), v.camera))
+        return out
+
+    a, b = tv("start"), tv("end")
+    m = match_states(a, b, k=3)
+    C = np.zeros((counts["start"], counts["end"]))
+    ok = (m.label_p >= 0) & (m.label_q >= 0)
+    np.add.at(C, (m.label_p[ok], m.label_q[ok]), 1)
+    # Parts that did not move overlap in 3D: count that evidence too (it ties the static base).
+    pts_s, lab_s = labelled_points(capture.train("start"), per_state["start"])
+    pts_e, lab_e = labelled_points(capture.train("end"), per_state["end"])
+    d, idx = cKDTree(pts_e).query(pts_s, distance_upper_bound=0.005)
+    near = np.isfinite(d)
+    O = np.zeros_like(C)
+    np.add.at(O, (lab_s[near], lab_e[idx[near]]), 1)
+    score = C / max(C.sum(), 1) + 0.25 * O / max(O.sum(), 1)
+    ra, cb = linear_sum_assignment(-score)
+    start_map = np.arange(counts["start"])
+    end_map = np.full(counts["end"], -1)
+    end_map[cb] = ra
+    extra = [k for k in range(counts["end"]) if end_map[k] < 0]
+    for n, k in enumerate(extra):  # parts only one state shows get ids of their own
+        end_map[k] = counts["start"] + n
+    return {"start": start_map, "end": end_map}
+
+
+def consistent_labels(capture: Capture, masks: dict[str, list[np.ndarray]], source: str = "consistency") -> PartLabels:
+    """Labels consistent across views and states from per-view masks ``masks[state][i]`` (H,W) int, -1 = none."""
+    per_state, counts = {}, {}
+    for s in STATES:
+        per_state[s], counts[s] = state_parts(capture.train(s), masks[s])
+    maps = tie_states(capture, per_state, counts)
+    labels = {s: [np.where(lab >= 0, maps[s][np.clip(lab, 0, None)], -1).astype(np.int32) for lab in per_state[s]]
+              for s in STATES}
+    n = int(max(maps["start"].max(), maps["end"].max()) + 1)
+    notes = []
+    if counts["start"] != counts["end"]:
+        notes.append(f"the states show different part counts ({counts['start']} vs {counts['end']})")
+    return PartLabels(labels=labels, n_parts=n, source=source, notes=notes)
+
+
+def read_user_masks(capture: Capture, folder: Path) -> dict[str, list[np.ndarray]]:
+    """A user's per-view masks: ``folder/{state}/{train}/NAME.npy`` (int, -1 background) or ``.png`` (8/16-bit ids, 0 background)."""
+    from twin.imageio import read_png
+
+    folder = Path(folder)
+    out = {}
+    for s in STATES:
+        out[s] = []
+        for v in capture.train(s):
+            base = folder / s / "train"
+            npy, png = base / f"{v.name}.npy", base / f"{v.name}.png"
+            if npy.exists():
+                lab = np.load(npy, allow_pickle=False).astype(np.int32)
+            elif png.exists():
+                img = read_png(png, CaptureError)
+                if img.ndim == 3:
+                    img = img[..., 0]
+                lab = img.astype(np.int32) - 1
+            else:
+                raise CaptureError(npy, f"missing mask for view {s}/train/{v.name} (expected .npy or .png)")
+            if lab.shape != v.depth.shape:
+                raise CaptureError(npy if npy.exists() else png, f"mask shape {lab.shape} does not match the image "
+                                                                 f"{v.depth.shape}")
+            lab[~v.mask] = -1
+            out[s].append(lab)
+    return out

@@ -1,0 +1,191 @@
+"""Motion initialisation that survives large motions: register each part's points between the states.
+
+The paper's stated failure case is a large motion (fully open to fully closed): starting every
+motion base at the identity leaves the optimiser far from the answer. Here each part's motion from
+the canonical state to the other state is estimated before training: a RANSAC rigid fit on the
+part's lifted feature matches, refined by point-to-plane ICP between the part's back-projected
+depth in the two states (several starts when the matches are too few). The static part is the one
+whose motion is closest to the identity.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from recon.correspondence import Matches
+from recon.data import TrainView, backproject
+from twin.deps import open3d
+from twin.geometry import geodesic_angle
+
+
+@dataclass
+class PartMotion:
+    """Estimated rigid motion of one part, canonical -> other state: ``x' = R x + T``.
+
+    Attributes:
+        fitness: fraction of the part's canonical points with a match within the ICP distance.
+        rmse: ICP inlier RMSE (m).
+        n_matches: feature matches of this part used by RANSAC.
+        translation_fitness, translation_rmse: the same for the best pure translation (the
+            prismatic test: a translation explains a prismatic part as well as a rigid motion).
+    """
+
+    R: np.ndarray
+    T: np.ndarray
+    fitness: float
+    rmse: float
+    n_matches: int
+    translation_fitness: float = float("nan")
+    translation_rmse: float = float("nan")
+    translation_T: np.ndarray | None = None  # (3,) the best pure translation
+
+    @property
+    def translation_explains(self) -> bool:
+        """A pure translation fits the part's points about as well as the rigid motion does."""
+        if not np.isfinite(self.translation_fitness):
+            return True
+        return self.translation_fitness >= 0.9 * self.fitness and self.translation_rmse <= 1.5 * self.rmse + 1e-4
+
+    @property
+    def angle_deg(self) -> float:
+        return float(np.degrees(geodesic_angle(self.R, np.eye(3))))
+
+
+def kabsch(p: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Least-squares rotation and translation with ``q ~ R p + t`` (proper rotation)."""
+    cp, cq = p.mean(0), q.mean(0)
+    H = (p - cp).T @ (q - cq)
+    U, _, Vt = np.linalg.svd(H)
+    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(Vt.T @ U.T))])
+    R = Vt.T @ D @ U.T
+    return R, cq - R @ cp
+
+
+def ransac_rigid(p: np.ndarray, q: np.ndarray, threshold: float, iters: int = 500,
+                 rng: np.random.Generator | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """RANSAC rigid fit; returns R, t and the inlier mask (refit on all inliers)."""
+    rng = rng or np.random.default_rng(0)
+    best = np.zeros(len(p), bool)
+    for _ in range(iters):
+        idx = rng.choice(len(p), 3, replace=False)
+        R, t = kabsch(p[idx], q[idx])
+        inl = np.linalg.norm(p @ R.T + t - q, axis=1) < threshold
+        if inl.sum() > best.sum():
+            best = inl
+    if best.sum() < 3:
+        return np.eye(3), np.zeros(3), best
+    R, t = kabsch(p[best], q[best])
+    inl = np.linalg.norm(p @ R.T + t - q, axis=1) < threshold
+    if inl.sum() >= 3:
+        R, t = kabsch(p[inl], q[inl])
+        best = inl
+    return R, t, best
+
+
+def part_clouds(views: dict[str, list[TrainView]], part: int, max_points: int = 30000,
+                rng: np.random.Generator | None = None) -> dict[str, np.ndarray]:
+    """Back-projected points (M,3) of one part in each state (subsampled)."""
+    rng = rng or np.random.default_rng(0)
+    out = {}
+    for state, vs in views.items():
+        pts = [backproject(v, v.labels == part)[0] for v in vs]
+        allp = np.vstack(pts) if pts else np.zeros((0, 3))
+        if len(allp) > max_points:
+            allp = allp[rng.choice(len(allp), max_points, replace=False)]
+        out[state] = allp
+    return out
+
+
+def _icp(src: np.ndarray, dst: np.ndarray, init: np.ndarray, max_dist: float, voxel: float):
+    o3d = open3d()
+    a = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(src))
+    b = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(dst))
+    a = a.voxel_down_sample(voxel)
+    b = b.voxel_down_sample(voxel)
+    b.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=voxel * 4, max_nn=30))
+    reg = o3d.pipelines.registration
+    crit = reg.ICPConvergenceCriteria(relative_fitness=1e-8, relative_rmse=1e-8, max_iteration=60)
+    result = init
+    for d in (max_dist * 4, max_dist * 2, max_dist):
+        r = reg.registration_icp(a, b, d, result, reg.TransformationEstimationPointToPlane(), crit)
+        result = r.transformation
+    final = reg.evaluate_registration(a, b, max_dist, result)
+    return np.asarray(result), float(final.fitness), float(final.inlier_rmse)
+
+
+def estimate_part_motion(clouds: dict[str, np.ndarray], canonical: str, other: str, matches: Matches | None,
+                         extent: float, rng: np.random.Generator | None = None) -> PartMotion:
+    """Rigid motion of one part from the canonical to the other state.
+
+    Args:
+        clouds: the part's points per state; matches: lifted matches canonical -> other that fall
+            on this part in both states (may be empty); extent: object size (m) for thresholds.
+    """
+    rng = rng or np.random.default_rng(0)
+    src, dst = clouds[canonical], clouds[other]
+    voxel = max(extent / 200.0, 0.003)
+    max_dist = voxel * 2
+    inits = []
+    n_m = 0 if matches is None else len(matches)
+    if n_m >= 6:
+        R, t, inl = ransac_rigid(matches.p, matches.q, threshold=max(0.01, extent * 0.01), rng=rng)
+        if inl.sum() >= 6:
+            T = np.eye(4)
+            T[:3, :3], T[:3, 3] = R, t
+            inits.append(T)
+    if len(src) < 10 or len(dst) < 10:
+        T = inits[0] if inits else np.eye(4)
+        return PartMotion(T[:3, :3], T[:3, 3], 0.0, float("inf"), n_m)
+    # Without enough matches: centroid alignment under a few rotations, and the identity.
+    if not inits:
+        for rv in [np.zeros(3)] + [ax * ang for ax in np.eye(3) for ang in (-np.pi / 2, np.pi / 2, np.pi)]:
+            T = np.eye(4)
+            R = Rotation.from_rotvec(rv).as_matrix()
+            T[:3, :3] = R
+            T[:3, 3] = dst.mean(0) - R @ src.mean(0)
+            inits.append(T)
+        inits.append(np.eye(4))
+    best = None
+    for T0 in inits:
+        T, fit, rmse = _icp(src, dst, T0, max_dist, voxel)
+        score = fit - rmse / max_dist * 0.01
+        if best is None or score > best[0]:
+            best = (score, T, fit, rmse)
+    _, T, fit, rmse = best
+    t_fit, t_rmse, t_best = _translation_fit(src, dst, T[:3, 3] + T[:3, :3] @ src.mean(0) - src.mean(0),
+                                             max_dist, voxel)
+    return PartMotion(T[:3, :3].copy(), T[:3, 3].copy(), fit, rmse, n_m, t_fit, t_rmse, t_best)
+
+
+def _translation_fit(src: np.ndarray, dst: np.ndarray, t0: np.ndarray, max_dist: float, voxel: float,
+                     iters: int = 30) -> tuple[float, float, np.ndarray]:
+    """ICP with the rotation held at the identity: fitness, inlier RMSE and the best translation."""
+    from scipy.spatial import cKDTree
+
+    o3d = open3d()
+    a = np.asarray(o3d.geometry.PointCloud(o3d.utility.Vector3dVector(src)).voxel_down_sample(voxel).points)
+    b = np.asarray(o3d.geometry.PointCloud(o3d.utility.Vector3dVector(dst)).voxel_down_sample(voxel).points)
+    tree = cKDTree(b)
+    t = np.asarray(t0, float).copy()
+    for d in [max_dist * 4] * (iters // 3) + [max_dist * 2] * (iters // 3) + [max_dist] * (iters // 3):
+        dist, idx = tree.query(a + t, distance_upper_bound=d)
+        ok = np.isfinite(dist)
+        if ok.sum() < 3:
+            break
+        t = t + (b[idx[ok]] - (a[ok] + t)).mean(0)
+    dist, _ = tree.query(a + t, distance_upper_bound=max_dist)
+    ok = np.isfinite(dist)
+    return float(ok.mean()), (float(np.sqrt(np.mean(dist[ok] ** 2))) if ok.any() else float("inf")), t
+
+
+def choose_static(motions: list[PartMotion], extent: float, pixel_counts: np.ndarray) -> int:
+    """The static part: the motion closest to the identity (rotation in rad + translation / extent).
+
+    Ties (several parts that did not move) go to the part seen in the most pixels.
+    """
+    scores = np.array([geodesic_angle(m.R, np.eye(3)) + np.linalg.norm(m.T) / extent for m in motions])
+    still = np.nonzero(scores <= scores.min() + 0.01)[0]
+    return int(still[np.argmax(pixel_counts[still])])

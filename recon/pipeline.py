@@ -1,0 +1,285 @@
+"""``twin reconstruct``: from a two-state RGB-D capture and part labels to a twin (GaussianArt on a CPU).
+
+Never reads ground truth: it takes a :class:`twin.capture.Capture` (loaded without ``gt/``) and a
+:class:`recon.labels.PartLabels`; the number of parts comes from the labels.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+import torch
+from scipy.spatial import cKDTree
+
+from recon.config import ReconConfig
+from recon.correspondence import Matches, locality_filter, match_states
+from recon.data import TrainView, backproject, training_views
+from recon.gaussians import ArticulatedGaussians
+from recon.joints import extract_joint, observed_limits
+from recon.labels import PartLabels, labels_from_capture
+from recon.mesh import fuse_part_mesh
+from recon.motion_init import PartMotion, choose_static, estimate_part_motion, part_clouds
+from recon.train import Trainer
+from twin.capture import STATES, Capture
+from twin.errors import InputError
+from twin.model import Joint, Part, Twin
+
+Progress = Callable[[int, int, str, float], None]
+
+
+@dataclass
+class Reconstruction:
+    twin: Twin
+    log: dict
+
+
+def _extent(views: dict[str, list[TrainView]]) -> tuple[float, np.ndarray]:
+    pts = np.vstack([backproject(v)[0][::7] for s in views for v in views[s]])
+    lo, hi = np.percentile(pts, 0.5, axis=0), np.percentile(pts, 99.5, axis=0)
+    return float(np.linalg.norm(hi - lo)), (lo + hi) / 2
+
+
+def choose_canonical(views: dict[str, list[TrainView]], labels: PartLabels) -> str:
+    """The state with better visibility: more labelled pixels of the least-seen part, then more pixels in all."""
+    scores = {}
+    for s in STATES:
+        counts = np.zeros(labels.n_parts)
+        for v in views[s]:
+            lab = v.labels.cpu().numpy()
+            ids, c = np.unique(lab[lab >= 0], return_counts=True)
+            counts[ids] += c
+        scores[s] = (counts.min(), counts.sum())
+    return max(STATES, key=lambda s: scores[s])
+
+
+def depth_normals(view: TrainView) -> np.ndarray:
+    """(H,W,3) unit surface normals from a view's depth (central differences), facing the camera; 0 where unknown."""
+    depth = view.depth.cpu().numpy().astype(np.float64)
+    H, W = depth.shape
+    K = view.camera.K
+    jj, ii = np.meshgrid(np.arange(W) + 0.5, np.arange(H) + 0.5)
+    P = np.stack([(jj - K[0, 2]) / K[0, 0] * depth, (ii - K[1, 2]) / K[1, 1] * depth, depth], -1)
+    dx = np.zeros_like(P)
+    dy = np.zeros_like(P)
+    dx[:, 1:-1] = P[:, 2:] - P[:, :-2]
+    dy[1:-1] = P[2:] - P[:-2]
+    n = np.cross(dx, dy)
+    norm = np.linalg.norm(n, axis=-1, keepdims=True)
+    valid = (depth > 0) & (norm[..., 0] > 0)
+    valid[:, 1:-1] &= (depth[:, 2:] > 0) & (depth[:, :-2] > 0) & (np.abs(depth[:, 2:] - depth[:, :-2]) < 0.05 * depth[:, 1:-1] + 1e-9)
+    valid[1:-1] &= (depth[2:] > 0) & (depth[:-2] > 0) & (np.abs(depth[2:] - depth[:-2]) < 0.05 * depth[1:-1] + 1e-9)
+    valid[[0, -1]] = False
+    valid[:, [0, -1]] = False
+    n = np.where(valid[..., None], n / np.maximum(norm, 1e-12), 0.0)
+    n = np.where((np.sum(n * P, -1) > 0)[..., None], -n, n)  # face the camera (at the origin)
+    return n @ view.camera.c2w[:3, :3].T  # camera -> world
+
+
+def _quat_z_to(n: np.ndarray) -> np.ndarray:
+    """(M,4) (w, x, y, z) quaternions rotating +Z onto the unit vectors ``n`` (M,3)."""
+    z = np.array([0.0, 0.0, 1.0])
+    axis = np.cross(np.broadcast_to(z, n.shape), n)
+    s = np.linalg.norm(axis, axis=1)
+    c = n[:, 2]
+    half = np.arctan2(s, c) / 2
+    axis = np.where(s[:, None] > 1e-9, axis / np.maximum(s, 1e-12)[:, None], np.array([1.0, 0, 0]))
+    return np.concatenate([np.cos(half)[:, None], axis * np.sin(half)[:, None]], 1)
+
+
+def init_gaussians(views: list[TrainView], n_parts: int, cfg: ReconConfig, rng: np.random.Generator,
+                   device) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Means, colours, part logits, scales and rotations from randomly sampled canonical-state RGB-D pixels.
+
+    Gaussians start as flat discs on the surface (thin along the depth normal), so the median depth
+    of the warm-up is already near the surface.
+    """
+    pts, cols, labs, nrm = [], [], [], []
+    for v in views:
+        p, pix = backproject(v)
+        normals = depth_normals(v)[pix[:, 0], pix[:, 1]]
+        rgb = v.rgb.cpu().numpy()[pix[:, 0], pix[:, 1]]
+        lab = v.labels.cpu().numpy()[pix[:, 0], pix[:, 1]]
+        pts.append(p)
+        cols.append(rgb)
+        labs.append(lab)
+        nrm.append(normals)
+    pts, cols, labs, nrm = np.vstack(pts), np.vstack(cols), np.concatenate(labs), np.vstack(nrm)
+    ok = labs >= 0
+    pts, cols, labs, nrm = pts[ok], cols[ok], labs[ok], nrm[ok]
+    idx = rng.choice(len(pts), size=min(cfg.init_points, len(pts)), replace=False)
+    pts, cols, labs, nrm = pts[idx], cols[idx], labs[idx], nrm[idx]
+    d, _ = cKDTree(pts).query(pts, k=4)
+    s = np.clip(d[:, 1:].mean(1), 1e-4, None)
+    has_n = np.linalg.norm(nrm, axis=1) > 0.5
+    scales = np.repeat(s[:, None], 3, 1)
+    scales[has_n, 2] = np.maximum(0.1 * s[has_n], 5e-4)
+    quats = np.tile([1.0, 0, 0, 0], (len(pts), 1))
+    quats[has_n] = _quat_z_to(nrm[has_n])
+    logits = np.zeros((len(pts), n_parts), np.float32)
+    if cfg.use_part_init:
+        logits[np.arange(len(pts)), labs] = cfg.init_logit  # eq. 7: one-hot affinity, softmax in eq. 8
+    t = lambda a: torch.as_tensor(np.asarray(a, np.float32), device=device)
+    return t(pts), t(cols), t(logits), t(scales), t(quats)
+
+
+def render_fit(model: ArticulatedGaussians, views: dict[str, list[TrainView]], canonical: str) -> dict[str, float]:
+    """How well the trained Gaussians reproduce the training views (hard motion): depth error (mm), part accuracy."""
+    from recon.rasterizer import rasterize
+
+    d_err, acc, n = [], [], 0
+    with torch.no_grad():
+        for state, vs in views.items():
+            means, quats = model.posed(state != canonical, "hard")
+            feats = torch.cat([model.colors, model.weights], -1)
+            for v in vs[::3]:
+                out = rasterize(means, quats, model.scales, model.opacities, feats, v.viewmat, v.K, v.width, v.height)
+                m = (v.depth > 0) & (out.alpha > 0.5)
+                if m.any():
+                    d_err.append((out.median_depth[m] - v.depth[m]).abs().median().item())
+                lab = v.labels >= 0
+                if lab.any():
+                    acc.append((out.features[..., 3:].argmax(-1)[lab] == v.labels[lab]).float().mean().item())
+    return {"median_depth_error_mm": 1000 * float(np.median(d_err)) if d_err else float("nan"),
+            "part_label_accuracy": float(np.mean(acc)) if acc else float("nan")}
+
+
+def gate_matches(m: Matches, motions: list[PartMotion], tol: float) -> Matches:
+    """Keep the matches whose end point agrees (within ``tol`` m) with their part's initial motion.
+
+    SIFT at ~128 px gives many near-miss matches that the locality filter keeps in groups; the
+    trajectory loss is an L2 norm, so these would pull the motion. The registration-based initial
+    motion is a cheap, independent check.
+    """
+    if len(m) == 0:
+        return m
+    keep = np.zeros(len(m), bool)
+    for k, mo in enumerate(motions):
+        sel = m.label_p == k
+        keep[sel] = np.linalg.norm(m.p[sel] @ mo.R.T + mo.T - m.q[sel], axis=1) < tol
+    return m.subset(keep)
+
+
+def _same_part_matches(m: Matches) -> Matches:
+    return m.subset((m.label_p >= 0) & (m.label_p == m.label_q))
+
+
+def reconstruct(capture: Capture, labels: PartLabels | None = None, cfg: ReconConfig | None = None,
+                device: str = "cpu", seed: int = 0, progress: Progress | None = None,
+                name: str | None = None) -> Reconstruction:
+    """Reconstruct a twin from ``capture`` (the GaussianArt method; see the module docs of recon/)."""
+    cfg = cfg or ReconConfig()
+    t_start = time.perf_counter()
+    torch.manual_seed(seed)
+    rng = np.random.default_rng(seed)
+    labels = labels or labels_from_capture(capture)
+    if labels.n_parts < 2:
+        raise InputError(capture.root, "the part labels hold fewer than 2 parts: nothing articulates")
+    dev = torch.device(device)
+    if dev.type == "cuda" and not torch.cuda.is_available():
+        raise InputError(None, "CUDA is not available on this machine; use --device cpu", "--device")
+    views = training_views(capture, labels, cfg.max_resolution, dev)
+    extent, centre = _extent(views)
+    canonical = cfg.canonical if cfg.canonical != "auto" else choose_canonical(views, labels)
+    other = "end" if canonical == "start" else "start"
+    timings = {}
+    events = [f"canonical state: {canonical} ({'chosen by visibility' if cfg.canonical == 'auto' else 'given'})"]
+
+    # ---------------------------------------------------------------- correspondences and motion init
+    t0 = time.perf_counter()
+    raw = match_states(views[canonical], views[other], cfg.traj_neighbour_views, cfg.sift_features, cfg.sift_ratio)
+    same = _same_part_matches(raw)
+    filtered = locality_filter(same, cfg.traj_radius, cfg.traj_radius_out)
+    events.append(f"{len(raw)} SIFT matches between the states, {len(same)} on the same part, "
+                  f"{len(filtered)} after the 3D locality filter")
+    motions: list[PartMotion] = []
+    for k in range(labels.n_parts):
+        clouds = part_clouds(views, k, rng=rng)
+        mk = filtered.subset(filtered.label_p == k) if len(filtered) else None
+        if cfg.motion_init:
+            motions.append(estimate_part_motion(clouds, canonical, other, mk, extent, rng))
+        else:
+            motions.append(PartMotion(np.eye(3), np.zeros(3), 0.0, float("nan"), 0 if mk is None else len(mk)))
+    if labels.static is not None:
+        static = labels.static
+    else:
+        est = motions if cfg.motion_init else [estimate_part_motion(part_clouds(views, k, rng=rng), canonical, other,
+                                                                     None, extent, rng) for k in range(labels.n_parts)]
+        static = choose_static(est, extent, labels.pixel_counts())
+    motions[static] = PartMotion(np.eye(3), np.zeros(3), motions[static].fitness, motions[static].rmse,
+                                 motions[static].n_matches)
+    traj = gate_matches(filtered, motions, max(0.02, 0.02 * extent)) if cfg.motion_init else filtered
+    events.append(f"{len(traj)} correspondences agree with the initial part motions (trajectory loss)")
+    for k, mo in enumerate(motions):
+        events.append(f"part {k}: initial motion {mo.angle_deg:.1f} deg, {np.linalg.norm(mo.T) * 1000:.0f} mm "
+                      f"(ICP fitness {mo.fitness:.2f}, {mo.n_matches} matches){' [static]' if k == static else ''}")
+    timings["motion_init"] = time.perf_counter() - t0
+
+    # ---------------------------------------------------------------- Gaussians and training
+    means, cols, logits, scales, quats = init_gaussians(views[canonical], labels.n_parts, cfg, rng, dev)
+    model = ArticulatedGaussians(means, cols, logits, scales, cfg.init_opacity, static,
+                                 np.stack([m.R for m in motions]), np.stack([m.T for m in motions]), quats).to(dev)
+    trainer = Trainer(model, views, canonical, other, cfg, extent, traj, motions, seed)
+    total = cfg.warmup_steps + cfg.soft_steps + cfg.hard_steps
+    trainer.warmup(progress, 0, total)
+    trainer.soft(progress, cfg.warmup_steps, total)
+    trainer.hard(progress, cfg.warmup_steps + cfg.soft_steps, total)
+    timings.update({f"train_{k}": v for k, v in trainer.log.seconds.items()})
+    events += trainer.log.events
+    fit = render_fit(model, views, canonical)
+    events.append("fit to the training views: " + ", ".join(f"{k} {v:.4g}" for k, v in fit.items()))
+
+    # ---------------------------------------------------------------- joints and meshes
+    t0 = time.perf_counter()
+    R, T = model.part_motion()
+    R, T = R.detach().cpu().numpy(), T.detach().cpu().numpy()
+    names = {k: ("base" if k == static else f"part_{k}") for k in range(labels.n_parts)}
+    parts, joints, meshes = [], [], {}
+    for k in range(labels.n_parts):
+        mesh = fuse_part_mesh(model, k, views, canonical, cfg.tsdf_voxel, cfg.tsdf_trunc, cfg.mesh_min_component,
+                              cfg.mesh_views_other_state)
+        if mesh is None:
+            raise InputError(capture.root, f"part {k} ended with no surface (too few pixels of it in the capture?)")
+        meshes[k] = mesh
+    timings["meshes"] = time.perf_counter() - t0
+    for k in range(labels.n_parts):
+        mesh = meshes[k]
+        color = tuple(float(c) for c in np.asarray(mesh.visual.vertex_colors)[:, :3].mean(0) / 255.0)
+        parts.append(Part(name=names[k], mesh=f"meshes/{names[k]}.ply", color=color, label=k, trimesh=mesh))
+        if k == static:
+            continue
+        kind = "prismatic" if bool(model.prismatic[k]) else "revolute"
+        jt = extract_joint(R[k], T[k], kind, centroid=np.asarray(mesh.vertices).mean(0))
+        lower, upper = observed_limits(kind, jt.value, cfg)
+        joints.append(Joint(name=f"joint_{names[k]}", type=kind, parent=names[static], child=names[k],
+                            origin=jt.origin, axis=jt.axis, lower=lower, upper=upper,
+                            states={canonical: 0.0, other: float(jt.value)}))
+    twin = Twin(name=name or (capture.root.name if capture.root else "twin"), parts=parts, joints=joints,
+                canonical_state=canonical,
+                provenance={"source": "twin reconstruct", "capture": str(capture.root) if capture.root else None,
+                            "part_labels": labels.source, "label_notes": labels.notes, "profile": cfg.profile,
+                            "seed": seed, "device": device, "gaussians": model.n,
+                            "seconds": round(time.perf_counter() - t_start, 1)})
+    twin.validate()
+    log = {"config": cfg.to_json(), "events": events, "timings_s": {k: round(v, 2) for k, v in timings.items()},
+           "total_s": round(time.perf_counter() - t_start, 2), "curves": trainer.log.rows,
+           "initial_motions": [{"part": k, "angle_deg": m.angle_deg, "rotation": m.R.tolist(), "translation_m": m.T.tolist(),
+                                "icp_fitness": m.fitness, "matches": m.n_matches} for k, m in enumerate(motions)]}
+    return Reconstruction(twin=twin, log=log)
+
+
+def save_reconstruction(rec: Reconstruction, out: str | Path) -> Path:
+    """Write the twin and its ``train_log.json`` atomically."""
+    from twin.atomic import atomic_directory
+
+    out = Path(out)
+    with atomic_directory(out) as tmp:
+        rec.twin.write_into(tmp)
+        (tmp / "train_log.json").write_text(json.dumps(rec.log, indent=1, default=float) + "\n")
+    rec.twin.root_dir = out
+    return out
+
