@@ -31,10 +31,12 @@ from recon.labels import PartLabels
 from twin.capture import STATES, Capture, View
 from twin.errors import CaptureError
 
-NEIGHBOURS = 4  # views each view is matched with
+NEIGHBOURS = 6  # views each view is matched with
 IOU_EDGE = 0.5  # matched masks with a lower IoU are not linked
 MIN_VIEW_FRACTION = 0.15  # a part must appear in at least this fraction of the views of a state...
 MIN_VIEWS = 3  # ... and in at least this many
+MERGE_DISTANCE = 0.02  # m: two components whose points mostly lie this close are one part seen from two sides
+MERGE_FRACTION = 0.6
 MIN_MASK_PIXELS = 20  # masks smaller than this are ignored (noise)
 VOTE_K = 8  # nearest part points voting for each pixel's label
 DEPTH_TOL = 0.02  # m: a re-projected point is seen by the target view if its depth agrees this well
@@ -127,24 +129,139 @@ def state_parts(views: list[View], labels: list[np.ndarray]) -> tuple[list[np.nd
     for (v, s), k in node.items():
         views_per_comp[comp[k]].add(v)
     min_views = max(MIN_VIEWS, int(np.ceil(MIN_VIEW_FRACTION * n)))
-    parts = [c for c in range(n_comp) if len(views_per_comp[c]) >= min_views]
-    if not parts:
+    comps = [c for c in range(n_comp) if len(views_per_comp[c]) >= min_views]
+    if not comps:
         raise CaptureError(None, "the per-view masks could not be matched across views (no part is seen in "
                                  f"{min_views} views); check the masks' alignment with the depth")
-    # 3D points of each part, from its member masks.
-    part_of = {c: i for i, c in enumerate(parts)}
-    pts_all, lab_all = [], []
+    # 3D points of each component, from its member masks.
+    points: dict[int, list[np.ndarray]] = {c: [] for c in comps}
     for v in range(n):
         pts, pix = views[v].camera.backproject(views[v].depth, labels[v] >= 0)
         m = labels[v][pix[:, 0], pix[:, 1]]
         for s in ids[v]:
             c = comp[node[(v, s)]]
-            if c in part_of:
-                chosen = pts[m == s][::2]
-                pts_all.append(chosen)
-                lab_all.append(np.full(len(chosen), part_of[c]))
-    pts_all, lab_all = np.vstack(pts_all), np.concatenate(lab_all)
-    return vote_labels(views, pts_all, lab_all, len(parts)), len(parts)
+            if c in points:
+                points[c].append(pts[m == s][::2])
+    points = {c: np.vstack(p) for c, p in points.items()}
+    groups = merge_by_overlap(points, {c: views_per_comp[c] for c in comps})
+    pts_all = np.vstack([points[c] for g in groups for c in g])
+    lab_all = np.concatenate([np.full(len(points[c]), k) for k, g in enumerate(groups) for c in g])
+    return vote_labels(views, pts_all, lab_all, len(groups)), len(groups)
+
+
+def merge_by_overlap(points: dict[int, np.ndarray], views_of: dict[int, set]) -> list[list[int]]:
+    """Group components that are one part: their points mostly coincide in 3D (a part whose views
+    did not chain up, e.g. seen from two sides) and they never appear side by side in one view."""
+    groups = [[c] for c in points]
+    merged = True
+    while merged:
+        merged = False
+        for a in range(len(groups)):
+            for b in range(a + 1, len(groups)):
+                va = set().union(*(views_of[c] for c in groups[a]))
+                vb = set().union(*(views_of[c] for c in groups[b]))
+                if len(va & vb) >= 2:
+                    continue  # two masks of one view: two different parts
+                pa = np.vstack([points[c] for c in groups[a]])
+                pb = np.vstack([points[c] for c in groups[b]])
+                small, large = (pa, pb) if len(pa) < len(pb) else (pb, pa)
+                d, _ = cKDTree(large[::3]).query(small[::3], distance_upper_bound=MERGE_DISTANCE)
+                if np.isfinite(d).mean() > MERGE_FRACTION:
+                    groups[a] = groups[a] + groups[b]
+                    del groups[b]
+                    merged = True
+                    break
+            if merged:
+                break
+    return groups
+
+
+SAME_MASK_VOTE = 0.7  # neighbouring points are one part when at least this fraction of the views seeing both agree
+CLEAN_MASK = 0.9  # a mask whose pixels fall this much in one part keeps its own (pixel-exact) outline
+VOTE_POINTS = 40000  # lifted points per state used for the vote
+VOTE_NEIGHBOURS = 10
+
+
+def interior(lab: np.ndarray) -> np.ndarray:
+    """The label image with pixels next to a different label (mask boundaries) set to -1.
+
+    A point projected within a pixel of a boundary may land on either side; such readings would
+    make two parts look alike.
+    """
+    from scipy.ndimage import maximum_filter, minimum_filter
+
+    same = (maximum_filter(lab, size=3, mode="nearest") == lab) & (minimum_filter(lab, size=3, mode="nearest") == lab)
+    return np.where(same, lab, -1)
+
+
+def label_signatures(points: np.ndarray, views: list[View], labels: list[np.ndarray]) -> np.ndarray:
+    """(M, n_views) mask id each view gives each point (the mask at its projection, away from mask
+    boundaries), -1 where the view does not see it."""
+    L = np.full((len(points), len(views)), -1, np.int64)
+    for w, (view, lab) in enumerate(zip(views, labels)):
+        i, j, ok = _project(points, view)
+        L[np.nonzero(ok)[0], w] = interior(lab)[i, j]
+    return L
+
+
+def state_parts_voting(views: list[View], labels: list[np.ndarray], seed: int = 0) -> tuple[list[np.ndarray], int]:
+    """Consistent labels for one state by 3D co-assignment voting (robust to merged and split masks).
+
+    Labelled pixels of every view are lifted to 3D with their depth; every point is projected into
+    every view to read the mask that view gives it. Two neighbouring points belong to one part when,
+    among the views that see both, most put them in the same mask; connected components of the
+    neighbour graph are the parts. A view's mask then takes the part most of its pixels fall in
+    (keeping the segmenter's pixel-exact outline), unless it spans several parts (a merged mask),
+    whose pixels take the part of their nearest voted point instead.
+    """
+    rng = np.random.default_rng(seed)
+    n = len(views)
+    lifted = [v.camera.backproject(v.depth, lab >= 0) for v, lab in zip(views, labels)]
+    P = np.vstack([p for p, _ in lifted])
+    sel = rng.choice(len(P), size=min(VOTE_POINTS, len(P)), replace=False)
+    pts = P[sel]
+    L = label_signatures(pts, views, labels)
+    _, nbr = cKDTree(pts).query(pts, k=VOTE_NEIGHBOURS + 1)
+    a = np.repeat(np.arange(len(pts)), VOTE_NEIGHBOURS)
+    b = nbr[:, 1:].reshape(-1)
+    La, Lb = L[a], L[b]
+    both = (La >= 0) & (Lb >= 0)
+    n_both = both.sum(1)
+    agree = (both & (La == Lb)).sum(1) / np.maximum(n_both, 1)
+    keep = (n_both >= 2) & (agree >= SAME_MASK_VOTE)
+    graph = coo_matrix((np.ones(keep.sum()), (a[keep], b[keep])), shape=(len(pts), len(pts)))
+    n_comp, comp = connected_components(graph, directed=False)
+    sizes = np.bincount(comp, minlength=n_comp)
+    seen = np.zeros((n_comp, n), bool)
+    for w in range(n):
+        seen[comp[L[:, w] >= 0], w] = True
+    min_views = max(MIN_VIEWS, int(np.ceil(MIN_VIEW_FRACTION * n)))
+    big = [c for c in range(n_comp) if seen[c].sum() >= min_views and sizes[c] >= max(30, 0.005 * len(pts))]
+    if not big:
+        raise CaptureError(None, "the per-view masks could not be tied across views; check their alignment with the depth")
+    lut = np.full(n_comp, -1)
+    lut[big] = np.arange(len(big))
+    part = lut[comp]
+    good = part >= 0
+    tree = cKDTree(pts[good])
+    good_part = part[good]
+    out = []
+    for (p, pix), view, lab in zip(lifted, views, labels):
+        res = np.full(lab.shape, -1, np.int32)
+        if len(p):
+            _, nn = tree.query(p, k=min(VOTE_K, len(good_part)))
+            votes = good_part[np.atleast_2d(nn)]
+            pix_part = np.stack([(votes == k).sum(1) for k in range(len(big))], 1).argmax(1)
+            masks = lab[pix[:, 0], pix[:, 1]]
+            for mk in np.unique(masks):
+                m = masks == mk
+                counts = np.bincount(pix_part[m], minlength=len(big))
+                if counts.max() >= CLEAN_MASK * m.sum():
+                    res[pix[m, 0], pix[m, 1]] = int(counts.argmax())
+                else:  # a mask spanning several parts: per-pixel 3D labels
+                    res[pix[m, 0], pix[m, 1]] = pix_part[m]
+        out.append(res)
+    return out, len(big)
 
 
 def vote_labels(views: list[View], points: np.ndarray, point_labels: np.ndarray, n_parts: int) -> list[np.ndarray]:
@@ -210,11 +327,16 @@ def tie_states(capture: Capture, per_state: dict[str, list[np.ndarray]], counts:
     return {"start": start_map, "end": end_map}
 
 
-def consistent_labels(capture: Capture, masks: dict[str, list[np.ndarray]], source: str = "consistency") -> PartLabels:
-    """Labels consistent across views and states from per-view masks ``masks[state][i]`` (H,W) int, -1 = none."""
+def consistent_labels(capture: Capture, masks: dict[str, list[np.ndarray]], source: str = "consistency",
+                      method: str = "voting") -> PartLabels:
+    """Labels consistent across views and states from per-view masks ``masks[state][i]`` (H,W) int, -1 = none.
+
+    ``method``: ``voting`` (3D co-assignment, the default) or ``graph`` (the paper's Hungarian mask graph).
+    """
     per_state, counts = {}, {}
+    grouping = state_parts_voting if method == "voting" else state_parts
     for s in STATES:
-        per_state[s], counts[s] = state_parts(capture.train(s), masks[s])
+        per_state[s], counts[s] = grouping(capture.train(s), masks[s])
     maps = tie_states(capture, per_state, counts)
     labels = {s: [np.where(lab >= 0, maps[s][np.clip(lab, 0, None)], -1).astype(np.int32) for lab in per_state[s]]
               for s in STATES}

@@ -75,7 +75,10 @@ def object_extent(twin: Twin) -> tuple[np.ndarray, np.ndarray]:
 
 def render_capture(twin: Twin, opts: SynthOptions, progress: Callable[[int, int], None] | None = None) -> Capture:
     """Render train and test views of both observed states."""
+    # Separate streams: the cameras must not depend on the noise or mask options.
     rng = np.random.default_rng([opts.seed, 7])
+    rng_noise = np.random.default_rng([opts.seed, 8])
+    rng_masks = np.random.default_rng([opts.seed, 9])
     renderer = Renderer(twin, texture_seed=opts.seed)
     center, hull_points = object_extent(twin)
     views: dict[str, dict[str, list[View]]] = {}
@@ -89,9 +92,9 @@ def render_capture(twin: Twin, opts: SynthOptions, progress: Callable[[int, int]
             out = []
             for i, cam in enumerate(cams):
                 r = renderer.render(cam, cfg)
-                depth = _noisy_depth(r.depth, r.alpha > 0.5, opts, rng)
-                labels = _labels(r.labels, opts, rng)
-                written_cam = _perturbed(cam, opts, rng)
+                depth = _noisy_depth(r.depth, r.alpha > 0.5, opts, rng_noise)
+                labels = _labels(r.labels, opts, rng_masks)
+                written_cam = _perturbed(cam, opts, rng_noise)
                 out.append(View(name=f"{i:04d}", state=state, split=split, camera=written_cam, rgb=r.rgb,
                                 alpha=r.alpha, depth=depth, labels=labels))
                 done += 1
