@@ -23,16 +23,17 @@ class ReconConfig:
     init_opacity: float = 0.5
     canonical: Literal["auto", "start", "end"] = "auto"  # "auto": the state with better visibility
     motion_init: bool = True  # register each part's points between the states before training
+    refine_motion: bool = True  # after training, register each part's depth between the states from the learned motion
     # ------------------------------------------------------------------ schedule (iterations)
-    warmup_steps: int = 900
-    soft_steps: int = 1100
-    hard_steps: int = 700
-    prismatic_check_step: int = 300  # soft steps after which a part rotating < threshold is prismatic
+    warmup_steps: int = 600
+    soft_steps: int = 700
+    hard_steps: int = 400
+    prismatic_check_step: int = 200  # soft steps after which a part rotating < threshold is prismatic
     prismatic_threshold_deg: float = 15.0
     prismatic_residual_guard: bool = True  # also require a pure translation to explain the part's motion
     # ------------------------------------------------------------------ densification (warm-up only)
-    densify_from: int = 200
-    densify_until: int = 700
+    densify_from: int = 150
+    densify_until: int = 500
     densify_every: int = 100
     densify_grad_threshold: float = 0.0002  # view-space positional gradient (NDC units, as 3DGS)
     densify_percent_dense: float = 0.01  # x scene extent: clone below, split above
@@ -55,6 +56,7 @@ class ReconConfig:
     lambda_sem: float = 0.5
     lambda_sparsity: float = 1.0
     lambda_traj: float = 1.0
+    rgb_weight_other: float = 1.0  # weight of the colour terms on the non-canonical state (experiments)
     knn_k: int = 8  # neighbours in the sparsity term
     knn_every: int = 100  # steps between neighbour-list updates
     sparsity_samples: int = 4096  # Gaussians per step the sparsity term is evaluated on (all: 0)

@@ -86,20 +86,27 @@ def ransac_rigid(p: np.ndarray, q: np.ndarray, threshold: float, iters: int = 50
 
 
 def part_clouds(views: dict[str, list[TrainView]], part: int, max_points: int = 30000,
-                rng: np.random.Generator | None = None) -> dict[str, np.ndarray]:
-    """Back-projected points (M,3) of one part in each state (subsampled)."""
+                rng: np.random.Generator | None = None) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+    """Back-projected points (M,3) of one part in each state (subsampled), and their colours (M,3)."""
     rng = rng or np.random.default_rng(0)
-    out = {}
+    out, cols = {}, {}
     for state, vs in views.items():
-        pts = [backproject(v, v.labels == part)[0] for v in vs]
+        pts, col = [], []
+        for v in vs:
+            p, pix = backproject(v, v.labels == part)
+            pts.append(p)
+            col.append(v.rgb.cpu().numpy()[pix[:, 0], pix[:, 1]])
         allp = np.vstack(pts) if pts else np.zeros((0, 3))
+        allc = np.vstack(col) if col else np.zeros((0, 3))
         if len(allp) > max_points:
-            allp = allp[rng.choice(len(allp), max_points, replace=False)]
-        out[state] = allp
-    return out
+            sel = rng.choice(len(allp), max_points, replace=False)
+            allp, allc = allp[sel], allc[sel]
+        out[state], cols[state] = allp, allc
+    return out, cols
 
 
-def _icp(src: np.ndarray, dst: np.ndarray, init: np.ndarray, max_dist: float, voxel: float):
+def _icp(src: np.ndarray, dst: np.ndarray, init: np.ndarray, max_dist: float, voxel: float, iterations: int = 60):
+    """Point-to-plane ICP in three rounds of shrinking correspondence distance; (T, fitness, inlier RMSE)."""
     o3d = open3d()
     a = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(src))
     b = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(dst))
@@ -107,7 +114,7 @@ def _icp(src: np.ndarray, dst: np.ndarray, init: np.ndarray, max_dist: float, vo
     b = b.voxel_down_sample(voxel)
     b.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=voxel * 4, max_nn=30))
     reg = o3d.pipelines.registration
-    crit = reg.ICPConvergenceCriteria(relative_fitness=1e-8, relative_rmse=1e-8, max_iteration=60)
+    crit = reg.ICPConvergenceCriteria(relative_fitness=1e-8, relative_rmse=1e-8, max_iteration=iterations)
     result = init
     for d in (max_dist * 4, max_dist * 2, max_dist):
         r = reg.registration_icp(a, b, d, result, reg.TransformationEstimationPointToPlane(), crit)
@@ -117,12 +124,16 @@ def _icp(src: np.ndarray, dst: np.ndarray, init: np.ndarray, max_dist: float, vo
 
 
 def estimate_part_motion(clouds: dict[str, np.ndarray], canonical: str, other: str, matches: Matches | None,
-                         extent: float, rng: np.random.Generator | None = None) -> PartMotion:
+                         extent: float, rng: np.random.Generator | None = None,
+                         colours: dict[str, np.ndarray] | None = None) -> PartMotion:
     """Rigid motion of one part from the canonical to the other state.
 
     Args:
         clouds: the part's points per state; matches: lifted matches canonical -> other that fall
             on this part in both states (may be empty); extent: object size (m) for thresholds.
+        colours: the points' colours per state. When several starts fit the geometry about as well
+            (a flat door flipped by 180 degrees fits its own outline), the one whose texture lines
+            up wins, then the smallest motion.
     """
     rng = rng or np.random.default_rng(0)
     src, dst = clouds[canonical], clouds[other]
@@ -130,8 +141,10 @@ def estimate_part_motion(clouds: dict[str, np.ndarray], canonical: str, other: s
     max_dist = voxel * 2
     inits = []
     n_m = 0 if matches is None else len(matches)
+    n_inliers = 0
     if n_m >= 6:
         R, t, inl = ransac_rigid(matches.p, matches.q, threshold=max(0.01, extent * 0.01), rng=rng)
+        n_inliers = int(inl.sum())
         if inl.sum() >= 6:
             T = np.eye(4)
             T[:3, :3], T[:3, 3] = R, t
@@ -139,43 +152,79 @@ def estimate_part_motion(clouds: dict[str, np.ndarray], canonical: str, other: s
     if len(src) < 10 or len(dst) < 10:
         T = inits[0] if inits else np.eye(4)
         return PartMotion(T[:3, :3], T[:3, 3], 0.0, float("inf"), n_m)
-    # Without enough matches: centroid alignment under a few rotations, and the identity.
-    if not inits:
-        for rv in [np.zeros(3)] + [ax * ang for ax in np.eye(3) for ang in (-np.pi / 2, np.pi / 2, np.pi)]:
-            T = np.eye(4)
-            R = Rotation.from_rotvec(rv).as_matrix()
-            T[:3, :3] = R
-            T[:3, 3] = dst.mean(0) - R @ src.mean(0)
-            inits.append(T)
-        inits.append(np.eye(4))
-    best = None
-    for T0 in inits:
-        T, fit, rmse = _icp(src, dst, T0, max_dist, voxel)
-        score = fit - rmse / max_dist * 0.01
-        if best is None or score > best[0]:
-            best = (score, T, fit, rmse)
-    _, T, fit, rmse = best
+    # Without enough matches (or with few, which may all be wrong): centroid alignment under rotations
+    # about the part's principal axes and the world's vertical, every 30 degrees, and the identity.
+    if not inits or n_inliers < 15:
+        c = src - src.mean(0)
+        axes = list(np.linalg.svd(c[:: max(1, len(c) // 5000)], full_matrices=False)[2]) + [np.array([0.0, 0.0, 1.0])]
+        for ax in axes:
+            for ang in np.radians(np.arange(30, 360, 30)):
+                T = np.eye(4)
+                R = Rotation.from_rotvec(ax / np.linalg.norm(ax) * ang).as_matrix()
+                T[:3, :3] = R
+                T[:3, 3] = dst.mean(0) - R @ src.mean(0)
+                inits.append(T)
+        T = np.eye(4)
+        T[:3, 3] = dst.mean(0) - src.mean(0)
+        inits += [T, np.eye(4)]
+    if len(inits) > 3:
+        # Many starts: a coarse pass for all, then the full-resolution pass for the best few.
+        coarse = [(_icp(src, dst, T0, 2 * max_dist, 2 * voxel, iterations=20), T0) for T0 in inits]
+        coarse.sort(key=lambda r: -r[0][1])
+        inits = [r[0][0] for r in coarse[:4]]
+    results = [_icp(src, dst, T0, max_dist, voxel) for T0 in inits]
+    T, fit, rmse = _pick(results, src, dst, colours, canonical, other, max_dist)
     t_fit, t_rmse, t_best = _translation_fit(src, dst, T[:3, 3] + T[:3, :3] @ src.mean(0) - src.mean(0),
                                              max_dist, voxel)
     return PartMotion(T[:3, :3].copy(), T[:3, 3].copy(), fit, rmse, n_m, t_fit, t_rmse, t_best)
 
 
+def _pick(results, src, dst, colours, canonical, other, max_dist):
+    """Best ICP result: the highest fitness, unless others about as good line up the texture better."""
+    best_fit = max(r[1] for r in results)
+    near = [r for r in results if r[1] >= best_fit - 0.05]
+    if len(near) == 1:
+        return near[0]
+    if colours is not None and len(colours.get(canonical, [])) == len(src):
+        from scipy.spatial import cKDTree
+
+        tree = cKDTree(dst)
+        scored = []
+        for T, fit, rmse in near:
+            d, idx = tree.query(src @ T[:3, :3].T + T[:3, 3], distance_upper_bound=max_dist)
+            ok = np.isfinite(d)
+            err = np.abs(colours[canonical][ok] - colours[other][idx[ok]]).mean() if ok.any() else np.inf
+            scored.append((err, (T, fit, rmse)))
+        best_err = min(e for e, _ in scored)
+        near = [r for e, r in scored if e <= best_err * 1.1 + 1e-4]
+    return min(near, key=lambda r: geodesic_angle(r[0][:3, :3], np.eye(3)))
+
+
 def _translation_fit(src: np.ndarray, dst: np.ndarray, t0: np.ndarray, max_dist: float, voxel: float,
                      iters: int = 30) -> tuple[float, float, np.ndarray]:
-    """ICP with the rotation held at the identity: fitness, inlier RMSE and the best translation."""
+    """Point-to-plane ICP with the rotation held at the identity: fitness, inlier RMSE, the translation.
+
+    Each step solves the 3x3 normal equations of sum ((p + t - q) . n_q)^2 over the nearest pairs,
+    which constrains motion along flat faces as well as across them.
+    """
     from scipy.spatial import cKDTree
 
     o3d = open3d()
     a = np.asarray(o3d.geometry.PointCloud(o3d.utility.Vector3dVector(src)).voxel_down_sample(voxel).points)
-    b = np.asarray(o3d.geometry.PointCloud(o3d.utility.Vector3dVector(dst)).voxel_down_sample(voxel).points)
+    bp = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(dst)).voxel_down_sample(voxel)
+    bp.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=voxel * 4, max_nn=30))
+    b, nb = np.asarray(bp.points), np.asarray(bp.normals)
     tree = cKDTree(b)
     t = np.asarray(t0, float).copy()
     for d in [max_dist * 4] * (iters // 3) + [max_dist * 2] * (iters // 3) + [max_dist] * (iters // 3):
         dist, idx = tree.query(a + t, distance_upper_bound=d)
         ok = np.isfinite(dist)
-        if ok.sum() < 3:
+        if ok.sum() < 6:
             break
-        t = t + (b[idx[ok]] - (a[ok] + t)).mean(0)
+        n = nb[idx[ok]]
+        r = np.einsum("ij,ij->i", b[idx[ok]] - (a[ok] + t), n)  # signed point-to-plane residuals
+        A = n.T @ n + 1e-9 * np.eye(3)
+        t = t + np.linalg.solve(A, n.T @ r)
     dist, _ = tree.query(a + t, distance_upper_bound=max_dist)
     ok = np.isfinite(dist)
     return float(ok.mean()), (float(np.sqrt(np.mean(dist[ok] ** 2))) if ok.any() else float("inf")), t

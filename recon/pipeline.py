@@ -24,6 +24,7 @@ from recon.joints import extract_joint, observed_limits
 from recon.labels import PartLabels, labels_from_capture
 from recon.mesh import fuse_part_mesh
 from recon.motion_init import PartMotion, choose_static, estimate_part_motion, part_clouds
+from recon.refine import refine_motions
 from recon.train import Trainer
 from twin.capture import STATES, Capture
 from twin.errors import InputError
@@ -198,17 +199,18 @@ def reconstruct(capture: Capture, labels: PartLabels | None = None, cfg: ReconCo
                   f"{len(filtered)} after the 3D locality filter")
     motions: list[PartMotion] = []
     for k in range(labels.n_parts):
-        clouds = part_clouds(views, k, rng=rng)
+        clouds, colours = part_clouds(views, k, rng=rng)
         mk = filtered.subset(filtered.label_p == k) if len(filtered) else None
         if cfg.motion_init:
-            motions.append(estimate_part_motion(clouds, canonical, other, mk, extent, rng))
+            motions.append(estimate_part_motion(clouds, canonical, other, mk, extent, rng, colours))
         else:
             motions.append(PartMotion(np.eye(3), np.zeros(3), 0.0, float("nan"), 0 if mk is None else len(mk)))
     if labels.static is not None:
         static = labels.static
     else:
-        est = motions if cfg.motion_init else [estimate_part_motion(part_clouds(views, k, rng=rng), canonical, other,
-                                                                     None, extent, rng) for k in range(labels.n_parts)]
+        est = motions if cfg.motion_init else [estimate_part_motion(*part_clouds(views, k, rng=rng)[:1], canonical,
+                                                                     other, None, extent, rng)
+                                               for k in range(labels.n_parts)]
         static = choose_static(est, extent, labels.pixel_counts())
     motions[static] = PartMotion(np.eye(3), np.zeros(3), motions[static].fitness, motions[static].rmse,
                                  motions[static].n_matches)
@@ -230,6 +232,10 @@ def reconstruct(capture: Capture, labels: PartLabels | None = None, cfg: ReconCo
     trainer.hard(progress, cfg.warmup_steps + cfg.soft_steps, total)
     timings.update({f"train_{k}": v for k, v in trainer.log.seconds.items()})
     events += trainer.log.events
+    if cfg.refine_motion:
+        t0 = time.perf_counter()
+        events += refine_motions(model, views, canonical, other, extent)
+        timings["refine_motion"] = time.perf_counter() - t0
     fit = render_fit(model, views, canonical)
     events.append("fit to the training views: " + ", ".join(f"{k} {v:.4g}" for k, v in fit.items()))
 

@@ -93,6 +93,9 @@ class Trainer:
         gt_rgb = view.rgb * view.mask[..., None]
         losses = rgbd_loss(rgb, out.depth, gt_rgb, view.depth, view.mask, c.lambda_ssim, c.lambda_depth, c.ssim_window)
         total = losses["rgbd"]
+        if state != self.canonical and c.rgb_weight_other != 1.0:
+            colour = (1 - c.lambda_ssim) * losses["l1"] + c.lambda_ssim * losses["dssim"]
+            total = total - (1 - c.rgb_weight_other) * colour
         if c.lambda_sem > 0:
             losses["sem"] = part_cross_entropy(w, out.alpha, view.labels)
             total = total + c.lambda_sem * losses["sem"]

@@ -1,0 +1,91 @@
+"""Final motion refinement: register each part's depth between the states, from the learned motion.
+
+At ~128 px the Gaussian losses leave a part's motion a fraction of a pixel off (about a degree
+on a door), while the captured depth pins it down far better. After training, every view is
+labelled by rendering the trained Gaussians (hard assignment), each part's depth points of the two
+states are registered by ICP starting from the learned motion -- rigid for revolute parts, a pure
+translation for prismatic ones -- and the result replaces the learned motion when it fits the
+depth at least as well.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from recon.data import TrainView, backproject
+from recon.gaussians import ArticulatedGaussians, rotmat_to_quat
+from recon.motion_init import _icp, _translation_fit
+from recon.rasterizer import rasterize
+
+
+def rendered_labels(model: ArticulatedGaussians, views: dict[str, list[TrainView]], canonical: str) -> dict[str, list[np.ndarray]]:
+    """(H,W) part labels of every training view from the trained Gaussians (hard motion), -1 off the object."""
+    out = {}
+    with torch.no_grad():
+        feats = torch.cat([model.colors, model.weights], -1)
+        for state, vs in views.items():
+            means, quats = model.posed(state != canonical, "hard")
+            labs = []
+            for v in vs:
+                r = rasterize(means, quats, model.scales, model.opacities, feats, v.viewmat, v.K, v.width, v.height,
+                              median_depth=False)
+                lab = r.features[..., 3:].argmax(-1).cpu().numpy().astype(np.int32)
+                lab[(r.alpha.cpu().numpy() < 0.5) | ~v.mask.cpu().numpy()] = -1
+                labs.append(lab)
+            out[state] = labs
+    return out
+
+
+def refine_motions(model: ArticulatedGaussians, views: dict[str, list[TrainView]], canonical: str, other: str,
+                   extent: float) -> list[str]:
+    """Refine every movable part's motion in place; returns what was done, for the log."""
+    labels = rendered_labels(model, views, canonical)
+    R, T = model.part_motion()
+    R, T = R.detach().cpu().numpy(), T.detach().cpu().numpy()
+    voxel = max(extent / 200.0, 0.003)
+    max_dist = 2 * voxel
+    notes = []
+    for k in range(model.n_parts):
+        if k == model.static:
+            continue
+        clouds = {}
+        for s in (canonical, other):
+            pts = [backproject(v, torch.as_tensor(lab == k))[0] for v, lab in zip(views[s], labels[s])]
+            clouds[s] = np.vstack(pts) if pts else np.zeros((0, 3))
+        src, dst = clouds[canonical], clouds[other]
+        if len(src) < 50 or len(dst) < 50:
+            notes.append(f"part {k}: too few depth points to refine its motion")
+            continue
+        T0 = np.eye(4)
+        T0[:3, :3], T0[:3, 3] = R[k], T[k]
+        fit0, rmse0 = _fitness(src, dst, T0, max_dist, voxel)
+        if bool(model.prismatic[k]):
+            fit, rmse, t = _translation_fit(src, dst, T[k], max_dist, voxel)
+            T1 = np.eye(4)
+            T1[:3, 3] = t
+        else:
+            T1, fit, rmse = _icp(src, dst, T0, max_dist, voxel)
+        # ICP from a close start is reliable; refuse it only if it lost much of the part's overlap.
+        if fit >= 0.95 * fit0:
+            with torch.no_grad():
+                model.motion_quats[k] = torch.as_tensor(rotmat_to_quat(T1[:3, :3]), dtype=torch.float32)
+                model.motion_trans[k] = torch.as_tensor(T1[:3, 3], dtype=torch.float32)
+            notes.append(f"part {k}: motion refined by depth registration (fitness {fit0:.3f} -> {fit:.3f}, "
+                         f"RMSE {rmse0 * 1000:.2f} -> {rmse * 1000:.2f} mm)")
+        else:
+            notes.append(f"part {k}: learned motion kept (registration did not fit better: {fit:.3f} vs {fit0:.3f})")
+    return notes
+
+
+def _fitness(src: np.ndarray, dst: np.ndarray, T: np.ndarray, max_dist: float, voxel: float) -> tuple[float, float]:
+    from scipy.spatial import cKDTree
+
+    from twin.deps import open3d
+
+    o3d = open3d()
+    a = np.asarray(o3d.geometry.PointCloud(o3d.utility.Vector3dVector(src)).voxel_down_sample(voxel).points)
+    b = np.asarray(o3d.geometry.PointCloud(o3d.utility.Vector3dVector(dst)).voxel_down_sample(voxel).points)
+    d, _ = cKDTree(b).query(a @ T[:3, :3].T + T[:3, 3], distance_upper_bound=max_dist)
+    ok = np.isfinite(d)
+    return float(ok.mean()), float(np.sqrt(np.mean(d[ok] ** 2))) if ok.any() else float("inf")
