@@ -6,7 +6,7 @@ BIN := $(VENV)/bin
 # renderer (twin report) needs EGL and Mesa's software rasteriser.
 DEB_PACKAGES := libusb-1.0-0 libgl1 libegl1 libegl-mesa0 libgl1-mesa-dri libgomp1
 
-.PHONY: setup system-deps demo test bench clean
+.PHONY: setup system-deps demo test bench assets clean
 
 setup: $(VENV)/.installed
 
@@ -37,6 +37,10 @@ demo: setup
 
 test: setup
 	$(BIN)/python -m pytest -q
+
+# The bundled capture `twin reconstruct` and `twin demo` use when given none.
+assets: setup
+	$(BIN)/twin synth --category storage --parts 3 --seed 0 --out assets/demo_capture
 
 bench: setup
 	$(BIN)/python benchmarks/synth_timing.py

@@ -110,32 +110,43 @@ def link_origins(twin: Twin) -> dict[str, np.ndarray]:
     return origins
 
 
-def _carve_parents(twin: Twin, decomp: dict[str, Decomposition], origins: dict[str, np.ndarray]) -> list[str]:
-    """Cut each parent's convex pieces where its children's pieces sit (at rest and at the observed states).
+def _carve_overlaps(twin: Twin, decomp: dict[str, Decomposition], origins: dict[str, np.ndarray]) -> list[str]:
+    """Cut convex pieces where they overlap another part's pieces, at rest and at the observed states.
 
     A per-part decomposition fills concavities a little: the hulls of a cabinet fill part of the
-    cavity its drawer slides in. Simulators that collide a part with its parent (MuJoCo loading a
-    URDF does, for parts on the fixed base) would then start with the drawer jammed inside.
+    cavity its drawer slides in, and a reconstruction's neighbouring doors can bleed into each other.
+    Simulators that collide such pairs (MuJoCo loading a URDF collides parts on the fixed base with
+    it; PyBullet with self-collision collides siblings) would start with parts jammed together. A
+    parent is cut by its child; of two other parts, the larger is cut by the smaller.
     """
+    import itertools
+
     notes = []
     configs = [twin.zero_config()] + [twin.state_config(s) for s in twin.observed_states
                                       if any(s in j.states for j in twin.movable_joints)]
-    for j in twin.joints:
+    frames = [{n: T @ _translation(origins[n]) for n, T in twin.part_poses(cfg).items()} for cfg in configs]
+    parent_of = {j.child: j.parent for j in twin.joints}
+    names = [p.name for p in twin.parts]
+    for a, b in itertools.combinations(names, 2):
+        if parent_of.get(b) == a:
+            target, tool = a, b
+        elif parent_of.get(a) == b:
+            target, tool = b, a
+        else:
+            target, tool = (a, b) if decomp[a].volume >= decomp[b].volume else (b, a)
         cutters = []
-        for cfg in configs:
-            poses = twin.part_poses(cfg)
-            # Child pieces (child link frame) -> world at cfg -> parent link frame at cfg.
-            T = np.linalg.inv(poses[j.parent] @ _translation(origins[j.parent])) @ poses[j.child] @ _translation(origins[j.child])
-            for piece in decomp[j.child].hulls:
+        for F in frames:
+            T = np.linalg.inv(F[target]) @ F[tool]  # tool link frame -> target link frame at this config
+            for piece in decomp[tool].hulls:
                 c = piece.copy()
                 c.apply_transform(T)
                 cutters.append(c)
-        before = decomp[j.parent].volume
-        pieces, n = carve_pieces(decomp[j.parent].hulls, cutters)
+        before = decomp[target].volume
+        pieces, n = carve_pieces(decomp[target].hulls, cutters)
         if n and pieces:
-            decomp[j.parent].hulls = pieces
-            notes.append(f"part {j.parent!r}: carved {n} collision overlaps with {j.child!r} "
-                         f"({(before - decomp[j.parent].volume) * 1e6:.0f} cm^3 removed)")
+            decomp[target].hulls = pieces
+            notes.append(f"part {target!r}: carved {n} collision overlaps with {tool!r} "
+                         f"({(before - decomp[target].volume) * 1e6:.0f} cm^3 removed)")
     return notes
 
 
@@ -208,8 +219,8 @@ def build_asset(twin: Twin, opts: ExportOptions | None = None,
         meshes[p.name] = local
     decomp = decompose_all(meshes, opts.collision, progress)
     notes = []
-    if opts.carve_parents:
-        notes += _carve_parents(twin, decomp, origins)
+    if opts.carve_overlaps:
+        notes += _carve_overlaps(twin, decomp, origins)
     densities = {p.name: opts.part_density.get(p.name, p.density or opts.density) for p in twin.parts}
     inertials = {}
     for p in twin.parts:

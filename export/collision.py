@@ -100,6 +100,10 @@ def decompose(mesh: trimesh.Trimesh, name: str, opts: CollisionOptions) -> Decom
         return Decomposition([hull], "hull")
     if opts.method == "mesh":
         return Decomposition([mesh], "mesh")
+    if len(mesh.faces) > opts.max_input_faces:
+        from twin.meshes import simplify
+
+        mesh = simplify(mesh, opts.max_input_faces)
     kwargs = opts.coacd_kwargs(closed=bool(mesh.is_watertight and mesh.is_winding_consistent))
     key = cache_key(mesh, kwargs)
     cached = opts.cache_dir / f"{key}.npz" if opts.cache_dir else None

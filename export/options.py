@@ -28,6 +28,7 @@ class CollisionOptions:
             volumes, no fattened walls) and ``on`` for open surfaces.
         resolution, mcts_iterations, mcts_nodes, mcts_max_depth: CoACD search settings.
         timeout_s: a part whose decomposition runs longer falls back to its convex hull (reported).
+        max_input_faces: larger part meshes (a fused scan) are quadric-decimated before CoACD.
         jobs: parts decomposed at once (None: one per CPU core).
         cache_dir: decompositions cached by mesh content and settings (None: no cache).
     """
@@ -42,6 +43,7 @@ class CollisionOptions:
     mcts_max_depth: int = 3
     seed: int = 0
     timeout_s: float = 300.0
+    max_input_faces: int = 20000  # parts are decimated to this before decomposition (CoACD time grows with it)
     jobs: int | None = None
     cache_dir: Path | None = field(default_factory=default_cache_dir)
 
@@ -124,8 +126,9 @@ class ExportOptions:
         min_inertia: kg m^2 floor for principal moments of inertia (tiny pieces otherwise make
             simulators stiff or unstable).
         min_mass: kg floor for a moving part's mass.
-        carve_parents: cut a parent's collision pieces where its children's pieces sit (at rest
-            and at the observed states), so no part starts inside its parent.
+        carve_overlaps: cut collision pieces where another part's pieces sit (at rest and at the
+            observed states): a parent where its children are, the larger of two other parts where
+            the smaller is, so no part starts inside another.
     """
 
     density: float = DEFAULT_DENSITY
@@ -138,7 +141,7 @@ class ExportOptions:
     collision: CollisionOptions = field(default_factory=CollisionOptions)
     min_inertia: float = 1e-8
     min_mass: float = 1e-4
-    carve_parents: bool = True
+    carve_overlaps: bool = True
 
     def dynamics(self, joint_name: str, joint_type: str) -> JointDynamics:
         if joint_name in self.joint_dynamics:

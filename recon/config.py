@@ -77,6 +77,7 @@ class ReconConfig:
     tsdf_trunc: float = 0.04
     mesh_min_component: float = 0.1  # drop connected components below this fraction of the largest
     mesh_views_other_state: bool = True  # also fuse part depth rendered at the other state's cameras
+    mesh_max_faces: int = 40000  # per part, after quadric decimation (simulators choke on 200k-face meshes)
     # ------------------------------------------------------------------ joint limits
     limit_margin_deg: float = 5.0
     limit_margin_m: float = 0.01

@@ -39,7 +39,9 @@ MERGE_DISTANCE = 0.02  # m: two components whose points mostly lie this close ar
 MERGE_FRACTION = 0.6
 MIN_MASK_PIXELS = 20  # masks smaller than this are ignored (noise)
 VOTE_K = 8  # nearest part points voting for each pixel's label
-DEPTH_TOL = 0.02  # m: a re-projected point is seen by the target view if its depth agrees this well
+DEPTH_TOL = 0.003  # m: a re-projected point is seen by the target view if its depth agrees within this
+# plus the depth change across one pixel there (a slanted surface), so a thin lid a few millimetres
+# behind what occludes it is not read as the occluder.
 
 
 def _neighbours(views: list[View], k: int) -> list[list[int]]:
@@ -51,13 +53,27 @@ def _neighbours(views: list[View], k: int) -> list[list[int]]:
     return [list(np.argsort(-sim[i])[:k]) for i in range(len(views))]
 
 
-def _project(points: np.ndarray, view: View) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def depth_slack(depth: np.ndarray) -> np.ndarray:
+    """(H,W) how much the depth changes across one pixel (m), from neighbours on the same surface."""
+    d = depth.astype(np.float64)
+    slack = np.zeros_like(d)
+    for axis in (0, 1):
+        for shift in (1, -1):
+            nb = np.roll(d, shift, axis=axis)
+            diff = np.abs(nb - d)
+            same = (nb > 0) & (d > 0) & (diff < 0.05 * d)  # not across an occlusion edge
+            slack = np.maximum(slack, np.where(same, diff, 0.0))
+    return slack
+
+
+def _project(points: np.ndarray, view: View, slack: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Pixels (row, col) of ``points`` that ``view`` sees (its depth agrees), and the mask of those points."""
     uv, z = view.camera.project(points)
     H, W = view.depth.shape
     j, i = np.floor(uv[:, 0]).astype(int), np.floor(uv[:, 1]).astype(int)
     ok = (i >= 0) & (i < H) & (j >= 0) & (j < W) & (z > 0)
-    ok[ok] &= np.abs(view.depth[i[ok], j[ok]] - z[ok]) < DEPTH_TOL
+    slack = depth_slack(view.depth) if slack is None else slack
+    ok[ok] &= np.abs(view.depth[i[ok], j[ok]] - z[ok]) < DEPTH_TOL + slack[i[ok], j[ok]]
     return i[ok], j[ok], ok
 
 
@@ -176,7 +192,7 @@ def merge_by_overlap(points: dict[int, np.ndarray], views_of: dict[int, set]) ->
     return groups
 
 
-SAME_MASK_VOTE = 0.7  # neighbouring points are one part when at least this fraction of the views seeing both agree
+SAME_MASK_VOTE = 0.8  # neighbouring points are one part when at least this fraction of the views seeing both agree
 CLEAN_MASK = 0.9  # a mask whose pixels fall this much in one part keeps its own (pixel-exact) outline
 VOTE_POINTS = 40000  # lifted points per state used for the vote
 VOTE_NEIGHBOURS = 10
@@ -204,6 +220,36 @@ def label_signatures(points: np.ndarray, views: list[View], labels: list[np.ndar
     return L
 
 
+MERGED_SECOND_SHARE = 0.12  # a mask whose points fall this much in a second mask of the other views spans parts
+
+
+def drop_merged_masks(L: np.ndarray, src_view: np.ndarray, src_mask: np.ndarray, min_hits: int = 10) -> list[tuple[int, int]]:
+    """Remove, in place, the readings of masks that span several parts (a segmenter's merge).
+
+    A clean mask, lifted and re-projected, lands in one mask of most other views; a merged one lands
+    in two or more. Left in, a merged view says two parts are one wherever they meet (other views say
+    nothing there: the boundary is too close to read), and bridges them.
+    """
+    merged = []
+    for v, m in {(int(a), int(b)) for a, b in zip(src_view, src_mask)}:
+        rows = L[(src_view == v) & (src_mask == m)]
+        seconds = []
+        for w in range(L.shape[1]):
+            if w == v:
+                continue
+            ids = rows[:, w]
+            ids = ids[ids >= 0]
+            if len(ids) >= min_hits:
+                counts = np.sort(np.bincount(ids))[::-1]
+                seconds.append(counts[1] / len(ids) if len(counts) > 1 else 0.0)
+        if len(seconds) >= 3 and np.median(seconds) >= MERGED_SECOND_SHARE:
+            merged.append((v, m))
+    for v, m in merged:
+        col = L[:, v]
+        col[col == m] = -1
+    return merged
+
+
 def state_parts_voting(views: list[View], labels: list[np.ndarray], seed: int = 0) -> tuple[list[np.ndarray], int]:
     """Consistent labels for one state by 3D co-assignment voting (robust to merged and split masks).
 
@@ -218,17 +264,23 @@ def state_parts_voting(views: list[View], labels: list[np.ndarray], seed: int = 
     n = len(views)
     lifted = [v.camera.backproject(v.depth, lab >= 0) for v, lab in zip(views, labels)]
     P = np.vstack([p for p, _ in lifted])
+    src_view = np.concatenate([np.full(len(p), k) for k, (p, _) in enumerate(lifted)])
+    src_mask = np.concatenate([lab[pix[:, 0], pix[:, 1]] for (p, pix), lab in zip(lifted, labels)])
     sel = rng.choice(len(P), size=min(VOTE_POINTS, len(P)), replace=False)
-    pts = P[sel]
+    pts, src_view, src_mask = P[sel], src_view[sel], src_mask[sel]
     L = label_signatures(pts, views, labels)
+    drop_merged_masks(L, src_view, src_mask)
     _, nbr = cKDTree(pts).query(pts, k=VOTE_NEIGHBOURS + 1)
     a = np.repeat(np.arange(len(pts)), VOTE_NEIGHBOURS)
     b = nbr[:, 1:].reshape(-1)
     La, Lb = L[a], L[b]
     both = (La >= 0) & (Lb >= 0)
-    n_both = both.sum(1)
-    agree = (both & (La == Lb)).sum(1) / np.maximum(n_both, 1)
-    keep = (n_both >= 2) & (agree >= SAME_MASK_VOTE)
+    n_agree = (both & (La == Lb)).sum(1)
+    n_disagree = (both & (La != Lb)).sum(1)
+    # One part: the views seeing both points agree, clearly and more than once. A view that merged two
+    # parts agrees across their boundary; the others there disagree, and one disagreement in
+    # SAME_MASK_VOTE's proportion is enough to cut the edge.
+    keep = (n_agree >= 2) & (n_agree >= SAME_MASK_VOTE / (1 - SAME_MASK_VOTE) * n_disagree)
     graph = coo_matrix((np.ones(keep.sum()), (a[keep], b[keep])), shape=(len(pts), len(pts)))
     n_comp, comp = connected_components(graph, directed=False)
     sizes = np.bincount(comp, minlength=n_comp)

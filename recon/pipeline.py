@@ -28,6 +28,7 @@ from recon.refine import refine_motions
 from recon.train import Trainer
 from twin.capture import STATES, Capture
 from twin.errors import InputError
+from twin.meshes import simplify
 from twin.model import Joint, Part, Twin
 
 Progress = Callable[[int, int, str, float], None]
@@ -250,7 +251,7 @@ def reconstruct(capture: Capture, labels: PartLabels | None = None, cfg: ReconCo
                               cfg.mesh_views_other_state)
         if mesh is None:
             raise InputError(capture.root, f"part {k} ended with no surface (too few pixels of it in the capture?)")
-        meshes[k] = mesh
+        meshes[k] = simplify(mesh, cfg.mesh_max_faces)
     timings["meshes"] = time.perf_counter() - t0
     for k in range(labels.n_parts):
         mesh = meshes[k]

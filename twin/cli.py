@@ -7,6 +7,7 @@ trace for a user's mistake), 1 when a check fails (``twin validate``).
 from __future__ import annotations
 
 import json
+import os
 import sys
 import time
 from pathlib import Path
@@ -16,6 +17,8 @@ import numpy as np
 import typer
 
 from twin.errors import TwinError
+
+os.environ.setdefault("MUJOCO_GL", "egl")  # offscreen MuJoCo rendering without a display (twin report)
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
                   help="Simulation-ready digital twins of articulated objects from two-state RGB-D captures.")
@@ -264,7 +267,7 @@ def _read_export_options(path: Path, opts, JointDynamics):
     except (OSError, json.JSONDecodeError) as exc:
         raise TwinError(f"{path}: cannot read export options: {exc}") from None
     known = {"density", "total_mass", "part_density", "part_mass", "revolute", "prismatic", "joint_dynamics",
-             "min_inertia", "min_mass", "carve_parents"}
+             "min_inertia", "min_mass", "carve_overlaps"}
     unknown = set(data) - known
     if unknown:
         raise TwinError(f"{path}: unknown option(s) {sorted(unknown)}; known: {sorted(known)}")
@@ -331,6 +334,103 @@ def eval_cmd(
         from twin.atomic import atomic_write_text
 
         atomic_write_text(json_out, json.dumps(result, indent=2) + "\n")
+
+
+# ----------------------------------------------------------------------------------------- report
+@app.command()
+def report(
+    twin: Path = typer.Argument(DEFAULT_TWIN_DIR, help="The twin folder [default: ./twin_out]."),
+    capture: Optional[Path] = typer.Option(None, "--capture", help="The capture: input views, labels, and metrics if it has gt/."),
+    out: Optional[Path] = typer.Option(None, "--out", help="PNG to write [default: TWIN/report.png]."),
+    mjcf: Optional[Path] = typer.Option(None, "--mjcf", help="The exported MJCF to render [default: TWIN/export/mjcf/NAME.xml]."),
+) -> None:
+    """One PNG: input views, part labels, parts with joint axes, the MJCF in MuJoCo at both states, metrics."""
+    from twin.report import make_report
+
+    print(f"wrote {make_report(twin, capture, out, mjcf)}")
+
+
+# ----------------------------------------------------------------------------------------- demo
+@app.command()
+def demo(
+    out: Path = typer.Option(Path("twin_demo"), "--out", help="Folder for everything the demo writes."),
+    capture: Optional[Path] = typer.Option(None, "--capture", help="Capture [default: the bundled assets/demo_capture]."),
+    profile: str = typer.Option("cpu", "--profile", help="Reconstruction profile (cpu, paper, tiny)."),
+) -> None:
+    """Reconstruct the bundled capture, export URDF/MJCF/USD, validate in the simulators, draw the report."""
+    from export import export_twin
+    from recon.config import ReconConfig
+    from recon.discovery import part_labels_for
+    from recon.pipeline import reconstruct as run, save_reconstruction
+    from sim_tests import validate as run_validate
+    from twin.atomic import atomic_write_text
+    from twin.capture import load_capture
+    from twin.report import make_report
+
+    capture = capture or BUNDLED_CAPTURE
+    if not capture.exists():
+        raise TwinError(f"{capture}: no such capture folder (the bundled one is made by `make assets`)")
+    _check_replaceable(out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "report.json").write_text("{}\n")  # marks the folder as twin's
+    t0 = time.perf_counter()
+    cap = load_capture(capture, splits=("train",))
+    labels = part_labels_for(cap)
+    cfg = ReconConfig.named(profile)
+    print(f"[1/4] reconstructing {capture} ({labels.n_parts} parts, labels: {labels.source}, profile {profile})", flush=True)
+    with _progress() as prog:
+        task = prog.add_task("reconstructing", total=cfg.warmup_steps + cfg.soft_steps + cfg.hard_steps)
+        rec = run(cap, labels, cfg, progress=lambda i, n, st, loss: prog.update(task, completed=i,
+                  description=f"{st:8s} loss {loss:.4f}"), name=capture.resolve().name)
+    twin_dir = save_reconstruction(rec, out / "twin")
+    print(f"      twin: {twin_dir} ({time.perf_counter() - t0:.0f} s)", flush=True)
+    print("[2/4] exporting URDF, MJCF and USD (per-part convex decomposition)", flush=True)
+    with _progress() as prog:
+        task = prog.add_task("convex decomposition", total=len(rec.twin.parts))
+        done = []
+        res = export_twin(rec.twin, twin_dir / "export",
+                          progress=lambda n, d: (done.append(n), prog.update(task, completed=len(done))))
+    for f, p in res.files.items():
+        print(f"      {f}: {p}")
+    print("[3/4] validating in MuJoCo, PyBullet, yourdfpy, usd-core and newton", flush=True)
+    rep = run_validate(twin_dir / "export", twin=rec.twin, capture=capture)
+    atomic_write_text(out / "validation.json", rep.dumps() + "\n")
+    print(f"      {'PASS' if rep.ok else 'FAIL'}: {len(rep.checks) - len(rep.failures)}/{len(rep.checks)} checks "
+          f"passed -> {out / 'validation.json'}")
+    for c in rep.failures:
+        print(f"      failed: {c.check} ({c.simulator}) {c.value} > {c.threshold} {c.unit} {c.detail}")
+    print("[4/4] drawing the report", flush=True)
+    png = make_report(twin_dir, capture, out / "report.png", res.files["mjcf"], labels.labels)
+    print(f"      report: {png}")
+    print(f"done in {time.perf_counter() - t0:.0f} s. The validated MJCF: {res.files['mjcf']}")
+    if not rep.ok:
+        raise typer.Exit(1)
+
+
+# ----------------------------------------------------------------------------------------- bench
+@app.command()
+def bench(
+    suite: str = typer.Option("small", "--suite", help="small (8 objects, tens of minutes on 2 cores) or full (90 objects, the MPArt-90 protocol's composition)."),
+    seeds: int = typer.Option(1, "--seeds", help="Reconstruction seeds per object (the paper averages 3)."),
+    jobs: int = typer.Option(1, "--jobs", help="Objects run in parallel processes (cores are split between them)."),
+    out: Path = typer.Option(Path("bench_out/bench"), "--out", help="Output folder (results.md, results.json, error_vs_parts.png)."),
+    seed: int = typer.Option(0, "--seed", help="The suite's seed: the same seed gives the same objects."),
+    profile: str = typer.Option("cpu", "--profile", help="Reconstruction profile."),
+) -> None:
+    """Synthesize a suite, reconstruct, evaluate, export and validate every object; the paper's table."""
+    from twin.bench import run_bench
+
+    if suite not in ("small", "full"):
+        raise TwinError(f"--suite: got {suite!r}; expected small or full")
+    if seeds < 1 or jobs < 1:
+        raise TwinError("--seeds and --jobs must be at least 1")
+
+    def on_done(i, n, row):
+        status = row["error"] or ("validated" if row.get("validated") else "NOT validated")
+        print(f"[{i}/{n}] {row['object']} r{row['run_seed']}: {row['wall_s']} s, {status}", flush=True)
+
+    res = run_bench(suite, seeds, jobs, out, profile, seed, on_done)
+    print((Path(res["out"]) / "results.md").read_text())
 
 
 # ----------------------------------------------------------------------------------------- entry

@@ -1,0 +1,167 @@
+"""A tiny end-to-end reconstruction that still checks real properties, and the pieces it is made of."""
+
+import json
+import shutil
+
+import numpy as np
+import pytest
+
+from recon.config import ReconConfig
+from recon.evaluate import evaluate
+from recon.pipeline import reconstruct, save_reconstruction
+from twin.capture import load_capture
+
+
+@pytest.fixture(scope="module")
+def revolute_capture(make_capture):
+    return make_capture("microwave2", "microwave", 2, seed=4, views=14, resolution=64)
+
+
+@pytest.fixture(scope="module")
+def prismatic_capture(make_capture):
+    return make_capture("table2", "table", 2, seed=2, views=14, resolution=64)
+
+
+def _without_gt(cap_dir, tmp_path):
+    dst = tmp_path / "capture"
+    shutil.copytree(cap_dir, dst, ignore=shutil.ignore_patterns("gt"))
+    return dst
+
+
+@pytest.mark.slow
+def test_tiny_reconstruction_recovers_a_revolute_joint(revolute_capture, tmp_path):
+    cap = load_capture(_without_gt(revolute_capture, tmp_path), splits=("train",))  # no gt/ to read at all
+    rec = reconstruct(cap, cfg=ReconConfig.tiny(), seed=0)
+    assert len(rec.twin.parts) == 2
+    (joint,) = rec.twin.movable_joints
+    assert joint.type == "revolute"
+    res = evaluate(rec.twin, revolute_capture)
+    assert res["types_correct"]
+    j = res["joints"][0]
+    assert j["axis_ang"] < 3.0, j  # a few degrees at 64 px, 14 views
+    assert j["axis_pos"] < 0.2, j  # x10 units: 2 cm
+    assert j["part_motion"] < 2.0, j
+    lo, hi = joint.lower, joint.upper
+    assert all(lo <= q <= hi for q in joint.states.values())
+    out = save_reconstruction(rec, tmp_path / "twin_out")
+    log = json.loads((out / "train_log.json").read_text())
+    assert log["curves"] and log["events"]
+    # The written twin loads and exports.
+    from twin.model import Twin
+
+    assert Twin.load(out).to_json()["joints"][0]["type"] == "revolute"
+
+
+@pytest.mark.slow
+def test_tiny_reconstruction_recovers_a_prismatic_joint(prismatic_capture):
+    cap = load_capture(prismatic_capture, splits=("train",))
+    rec = reconstruct(cap, cfg=ReconConfig.tiny(), seed=0)
+    (joint,) = rec.twin.movable_joints
+    assert joint.type == "prismatic"
+    res = evaluate(rec.twin, prismatic_capture)
+    j = res["joints"][0]
+    assert j["axis_ang"] < 3.0 and j["part_motion"] < 0.01, j  # a few degrees at 64 px, 14 views
+    assert any("prismatic" in e for e in rec.log["events"])
+
+
+def test_motion_init_recovers_a_known_rigid_motion():
+    """Registration recovers a random rigid motion of a textured box from its points alone."""
+    import trimesh
+    from scipy.spatial.transform import Rotation
+
+    from recon.motion_init import estimate_part_motion
+
+    rng = np.random.default_rng(3)
+    box = trimesh.creation.box(extents=[0.4, 0.3, 0.05])
+    pts = box.sample(6000, seed=1)
+    R = Rotation.from_rotvec([0, 0, 0.6]).as_matrix()
+    t = np.array([0.1, -0.2, 0.05])
+    moved = box.sample(6000, seed=2) @ R.T + t
+    colours = {"a": np.c_[np.sin(pts[:, 0] * 40), np.cos(pts[:, 1] * 40), pts[:, 2]] * 0.5 + 0.5}
+    back = (moved - t) @ R
+    colours["b"] = np.c_[np.sin(back[:, 0] * 40), np.cos(back[:, 1] * 40), back[:, 2]] * 0.5 + 0.5
+    m = estimate_part_motion({"a": pts, "b": moved}, "a", "b", None, 0.5, rng, colours)
+    from twin.geometry import geodesic_angle
+
+    assert np.degrees(geodesic_angle(m.R, R)) < 1.0
+    assert np.linalg.norm(m.T - t) < 0.01
+
+
+def test_locality_filter_drops_false_matches():
+    from recon.correspondence import Matches, locality_filter
+
+    rng = np.random.default_rng(0)
+    p = rng.uniform(0, 0.05, size=(300, 3))
+    q = p + [0.2, 0, 0]
+    bad = rng.choice(300, 20, replace=False)
+    q[bad] += rng.uniform(0.05, 0.2, size=(20, 3))
+    m = locality_filter(Matches(p, q, np.zeros(300, int), np.zeros(300, int)), r=0.01, r_out=0.02)
+    assert 200 < len(m) <= 280
+    # No kept match moves differently from the rigid translation (every false one was dropped).
+    assert np.allclose(m.q - m.p, [0.2, 0, 0], atol=0.02)
+
+
+def test_joint_extraction_from_a_known_motion():
+    from recon.joints import extract_joint, observed_limits
+    from twin.geometry import joint_motion
+
+    o, d, q = np.array([0.3, -0.2, 0.1]), np.array([0.0, 0.6, 0.8]), 0.7
+    M = joint_motion("revolute", o, d, q)
+    j = extract_joint(M[:3, :3], M[:3, 3], "revolute", centroid=np.array([0.5, 0, 0]))
+    assert abs(abs(j.axis @ d) - 1) < 1e-9 and abs(j.value - q) < 1e-9
+    assert np.linalg.norm(np.cross(j.origin - o, d)) < 1e-9  # on the true axis line
+    lo, hi = observed_limits("revolute", q, ReconConfig())
+    assert lo < 0 < q < hi
+    jp = extract_joint(np.eye(3), np.array([0.0, 0.3, 0.0]), "prismatic", np.zeros(3))
+    assert np.allclose(jp.axis, [0, 1, 0]) and abs(jp.value - 0.3) < 1e-12
+
+
+def test_gaussian_soft_and_hard_motion_agree_for_one_hot_weights():
+    import torch
+
+    from recon.gaussians import ArticulatedGaussians
+
+    n = 50
+    means = torch.randn(n, 3)
+    logits = torch.full((n, 2), -30.0)
+    logits[:25, 0] = 30
+    logits[25:, 1] = 30
+    R = np.stack([np.eye(3), np.array([[0.0, -1, 0], [1, 0, 0], [0, 0, 1]])])
+    T = np.stack([np.zeros(3), np.array([0.1, 0.2, 0.3])])
+    m = ArticulatedGaussians(means, torch.rand(n, 3), logits, torch.full((n, 3), 0.01), 0.5, 0, R, T)
+    soft, qs = m.posed(True, "soft")
+    hard, qh = m.posed(True, "hard")
+    torch.testing.assert_close(soft, hard, atol=1e-5, rtol=0)
+    expected = means[25:] @ torch.as_tensor(R[1], dtype=torch.float32).T + torch.as_tensor(T[1], dtype=torch.float32)
+    torch.testing.assert_close(hard[25:], expected, atol=1e-5, rtol=0)
+    torch.testing.assert_close(hard[:25], means[:25])
+
+
+def test_ssim_matches_a_reference_convolution():
+    import torch
+    import torch.nn.functional as F
+
+    from recon.losses import ssim
+
+    torch.manual_seed(0)
+    a = torch.rand(30, 41, 3)
+    b = (a + 0.2 * torch.rand(30, 41, 3)).clamp(0, 1)
+    g = torch.exp(-(torch.arange(11.0) - 5) ** 2 / (2 * 1.5 ** 2))
+    g /= g.sum()
+    w = (g[:, None] @ g[None, :])[None, None]
+    x, y = a.permute(2, 0, 1)[:, None], b.permute(2, 0, 1)[:, None]
+    mx, my = F.conv2d(x, w, padding=5), F.conv2d(y, w, padding=5)
+    sxx = F.conv2d(x * x, w, padding=5) - mx ** 2
+    syy = F.conv2d(y * y, w, padding=5) - my ** 2
+    sxy = F.conv2d(x * y, w, padding=5) - mx * my
+    c1, c2 = 0.01 ** 2, 0.03 ** 2
+    ref = (((2 * mx * my + c1) * (2 * sxy + c2)) / ((mx ** 2 + my ** 2 + c1) * (sxx + syy + c2))).mean()
+    assert abs(float(ssim(a, b)) - float(ref)) < 1e-5
+
+
+def test_reconstruct_cli_rejects_bad_options(capsys, tmp_path):
+    from twin.cli import main
+
+    assert main(["reconstruct", str(tmp_path / "nope")]) == 2
+    assert "no such capture" in capsys.readouterr().err
+    assert main(["reconstruct", "--device", "tpu"]) == 2
