@@ -58,6 +58,48 @@ def score(labels, truth) -> dict:
             "ious": [round(float(x), 4) for x in ious]}
 
 
+E2E_OBJECTS = [("microwave", 2), ("storage", 3), ("storage", 4), ("fridge", 3)]
+
+
+def end_to_end(count: int, work: Path) -> list[str]:
+    """Reconstruct the same capture with ground-truth labels and with labels made consistent from
+    inconsistent per-view masks; return the markdown rows comparing their metrics."""
+    from recon.config import ReconConfig
+    from recon.discovery import part_labels_for
+    from recon.evaluate import evaluate
+    from recon.labels import labels_from_capture
+    from recon.pipeline import reconstruct
+    from twin.capture import load_capture
+    from twin.synth.objects import make_object
+    from twin.synth.synthesize import SynthOptions, synthesize
+
+    keys = ("axis_ang", "axis_pos", "part_motion", "cd_s", "cd_m")
+    md = ["## End to end: reconstruction with discovered vs ground-truth labels\n",
+          "Same object, cameras and reconstruction seed; `cpu` profile. Left of each pair: ground-truth (consistent) "
+          "labels; right: labels discovered from inconsistent per-view masks.\n",
+          "| object | " + " | ".join(f"{k} GT / discovered" for k in keys) + " | ratio (worst) | wall s GT / disc. |",
+          "|---|" + "---|" * (len(keys) + 2)]
+    for cat, n in E2E_OBJECTS[:count]:
+        twin = make_object(cat, n, 0)
+        res = {}
+        for mode in ("consistent", "inconsistent"):
+            d = work / f"{cat}{n}_{mode}"
+            if not (d / "gt" / "trans.json").exists():
+                synthesize(twin, d, SynthOptions(seed=0, masks=mode))
+            cap = load_capture(d, splits=("train",))
+            labels = labels_from_capture(cap) if mode == "consistent" else part_labels_for(cap)
+            t0 = time.perf_counter()
+            rec = reconstruct(cap, labels, ReconConfig.named("cpu"), seed=0)
+            res[mode] = (evaluate(rec.twin, d)["mean"], time.perf_counter() - t0)
+            print(mode, cat, n, json.dumps(res[mode][0]), flush=True)
+        (g, tg), (x, tx) = res["consistent"], res["inconsistent"]
+        # ratios only where the ground-truth run's error is above noise (1e-3 in each metric's unit)
+        ratio = max((x[k] / max(g[k], 1e-3) for k in keys), default=float("nan"))
+        md.append(f"| {cat} {n}p | " + " | ".join(f"{g[k]:.3f} / {x[k]:.3f}" for k in keys)
+                  + f" | {ratio:.2f} | {tg:.0f} / {tx:.0f} |")
+    return md + [""]
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--seeds", type=int, default=3)
@@ -117,6 +159,8 @@ def main(argv=None) -> int:
                       f"{a.get('start', 0) * 100:.2f} | {a.get('end', 0) * 100:.2f} | {r['min_iou']:.3f} | "
                       f"{r['seconds']} | {(r['error'] or '')[:80]} |")
         md.append("")
+    if args.end_to_end:
+        md += end_to_end(args.end_to_end, Path(args.out).parent / "part_discovery_e2e")
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text("\n".join(md) + "\n")
     (args.out.with_suffix(".json")).write_text(json.dumps(rows, indent=1, default=float))

@@ -18,6 +18,7 @@ import os
 import platform
 import sys
 import time
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -55,18 +56,24 @@ def machine() -> str:
     return f"{platform.node()}: {cpu}, {os.cpu_count()} cores, torch {torch.__version__} ({torch.get_num_threads()} threads)"
 
 
-def run_one(category: str, parts: int, seed: int, profile: str, work: Path, overrides: dict) -> dict:
-    from recon.config import ReconConfig
-    from recon.evaluate import evaluate
-    from recon.labels import labels_from_capture
-    from recon.pipeline import reconstruct, save_reconstruction
-    from twin.capture import load_capture
+def ensure_capture(category: str, parts: int, seed: int, work: Path) -> Path:
     from twin.synth.objects import make_object
     from twin.synth.synthesize import SynthOptions, synthesize
 
     cap_dir = work / f"{category}_{parts}p_s{seed}"
     if not (cap_dir / "gt" / "trans.json").exists():
         synthesize(make_object(category, parts, seed), cap_dir, SynthOptions(seed=seed))
+    return cap_dir
+
+
+def run_one(category: str, parts: int, seed: int, profile: str, work: Path, overrides: dict) -> dict:
+    from recon.config import ReconConfig
+    from recon.evaluate import evaluate
+    from recon.labels import labels_from_capture
+    from recon.pipeline import reconstruct, save_reconstruction
+    from twin.capture import load_capture
+
+    cap_dir = ensure_capture(category, parts, seed, work)
     cap = load_capture(cap_dir, splits=("train",))
     cfg = ReconConfig.named(profile, **overrides)
     t0 = time.perf_counter()
@@ -78,6 +85,24 @@ def run_one(category: str, parts: int, seed: int, profile: str, work: Path, over
     return {"category": category, "parts": parts, "seed": seed, "wall_s": round(wall, 1), "twin": str(out_dir),
             "metrics": res["mean"], "joints": res["joints"], "types_correct": res["types_correct"],
             "part_count_correct": res["part_count"]["correct"], "timings": rec.log["timings_s"]}
+
+
+def _init_worker(threads: int) -> None:
+    import torch
+
+    torch.set_num_threads(threads)
+
+
+def _task(task, profile: str, out: Path) -> dict:
+    label, category, parts, seed, vname, overrides = task
+    try:
+        r = run_one(category, parts, seed, profile, out, overrides)
+        r["error"] = None
+    except Exception as exc:  # noqa: BLE001 - a failed run is counted and listed, never dropped
+        r = {"category": category, "parts": parts, "seed": seed, "error": repr(exc), "joints": [],
+             "metrics": {"cd_s": None, "cd_m": None}, "types_correct": False, "wall_s": None}
+    r["group"], r["variant"] = label, vname
+    return r
 
 
 def _mean(vals):
@@ -126,30 +151,35 @@ def main(argv=None) -> int:
     ap.add_argument("--first-seed", type=int, default=0)
     ap.add_argument("--profile", default="cpu")
     ap.add_argument("--out", type=Path, default=Path("bench_out/recon"))
+    ap.add_argument("--jobs", type=int, default=1,
+                    help="runs at once, each with cores/jobs threads (wall times then include the sharing)")
     args = ap.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
-    rows = []
     variants = ABLATIONS if args.groups == "ablation" else {"full": {}}
     started = datetime.datetime.now().isoformat(timespec="minutes")
-    for label, category, parts in GROUPS[args.groups]:
-        for seed in range(args.first_seed, args.first_seed + args.seeds):
-            for vname, overrides in variants.items():
-                try:
-                    r = run_one(category, parts, seed, args.profile, args.out, overrides)
-                    r["error"] = None
-                except Exception as exc:  # noqa: BLE001 - a failed run is counted and listed, never dropped
-                    r = {"category": category, "parts": parts, "seed": seed, "error": repr(exc), "joints": [],
-                         "metrics": {"cd_s": None, "cd_m": None}, "types_correct": False, "wall_s": None}
-                r["group"], r["variant"] = label, vname
-                rows.append(r)
-                print(f"{label} seed {seed} {vname}: {r.get('wall_s')} s, {json.dumps(r['metrics'])} "
-                      f"{'ERROR ' + r['error'] if r['error'] else ''}", flush=True)
-                (args.out / "results.json").write_text(json.dumps({"machine": machine(), "started": started,
-                                                                   "profile": args.profile, "rows": rows}, indent=1))
+    tasks = [(label, category, parts, seed, vname, overrides)
+             for label, category, parts in GROUPS[args.groups]
+             for seed in range(args.first_seed, args.first_seed + args.seeds)
+             for vname, overrides in variants.items()]
+    threads = max(1, (os.cpu_count() or 1) // args.jobs)
+    for cat, parts, seed in dict.fromkeys((t[1], t[2], t[3]) for t in tasks):  # before the workers share them
+        ensure_capture(cat, parts, seed, args.out)
+    rows = []
+    with ProcessPoolExecutor(max_workers=args.jobs, initializer=_init_worker, initargs=(threads,)) as pool:
+        futures = [pool.submit(_task, t, args.profile, args.out) for t in tasks]
+        for fut in futures:
+            r = fut.result()
+            rows.append(r)
+            print(f"{r['group']} seed {r['seed']} {r['variant']}: {r.get('wall_s')} s, {json.dumps(r['metrics'])} "
+                  f"{'ERROR ' + r['error'] if r['error'] else ''}", flush=True)
+            (args.out / "results.json").write_text(json.dumps({
+                "machine": machine(), "started": started, "profile": args.profile, "jobs": args.jobs,
+                "threads_per_job": threads, "rows": rows}, indent=1))
     ok = [r for r in rows if not r["error"]]
     key = "variant" if args.groups == "ablation" else "group"
     md = [f"Machine: {machine()}. Started {started}. Profile `{args.profile}`; captures from `twin synth` at "
-          f"its defaults (128 px, 32 train views per state, consistent masks). Means over "
+          f"its defaults (128 px, 32 train views per state, consistent masks). {args.jobs} run(s) at once, "
+          f"{threads} thread(s) each. Means over "
           f"{args.seeds} seed(s); failures: {len(rows) - len(ok)} of {len(rows)} runs.\n",
           table(summarise(ok, key), key)]
     md.append("\n| group | category | seed | Axis Ang | Axis Pos | Part Motion | CD-s | CD-m | types | wall (s) |\n"

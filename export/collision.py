@@ -189,9 +189,14 @@ def _planes(cutter: trimesh.Trimesh) -> list[tuple[np.ndarray, np.ndarray]]:
 
 
 MIN_CARVED_THICKNESS = 5e-4  # m: thinner remnants of a carved piece are slivers, dropped
+MIN_CARVED_VOLUME = 1e-8  # m^3 (10 mm^3): smaller remnants are dropped
+# A cutter with more face planes than this (a CoACD hull of a scan has 50-200) is replaced by its
+# oriented bounding box: each plane can split a piece in two, so a many-faced cutter multiplies
+# pieces and time; the box removes a little more than needed, never less.
+MAX_CUTTER_PLANES = 12
 
 
-def carve(piece: trimesh.Trimesh, cutter: trimesh.Trimesh, min_volume: float = 1e-9) -> list[trimesh.Trimesh]:
+def carve(piece: trimesh.Trimesh, cutter: trimesh.Trimesh, min_volume: float = MIN_CARVED_VOLUME) -> list[trimesh.Trimesh]:
     """``piece`` minus ``cutter`` (both convex) as convex pieces.
 
     The piece is split by each face plane of the cutter in turn: what lies outside a plane is kept,
@@ -223,6 +228,8 @@ def carve_pieces(pieces: list[trimesh.Trimesh], cutters: list[trimesh.Trimesh],
     """
     carved = 0
     for cutter in cutters:
+        if len(_planes(cutter)) > MAX_CUTTER_PLANES:
+            cutter = cutter.bounding_box_oriented.to_mesh()
         nxt = []
         for p in pieces:
             if _overlap_volume(p, cutter) > min_overlap:

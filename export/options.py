@@ -27,6 +27,11 @@ class CollisionOptions:
         preprocess: CoACD manifold pre-processing: ``auto`` uses ``off`` for closed volumes (exact
             volumes, no fattened walls) and ``on`` for open surfaces.
         resolution, mcts_iterations, mcts_nodes, mcts_max_depth: CoACD search settings.
+        scan_search: settings that replace the ones above for open surfaces (a fused scan, as
+            ``twin reconstruct`` writes): CoACD's manifold pre-processing turns such a mesh into a
+            thin closed shell that the default search cuts into 40-50 hulls in about two minutes
+            per part; this coarser search gives 15-20 hulls in about 15 s (measured on a
+            reconstructed 3-part storage unit's door, 5,000 faces). ``{}`` keeps the settings above.
         timeout_s: a part whose decomposition runs longer falls back to its convex hull (reported).
         max_input_faces: larger part meshes (a fused scan) are quadric-decimated before CoACD.
         jobs: parts decomposed at once (None: one per CPU core).
@@ -43,7 +48,9 @@ class CollisionOptions:
     mcts_max_depth: int = 3
     seed: int = 0
     timeout_s: float = 300.0
-    max_input_faces: int = 20000  # parts are decimated to this before decomposition (CoACD time grows with it)
+    scan_search: dict = field(default_factory=lambda: {"threshold": 0.1, "preprocess_resolution": 30,
+                                                        "resolution": 1000, "mcts_iterations": 40, "mcts_nodes": 10})
+    max_input_faces: int = 5000  # parts are decimated to this before decomposition (CoACD time grows with it)
     jobs: int | None = None
     cache_dir: Path | None = field(default_factory=default_cache_dir)
 
@@ -55,9 +62,10 @@ class CollisionOptions:
 
     def coacd_kwargs(self, closed: bool) -> dict:
         mode = self.preprocess if self.preprocess != "auto" else ("off" if closed else "on")
-        return {"threshold": self.threshold, "max_convex_hull": self.max_convex_hull, "preprocess_mode": mode,
-                "resolution": self.resolution, "mcts_iterations": self.mcts_iterations,
-                "mcts_nodes": self.mcts_nodes, "mcts_max_depth": self.mcts_max_depth, "seed": self.seed}
+        kw = {"threshold": self.threshold, "max_convex_hull": self.max_convex_hull, "preprocess_mode": mode,
+              "resolution": self.resolution, "mcts_iterations": self.mcts_iterations,
+              "mcts_nodes": self.mcts_nodes, "mcts_max_depth": self.mcts_max_depth, "seed": self.seed}
+        return kw if closed else {**kw, **self.scan_search}
 
 
 @dataclass

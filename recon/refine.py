@@ -70,7 +70,7 @@ def refine_motions(model: ArticulatedGaussians, views: dict[str, list[TrainView]
         if fit >= 0.95 * fit0:
             with torch.no_grad():
                 model.motion_quats[k] = torch.as_tensor(rotmat_to_quat(T1[:3, :3]), dtype=torch.float32)
-                model.motion_trans[k] = torch.as_tensor(T1[:3, 3], dtype=torch.float32)
+                model.motion_trans[k] = torch.tensor(T1[:3, 3].copy(), dtype=torch.float32)
             notes.append(f"part {k}: motion refined by depth registration (fitness {fit0:.3f} -> {fit:.3f}, "
                          f"RMSE {rmse0 * 1000:.2f} -> {rmse * 1000:.2f} mm)")
         else:

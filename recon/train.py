@@ -118,7 +118,7 @@ class Trainer:
         self.opt.step()
         losses["total"] = total.detach()
         losses["pairs"] = out.num_pairs
-        return {k: float(v) for k, v in losses.items()}, out
+        return {k: float(v.detach()) if torch.is_tensor(v) else float(v) for k, v in losses.items()}, out
 
     def _neighbours(self) -> torch.Tensor:
         if self._knn is None or self.step_count % self.cfg.knn_every == 0 or len(self._knn) != self.model.n:
@@ -131,7 +131,7 @@ class Trainer:
     def _record(self, stage: str, i: int, losses: dict, t0: float) -> None:
         if i % 50 == 0:
             self.log.rows.append({"step": self.step_count, "stage": stage, "gaussians": self.model.n,
-                                  "max_scale": round(float(self.model.scales.max()), 5),
+                                  "max_scale": round(float(self.model.scales.detach().max()), 5),
                                   "seconds": round(time.perf_counter() - t0, 2), **{k: round(v, 6) for k, v in losses.items()}})
 
     # ------------------------------------------------------------------ stages

@@ -1,0 +1,113 @@
+"""Export time per object, cold and warm collision cache, beside obj2mjcf + CoACD on the same meshes.
+
+For each object: the ground-truth twin of a `twin synth` capture is exported to URDF, MJCF and USD
+with the default CoACD settings, once with an empty collision cache (cold) and once more with the
+cache it filled (warm). Then the peer, `obj2mjcf --decompose` (pip install obj2mjcf, or
+`pip install -e '.[bench]'`), converts the same part meshes (as OBJ) to MJCF with the same CoACD
+threshold, in the same run, so the ratio is measured under the same load. obj2mjcf writes one
+unarticulated MJCF per mesh and decomposes the meshes one after another; `twin export` writes the
+articulated asset in three formats and decomposes parts in parallel (one per core), so the ratio
+includes that parallelism -- both columns are wall time.
+
+    python benchmarks/export_timing.py --out bench_out/export   # writes results.md / results.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import os
+import platform
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+OBJECTS = [("microwave", 2), ("storage", 5), ("fridge", 4), ("storage", 10), ("storage", 20)]
+
+
+def machine() -> str:
+    cpu = next((ln.split(":", 1)[1].strip() for ln in Path("/proc/cpuinfo").read_text().splitlines()
+                if ln.startswith("model name")), "unknown CPU")
+    return f"{platform.node()}: {cpu}, {os.cpu_count()} cores"
+
+
+def obj2mjcf_time(twin_dir: Path, work: Path, threshold: float) -> tuple[float | None, str]:
+    """Wall seconds for obj2mjcf --decompose on the twin's part meshes, or None and why not."""
+    exe = shutil.which("obj2mjcf") or str(Path(sys.executable).with_name("obj2mjcf"))
+    if not Path(exe).exists():
+        return None, "obj2mjcf not installed (pip install obj2mjcf)"
+    import trimesh
+
+    objs = work / "objs"
+    objs.mkdir(parents=True)
+    for ply in sorted((twin_dir / "meshes").glob("*.ply")):
+        trimesh.load(ply, process=False).export(objs / f"{ply.stem}.obj")
+    t0 = time.perf_counter()
+    proc = subprocess.run([exe, "--obj-dir", str(objs), "--save-mjcf", "--decompose", "--overwrite",
+                           "--coacd-args.threshold", str(threshold), "--coacd-args.seed", "0"],
+                          capture_output=True, text=True)
+    wall = time.perf_counter() - t0
+    if proc.returncode != 0:
+        return None, f"obj2mjcf failed: {proc.stderr.strip().splitlines()[-1:]}"
+    return wall, ""
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--out", type=Path, default=Path("bench_out/export"))
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args(argv)
+    from export import CollisionOptions, ExportOptions, export_twin
+    from twin.synth.objects import make_object
+    from twin.synth.synthesize import SynthOptions, synthesize
+
+    args.out.mkdir(parents=True, exist_ok=True)
+    rows = []
+    started = datetime.datetime.now().isoformat(timespec="minutes")
+    for category, parts in OBJECTS:
+        cap = args.out / "captures" / f"{category}_{parts}p_s{args.seed}"
+        if not (cap / "gt" / "twin" / "twin.json").exists():
+            synthesize(make_object(category, parts, args.seed), cap, SynthOptions(seed=args.seed, views=4, test_views=0))
+        twin_dir = cap / "gt" / "twin"
+        with tempfile.TemporaryDirectory() as tmp:
+            tmp = Path(tmp)
+            coll = CollisionOptions(cache_dir=tmp / "cache")
+            opts = ExportOptions(collision=coll)
+            t0 = time.perf_counter()
+            res = export_twin(twin_dir, tmp / "cold", options=opts)
+            cold = time.perf_counter() - t0
+            t0 = time.perf_counter()
+            export_twin(twin_dir, tmp / "warm", options=opts)
+            warm = time.perf_counter() - t0
+            pieces = sum(len(lk.collision) for lk in res.asset.links)
+            fallbacks = sum(1 for lk in res.asset.links if lk.decomposition.method == "hull-fallback")
+            peer, why = obj2mjcf_time(twin_dir, tmp / "peer", coll.threshold)
+        row = {"object": f"{category} {parts}p", "parts": parts, "pieces": pieces, "hull_fallbacks": fallbacks,
+               "cold_s": round(cold, 2), "warm_s": round(warm, 2),
+               "obj2mjcf_s": None if peer is None else round(peer, 2), "peer_note": why}
+        rows.append(row)
+        print(json.dumps(row), flush=True)
+    meta = {"machine": machine(), "started": started, "coacd": {"threshold": coll.threshold,
+            "mcts_iterations": coll.mcts_iterations, "resolution": coll.resolution}, "jobs": os.cpu_count()}
+    (args.out / "results.json").write_text(json.dumps({"meta": meta, "rows": rows}, indent=1))
+    md = [f"Machine: {meta['machine']}. Started {started}. `python benchmarks/export_timing.py`. Ground-truth twins "
+          f"of `twin synth` objects (seed {args.seed}); default CoACD settings ({meta['coacd']}); `twin export` "
+          f"writes URDF + MJCF + USD and decomposes {os.cpu_count()} parts at a time; obj2mjcf 0.0.25 writes one "
+          f"MJCF per part, decomposing them one after another, same CoACD threshold.\n\n",
+          "| object | convex pieces | twin export, cold cache (s) | warm cache (s) | obj2mjcf + CoACD (s) | "
+          "obj2mjcf / twin cold |\n|---|---|---|---|---|---|\n"]
+    for r in rows:
+        ratio = f"{r['obj2mjcf_s'] / r['cold_s']:.2f}" if r["obj2mjcf_s"] else r["peer_note"]
+        peer = "–" if r["obj2mjcf_s"] is None else f"{r['obj2mjcf_s']:.1f}"
+        md.append(f"| {r['object']} | {r['pieces']} | {r['cold_s']:.1f} | {r['warm_s']:.2f} | {peer} | {ratio} |\n")
+    (args.out / "results.md").write_text("".join(md))
+    print("".join(md))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
