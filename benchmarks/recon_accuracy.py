@@ -31,7 +31,7 @@ GROUPS = {
         ("5-part", "storage", 5),
     ],
     "large": [("10-part", "storage", 10), ("20-part", "storage", 20)],
-    "ablation": [("5-part", "storage", 5)],
+    "ablation": [("3-part", "storage", 3)],
 }
 ABLATIONS = {
     "full": {},

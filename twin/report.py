@@ -209,7 +209,7 @@ def make_report(twin_dir: str | Path, capture: str | Path | None = None, out: st
               f"{twin.provenance.get('part_labels', 'n/a')}\n" + "\n".join(joint_lines))
     heights = [0.25 + 0.16 * len(joint_lines)] + [2.9 if imgs else 0.3 for _, imgs in rows]
     if metrics_text:
-        heights.append(0.2 + 0.13 * metrics_text.count("\n"))
+        heights.append(0.45 + 0.14 * (metrics_text.count("\n") + 1))
     fig = plt.figure(figsize=(13, sum(heights)), dpi=100)
     subs = fig.subfigures(len(heights), 1, height_ratios=heights)
     subs[0].text(0.01, 0.95, header, va="top", ha="left", family="monospace", fontsize=8)
