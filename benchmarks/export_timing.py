@@ -18,7 +18,6 @@ import argparse
 import datetime
 import json
 import os
-import platform
 import shutil
 import subprocess
 import sys
@@ -26,13 +25,8 @@ import tempfile
 import time
 from pathlib import Path
 
-OBJECTS = [("microwave", 2), ("storage", 5), ("fridge", 4), ("storage", 10), ("storage", 20)]
+OBJECTS = [("microwave", 2), ("storage", 5), ("storage", 10)]
 
-
-def machine() -> str:
-    cpu = next((ln.split(":", 1)[1].strip() for ln in Path("/proc/cpuinfo").read_text().splitlines()
-                if ln.startswith("model name")), "unknown CPU")
-    return f"{platform.node()}: {cpu}, {os.cpu_count()} cores"
 
 
 def obj2mjcf_time(twin_dir: Path, work: Path, threshold: float) -> tuple[float | None, str]:
@@ -62,6 +56,7 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args(argv)
     from export import CollisionOptions, ExportOptions, export_twin
+    from twin.bench import machine
     from twin.synth.objects import make_object
     from twin.synth.synthesize import SynthOptions, synthesize
 

@@ -32,9 +32,10 @@ GROUPS = {
     ],
     "large": [("10-part", "storage", 10), ("20-part", "storage", 20)],
     "ablation": [("3-part", "storage", 3)],
+    "10-part": [("10-part", "storage", 10)],
+    "20-part": [("20-part", "storage", 20)],
 }
-ABLATIONS = {
-    "full": {},
+ABLATIONS = {  # the full method's row is the acceptance group's run of the same object and seed
     "w/o sparsity": {"use_sparsity": False},
     "w/o trajectory": {"use_trajectory": False},
     "w/o part init": {"use_part_init": False},

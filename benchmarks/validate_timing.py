@@ -14,19 +14,12 @@ from __future__ import annotations
 import argparse
 import datetime
 import json
-import os
-import platform
 import sys
 import time
 from pathlib import Path
 
 OBJECTS = [("microwave", 2), ("storage", 5), ("storage", 10), ("storage", 20)]
 
-
-def machine() -> str:
-    cpu = next((ln.split(":", 1)[1].strip() for ln in Path("/proc/cpuinfo").read_text().splitlines()
-                if ln.startswith("model name")), "unknown CPU")
-    return f"{platform.node()}: {cpu}, {os.cpu_count()} cores"
 
 
 def main(argv=None) -> int:
@@ -35,6 +28,7 @@ def main(argv=None) -> int:
     ap.add_argument("--repeats", type=int, default=2)
     args = ap.parse_args(argv)
     from export import CollisionOptions, ExportOptions, export_twin
+    from twin.bench import machine
     from sim_tests import validate
     from twin.synth.objects import make_object
     from twin.synth.synthesize import SynthOptions, synthesize

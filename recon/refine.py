@@ -44,7 +44,6 @@ def refine_motions(model: ArticulatedGaussians, views: dict[str, list[TrainView]
     R, T = model.part_motion()
     R, T = R.detach().cpu().numpy(), T.detach().cpu().numpy()
     voxel = max(extent / 200.0, 0.003)
-    max_dist = 2 * voxel
     notes = []
     for k in range(model.n_parts):
         if k == model.static:
@@ -59,22 +58,34 @@ def refine_motions(model: ArticulatedGaussians, views: dict[str, list[TrainView]
             continue
         T0 = np.eye(4)
         T0[:3, :3], T0[:3, 3] = R[k], T[k]
-        fit0, rmse0 = _fitness(src, dst, T0, max_dist, voxel)
-        if bool(model.prismatic[k]):
-            fit, rmse, t = _translation_fit(src, dst, T[k], max_dist, voxel)
-            T1 = np.eye(4)
-            T1[:3, 3] = t
-        else:
-            T1, fit, rmse = _icp(src, dst, T0, max_dist, voxel)
-        # ICP from a close start is reliable; refuse it only if it lost much of the part's overlap.
-        if fit >= 0.95 * fit0:
+        T1, accepted = T0, []
+        # Coarse to fine: the coarse pass pulls the motion into the fine pass's capture range; the
+        # fine pass sets the accuracy (at extent/200 a drawer's direction stays ~0.7 deg off,
+        # at extent/400 ~0.03 deg on 128 px captures).
+        for vx in (voxel, voxel / 2):
+            md = 2 * vx
+            fit0, rmse0 = _fitness(src, dst, T1, md, vx)
+            if bool(model.prismatic[k]):
+                # forward and backward fits averaged: partial overlap biases each the opposite way
+                fit, rmse, tf = _translation_fit(src, dst, T1[:3, 3], md, vx)
+                _, _, tb = _translation_fit(dst, src, -T1[:3, 3], md, vx)
+                Tn = np.eye(4)
+                Tn[:3, 3] = (tf - tb) / 2
+                fit, rmse = _fitness(src, dst, Tn, md, vx)
+            else:
+                Tn, fit, rmse = _icp(src, dst, T1, md, vx)
+            # ICP from a close start is reliable; refuse it only if it lost much of the part's overlap.
+            if fit >= 0.95 * fit0:
+                T1 = Tn
+                accepted.append(f"voxel {vx * 1000:.1f} mm: fitness {fit0:.3f} -> {fit:.3f}, "
+                                f"RMSE {rmse0 * 1000:.2f} -> {rmse * 1000:.2f} mm")
+        if accepted:
             with torch.no_grad():
                 model.motion_quats[k] = torch.as_tensor(rotmat_to_quat(T1[:3, :3]), dtype=torch.float32)
                 model.motion_trans[k] = torch.tensor(T1[:3, 3].copy(), dtype=torch.float32)
-            notes.append(f"part {k}: motion refined by depth registration (fitness {fit0:.3f} -> {fit:.3f}, "
-                         f"RMSE {rmse0 * 1000:.2f} -> {rmse * 1000:.2f} mm)")
+            notes.append(f"part {k}: motion refined by depth registration ({'; '.join(accepted)})")
         else:
-            notes.append(f"part {k}: learned motion kept (registration did not fit better: {fit:.3f} vs {fit0:.3f})")
+            notes.append(f"part {k}: learned motion kept (registration did not fit better)")
     return notes
 
 

@@ -1,14 +1,13 @@
 """twin export on ground-truth twins: every format loads, poses agree with the twin, mass is real."""
 
 import json
-import shutil
 
 import numpy as np
 import pytest
 import trimesh
 
 from export import CollisionOptions, ExportOptions, export_twin
-from twin.errors import AssetError, InputError, TwinError, TwinFormatError
+from twin.errors import AssetError, InputError, TwinFormatError
 from twin.synth.categories import CATEGORIES
 from twin.synth.objects import make_object
 

@@ -7,9 +7,7 @@ fail validation, naming the check that caught it. The good export itself must pa
 import math
 import shutil
 import xml.etree.ElementTree as ET
-from pathlib import Path
 
-import numpy as np
 import pytest
 
 from export import CollisionOptions, ExportOptions, export_twin
