@@ -6,8 +6,9 @@ sampling), pose them at each observed state, and call a point observed when some
 that state sees it (it projects inside the image and the rendered depth there is within 3 mm of
 the point's depth). The "oracle" reconstruction is the observed points only; its CD against all
 samples (both directions, squared, x1000, the FORMATS.md metric) is what even a flawless
-reconstruction of the visible surface scores. Drawers' trays sit inside the cabinet in both
-states, so their oracle CD is far from zero; doors are seen almost whole.
+reconstruction of the visible surface scores. Doors are seen almost whole; drawers only 40-70%
+(their trays stay partly inside the cabinet), yet the unseen parts lie close to seen ones, so the
+oracle CD stays small -- a method's CD-m far above it is the method's, not the capture's.
 
     python benchmarks/observability_bound.py --out docs/observability.md
 """
