@@ -110,6 +110,9 @@ def link_origins(twin: Twin) -> dict[str, np.ndarray]:
     return origins
 
 
+SIBLING_CLEARANCE = 0.005  # m left between two parts that are not parent and child
+
+
 def _carve_overlaps(twin: Twin, decomp: dict[str, Decomposition], origins: dict[str, np.ndarray]) -> list[str]:
     """Cut convex pieces where they overlap another part's pieces, at rest and at the observed states.
 
@@ -142,7 +145,8 @@ def _carve_overlaps(twin: Twin, decomp: dict[str, Decomposition], origins: dict[
                 c.apply_transform(T)
                 cutters.append(c)
         before = decomp[target].volume
-        pieces, n = carve_pieces(decomp[target].hulls, cutters)
+        sibling = parent_of.get(a) != b and parent_of.get(b) != a
+        pieces, n = carve_pieces(decomp[target].hulls, cutters, clearance=SIBLING_CLEARANCE if sibling else 0.0)
         if n and pieces:
             decomp[target].hulls = pieces
             notes.append(f"part {target!r}: carved {n} collision overlaps with {tool!r} "

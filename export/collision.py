@@ -221,15 +221,19 @@ def carve(piece: trimesh.Trimesh, cutter: trimesh.Trimesh, min_volume: float = M
 
 
 def carve_pieces(pieces: list[trimesh.Trimesh], cutters: list[trimesh.Trimesh],
-                 min_overlap: float = 1e-9) -> tuple[list[trimesh.Trimesh], int]:
+                 min_overlap: float = 1e-9, clearance: float = 0.0) -> tuple[list[trimesh.Trimesh], int]:
     """Remove from ``pieces`` everything inside any of ``cutters`` (overlaps above ``min_overlap`` m^3).
 
+    ``clearance`` (m) grows each cutter first, leaving that gap: PyBullet's self-collision turns
+    two siblings resting 2 mm into each other into a blow-up (seen on reconstructed fridge doors).
     Returns the new pieces and how many overlaps were carved.
     """
     carved = 0
     for cutter in cutters:
         if len(_planes(cutter)) > MAX_CUTTER_PLANES:
             cutter = cutter.bounding_box_oriented.to_mesh()
+        if clearance > 0:
+            cutter = trimesh.convex.convex_hull(cutter.vertices + clearance * cutter.vertex_normals)
         nxt = []
         for p in pieces:
             if _overlap_volume(p, cutter) > min_overlap:
