@@ -57,16 +57,14 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     from export import CollisionOptions, ExportOptions, export_twin
     from twin.bench import machine
-    from twin.synth.objects import make_object
-    from twin.synth.synthesize import SynthOptions, synthesize
+    from common import ensure_capture
 
     args.out.mkdir(parents=True, exist_ok=True)
     rows = []
     started = datetime.datetime.now().isoformat(timespec="minutes")
     for category, parts in OBJECTS:
-        cap = args.out / "captures" / f"{category}_{parts}p_s{args.seed}"
-        if not (cap / "gt" / "twin" / "twin.json").exists():
-            synthesize(make_object(category, parts, args.seed), cap, SynthOptions(seed=args.seed, views=4, test_views=0))
+        cap = ensure_capture(category, parts, args.seed, args.out / "captures" / f"{category}_{parts}p_s{args.seed}",
+                             views=4, test_views=0)
         twin_dir = cap / "gt" / "twin"
         with tempfile.TemporaryDirectory() as tmp:
             tmp = Path(tmp)

@@ -15,13 +15,14 @@ import argparse
 import datetime
 import json
 import os
-import platform
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
+
+import common
 
 GROUPS = {
     "acceptance": [
@@ -44,27 +45,15 @@ ABLATIONS = {  # the full method's row is the acceptance group's run of the same
 
 
 def machine() -> str:
-    cpu = "unknown CPU"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
     import torch
 
-    return f"{platform.node()}: {cpu}, {os.cpu_count()} cores, torch {torch.__version__} ({torch.get_num_threads()} threads)"
+    from twin.bench import machine as host
+
+    return f"{host()}, torch {torch.__version__} ({torch.get_num_threads()} threads)"
 
 
 def ensure_capture(category: str, parts: int, seed: int, work: Path) -> Path:
-    from twin.synth.objects import make_object
-    from twin.synth.synthesize import SynthOptions, synthesize
-
-    cap_dir = work / f"{category}_{parts}p_s{seed}"
-    if not (cap_dir / "gt" / "trans.json").exists():
-        synthesize(make_object(category, parts, seed), cap_dir, SynthOptions(seed=seed))
-    return cap_dir
+    return common.ensure_capture(category, parts, seed, work / f"{category}_{parts}p_s{seed}")
 
 
 def run_one(category: str, parts: int, seed: int, profile: str, work: Path, overrides: dict) -> dict:

@@ -30,16 +30,13 @@ def main(argv=None) -> int:
     from export import CollisionOptions, ExportOptions, export_twin
     from twin.bench import machine
     from sim_tests import validate
-    from twin.synth.objects import make_object
-    from twin.synth.synthesize import SynthOptions, synthesize
+    from common import ensure_capture
 
     args.out.mkdir(parents=True, exist_ok=True)
     started = datetime.datetime.now().isoformat(timespec="minutes")
     rows = []
     for category, parts in OBJECTS:
-        cap = args.out / f"{category}_{parts}p"
-        if not (cap / "gt" / "twin" / "twin.json").exists():
-            synthesize(make_object(category, parts, 0), cap, SynthOptions(seed=0, views=8, test_views=0))
+        cap = ensure_capture(category, parts, 0, args.out / f"{category}_{parts}p", views=8, test_views=0)
         exp = cap / "export"
         if not (exp / "export.json").exists():
             export_twin(cap / "gt" / "twin", exp, options=ExportOptions(collision=CollisionOptions.fast(
