@@ -1,11 +1,30 @@
-"""Part meshes from the Gaussians: render each part's median depth and fuse it with a TSDF.
+"""Part meshes: every part's observed surface, gathered from all views of both states into the
+part's canonical frame, meshed as a thin closed shell around those points.
 
-Each part is rendered alone (its hard-assigned Gaussians only, so other parts never occlude it)
-from every training camera of the canonical state, and from the other state's cameras moved by the
-inverse of the part's motion (the part seen from camera C in the other state is the canonical part
-seen from C' = M^-1 C). The median depth, colour and opacity are fused in an open3d VoxelBlockGrid
-(the legacy ScalableTSDFVolume returns empty meshes in open3d 0.20), and connected components
-smaller than a fraction of the largest are dropped.
+Where the points come from (``source``):
+
+* ``"capture"`` (default): the captured depth of the pixels that the part labels (the masks the
+  training consumed: the capture's, or the part-discovery step's) give to the part, in both states,
+  each other-state view moved by the inverse of the part's estimated motion (a part seen from
+  camera C in the other state is the canonical part seen from C M_p, M_p the canonical -> other
+  motion). The Gaussians decide the motions and hence the joints; the sensor decides the surface.
+* ``"gaussians"``: the paper's route, the median depth of the whole model rendered (hard
+  assignment, at each camera's state) at every training camera, split by the rendered part labels.
+  At our CPU resolution (128 px) the rendered depth misses the captured one by 6-7 mm (median) and
+  more than 2 cm at the 90th percentile, and the other-state-only surfaces (a drawer's inside) are
+  covered by few Gaussians, so this route scores several times the CD of ``"capture"``
+  (docs/reconstruction.md).
+
+Why a shell and not a TSDF of the depth maps: the parts are thin-walled (1-3 cm) and seen from
+both sides. A TSDF whose truncation is wider than a wall averages the two sides' signed distances
+to a constant and the wall vanishes (a drawer lost a third of the surface the capture showed);
+one narrow enough for the walls tears apart on 128 px depth, where one pixel covers 1-1.5 cm.
+Here the signed field is the distance to the nearest observed point minus ``radius``: its zero set
+is a closed surface ``radius`` outside the observed one, whatever the wall thickness, watertight
+(which the export's convex decomposition and mass properties want), and extracted by open3d's
+marching cubes (a VoxelBlockGrid over the blocks near the points only). Each depth map is first
+upsampled so that the points are denser than the shell is thick. Connected components smaller than
+a fraction of the largest are dropped.
 """
 
 from __future__ import annotations
@@ -13,6 +32,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 import trimesh
+from scipy.spatial import cKDTree
 
 from recon.data import TrainView
 from recon.gaussians import ArticulatedGaussians
@@ -20,64 +40,207 @@ from recon.metrics import filter_small_components
 from recon.rasterizer import rasterize
 from twin.deps import open3d
 
+SOURCES = ("capture", "gaussians")
+MIN_ALPHA = 0.5  # rendered pixels with less accumulated opacity are background
+MIN_LABEL_SHARE = 0.75  # share of a rendered pixel's opacity its part must carry (boundary pixels mix)
+BLOCK = 8  # voxels per block edge of the VoxelBlockGrid
 
-def _render_part(model: ArticulatedGaussians, keep: torch.Tensor, viewmat: torch.Tensor, K: torch.Tensor,
-                 width: int, height: int):
+
+def render_part_depths(model: ArticulatedGaussians, view: TrainView, other_state: bool
+                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The full model at ``view``'s state, rendered at its camera.
+
+    Returns:
+        depth: [H, W] median depth (m), 0 where the pixel is background or mixes parts.
+        labels: [H, W] int part id of the pixel (-1 where depth is 0).
+        color: [H, W, 3] colour in [0, 1].
+    """
+    labels = model.hard_labels()
     with torch.no_grad():
-        out = rasterize(model.means[keep], model.quats[keep], model.scales[keep], model.opacities[keep],
-                        model.colors[keep], viewmat, K, width, height, median_depth=True)
-    return out
+        means, quats = model.posed(other_state, mode="hard")
+        onehot = torch.nn.functional.one_hot(labels, model.n_parts).to(model.colors.dtype)
+        out = rasterize(means, quats, model.scales, model.opacities, torch.cat([model.colors, onehot], dim=-1),
+                        view.viewmat, view.K, view.width, view.height, median_depth=True)
+    alpha = out.alpha.cpu().numpy()
+    f = out.features.cpu().numpy()
+    share = f[..., 3:] / np.maximum(alpha, 1e-6)[..., None]
+    ok = (alpha >= MIN_ALPHA) & (share.max(-1) >= MIN_LABEL_SHARE)
+    depth = np.where(ok, out.median_depth.cpu().numpy(), 0.0).astype(np.float32)
+    color = (f[..., :3] / np.maximum(alpha, 1e-6)[..., None]).clip(0, 1).astype(np.float32)
+    return depth, np.where(ok, share.argmax(-1), -1), color
 
 
-def fuse_part_mesh(model: ArticulatedGaussians, part: int, views: dict[str, list[TrainView]], canonical: str,
-                   voxel: float, trunc: float, min_component: float = 0.1, other_state: bool = True,
-                   ) -> trimesh.Trimesh | None:
-    """TSDF-fused mesh of one part in the canonical frame (None if the part has no Gaussians)."""
+def upsample_depth(depth: np.ndarray, color: np.ndarray, K: np.ndarray, factor: int, max_jump: float
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A depth map ``factor`` times finer: bilinear inside smooth patches, nearest elsewhere.
+
+    A fine pixel is bilinear in its four surrounding coarse pixels when all four have depth and lie
+    within ``max_jump`` (m) of each other, so never across a depth edge or the boundary of the
+    part's pixels; otherwise it takes its nearest coarse pixel (0 stays 0).
+
+    Args:
+        depth: [H, W] metres, 0 = not this part. color: [H, W, 3]. K: [3, 3].
+    Returns:
+        depth [fH, fW], color [fH, fW, 3] (nearest), K [3, 3] scaled (pixel centres at j + 0.5).
+    """
+    if factor <= 1:
+        return depth, color, K
+    h, w = depth.shape
+
+    def coords(n):  # fine pixel centre -> coarse continuous index (coarse centres at integers)
+        x = (np.arange(n * factor) + 0.5) / factor - 0.5
+        i0 = np.clip(np.floor(x).astype(int), 0, n - 1)
+        i1 = np.clip(i0 + 1, 0, n - 1)
+        return i0, i1, np.clip(x - i0, 0.0, 1.0), np.clip(np.rint(x).astype(int), 0, n - 1)
+
+    r0, r1, fr, rn = coords(h)
+    c0, c1, fc, cn = coords(w)
+    R0, C0 = np.ix_(r0, c0)
+    R1, C1 = np.ix_(r1, c1)
+    d00, d01, d10, d11 = depth[R0, C0], depth[R0, C1], depth[R1, C0], depth[R1, C1]
+    stack = np.stack([d00, d01, d10, d11])
+    ok = (stack > 0).all(0) & (stack.max(0) - stack.min(0) < max_jump)
+    wr, wc = fr[:, None], fc[None, :]
+    lin = (d00 * (1 - wr) * (1 - wc) + d01 * (1 - wr) * wc + d10 * wr * (1 - wc) + d11 * wr * wc)
+    near = depth[np.ix_(rn, cn)]
+    K2 = K.astype(np.float64).copy()
+    K2[:2] *= factor
+    return np.where(ok, lin, near).astype(np.float32), color[np.ix_(rn, cn)], K2
+
+
+def _backproject(depth: np.ndarray, color: np.ndarray, K: np.ndarray, w2c: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """[M,3] points (frame of ``w2c``'s world) and [M,3] colours of the pixels with depth > 0."""
+    r, c = np.nonzero(depth > 0)
+    z = depth[r, c].astype(np.float64)
+    x = (c + 0.5 - K[0, 2]) / K[0, 0] * z
+    y = (r + 0.5 - K[1, 2]) / K[1, 1] * z
+    cam = np.stack([x, y, z], -1)
+    c2w = np.linalg.inv(w2c)
+    return cam @ c2w[:3, :3].T + c2w[:3, 3], color[r, c]
+
+
+def _cell_keys(cells: np.ndarray) -> np.ndarray:
+    """[M] int64 keys of [M,3] integer cell coordinates (|coordinate| < 2^20)."""
+    c = cells.astype(np.int64) + (1 << 20)
+    return (c[:, 0] << 42) | (c[:, 1] << 21) | c[:, 2]
+
+
+def _thin(points: np.ndarray, colors: np.ndarray, cell: float) -> tuple[np.ndarray, np.ndarray]:
+    """Average of the points (and colours) in each cubic cell of edge ``cell`` (m)."""
+    _, inv, counts = np.unique(_cell_keys(np.floor(points / cell)), return_inverse=True, return_counts=True)
+    inv = inv.reshape(-1)
+    mean = [np.stack([np.bincount(inv, a[:, k], len(counts)) for k in range(3)], -1) / counts[:, None]
+            for a in (points, colors)]
+    return mean[0], mean[1]
+
+
+def shell_mesh(points: np.ndarray, colors: np.ndarray, voxel: float, radius: float,
+               min_component: float = 0.1) -> trimesh.Trimesh | None:
+    """A closed surface ``radius`` (m) outside a point set, on a ``voxel`` (m) grid, with colour.
+
+    Args:
+        points: [M, 3] metres. colors: [M, 3] in [0, 1].
+    """
+    if len(points) < 10:
+        return None
     o3d = open3d()
     o3c = o3d.core
-    keep = model.hard_labels() == part
-    if int(keep.sum()) < 10:
-        return None
-    R, T = model.part_motion()
-    M = np.eye(4)
-    M[:3, :3] = R[part].detach().cpu().numpy()
-    M[:3, 3] = T[part].detach().cpu().numpy()
-    vbg = o3d.t.geometry.VoxelBlockGrid(attr_names=("tsdf", "weight", "color"),
-                                        attr_dtypes=(o3c.float32, o3c.float32, o3c.float32),
-                                        attr_channels=((1), (1), (3)), voxel_size=voxel, block_resolution=16,
-                                        block_count=40000, device=o3c.Device("CPU:0"))
-    integrated = 0
-    for state, vs in views.items():
-        if state != canonical and not other_state:
-            continue
-        for v in vs:
-            w2c = v.viewmat.cpu().numpy().astype(np.float64)
-            if state != canonical:
-                w2c = w2c @ M  # camera of the other state, moved into the canonical frame of this part
-            vm = torch.as_tensor(w2c, dtype=torch.float32)
-            out = _render_part(model, keep, vm, v.K, v.width, v.height)
-            alpha = out.alpha.cpu().numpy()
-            depth = out.median_depth.cpu().numpy().astype(np.float32)
-            depth[alpha < 0.5] = 0.0
-            if not (depth > 0).any():
-                continue
-            color = (out.features.cpu().numpy() / np.maximum(alpha, 1e-6)[..., None]).clip(0, 1).astype(np.float32)
-            d_img = o3d.t.geometry.Image(o3c.Tensor(depth))
-            c_img = o3d.t.geometry.Image(o3c.Tensor(np.ascontiguousarray(color)))
-            K = o3c.Tensor(v.K.cpu().numpy().astype(np.float64))
-            E = o3c.Tensor(w2c)
-            coords = vbg.compute_unique_block_coordinates(d_img, K, E, depth_scale=1.0, depth_max=20.0,
-                                                          trunc_voxel_multiplier=trunc / voxel)
-            vbg.integrate(coords, d_img, c_img, K, E, depth_scale=1.0, depth_max=20.0,
-                          trunc_voxel_multiplier=trunc / voxel)
-            integrated += 1
-    if integrated == 0:
-        return None
-    legacy = vbg.extract_triangle_mesh().to_legacy()
+    band = radius + 2 * voxel
+    block = voxel * BLOCK
+    if band >= block:
+        raise ValueError(f"shell radius {radius} m too large for blocks of {block} m")
+    cells = np.floor(points / block).astype(np.int64)
+    _, first = np.unique(_cell_keys(cells), return_index=True)
+    near = np.array([[i, j, k] for i in (-1, 0, 1) for j in (-1, 0, 1) for k in (-1, 0, 1)])
+    grown = (cells[first][:, None, :] + near[None]).reshape(-1, 3)
+    _, first = np.unique(_cell_keys(grown), return_index=True)
+    keys = grown[first].astype(np.int32)
+    grid = o3d.t.geometry.VoxelBlockGrid(attr_names=("tsdf", "weight", "color"),
+                                         attr_dtypes=(o3c.float32, o3c.float32, o3c.float32),
+                                         attr_channels=((1), (1), (3)), voxel_size=voxel, block_resolution=BLOCK,
+                                         block_count=len(keys) + 16, device=o3c.Device("CPU:0"))
+    grid.hashmap().activate(o3c.Tensor(keys))
+    coords, index = grid.voxel_coordinates_and_flattened_indices()
+    coords, index = coords.numpy(), index.numpy()
+    dist, nearest = cKDTree(points).query(coords, distance_upper_bound=band, workers=-1)
+    found = np.isfinite(dist)
+    n_vox = grid.attribute("tsdf").reshape((-1, 1)).shape[0]
+    tsdf = np.ones((n_vox, 1), np.float32)
+    tsdf[index[found], 0] = np.clip((dist[found] - radius) / (2 * voxel), -1, 1)
+    weight = np.zeros((n_vox, 1), np.float32)
+    weight[index] = 1.0
+    color = np.zeros((n_vox, 3), np.float32)
+    color[index[found]] = colors[nearest[found]]
+    grid.attribute("tsdf").reshape((-1, 1))[:] = o3c.Tensor(tsdf)
+    grid.attribute("weight").reshape((-1, 1))[:] = o3c.Tensor(weight)
+    grid.attribute("color").reshape((-1, 3))[:] = o3c.Tensor(color)
+    legacy = grid.extract_triangle_mesh(weight_threshold=0.5).to_legacy()
     if len(legacy.triangles) == 0:
         return None
-    colors = np.asarray(legacy.vertex_colors) if legacy.has_vertex_colors() else None
+    vcol = np.asarray(legacy.vertex_colors) if legacy.has_vertex_colors() else None
     mesh = trimesh.Trimesh(np.asarray(legacy.vertices), np.asarray(legacy.triangles),
-                           vertex_colors=None if colors is None else (np.clip(colors, 0, 1) * 255).astype(np.uint8),
+                           vertex_colors=None if vcol is None else (np.clip(vcol, 0, 1) * 255).astype(np.uint8),
                            process=True)
     return filter_small_components(mesh, min_component)
+
+
+def part_points(model: ArticulatedGaussians, views: dict[str, list[TrainView]], canonical: str, source: str,
+                other_state: bool = True, upsample: int = 4, max_jump: float = 0.1,
+                ) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Every part's observed surface points [M,3] (canonical frame, m) and colours [M,3].
+
+    With ``source="capture"`` the part labels are the views' own (``TrainView.labels``), not the
+    rendered ones: where the model renders a surface off the captured one (a drawer's inside, seen
+    only in the other state and covered by few Gaussians) its labels are least trustworthy, and
+    those were the very surfaces the meshes lacked."""
+    if source not in SOURCES:
+        raise ValueError(f"mesh source must be one of {SOURCES}, not {source!r}")
+    R, T = model.part_motion()
+    motions = []
+    for p in range(model.n_parts):
+        M = np.eye(4)
+        M[:3, :3] = R[p].detach().cpu().numpy()
+        M[:3, 3] = T[p].detach().cpu().numpy()
+        motions.append(M)
+    pts: list[list[np.ndarray]] = [[] for _ in range(model.n_parts)]
+    cols: list[list[np.ndarray]] = [[] for _ in range(model.n_parts)]
+    for state, vs in views.items():
+        moved = state != canonical
+        if moved and not other_state:
+            continue
+        for v in vs:
+            if source == "capture":
+                depth = v.depth.cpu().numpy().astype(np.float32)
+                lab = np.where(depth > 0, v.labels.cpu().numpy(), -1)
+                color = v.rgb.cpu().numpy().astype(np.float32)
+            else:
+                depth, lab, color = render_part_depths(model, v, moved)
+            w2c = v.viewmat.cpu().numpy().astype(np.float64)
+            for p in np.unique(lab[lab >= 0]):
+                d, c, K = upsample_depth(np.where(lab == p, depth, 0.0), color, v.K.cpu().numpy(), upsample, max_jump)
+                P, C = _backproject(d, c, K, w2c @ motions[p] if moved else w2c)
+                pts[p].append(P)
+                cols[p].append(C)
+    return [(np.concatenate(pts[p]) if pts[p] else np.zeros((0, 3)),
+             np.concatenate(cols[p]) if cols[p] else np.zeros((0, 3))) for p in range(model.n_parts)]
+
+
+def fuse_part_meshes(model: ArticulatedGaussians, views: dict[str, list[TrainView]], canonical: str,
+                     voxel: float, radius: float, min_component: float = 0.1, other_state: bool = True,
+                     source: str = "capture", upsample: int = 4,
+                     ) -> list[trimesh.Trimesh | None]:
+    """The mesh of every part in its canonical frame, indexed by part id (None: no surface).
+
+    Args:
+        voxel: grid of the signed field (m). radius: shell offset from the observed surface (m).
+        min_component: drop connected components below this fraction of the largest's area.
+        other_state: also use the other state's views (else the canonical state's only).
+        source, upsample: see :func:`part_points`.
+    """
+    out = []
+    for P, C in part_points(model, views, canonical, source, other_state, upsample):
+        if len(P):
+            P, C = _thin(P, C, voxel / 2)
+        out.append(shell_mesh(P, C, voxel, radius, min_component))
+    return out

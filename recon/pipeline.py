@@ -22,7 +22,7 @@ from recon.data import TrainView, backproject, training_views
 from recon.gaussians import ArticulatedGaussians
 from recon.joints import extract_joint, observed_limits
 from recon.labels import PartLabels, labels_from_capture
-from recon.mesh import fuse_part_mesh
+from recon.mesh import fuse_part_meshes
 from recon.motion_init import PartMotion, choose_static, estimate_part_motion, part_clouds
 from recon.refine import refine_motions
 from recon.train import Trainer
@@ -170,6 +170,35 @@ def _same_part_matches(m: Matches) -> Matches:
     return m.subset((m.label_p >= 0) & (m.label_p == m.label_q))
 
 
+def twin_from_model(model: ArticulatedGaussians, views: dict[str, list[TrainView]], canonical: str,
+                    cfg: ReconConfig, name: str, provenance: dict, source: Path | None = None) -> Twin:
+    """The twin of a trained model: part meshes (:func:`recon.mesh.fuse_part_meshes`) in the canonical
+    frame, joints from the part motions, the static part as the root."""
+    other = "end" if canonical == "start" else "start"
+    static = model.static
+    R, T = model.part_motion()
+    R, T = R.detach().cpu().numpy(), T.detach().cpu().numpy()
+    names = {k: ("base" if k == static else f"part_{k}") for k in range(model.n_parts)}
+    fused = fuse_part_meshes(model, views, canonical, cfg.mesh_voxel, cfg.mesh_shell, cfg.mesh_min_component,
+                             cfg.mesh_views_other_state, cfg.mesh_source, cfg.mesh_upsample)
+    parts, joints = [], []
+    for k in range(model.n_parts):
+        if fused[k] is None:
+            raise InputError(source, f"part {k} ended with no surface (too few pixels of it in the capture?)")
+        mesh = simplify(fused[k], cfg.mesh_max_faces)
+        color = tuple(float(c) for c in np.asarray(mesh.visual.vertex_colors)[:, :3].mean(0) / 255.0)
+        parts.append(Part(name=names[k], mesh=f"meshes/{names[k]}.ply", color=color, label=k, trimesh=mesh))
+        if k == static:
+            continue
+        kind = "prismatic" if bool(model.prismatic[k]) else "revolute"
+        jt = extract_joint(R[k], T[k], kind, centroid=np.asarray(mesh.vertices).mean(0))
+        lower, upper = observed_limits(kind, jt.value, cfg)
+        joints.append(Joint(name=f"joint_{names[k]}", type=kind, parent=names[static], child=names[k],
+                            origin=jt.origin, axis=jt.axis, lower=lower, upper=upper,
+                            states={canonical: 0.0, other: float(jt.value)}))
+    return Twin(name=name, parts=parts, joints=joints, canonical_state=canonical, provenance=provenance)
+
+
 def reconstruct(capture: Capture, labels: PartLabels | None = None, cfg: ReconConfig | None = None,
                 device: str = "cpu", seed: int = 0, progress: Progress | None = None,
                 name: str | None = None) -> Reconstruction:
@@ -242,35 +271,13 @@ def reconstruct(capture: Capture, labels: PartLabels | None = None, cfg: ReconCo
 
     # ---------------------------------------------------------------- joints and meshes
     t0 = time.perf_counter()
-    R, T = model.part_motion()
-    R, T = R.detach().cpu().numpy(), T.detach().cpu().numpy()
-    names = {k: ("base" if k == static else f"part_{k}") for k in range(labels.n_parts)}
-    parts, joints, meshes = [], [], {}
-    for k in range(labels.n_parts):
-        mesh = fuse_part_mesh(model, k, views, canonical, cfg.tsdf_voxel, cfg.tsdf_trunc, cfg.mesh_min_component,
-                              cfg.mesh_views_other_state)
-        if mesh is None:
-            raise InputError(capture.root, f"part {k} ended with no surface (too few pixels of it in the capture?)")
-        meshes[k] = simplify(mesh, cfg.mesh_max_faces)
+    provenance = {"source": "twin reconstruct", "capture": str(capture.root) if capture.root else None,
+                  "part_labels": labels.source, "label_notes": labels.notes, "profile": cfg.profile,
+                  "seed": seed, "device": device, "gaussians": model.n}
+    twin = twin_from_model(model, views, canonical, cfg, name or (capture.root.name if capture.root else "twin"),
+                           provenance, capture.root)
     timings["meshes"] = time.perf_counter() - t0
-    for k in range(labels.n_parts):
-        mesh = meshes[k]
-        color = tuple(float(c) for c in np.asarray(mesh.visual.vertex_colors)[:, :3].mean(0) / 255.0)
-        parts.append(Part(name=names[k], mesh=f"meshes/{names[k]}.ply", color=color, label=k, trimesh=mesh))
-        if k == static:
-            continue
-        kind = "prismatic" if bool(model.prismatic[k]) else "revolute"
-        jt = extract_joint(R[k], T[k], kind, centroid=np.asarray(mesh.vertices).mean(0))
-        lower, upper = observed_limits(kind, jt.value, cfg)
-        joints.append(Joint(name=f"joint_{names[k]}", type=kind, parent=names[static], child=names[k],
-                            origin=jt.origin, axis=jt.axis, lower=lower, upper=upper,
-                            states={canonical: 0.0, other: float(jt.value)}))
-    twin = Twin(name=name or (capture.root.name if capture.root else "twin"), parts=parts, joints=joints,
-                canonical_state=canonical,
-                provenance={"source": "twin reconstruct", "capture": str(capture.root) if capture.root else None,
-                            "part_labels": labels.source, "label_notes": labels.notes, "profile": cfg.profile,
-                            "seed": seed, "device": device, "gaussians": model.n,
-                            "seconds": round(time.perf_counter() - t_start, 1)})
+    twin.provenance["seconds"] = round(time.perf_counter() - t_start, 1)
     twin.validate()
     log = {"config": cfg.to_json(), "events": events, "timings_s": {k: round(v, 2) for k, v in timings.items()},
            "total_s": round(time.perf_counter() - t_start, 2), "curves": trainer.log.rows,

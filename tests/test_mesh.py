@@ -1,0 +1,82 @@
+"""Part meshes (recon/mesh.py): the shell around observed points, depth upsampling, and the fusion of
+captured depth from both states through a known part motion."""
+
+import numpy as np
+import torch
+import trimesh
+from scipy.spatial import cKDTree
+
+from recon.mesh import _backproject, shell_mesh, upsample_depth
+
+
+def _wall_points(thickness: float, n: int = 40000, seed: int = 0) -> np.ndarray:
+    """Both faces of a 0.3 x 0.2 m wall ``thickness`` thick (what views from both sides see)."""
+    rng = np.random.default_rng(seed)
+    p = rng.uniform([0, 0, 0], [0.3, 0.2, 0], size=(n, 3))
+    p[n // 2:, 2] = thickness
+    return p
+
+
+def test_shell_keeps_a_thin_wall_seen_from_both_sides():
+    # A TSDF with a truncation wider than the wall averages both sides away; the shell must not.
+    pts = _wall_points(0.008)
+    mesh = shell_mesh(pts, np.full((len(pts), 3), 0.5), voxel=0.004, radius=0.006)
+    assert mesh is not None and mesh.is_watertight
+    surf = trimesh.sample.sample_surface(mesh, 20000, seed=0)[0]
+    d_pts, _ = cKDTree(surf).query(pts)
+    assert np.percentile(d_pts, 99) < 0.006 + 0.004  # every observed point is covered, one voxel of slack
+    d_surf, _ = cKDTree(pts).query(surf)
+    assert d_surf.max() < 0.006 + 0.004 * 1.8  # and the mesh stays at the shell offset, nothing extra
+    assert np.median(d_surf) > 0.003  # a shell around the points, not the points themselves
+
+
+def test_shell_drops_small_fragments_and_handles_empty_input():
+    pts = np.concatenate([_wall_points(0.01), np.random.default_rng(1).uniform(0.5, 0.51, (200, 3))])
+    mesh = shell_mesh(pts, np.zeros((len(pts), 3)), voxel=0.004, radius=0.006, min_component=0.1)
+    assert mesh.bounds[1].max() < 0.33  # the 1 cm speck 0.5 m away is gone
+    assert shell_mesh(np.zeros((3, 3)), np.zeros((3, 3)), 0.004, 0.006) is None
+
+
+def test_upsampled_depth_stays_on_the_surface_and_never_bridges_an_edge():
+    K = np.array([[60.0, 0, 32], [0, 60.0, 32], [0, 0, 1]])
+    w2c = np.eye(4)
+    r, c = np.mgrid[0:64, 0:64]
+    depth = (1.0 + 0.004 * c).astype(np.float32)  # a plane receding to the right...
+    depth[:, 40:] += 0.3  # ...with a 30 cm step (a drawer front in front of the cabinet)
+    depth[:5] = 0  # and no measurement in the top rows
+    color = np.zeros((64, 64, 3), np.float32)
+    d4, _, K4 = upsample_depth(depth, color, K, 4, max_jump=0.1)
+    assert d4.shape == (256, 256)
+    P, _ = _backproject(d4, np.zeros((256, 256, 3), np.float32), K4, w2c)
+    P0, _ = _backproject(depth, color, K, w2c)
+    assert len(P) > 14 * len(P0)
+    # Upsampled points lie on one of the two planes the original points span (1 mm).
+    d, _ = cKDTree(P0).query(P)
+    assert np.percentile(d, 99) < 0.02
+    z = P[:, 2]
+    assert not ((z > 1.17) & (z < 1.45)).any()  # nothing in the 30 cm gap between the two surfaces
+
+
+def test_capture_meshes_bring_the_other_state_through_the_part_motion():
+    """Two 'views' of a slab: one in the canonical state, one of the other state after a known motion.
+    Fused through the model's motion, both land on the same canonical surface."""
+    from recon.data import TrainView
+    from recon.gaussians import ArticulatedGaussians
+    from recon.mesh import part_points
+
+    K = np.array([[80.0, 0, 32], [0, 80.0, 32], [0, 0, 1]])
+    shift = np.array([0.0, 0.0, 0.2])  # the part moves 20 cm away from the camera in the other state
+    views = {}
+    for state, z in (("start", 1.0), ("end", 1.2)):
+        depth = np.zeros((64, 64), np.float32)
+        depth[16:48, 16:48] = z
+        labels = np.where(depth > 0, 1, -1)
+        views[state] = [TrainView(state=state, index=0, rgb=torch.zeros(64, 64, 3), mask=torch.as_tensor(depth > 0),
+                                  depth=torch.as_tensor(depth), labels=torch.as_tensor(labels),
+                                  viewmat=torch.eye(4), K=torch.as_tensor(K, dtype=torch.float32), camera=None)]  # the mesher never reads it
+    model = ArticulatedGaussians(torch.zeros(10, 3), torch.full((10, 3), 0.5), torch.zeros(10, 2),
+                                 torch.full((10, 3), 0.01), 0.5, static=0,
+                                 motion_R=np.stack([np.eye(3)] * 2), motion_T=np.stack([np.zeros(3), shift]))
+    (p0, _), (p1, _) = part_points(model, views, "start", "capture", upsample=2)
+    assert len(p0) == 0 and len(p1) > 0
+    assert np.allclose(p1[:, 2], 1.0, atol=1e-5)  # the other state's slab, moved back onto the canonical one
