@@ -196,6 +196,8 @@ SAME_MASK_VOTE = 0.8  # neighbouring points are one part when at least this frac
 CLEAN_MASK = 0.9  # a mask whose pixels fall this much in one part keeps its own (pixel-exact) outline
 VOTE_POINTS = 40000  # lifted points per state used for the vote
 VOTE_NEIGHBOURS = 10
+MIN_AGREE = 3  # views that must read two neighbouring points alike to link them (two stray readings at a
+# depth edge, a point landing just across a boundary, linked a drawer to the base)
 
 
 def interior(lab: np.ndarray) -> np.ndarray:
@@ -220,7 +222,8 @@ def label_signatures(points: np.ndarray, views: list[View], labels: list[np.ndar
     return L
 
 
-MERGED_SECOND_SHARE = 0.12  # a mask whose points fall this much in a second mask of the other views spans parts
+MERGED_SECOND_SHARE = 0.03  # a mask whose points fall this much in a second mask of the other views spans parts
+# (clean masks: 0.0, boundaries being unread; a base mask merged with a drawer: 0.07-0.12)
 
 
 def drop_merged_masks(L: np.ndarray, src_view: np.ndarray, src_mask: np.ndarray, min_hits: int = 10) -> list[tuple[int, int]]:
@@ -248,6 +251,63 @@ def drop_merged_masks(L: np.ndarray, src_view: np.ndarray, src_mask: np.ndarray,
         col = L[:, v]
         col[col == m] = -1
     return merged
+
+
+def merge_unseen_together(comp: np.ndarray, a: np.ndarray, b: np.ndarray, L: np.ndarray, min_size: int,
+                          min_views: int, min_edges: int = 5, min_points: int = 10) -> np.ndarray:
+    """Join adjacent components that no view shows together: the two faces of one door or lid.
+
+    A part's outside and inside meet only along its thin edge, which few views read, so the vote
+    leaves them apart. Two different parts that touch are both in view somewhere (a drawer and the
+    cabinet around it) and read as different masks there; two faces of one part never are, or read
+    alike where they are.
+
+    Args:
+        comp: (M,) component of each point. a, b: the neighbour pairs (point indices).
+        L: (M, n_views) mask id each view gives each point (-1: not read).
+        min_size, min_views: only components of at least this many points, read in at least this
+            many views, are joined (a small fragment read nowhere would chain a drawer to the base).
+    Returns:
+        (M,) component ids after merging, 0..K-1.
+    """
+    n_comp = int(comp.max()) + 1
+    ca, cb = comp[a], comp[b]
+    cross = ca != cb
+    if not cross.any():
+        return comp
+    lo, hi = np.minimum(ca[cross], cb[cross]), np.maximum(ca[cross], cb[cross])
+    pairs, counts = np.unique(lo * n_comp + hi, return_counts=True)
+    # each component's majority mask per view (-1: fewer than min_points read there)
+    n_views = L.shape[1]
+    sizes = np.bincount(comp, minlength=n_comp)
+    major = np.full((n_comp, n_views), -1)
+    for c in np.unique(np.concatenate([lo, hi])):
+        if sizes[c] < min_size:
+            continue
+        rows = L[comp == c]
+        for w in range(n_views):
+            ids = rows[:, w]
+            ids = ids[ids >= 0]
+            if len(ids) >= min_points:
+                major[c, w] = np.bincount(ids).argmax()
+    parent = np.arange(n_comp)
+
+    def find(x):
+        while parent[x] != x:
+            parent[x] = parent[parent[x]]
+            x = parent[x]
+        return x
+
+    for key, cnt in zip(pairs, counts):
+        c1, c2 = divmod(int(key), n_comp)
+        if cnt < min_edges or min((major[c1] >= 0).sum(), (major[c2] >= 0).sum()) < min_views:
+            continue
+        both = (major[c1] >= 0) & (major[c2] >= 0)
+        alike = both & (major[c1] == major[c2])
+        if both.sum() - alike.sum() <= 1 and alike.sum() >= both.sum() - alike.sum():
+            parent[find(c1)] = find(c2)
+    roots = np.array([find(c) for c in range(n_comp)])
+    return np.unique(roots, return_inverse=True)[1][comp]
 
 
 def state_parts_voting(views: list[View], labels: list[np.ndarray], seed: int = 0) -> tuple[list[np.ndarray], int]:
@@ -280,15 +340,18 @@ def state_parts_voting(views: list[View], labels: list[np.ndarray], seed: int = 
     # One part: the views seeing both points agree, clearly and more than once. A view that merged two
     # parts agrees across their boundary; the others there disagree, and one disagreement in
     # SAME_MASK_VOTE's proportion is enough to cut the edge.
-    keep = (n_agree >= 2) & (n_agree >= SAME_MASK_VOTE / (1 - SAME_MASK_VOTE) * n_disagree)
+    keep = (n_agree >= MIN_AGREE) & (n_agree >= SAME_MASK_VOTE / (1 - SAME_MASK_VOTE) * n_disagree)
     graph = coo_matrix((np.ones(keep.sum()), (a[keep], b[keep])), shape=(len(pts), len(pts)))
     n_comp, comp = connected_components(graph, directed=False)
+    min_views = max(MIN_VIEWS, int(np.ceil(MIN_VIEW_FRACTION * n)))
+    min_size = max(30, int(0.005 * len(pts)))
+    comp = merge_unseen_together(comp, a, b, L, min_size, min_views)
+    n_comp = int(comp.max()) + 1
     sizes = np.bincount(comp, minlength=n_comp)
     seen = np.zeros((n_comp, n), bool)
     for w in range(n):
         seen[comp[L[:, w] >= 0], w] = True
-    min_views = max(MIN_VIEWS, int(np.ceil(MIN_VIEW_FRACTION * n)))
-    big = [c for c in range(n_comp) if seen[c].sum() >= min_views and sizes[c] >= max(30, 0.005 * len(pts))]
+    big = [c for c in range(n_comp) if seen[c].sum() >= min_views and sizes[c] >= min_size]
     if not big:
         raise CaptureError(None, "the per-view masks could not be tied across views; check their alignment with the depth")
     lut = np.full(n_comp, -1)
