@@ -197,7 +197,8 @@ CLEAN_MASK = 0.9  # a mask whose pixels fall this much in one part keeps its own
 VOTE_POINTS = 40000  # lifted points per state used for the vote
 VOTE_NEIGHBOURS = 10
 MIN_AGREE = 3  # views that must read two neighbouring points alike to link them (two stray readings at a
-# depth edge, a point landing just across a boundary, linked a drawer to the base)
+# depth edge, a point landing just across a boundary, linked a drawer to the base)...
+MIN_AGREE_FEW_VIEWS = 2  # ...but with fewer than 24 views per state, 3 cuts parts apart
 
 
 def interior(lab: np.ndarray) -> np.ndarray:
@@ -340,7 +341,8 @@ def state_parts_voting(views: list[View], labels: list[np.ndarray], seed: int = 
     # One part: the views seeing both points agree, clearly and more than once. A view that merged two
     # parts agrees across their boundary; the others there disagree, and one disagreement in
     # SAME_MASK_VOTE's proportion is enough to cut the edge.
-    keep = (n_agree >= MIN_AGREE) & (n_agree >= SAME_MASK_VOTE / (1 - SAME_MASK_VOTE) * n_disagree)
+    min_agree = MIN_AGREE if n >= 24 else MIN_AGREE_FEW_VIEWS
+    keep = (n_agree >= min_agree) & (n_agree >= SAME_MASK_VOTE / (1 - SAME_MASK_VOTE) * n_disagree)
     graph = coo_matrix((np.ones(keep.sum()), (a[keep], b[keep])), shape=(len(pts), len(pts)))
     n_comp, comp = connected_components(graph, directed=False)
     min_views = max(MIN_VIEWS, int(np.ceil(MIN_VIEW_FRACTION * n)))

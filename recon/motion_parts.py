@@ -32,6 +32,7 @@ MIN_CLUSTER_POINTS = 60
 SAME_MOTION_DEG = 3.0  # two clusters moving alike (rotation within this, translation within 2 voxels) are one part
 SMOOTH_ITERS = 3
 MAX_POINTS = 60000
+MATCH_PIXELS = 1.5  # lifted matches agree with a motion within this many pixel footprints
 
 
 def _fuse(views: list[View], rng: np.random.Generator, max_points: int) -> tuple[np.ndarray, list[tuple]]:
@@ -101,6 +102,11 @@ def discover_parts(capture: Capture, seed: int = 0) -> PartLabels:
     extent = float(np.linalg.norm(np.percentile(allp, 99, 0) - np.percentile(allp, 1, 0)))
     spacing = float(np.median(cKDTree(clouds["start"]).query(clouds["start"][:2000], k=2)[0][:, 1]))
     tol = max(3 * spacing, 0.004 * extent)
+    # A lifted feature match is only as good as one pixel's footprint (1-1.5 cm at 128 px), far
+    # coarser than the fused cloud's spacing: thresholds on matches use this.
+    footprint = float(np.median([np.median(v.depth[v.mask & (v.depth > 0)]) / v.camera.K[0, 0]
+                                 for s in STATES for v in capture.train(s) if (v.mask & (v.depth > 0)).any()]))
+    match_tol = max(tol, MATCH_PIXELS * footprint)
     other = {"start": "end", "end": "start"}
     moved = {}
     for s in STATES:
@@ -125,7 +131,7 @@ def discover_parts(capture: Capture, seed: int = 0) -> PartLabels:
     end_tree = cKDTree(clouds["end"])
     min_size = max(MIN_CLUSTER_POINTS, int(MIN_CLUSTER_FRACTION * len(clouds["start"])))
     moved_start, moved_end = clouds["start"][moved["start"]], clouds["end"][moved["end"]]
-    motions = find_motions(moved_start, moved_end, matches, tol, extent, min_size, rng)
+    motions = find_motions(moved_start, moved_end, matches, tol, extent, min_size, rng, match_tol=match_tol)
     if len(motions) == 1:
         raise CaptureError(capture.root, "no moving region could be registered between the two states; give --masks")
     # Label every start point by the motion explaining it, smoothed; end points by the inverse motions.
@@ -165,15 +171,18 @@ def _same_motion(a: PartMotion, b: PartMotion, at: np.ndarray, tol: float) -> bo
 
 
 def find_motions(moved_start: np.ndarray, moved_end: np.ndarray, matches, tol: float, extent: float,
-                 min_size: int, rng: np.random.Generator, max_parts: int = 24, rounds: int = 4) -> list[PartMotion]:
+                 min_size: int, rng: np.random.Generator, max_parts: int = 24, rounds: int = 4,
+                 match_tol: float | None = None) -> list[PartMotion]:
     """The identity (the static base) and the rigid motions of the moved regions, start -> end.
 
     Multi-model fitting: candidate motions come from sequential RANSAC on the lifted matches that
     start on moved points, and from registering small spatial clusters of moved points; then each
     moved point is assigned to the candidate that moves it closest to the other state's surface
     (smoothed over neighbours), every candidate is refitted by ICP on its points, candidates left
-    with too few points are dropped and alike ones merged, for a few rounds.
+    with too few points are dropped and alike ones merged, for a few rounds. ``tol`` (m) bounds
+    point-to-surface distances, ``match_tol`` (m, default ``tol``) those of lifted matches.
     """
+    match_tol = tol if match_tol is None else match_tol
     from recon.motion_init import _icp, ransac_rigid
 
     identity = PartMotion(np.eye(3), np.zeros(3), 1.0, 0.0, 0)
@@ -184,7 +193,7 @@ def find_motions(moved_start: np.ndarray, moved_end: np.ndarray, matches, tol: f
         p, q = matches.p[on_moved], matches.q[on_moved]
     mp_, mq_ = p.copy(), q.copy()
     while len(p) >= 5 and len(cands) < 3 * max_parts:
-        R, t, inl = ransac_rigid(p, q, threshold=0.6 * tol, rng=rng)
+        R, t, inl = ransac_rigid(p, q, threshold=0.6 * match_tol, rng=rng)
         if inl.sum() < 5:
             break
         cands.append(PartMotion(R, t, 0.0, 0.0, int(inl.sum())))
@@ -193,7 +202,7 @@ def find_motions(moved_start: np.ndarray, moved_end: np.ndarray, matches, tol: f
     def support(m: PartMotion) -> int:
         """Matches on moved points that the motion carries to their partner (the check symmetric
         parts need: a box flipped by 180 degrees fits the other state's points, not the matches)."""
-        return int((np.linalg.norm(mp_ @ m.R.T + m.T - mq_, axis=1) < tol).sum()) if len(mp_) else 0
+        return int((np.linalg.norm(mp_ @ m.R.T + m.T - mq_, axis=1) < match_tol).sum()) if len(mp_) else 0
 
     if not cands:  # no usable matches: register the moved regions on their own
         for cl in _clusters(moved_start, 2.5 * tol, min_size)[:max_parts]:
