@@ -9,7 +9,7 @@ Meshes and collision pieces are stored in their link's frame.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Callable
 
 import numpy as np
@@ -221,7 +221,10 @@ def build_asset(twin: Twin, opts: ExportOptions | None = None,
         local = m.copy()
         local.apply_translation(-origins[p.name])
         meshes[p.name] = local
-    decomp = decompose_all(meshes, opts.collision, progress)
+    copts = opts.collision
+    if (twin.provenance or {}).get("source") == "twin reconstruct" and not copts.scanned:
+        copts = replace(copts, scanned=True)
+    decomp = decompose_all(meshes, copts, progress)
     notes = []
     if opts.carve_overlaps:
         notes += _carve_overlaps(twin, decomp, origins)

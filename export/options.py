@@ -32,6 +32,10 @@ class CollisionOptions:
             thin closed shell that the default search cuts into 40-50 hulls in about two minutes
             per part; this coarser search gives 15-20 hulls in about 15 s (measured on a
             reconstructed 3-part storage unit's door, 5,000 faces). ``{}`` keeps the settings above.
+        scanned: the meshes are fused scans, closed or not (``twin reconstruct`` writes closed thin
+            shells around the observed surface): use ``scan_search`` for every part. The default
+            search cut a reconstructed 5-part storage unit's shells into 1,017 pieces in 436 s.
+            ``build_asset`` sets it for twins whose provenance says ``twin reconstruct``.
         timeout_s: a part whose decomposition runs longer falls back to its convex hull (reported).
         max_input_faces: larger part meshes (a fused scan) are quadric-decimated before CoACD.
         jobs: parts decomposed at once (None: one per CPU core).
@@ -48,6 +52,7 @@ class CollisionOptions:
     mcts_max_depth: int = 3
     seed: int = 0
     timeout_s: float = 300.0
+    scanned: bool = False
     scan_search: dict = field(default_factory=lambda: {"threshold": 0.1, "preprocess_resolution": 30,
                                                         "resolution": 1000, "mcts_iterations": 40, "mcts_nodes": 10})
     max_input_faces: int = 5000  # parts are decimated to this before decomposition (CoACD time grows with it)
@@ -65,7 +70,7 @@ class CollisionOptions:
         kw = {"threshold": self.threshold, "max_convex_hull": self.max_convex_hull, "preprocess_mode": mode,
               "resolution": self.resolution, "mcts_iterations": self.mcts_iterations,
               "mcts_nodes": self.mcts_nodes, "mcts_max_depth": self.mcts_max_depth, "seed": self.seed}
-        return kw if closed else {**kw, **self.scan_search}
+        return kw if closed and not self.scanned else {**kw, **self.scan_search}
 
 
 @dataclass
