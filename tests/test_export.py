@@ -144,6 +144,29 @@ def test_carving_removes_parent_collision_inside_children():
     assert sum(p.volume for p in pieces) == pytest.approx(1.0 - 0.4 * 0.4 * 0.3, rel=1e-6)
 
 
+def test_reconstructed_twins_get_the_scan_search(monkeypatch):
+    """Reconstructed parts are closed shells around a scan; the default CoACD search cut one 5-part
+    unit into 1,017 pieces in 436 s. Twins from twin reconstruct must get the scan settings."""
+    import export.asset as asset
+
+    seen = []
+
+    def fake(meshes, opts, progress=None):
+        seen.append(opts)
+        raise RuntimeError("stop here")
+
+    monkeypatch.setattr(asset, "decompose_all", fake)
+    for source, scanned in (("twin synth", False), ("twin reconstruct", True)):
+        tw = make_object("box", 2, seed=0)
+        tw.provenance = {"source": source}
+        with pytest.raises(RuntimeError, match="stop here"):
+            asset.build_asset(tw, ExportOptions())
+        assert seen[-1].scanned is scanned
+        kw = seen[-1].coacd_kwargs(closed=True)
+        assert (kw["threshold"] == seen[-1].scan_search["threshold"]) is scanned
+        assert kw["preprocess_mode"] == "off"  # a closed shell needs no manifold pre-processing
+
+
 # ------------------------------------------------------------------------------------------ bad input
 @pytest.fixture
 def saved_twin(tmp_path):
