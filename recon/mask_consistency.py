@@ -444,6 +444,49 @@ def tie_states(capture: Capture, per_state: dict[str, list[np.ndarray]], counts:
     return {"start": start_map, "end": end_map}
 
 
+ONE_STATE_FRAGMENT = 0.5  # a part only one state shows, with fewer pixels than this x the smallest
+# part both states show, is a piece split off a neighbour (a split mask), not a part
+
+
+def absorb_one_state_fragments(capture: Capture, labels: dict[str, list[np.ndarray]]
+                               ) -> tuple[dict[str, list[np.ndarray]], int]:
+    """Join small parts that only one state shows to the part of their nearest 3D neighbours, and
+    renumber the ids 0..K-1. Every real part exists in both states; a small one-state part is a
+    fragment that the vote kept apart. Returns the labels and how many parts were joined."""
+    pixels = {s: np.bincount(np.concatenate([lab[lab >= 0] for lab in labels[s]]).astype(int)) for s in STATES}
+    n = max(len(pixels[s]) for s in STATES)
+    px = {s: np.pad(pixels[s], (0, n - len(pixels[s]))) for s in STATES}
+    both = [k for k in range(n) if px["start"][k] > 0 and px["end"][k] > 0]
+    if not both:
+        return labels, 0
+    smallest = min(min(px["start"][k], px["end"][k]) for k in both)
+    absorbed = 0
+    out = {s: [lab.copy() for lab in labels[s]] for s in STATES}
+    for s in STATES:
+        frag = [k for k in range(n) if px[s][k] > 0 and k not in both and px[s][k] < ONE_STATE_FRAGMENT * smallest]
+        if not frag:
+            continue
+        pts, lab = labelled_points(capture.train(s), out[s], stride=1)
+        keep = ~np.isin(lab, frag)
+        if not keep.any():
+            continue
+        tree = cKDTree(pts[keep])
+        for k in frag:
+            mine = lab == k
+            if not mine.any():
+                continue
+            _, nn = tree.query(pts[mine], k=1)
+            target = int(np.bincount(lab[keep][nn]).argmax())
+            for img in out[s]:
+                img[img == k] = target
+            absorbed += 1
+    ids = sorted({int(v) for s in STATES for img in out[s] for v in np.unique(img) if v >= 0})
+    lut = np.full(n, -1, np.int32)
+    lut[ids] = np.arange(len(ids))
+    return {s: [np.where(img >= 0, lut[np.clip(img, 0, None)], -1).astype(np.int32) for img in out[s]]
+            for s in STATES}, absorbed
+
+
 def consistent_labels(capture: Capture, masks: dict[str, list[np.ndarray]], source: str = "consistency",
                       method: str = "voting") -> PartLabels:
     """Labels consistent across views and states from per-view masks ``masks[state][i]`` (H,W) int, -1 = none.
@@ -457,8 +500,9 @@ def consistent_labels(capture: Capture, masks: dict[str, list[np.ndarray]], sour
     maps = tie_states(capture, per_state, counts)
     labels = {s: [np.where(lab >= 0, maps[s][np.clip(lab, 0, None)], -1).astype(np.int32) for lab in per_state[s]]
               for s in STATES}
-    n = int(max(maps["start"].max(), maps["end"].max()) + 1)
-    notes = []
+    labels, absorbed = absorb_one_state_fragments(capture, labels)
+    n = int(max(lab.max() for s in STATES for lab in labels[s]) + 1)
+    notes = [f"{absorbed} small part(s) seen in one state only were joined to their neighbours"] if absorbed else []
     if counts["start"] != counts["end"]:
         notes.append(f"the states show different part counts ({counts['start']} vs {counts['end']})")
     return PartLabels(labels=labels, n_parts=n, source=source, notes=notes)

@@ -93,3 +93,29 @@ def test_no_masks_finds_the_moving_part_from_motion(make_capture):
     assert any("cannot be told apart" in n for n in pl.notes)
     acc = _accuracy(pl.labels, truth.labels)
     assert min(acc.values()) > 0.95, acc
+
+
+def test_a_small_part_one_state_shows_is_joined_to_its_neighbour():
+    from recon.mask_consistency import absorb_one_state_fragments
+
+    class FakeView:  # a 1 x 20 strip of pixels at x = 0..19 cm
+        def points(self, mask):
+            pix = np.argwhere(mask)
+            return np.c_[pix[:, 1] * 0.01, np.zeros((len(pix), 2))], pix
+
+    class FakeCapture:
+        def train(self, state):
+            return [FakeView(), FakeView()]
+
+    strip = np.array([[0] * 10 + [1] * 10])
+    start = [strip.copy(), strip.copy()]
+    end = [strip.copy(), strip.copy()]
+    end[1][0, 18:] = 2  # a 2-pixel piece of part 1, split off in one view of one state
+    labels, n = absorb_one_state_fragments(FakeCapture(), {"start": start, "end": end})
+    assert n == 1
+    assert (labels["end"][1] == strip).all() and (labels["start"][0] == strip).all()
+    # A big part only one state shows stays a part of its own.
+    end[1][0, 10:] = 2
+    end[0][0, 10:] = 2
+    labels, n = absorb_one_state_fragments(FakeCapture(), {"start": start, "end": end})
+    assert n == 0 and labels["end"][0].max() == 2
