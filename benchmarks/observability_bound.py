@@ -11,6 +11,7 @@ reconstruction of the visible surface scores. Doors are seen almost whole; drawe
 oracle CD stays small -- a method's CD-m far above it is the method's, not the capture's.
 
     python benchmarks/observability_bound.py --out docs/observability.md
+    python benchmarks/observability_bound.py --objects storage:10 storage:20 --seeds 1 --out docs/observability_large.md
 """
 
 from __future__ import annotations
@@ -51,7 +52,9 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--out", type=Path, default=Path("docs/observability.md"))
     ap.add_argument("--seeds", type=int, default=2)
+    ap.add_argument("--objects", nargs="+", default=None, help="category:parts (default: the 2-5 part set)")
     args = ap.parse_args(argv)
+    objects = [(o.split(":")[0], int(o.split(":")[1])) for o in args.objects] if args.objects else OBJECTS
     from recon.metrics import chamfer_points
     from twin.bench import machine
     from twin.capture import load_capture
@@ -66,7 +69,7 @@ def main(argv=None) -> int:
              "oracle that reconstructs exactly the seen surface and nothing else.\n",
              "| object | seed | part | kind | surface seen | oracle CD |", "|---|---|---|---|---|---|"]
     with tempfile.TemporaryDirectory() as tmp:
-        for cat, n in OBJECTS:
+        for cat, n in objects:
             for seed in range(args.seeds):
                 d = Path(tmp) / f"{cat}{n}_{seed}"
                 synthesize(make_object(cat, n, seed), d, SynthOptions(seed=seed, test_views=0))
