@@ -8,6 +8,7 @@ per-part IoU. With ``--end-to-end`` a few objects are also reconstructed with di
 ground-truth labels, side by side.
 
     python benchmarks/discovery_accuracy.py --seeds 3 --out docs/part_discovery.md
+    python benchmarks/discovery_accuracy.py --seeds 0 --end-to-end 2 --out docs/part_discovery_e2e.md
 """
 
 from __future__ import annotations
@@ -112,6 +113,14 @@ def main(argv=None) -> int:
     from twin.synth.objects import make_object
     from twin.synth.synthesize import SynthOptions, synthesize
 
+    if args.seeds == 0:  # only the end-to-end comparison
+        if not args.end_to_end:
+            ap.error("--seeds 0 needs --end-to-end N")
+        md = ["# Part discovery end to end\n", f"{machine()}, {datetime.date.today()}; `python "
+              f"benchmarks/discovery_accuracy.py --seeds 0 --end-to-end {args.end_to_end} --out {args.out}`\n"]
+        md += end_to_end(args.end_to_end, Path(args.out).parent / "part_discovery_e2e")
+        args.out.write_text("\n".join(md) + "\n")
+        return 0
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for cat, n in OBJECTS:

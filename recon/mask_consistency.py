@@ -223,8 +223,8 @@ def label_signatures(points: np.ndarray, views: list[View], labels: list[np.ndar
     return L
 
 
-MERGED_SECOND_SHARE = 0.03  # a mask whose points fall this much in a second mask of the other views spans parts
-# (clean masks: 0.0, boundaries being unread; a base mask merged with a drawer: 0.07-0.12)
+MERGED_SECOND_SHARE = 0.015  # a mask whose points fall this much in a second mask of the other views spans parts
+# (clean masks: 0.0, boundaries being unread; a base mask merged with a drawer: 0.02-0.12)
 
 
 def drop_merged_masks(L: np.ndarray, src_view: np.ndarray, src_mask: np.ndarray, min_hits: int = 10) -> list[tuple[int, int]]:
@@ -330,7 +330,7 @@ def state_parts_voting(views: list[View], labels: list[np.ndarray], seed: int = 
     sel = rng.choice(len(P), size=min(VOTE_POINTS, len(P)), replace=False)
     pts, src_view, src_mask = P[sel], src_view[sel], src_mask[sel]
     L = label_signatures(pts, views, labels)
-    drop_merged_masks(L, src_view, src_mask)
+    merged = set(drop_merged_masks(L, src_view, src_mask))
     _, nbr = cKDTree(pts).query(pts, k=VOTE_NEIGHBOURS + 1)
     a = np.repeat(np.arange(len(pts)), VOTE_NEIGHBOURS)
     b = nbr[:, 1:].reshape(-1)
@@ -363,7 +363,7 @@ def state_parts_voting(views: list[View], labels: list[np.ndarray], seed: int = 
     tree = cKDTree(pts[good])
     good_part = part[good]
     out = []
-    for (p, pix), view, lab in zip(lifted, views, labels):
+    for w, ((p, pix), view, lab) in enumerate(zip(lifted, views, labels)):
         res = np.full(lab.shape, -1, np.int32)
         if len(p):
             _, nn = tree.query(p, k=min(VOTE_K, len(good_part)))
@@ -373,7 +373,9 @@ def state_parts_voting(views: list[View], labels: list[np.ndarray], seed: int = 
             for mk in np.unique(masks):
                 m = masks == mk
                 counts = np.bincount(pix_part[m], minlength=len(big))
-                if counts.max() >= CLEAN_MASK * m.sum():
+                # a detected merge gets per-pixel labels even when one part fills 90 % of it (a
+                # small drawer merged with the base)
+                if (w, int(mk)) not in merged and counts.max() >= CLEAN_MASK * m.sum():
                     res[pix[m, 0], pix[m, 1]] = int(counts.argmax())
                 else:  # a mask spanning several parts: per-pixel 3D labels
                     res[pix[m, 0], pix[m, 1]] = pix_part[m]
