@@ -118,7 +118,7 @@ def main(argv=None) -> int:
             ap.error("--seeds 0 needs --end-to-end N")
         md = ["# Part discovery end to end\n", f"{machine()}, {datetime.date.today()}; `python "
               f"benchmarks/discovery_accuracy.py --seeds 0 --end-to-end {args.end_to_end} --out {args.out}`\n"]
-        md += end_to_end(args.end_to_end, Path(args.out).parent / "part_discovery_e2e")
+        md += end_to_end(args.end_to_end, Path("bench_out") / "part_discovery_e2e")
         args.out.write_text("\n".join(md) + "\n")
         return 0
     rows = []
@@ -169,7 +169,7 @@ def main(argv=None) -> int:
                       f"{r['seconds']} | {(r['error'] or '')[:80]} |")
         md.append("")
     if args.end_to_end:
-        md += end_to_end(args.end_to_end, Path(args.out).parent / "part_discovery_e2e")
+        md += end_to_end(args.end_to_end, Path("bench_out") / "part_discovery_e2e")
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text("\n".join(md) + "\n")
     (args.out.with_suffix(".json")).write_text(json.dumps(rows, indent=1, default=float))
