@@ -38,7 +38,9 @@ from recon.data import TrainView
 from recon.gaussians import ArticulatedGaussians
 from recon.metrics import filter_small_components
 from recon.rasterizer import rasterize
+from twin.camera import Camera
 from twin.deps import open3d
+from twin.geometry import invert, make_transform
 
 SOURCES = ("capture", "gaussians")
 MIN_ALPHA = 0.5  # rendered pixels with less accumulated opacity are background
@@ -70,21 +72,23 @@ def render_part_depths(model: ArticulatedGaussians, view: TrainView, other_state
     return depth, np.where(ok, share.argmax(-1), -1), color
 
 
-def upsample_depth(depth: np.ndarray, color: np.ndarray, K: np.ndarray, factor: int, max_jump: float
-                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """A depth map ``factor`` times finer: bilinear inside smooth patches, nearest elsewhere.
+def upsample_depth(depth: np.ndarray, labels: np.ndarray, color: np.ndarray, K: np.ndarray, factor: int,
+                   max_jump: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """A labelled depth map ``factor`` times finer: bilinear inside smooth patches, nearest elsewhere.
 
-    A fine pixel is bilinear in its four surrounding coarse pixels when all four have depth and lie
-    within ``max_jump`` (m) of each other, so never across a depth edge or the boundary of the
-    part's pixels; otherwise it takes its nearest coarse pixel (0 stays 0).
+    A fine pixel takes the label of its nearest coarse pixel. Its depth is bilinear in its four
+    surrounding coarse pixels when all four have depth and that label and lie within ``max_jump``
+    (m) of each other, so never across a depth edge or the boundary between parts; otherwise it
+    takes its nearest coarse pixel's depth (0 stays 0).
 
     Args:
-        depth: [H, W] metres, 0 = not this part. color: [H, W, 3]. K: [3, 3].
+        depth: [H, W] metres, 0 = none. labels: [H, W] int part ids, -1 = none. color: [H, W, 3]. K: [3, 3].
     Returns:
-        depth [fH, fW], color [fH, fW, 3] (nearest), K [3, 3] scaled (pixel centres at j + 0.5).
+        depth [fH, fW], labels [fH, fW], color [fH, fW, 3] (nearest), K [3, 3] scaled (pixel
+        centres at j + 0.5 stay aligned).
     """
     if factor <= 1:
-        return depth, color, K
+        return depth, labels, color, K
     h, w = depth.shape
 
     def coords(n):  # fine pixel centre -> coarse continuous index (coarse centres at integers)
@@ -95,29 +99,19 @@ def upsample_depth(depth: np.ndarray, color: np.ndarray, K: np.ndarray, factor: 
 
     r0, r1, fr, rn = coords(h)
     c0, c1, fc, cn = coords(w)
-    R0, C0 = np.ix_(r0, c0)
-    R1, C1 = np.ix_(r1, c1)
-    d00, d01, d10, d11 = depth[R0, C0], depth[R0, C1], depth[R1, C0], depth[R1, C1]
+    corners = [np.ix_(r0, c0), np.ix_(r0, c1), np.ix_(r1, c0), np.ix_(r1, c1)]
+    nearest = np.ix_(rn, cn)
+    lab = labels[nearest]
+    d00, d01, d10, d11 = (depth[c] for c in corners)
     stack = np.stack([d00, d01, d10, d11])
-    ok = (stack > 0).all(0) & (stack.max(0) - stack.min(0) < max_jump)
+    same = np.stack([labels[c] == lab for c in corners]).all(0)
+    ok = same & (lab >= 0) & (stack > 0).all(0) & (stack.max(0) - stack.min(0) < max_jump)
     wr, wc = fr[:, None], fc[None, :]
     lin = (d00 * (1 - wr) * (1 - wc) + d01 * (1 - wr) * wc + d10 * wr * (1 - wc) + d11 * wr * wc)
-    near = depth[np.ix_(rn, cn)]
+    near = np.where(lab >= 0, depth[nearest], 0.0)
     K2 = K.astype(np.float64).copy()
     K2[:2] *= factor
-    return np.where(ok, lin, near).astype(np.float32), color[np.ix_(rn, cn)], K2
-
-
-def _backproject(depth: np.ndarray, color: np.ndarray, K: np.ndarray, w2c: np.ndarray
-                 ) -> tuple[np.ndarray, np.ndarray]:
-    """[M,3] points (frame of ``w2c``'s world) and [M,3] colours of the pixels with depth > 0."""
-    r, c = np.nonzero(depth > 0)
-    z = depth[r, c].astype(np.float64)
-    x = (c + 0.5 - K[0, 2]) / K[0, 0] * z
-    y = (r + 0.5 - K[1, 2]) / K[1, 1] * z
-    cam = np.stack([x, y, z], -1)
-    c2w = np.linalg.inv(w2c)
-    return cam @ c2w[:3, :3].T + c2w[:3, 3], color[r, c]
+    return np.where(ok, lin, near).astype(np.float32), lab, color[nearest], K2
 
 
 def _cell_keys(cells: np.ndarray) -> np.ndarray:
@@ -197,12 +191,8 @@ def part_points(model: ArticulatedGaussians, views: dict[str, list[TrainView]], 
     if source not in SOURCES:
         raise ValueError(f"mesh source must be one of {SOURCES}, not {source!r}")
     R, T = model.part_motion()
-    motions = []
-    for p in range(model.n_parts):
-        M = np.eye(4)
-        M[:3, :3] = R[p].detach().cpu().numpy()
-        M[:3, 3] = T[p].detach().cpu().numpy()
-        motions.append(M)
+    R, T = R.detach().cpu().numpy(), T.detach().cpu().numpy()
+    motions = [make_transform(R[p], T[p]) for p in range(model.n_parts)]
     pts: list[list[np.ndarray]] = [[] for _ in range(model.n_parts)]
     cols: list[list[np.ndarray]] = [[] for _ in range(model.n_parts)]
     for state, vs in views.items():
@@ -216,12 +206,13 @@ def part_points(model: ArticulatedGaussians, views: dict[str, list[TrainView]], 
                 color = v.rgb.cpu().numpy().astype(np.float32)
             else:
                 depth, lab, color = render_part_depths(model, v, moved)
+            depth, lab, color, K = upsample_depth(depth, lab, color, v.K.cpu().numpy(), upsample, max_jump)
             w2c = v.viewmat.cpu().numpy().astype(np.float64)
             for p in np.unique(lab[lab >= 0]):
-                d, c, K = upsample_depth(np.where(lab == p, depth, 0.0), color, v.K.cpu().numpy(), upsample, max_jump)
-                P, C = _backproject(d, c, K, w2c @ motions[p] if moved else w2c)
+                cam = Camera(K, invert(w2c @ motions[p] if moved else w2c), lab.shape[1], lab.shape[0])
+                P, pix = cam.backproject(depth, lab == p)
                 pts[p].append(P)
-                cols[p].append(C)
+                cols[p].append(color[pix[:, 0], pix[:, 1]])
     return [(np.concatenate(pts[p]) if pts[p] else np.zeros((0, 3)),
              np.concatenate(cols[p]) if cols[p] else np.zeros((0, 3))) for p in range(model.n_parts)]
 

@@ -6,7 +6,8 @@ import torch
 import trimesh
 from scipy.spatial import cKDTree
 
-from recon.mesh import _backproject, shell_mesh, upsample_depth
+from recon.mesh import shell_mesh, upsample_depth
+from twin.camera import Camera
 
 
 def _wall_points(thickness: float, n: int = 40000, seed: int = 0) -> np.ndarray:
@@ -45,10 +46,11 @@ def test_upsampled_depth_stays_on_the_surface_and_never_bridges_an_edge():
     depth[:, 40:] += 0.3  # ...with a 30 cm step (a drawer front in front of the cabinet)
     depth[:5] = 0  # and no measurement in the top rows
     color = np.zeros((64, 64, 3), np.float32)
-    d4, _, K4 = upsample_depth(depth, color, K, 4, max_jump=0.1)
-    assert d4.shape == (256, 256)
-    P, _ = _backproject(d4, np.zeros((256, 256, 3), np.float32), K4, w2c)
-    P0, _ = _backproject(depth, color, K, w2c)
+    labels = np.where(depth > 0, 0, -1)
+    d4, l4, _, K4 = upsample_depth(depth, labels, color, K, 4, max_jump=0.1)
+    assert d4.shape == (256, 256) and l4.shape == (256, 256)
+    P, _ = Camera(K4, w2c, 256, 256).backproject(d4)
+    P0, _ = Camera(K, w2c, 64, 64).backproject(depth)
     assert len(P) > 14 * len(P0)
     # Upsampled points lie on one of the two planes the original points span (1 mm).
     d, _ = cKDTree(P0).query(P)
