@@ -291,14 +291,7 @@ def merge_unseen_together(comp: np.ndarray, a: np.ndarray, b: np.ndarray, L: np.
             ids = ids[ids >= 0]
             if len(ids) >= min_points:
                 major[c, w] = np.bincount(ids).argmax()
-    parent = np.arange(n_comp)
-
-    def find(x):
-        while parent[x] != x:
-            parent[x] = parent[parent[x]]
-            x = parent[x]
-        return x
-
+    join_a, join_b = [], []
     for key, cnt in zip(pairs, counts):
         c1, c2 = divmod(int(key), n_comp)
         if cnt < min_edges or min((major[c1] >= 0).sum(), (major[c2] >= 0).sum()) < min_views:
@@ -306,9 +299,10 @@ def merge_unseen_together(comp: np.ndarray, a: np.ndarray, b: np.ndarray, L: np.
         both = (major[c1] >= 0) & (major[c2] >= 0)
         alike = both & (major[c1] == major[c2])
         if both.sum() - alike.sum() <= 1 and alike.sum() >= both.sum() - alike.sum():
-            parent[find(c1)] = find(c2)
-    roots = np.array([find(c) for c in range(n_comp)])
-    return np.unique(roots, return_inverse=True)[1][comp]
+            join_a.append(c1)
+            join_b.append(c2)
+    joins = coo_matrix((np.ones(len(join_a)), (join_a, join_b)), shape=(n_comp, n_comp))
+    return connected_components(joins, directed=False)[1][comp]
 
 
 def state_parts_voting(views: list[View], labels: list[np.ndarray], seed: int = 0) -> tuple[list[np.ndarray], int]:
