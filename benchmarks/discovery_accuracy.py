@@ -22,41 +22,11 @@ import time
 from pathlib import Path
 
 import numpy as np
-from scipy.optimize import linear_sum_assignment
+
+from recon.labels import score_labels as score
 
 OBJECTS = [("storage", 2), ("microwave", 2), ("laptop", 2), ("storage", 3), ("fridge", 3), ("oven", 3),
            ("table", 4), ("storage", 4), ("fridge", 4), ("storage", 5), ("table", 5), ("storage", 6), ("storage", 7)]
-
-
-def score(labels, truth) -> dict:
-    """Accuracy per state after the best global permutation, part count, per-part IoU (both states pooled)."""
-    K = max(int(max(l.max() for s in labels for l in labels[s])) + 1,
-            int(max(t.max() for s in truth for t in truth[s])) + 1)
-    C = np.zeros((K, K))
-    for s in truth:
-        for lab, t in zip(labels[s], truth[s]):
-            m = t >= 0
-            np.add.at(C, (np.clip(lab[m], 0, K - 1), t[m]), 1)
-    r, c = linear_sum_assignment(-C)
-    mapping = dict(zip(r, c))
-    acc = {}
-    for s in truth:
-        hit = tot = 0
-        for lab, t in zip(labels[s], truth[s]):
-            m = t >= 0
-            pred = np.vectorize(lambda x: mapping.get(x, -9))(lab[m]) if m.any() else np.zeros(0)
-            hit += (pred == t[m]).sum()
-            tot += m.sum()
-        acc[s] = hit / max(tot, 1)
-    n_true = len({int(v) for s in truth for t in truth[s] for v in np.unique(t) if v >= 0})
-    ious = []
-    for a, b in zip(r, c):
-        if C[:, b].sum() == 0:
-            continue
-        inter = C[a, b]
-        ious.append(inter / (C[a, :].sum() + C[:, b].sum() - inter))
-    return {"accuracy": acc, "parts_true": n_true, "min_iou": float(min(ious)) if ious else 0.0,
-            "ious": [round(float(x), 4) for x in ious]}
 
 
 E2E_OBJECTS = [("microwave", 2), ("storage", 3), ("storage", 4), ("fridge", 3)]

@@ -12,6 +12,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.optimize import linear_sum_assignment
 
 from twin.capture import STATES, Capture
 from twin.errors import CaptureError
@@ -69,3 +70,39 @@ def labels_from_capture(capture: Capture) -> PartLabels:
             lab[~v.mask] = -1
             out[s].append(lab)
     return PartLabels(labels=out, n_parts=len(ids), source="capture")
+
+
+def score_labels(labels: dict[str, list[np.ndarray]], truth: dict[str, list[np.ndarray]]) -> dict:
+    """Found part labels against true ones: pixel accuracy per state after the best permutation of ids
+    (one for both states, Hungarian), the true part count, per-part IoU (both states pooled).
+
+    Args:
+        labels, truth: ``[state][i]`` (H,W) int ids, -1 = none; pixels with a true id are scored.
+    """
+    K = max(int(max(l.max() for s in labels for l in labels[s])) + 1,
+            int(max(t.max() for s in truth for t in truth[s])) + 1)
+    C = np.zeros((K, K))
+    for s in truth:
+        for lab, t in zip(labels[s], truth[s]):
+            m = t >= 0
+            np.add.at(C, (np.clip(lab[m], 0, K - 1), t[m]), 1)
+    r, c = linear_sum_assignment(-C)
+    mapping = dict(zip(r, c))
+    acc = {}
+    for s in truth:
+        hit = tot = 0
+        for lab, t in zip(labels[s], truth[s]):
+            m = t >= 0
+            pred = np.vectorize(lambda x: mapping.get(x, -9))(lab[m]) if m.any() else np.zeros(0)
+            hit += (pred == t[m]).sum()
+            tot += m.sum()
+        acc[s] = hit / max(tot, 1)
+    n_true = len({int(v) for s in truth for t in truth[s] for v in np.unique(t) if v >= 0})
+    ious = []
+    for a, b in zip(r, c):
+        if C[:, b].sum() == 0:
+            continue
+        inter = C[a, b]
+        ious.append(inter / (C[a, :].sum() + C[:, b].sum() - inter))
+    return {"accuracy": acc, "parts_true": n_true, "min_iou": float(min(ious)) if ious else 0.0,
+            "ious": [round(float(x), 4) for x in ious]}

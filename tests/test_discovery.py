@@ -3,33 +3,11 @@ path `twin reconstruct` takes by what the capture holds."""
 
 import numpy as np
 import pytest
-from scipy.optimize import linear_sum_assignment
 
 from recon.discovery import part_labels_for
+from recon.labels import score_labels
 from recon.mask_consistency import drop_merged_masks, merge_unseen_together
-from twin.capture import STATES, load_capture
-
-
-def _accuracy(found, truth) -> dict[str, float]:
-    """Pixel accuracy per state after the best permutation of ids (one for both states)."""
-    K = 1 + max(int(max(l.max() for l in found[s])) for s in STATES)
-    T = 1 + max(int(max(t.max() for t in truth[s])) for s in STATES)
-    C = np.zeros((max(K, T), max(K, T)))
-    for s in STATES:
-        for f, t in zip(found[s], truth[s]):
-            m = t >= 0
-            np.add.at(C, (np.clip(f[m], 0, None), t[m]), 1)
-    r, c = linear_sum_assignment(-C)
-    lut = dict(zip(r, c))
-    out = {}
-    for s in STATES:
-        hit = tot = 0
-        for f, t in zip(found[s], truth[s]):
-            m = t >= 0
-            hit += (np.array([lut.get(int(x), -9) for x in f[m]]) == t[m]).sum()
-            tot += m.sum()
-        out[s] = hit / tot
-    return out
+from twin.capture import load_capture
 
 
 def test_merge_unseen_together_joins_two_faces_but_not_two_parts():
@@ -77,7 +55,7 @@ def test_inconsistent_masks_become_consistent(make_capture):
     pl = part_labels_for(cap)  # auto: the masks disagree across views, so the consistency path
     assert pl.source == "consistency"
     assert pl.n_parts == 3
-    acc = _accuracy(pl.labels, truth.labels)
+    acc = score_labels(pl.labels, truth.labels)["accuracy"]
     assert min(acc.values()) > 0.98, acc
 
 
@@ -91,7 +69,7 @@ def test_no_masks_finds_the_moving_part_from_motion(make_capture):
     pl = part_labels_for(cap)
     assert pl.source == "motion" and pl.n_parts == 2
     assert any("cannot be told apart" in n for n in pl.notes)
-    acc = _accuracy(pl.labels, truth.labels)
+    acc = score_labels(pl.labels, truth.labels)["accuracy"]
     assert min(acc.values()) > 0.95, acc
 
 
