@@ -33,8 +33,9 @@ E2E_OBJECTS = [("microwave", 2), ("storage", 3), ("storage", 4), ("fridge", 3)]
 
 
 def end_to_end(count: int, work: Path) -> list[str]:
-    """Reconstruct the same capture with ground-truth labels and with labels made consistent from
-    inconsistent per-view masks; return the markdown rows comparing their metrics."""
+    """Reconstruct the same capture with ground-truth labels, with labels made consistent from
+    inconsistent per-view masks, and with labels found from motion without masks; return the
+    markdown rows comparing their metrics."""
     from recon.config import ReconConfig
     from recon.discovery import part_labels_for
     from recon.evaluate import evaluate
@@ -46,28 +47,32 @@ def end_to_end(count: int, work: Path) -> list[str]:
 
     keys = ("axis_ang", "axis_pos", "part_motion", "cd_s", "cd_m")
     md = ["## End to end: reconstruction with discovered vs ground-truth labels\n",
-          "Same object, cameras and reconstruction seed; `cpu` profile. Left of each pair: ground-truth (consistent) "
-          "labels; right: labels discovered from inconsistent per-view masks.\n",
-          "| object | " + " | ".join(f"{k} GT / discovered" for k in keys) + " | ratio (worst) | wall s GT / disc. |",
-          "|---|" + "---|" * (len(keys) + 2)]
+          "Same object, cameras and reconstruction seed; `cpu` profile. Each cell: ground-truth (consistent) labels / "
+          "labels from inconsistent per-view masks / labels found from motion (no masks). Ratio: the worst "
+          "discovered / ground-truth ratio over the metrics (each floored at 1e-3 of its unit, below which "
+          "a metric is noise).\n",
+          "| object | " + " | ".join(f"{k} GT / incons. / none" for k in keys) + " | ratio incons. | ratio none "
+          "| wall s |",
+          "|---|" + "---|" * (len(keys) + 3)]
     for cat, n in E2E_OBJECTS[:count]:
         twin = make_object(cat, n, 0)
         res = {}
-        for mode in ("consistent", "inconsistent"):
+        for mode in ("consistent", "inconsistent", "none"):
             d = work / f"{cat}{n}_{mode}"
             if not (d / "gt" / "trans.json").exists():
                 synthesize(twin, d, SynthOptions(seed=0, masks=mode))
             cap = load_capture(d, splits=("train",))
-            labels = labels_from_capture(cap) if mode == "consistent" else part_labels_for(cap)
             t0 = time.perf_counter()
+            labels = labels_from_capture(cap) if mode == "consistent" else part_labels_for(cap)
             rec = reconstruct(cap, labels, ReconConfig.named("cpu"), seed=0)
             res[mode] = (evaluate(rec.twin, d)["mean"], time.perf_counter() - t0)
             print(mode, cat, n, json.dumps(res[mode][0]), flush=True)
-        (g, tg), (x, tx) = res["consistent"], res["inconsistent"]
-        # ratios only where the ground-truth run's error is above noise (1e-3 in each metric's unit)
-        ratio = max((x[k] / max(g[k], 1e-3) for k in keys), default=float("nan"))
-        md.append(f"| {cat} {n}p | " + " | ".join(f"{g[k]:.3f} / {x[k]:.3f}" for k in keys)
-                  + f" | {ratio:.2f} | {tg:.0f} / {tx:.0f} |")
+        g = res["consistent"][0]
+        ratio = {m: max((res[m][0][k] / max(g[k], 1e-3) for k in keys), default=float("nan"))
+                 for m in ("inconsistent", "none")}
+        md.append(f"| {cat} {n}p | " + " | ".join(" / ".join(f"{res[m][0][k]:.3f}" for m in res) for k in keys)
+                  + f" | {ratio['inconsistent']:.2f} | {ratio['none']:.2f} | "
+                  + " / ".join(f"{res[m][1]:.0f}" for m in res) + " |")
     return md + [""]
 
 

@@ -78,6 +78,20 @@ def training_views(capture: Capture, labels: PartLabels, max_resolution: int,
     return out
 
 
+def train_views(capture: Capture, state: str, labels: list[np.ndarray] | None = None) -> list[TrainView]:
+    """One state's training views at the capture's resolution, for matching before training.
+
+    ``labels``: (H,W) part ids per view; without them every object pixel is part 0.
+    """
+    t = lambda a, dt=torch.float32: torch.as_tensor(np.ascontiguousarray(a), dtype=dt)
+    out = []
+    for i, v in enumerate(capture.train(state)):
+        lab = np.where(v.mask, 0, -1) if labels is None else labels[i]
+        out.append(TrainView(state, i, t(v.rgb), t(v.mask, torch.bool), t(v.depth), t(lab, torch.int64),
+                             t(v.camera.w2c), t(v.camera.K), v.camera))
+    return out
+
+
 def backproject(view: TrainView, mask: torch.Tensor | None = None) -> tuple[np.ndarray, np.ndarray]:
     """World points (N,3) and their (N,2) pixels (row, col) of a view's valid depth."""
     depth = view.depth.cpu().numpy()

@@ -406,18 +406,9 @@ def labelled_points(views: list[View], labels: list[np.ndarray], stride: int = 5
 def tie_states(capture: Capture, per_state: dict[str, list[np.ndarray]], counts: dict[str, int]) -> dict[str, np.ndarray]:
     """A map from each state's part ids to shared ids, by lifted feature matches between the states."""
     from recon.correspondence import match_states
-    from recon.data import TrainView
-    import torch
+    from recon.data import train_views
 
-    def tv(state):
-        out = []
-        for i, v in enumerate(capture.train(state)):
-            t = lambda a, dt=torch.float32: torch.as_tensor(np.ascontiguousarray(a), dtype=dt)
-            out.append(TrainView(state, i, t(v.rgb), t(v.mask, torch.bool), t(v.depth), t(per_state[state][i], torch.int64),
-                                 t(v.camera.w2c), t(v.camera.K), v.camera))
-        return out
-
-    a, b = tv("start"), tv("end")
+    a, b = train_views(capture, "start", per_state["start"]), train_views(capture, "end", per_state["end"])
     m = match_states(a, b, k=3)
     C = np.zeros((counts["start"], counts["end"]))
     ok = (m.label_p >= 0) & (m.label_q >= 0)

@@ -179,20 +179,60 @@ def shell_mesh(points: np.ndarray, colors: np.ndarray, voxel: float, radius: flo
     return filter_small_components(mesh, min_component)
 
 
+class LabelSupport:
+    """Which labelled pixels the trained model backs: a pixel labelled part p is kept when a
+    Gaussian of p (hard labels, posed at the pixel's state) lies within ``radius`` (m) of its
+    back-projected point.
+
+    Input labels from part discovery are wrong on a fraction of a percent of pixels, and a
+    mesh takes every pixel its label gives it: a door pixel labelled base puts a patch of door
+    onto the base's mesh. The Gaussians' labels are fitted to all views at once, so a label that
+    a few views get wrong is outvoted there. Only a contradiction removes a pixel -- no
+    Gaussian of its part near it -- not a weak rendering: a drawer's inside seen in one state
+    only is covered by few Gaussians, but by some of its own part.
+    """
+
+    def __init__(self, model: ArticulatedGaussians, radius: float):
+        self.radius = radius
+        labels = model.hard_labels().cpu().numpy()
+        self.trees = {}
+        for moved in (False, True):
+            with torch.no_grad():
+                means = model.posed(moved, mode="hard")[0].cpu().numpy()
+            self.trees[moved] = [cKDTree(means[labels == p]) if (labels == p).any() else None
+                                 for p in range(model.n_parts)]
+
+    def filter(self, view: TrainView, depth: np.ndarray, labels: np.ndarray, moved: bool) -> np.ndarray:
+        """[H, W] labels with the unsupported pixels set to -1 (``depth`` [H, W] m at ``view``)."""
+        out = labels.copy()
+        for p in np.unique(labels[labels >= 0]):
+            tree = self.trees[moved][p]
+            pts, pix = view.camera.backproject(depth, labels == p)
+            if tree is None:
+                out[labels == p] = -1
+                continue
+            d, _ = tree.query(pts, distance_upper_bound=self.radius)
+            bad = ~np.isfinite(d)
+            out[pix[bad, 0], pix[bad, 1]] = -1
+        return out
+
+
 def part_points(model: ArticulatedGaussians, views: dict[str, list[TrainView]], canonical: str, source: str,
-                other_state: bool = True, upsample: int = 4, max_jump: float = 0.1,
+                other_state: bool = True, upsample: int = 4, max_jump: float = 0.1, support: float = 0.0,
                 ) -> list[tuple[np.ndarray, np.ndarray]]:
     """Every part's observed surface points [M,3] (canonical frame, m) and colours [M,3].
 
     With ``source="capture"`` the part labels are the views' own (``TrainView.labels``), not the
     rendered ones: where the model renders a surface off the captured one (a drawer's inside, seen
     only in the other state and covered by few Gaussians) its labels are least trustworthy, and
-    those were the very surfaces the meshes lacked."""
+    those were the very surfaces the meshes lacked. ``support`` > 0 (m): keep only the pixels
+    whose label the model backs within that distance (:class:`LabelSupport`)."""
     if source not in SOURCES:
         raise ValueError(f"mesh source must be one of {SOURCES}, not {source!r}")
     R, T = model.part_motion()
     R, T = R.detach().cpu().numpy(), T.detach().cpu().numpy()
     motions = [make_transform(R[p], T[p]) for p in range(model.n_parts)]
+    check = LabelSupport(model, support) if support > 0 and source == "capture" else None
     pts: list[list[np.ndarray]] = [[] for _ in range(model.n_parts)]
     cols: list[list[np.ndarray]] = [[] for _ in range(model.n_parts)]
     for state, vs in views.items():
@@ -204,6 +244,8 @@ def part_points(model: ArticulatedGaussians, views: dict[str, list[TrainView]], 
                 depth = v.depth.cpu().numpy().astype(np.float32)
                 lab = np.where(depth > 0, v.labels.cpu().numpy(), -1)
                 color = v.rgb.cpu().numpy().astype(np.float32)
+                if check is not None:
+                    lab = check.filter(v, depth, lab, moved)
             else:
                 depth, lab, color = render_part_depths(model, v, moved)
             depth, lab, color, K = upsample_depth(depth, lab, color, v.K.cpu().numpy(), upsample, max_jump)
@@ -219,7 +261,7 @@ def part_points(model: ArticulatedGaussians, views: dict[str, list[TrainView]], 
 
 def fuse_part_meshes(model: ArticulatedGaussians, views: dict[str, list[TrainView]], canonical: str,
                      voxel: float, radius: float, min_component: float = 0.1, other_state: bool = True,
-                     source: str = "capture", upsample: int = 4,
+                     source: str = "capture", upsample: int = 4, support: float = 0.0,
                      ) -> list[trimesh.Trimesh | None]:
     """The mesh of every part in its canonical frame, indexed by part id (None: no surface).
 
@@ -227,10 +269,10 @@ def fuse_part_meshes(model: ArticulatedGaussians, views: dict[str, list[TrainVie
         voxel: grid of the signed field (m). radius: shell offset from the observed surface (m).
         min_component: drop connected components below this fraction of the largest's area.
         other_state: also use the other state's views (else the canonical state's only).
-        source, upsample: see :func:`part_points`.
+        source, upsample, support: see :func:`part_points`.
     """
     out = []
-    for P, C in part_points(model, views, canonical, source, other_state, upsample):
+    for P, C in part_points(model, views, canonical, source, other_state, upsample, support=support):
         if len(P):
             P, C = _thin(P, C, voxel / 2)
         out.append(shell_mesh(P, C, voxel, radius, min_component))

@@ -1,13 +1,21 @@
 """Parts found from the two states alone, with no masks: what moved, and how.
 
-1. Each state's depth is fused into a point cloud. A point of one state is *static* where the other
-   state's views see a surface at the same place, and *moved* where they see through it (free
-   space, or background) -- the free-space test needs no matching at all.
-2. Moved points are grouped into spatially connected clusters; each cluster's rigid motion to the
-   other state is found by RANSAC on its lifted SIFT matches and refined by ICP (several starts when
-   matches are few). Clusters with the same motion are one part.
-3. Every point takes the label whose motion explains it best (nearest surface of the other state
-   after moving), smoothed over its neighbours; the labels are rendered back into every view.
+Multi-model rigid fitting over both states' fused depth, the part count decided by the data:
+
+1. Each state's depth is fused into a point cloud (start S, end E; same world frame). Lifted SIFT
+   matches S -> E give candidate motions by sequential RANSAC; the identity (the static base) is
+   always a candidate.
+2. Every point of S takes the motion that carries it closest to E's surface, and every point of E
+   the inverse motion that carries it closest to S's (capped costs, smoothed over neighbours).
+   A motion is kept only if it alone explains enough points *in both states*; a motion whose
+   points another motion explains about as well is dropped (this is what removes a 180-degree
+   flip of a symmetric part and the near-duplicate of a true motion, without a fixed angle
+   threshold: two doors on one hinge opening 38.9 and 37.1 degrees stay two parts, because at
+   their far edges the other door's motion misses by centimetres). Survivors are refined by ICP.
+3. Moved points no motion explains yet (the free-space test: the other state's views see through
+   where they are) are clustered and each cluster registered on its own; new motions go back to 2.
+4. Points seen in one state only (a cabinet's inside behind an opened door) take the label of the
+   nearest explained point; the labels are rendered back into every view.
 
 Parts that did not move between the states cannot be told apart from the base; the note in the
 returned labels says so.
@@ -16,23 +24,27 @@ returned labels says so.
 from __future__ import annotations
 
 import numpy as np
-import torch
 from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import connected_components
+from scipy.sparse.csgraph import connected_components, dijkstra
 from scipy.spatial import cKDTree
 
 from recon.labels import PartLabels
-from recon.motion_init import PartMotion, estimate_part_motion
+from recon.motion_init import PartMotion, _icp, _translation_fit, estimate_part_motion, ransac_rigid
 from twin.capture import STATES, Capture, View
 from twin.errors import CaptureError
-from twin.geometry import geodesic_angle
 
-MIN_CLUSTER_FRACTION = 0.01  # of a state's points: smaller moved clusters are noise
+MIN_CLUSTER_FRACTION = 0.01  # of a state's points: fewer explained points than this is not a part
 MIN_CLUSTER_POINTS = 60
-SAME_MOTION_DEG = 3.0  # two clusters moving alike (rotation within this, translation within 2 voxels) are one part
-SMOOTH_ITERS = 3
 MAX_POINTS = 60000
 MATCH_PIXELS = 1.5  # lifted matches agree with a motion within this many pixel footprints
+FIT_TOL_P90 = 2.0  # a point fits a motion within this many times the static points' 90th-percentile residual
+MIN_FIT_TOL = 0.003  # m
+SLIDE_DEG = 5.0  # motions rotating less than this are also refitted as pure translations
+CREASE = 10.0  # region growing: an edge across a 90-degree crease costs 1 + CREASE times its length
+CROSS_CHECKS = 2  # relabelling rounds in which each state's labels constrain the other's
+ROUNDS = 6  # assign / prune / refit rounds per outer pass
+PASSES = 3  # outer passes adding motions for moved points nothing explains
+OTHER = {"start": "end", "end": "start"}
 
 
 def _fuse(views: list[View], rng: np.random.Generator, max_points: int) -> tuple[np.ndarray, list[tuple]]:
@@ -61,6 +73,7 @@ def free_space_votes(points: np.ndarray, views: list[View], tol: float) -> tuple
 
 
 def _clusters(points: np.ndarray, radius: float, min_size: int) -> list[np.ndarray]:
+    """Index arrays of the spatially connected groups of ``points`` (largest first, >= min_size)."""
     if len(points) == 0:
         return []
     pairs = cKDTree(points).query_pairs(radius, output_type="ndarray")
@@ -70,29 +83,410 @@ def _clusters(points: np.ndarray, radius: float, min_size: int) -> list[np.ndarr
     return [np.nonzero(comp == c)[0] for c in np.argsort(-sizes) if sizes[c] >= min_size]
 
 
-def _explain(points: np.ndarray, target: cKDTree, motions: list[PartMotion], cap: float) -> np.ndarray:
-    """(M, K) distance from each point, moved by each motion, to the other state's surface (clipped)."""
-    cost = np.empty((len(points), len(motions)))
-    for k, m in enumerate(motions):
-        d, _ = target.query(points @ m.R.T + m.T, distance_upper_bound=cap)
-        cost[:, k] = np.minimum(d, cap)
-    return cost
+def _contradicted(same: np.ndarray, through: np.ndarray) -> np.ndarray:
+    """The other state's views see through a point (free space or background) more than they see it."""
+    return (through >= 2) & (through > same)
 
 
-def _smooth(labels: np.ndarray, cost: np.ndarray, nbr: np.ndarray, iters: int) -> np.ndarray:
-    """Iterated conditional modes: each point takes the label minimising its cost plus neighbour disagreement."""
-    K = cost.shape[1]
-    scale = np.median(cost.min(1)) + 1e-9
-    for _ in range(iters):
-        votes = np.stack([(labels[nbr] == k).mean(1) for k in range(K)], 1)
-        labels = np.argmin(cost / (scale * 4) - votes, axis=1)
-    return labels
+def _seeds(cost: np.ndarray, contra: np.ndarray, nbr: np.ndarray, tol: float) -> np.ndarray:
+    """(M, K) seeds: points consistent with one motion and contradicted by all others, most of
+    whose neighbours ``nbr`` (M, k) agree.
+
+    Under motion k a point is *consistent* (cost < ``tol``: it lands on the other state's
+    surface), *contradicted* (it lands where the other state's views see through) or *unknown*
+    (it lands out of their sight).
+    """
+    M, K = cost.shape
+    cons = cost < tol
+    best = cost.argmin(1)
+    unique = cons[np.arange(M), best] & (cons.sum(1) == 1) & (contra.sum(1) == K - 1) & ~contra[np.arange(M), best]
+    seed = unique & ((unique[nbr] & (best[nbr] == best[:, None])).mean(1) >= 0.5)
+    out = np.zeros((M, K), bool)
+    out[np.nonzero(seed)[0], best[seed]] = True
+    return out
+
+
+def _normals(points: np.ndarray, nbr: np.ndarray) -> np.ndarray:
+    """(M, 3) unit normals (sign arbitrary) from the (M, k) nearest neighbours' covariance."""
+    local = points[nbr] - points[nbr].mean(1, keepdims=True)
+    return np.linalg.eigh(np.einsum("mki,mkj->mij", local, local))[1][:, :, 0]
+
+
+def _edge_weights(nbr: np.ndarray, dist: np.ndarray, normals: np.ndarray) -> np.ndarray:
+    """(M, k) lengths of the neighbour graph's edges for region growing (``nbr``/``dist`` (M, k+1)
+    from a kNN query, self first), stretched where the edge leaves its surface.
+
+    An edge across a crease (normals apart) or a gap (much longer than the local spacing) costs
+    more than its length: a part then grows along its own faces before it jumps to a face of
+    another part that happens to touch, e.g. a drawer's side wall where it leaves the cabinet.
+    """
+    d = dist[:, 1:]
+    bend = 1.0 - np.abs(np.einsum("mi,mki->mk", normals, normals[nbr[:, 1:]]))
+    spacing = np.median(d[:, 0])
+    return np.maximum(d, 1e-6) * (1.0 + CREASE * bend) * (1.0 + (d / spacing) ** 2)
+
+
+def _grow(cost: np.ndarray, contra: np.ndarray, seeds: np.ndarray, nbr: np.ndarray,
+          dist: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(M,) labels and (M,) reached flags by region growing from (M, K) ``seeds``.
+
+    Every motion grows from its seeds over the neighbour graph (``nbr`` (M, k) indices, ``dist``
+    (M, k) metres) through points it does not contradict, and a point takes the motion that
+    reaches it first. Without this, a face that two motions both explain (the bottom of a drawer
+    sliding along itself) goes to whichever fits its points a millimetre better. Points no seed
+    reaches keep their cheapest motion, unreached.
+    """
+    M, K = cost.shape
+    rows = np.repeat(np.arange(M), nbr.shape[1])
+    cols, w = nbr.ravel(), np.maximum(dist.ravel(), 1e-6)
+    reach = np.full((M, K), np.inf)
+    for k in range(K):
+        src = np.nonzero(seeds[:, k])[0]
+        if len(src) == 0:
+            continue
+        on = ~contra[rows, k] & ~contra[cols, k]
+        g = coo_matrix((w[on], (rows[on], cols[on])), shape=(M, M)).tocsr()
+        reach[:, k] = dijkstra(g, directed=False, indices=src, min_only=True)
+    labels = reach.argmin(1)
+    reached = np.isfinite(reach.min(1))
+    labels[~reached] = cost.argmin(1)[~reached]
+    return labels, reached
+
+
+def _inverse(m: PartMotion) -> PartMotion:
+    return PartMotion(m.R.T, -m.R.T @ m.T, m.fitness, m.rmse, m.n_matches)
+
+
+def _as_motion(T: np.ndarray, n_matches: int = 0) -> PartMotion:
+    return PartMotion(T[:3, :3].copy(), T[:3, 3].copy(), 0.0, 0.0, n_matches)
+
+
+def _as_matrix(m: PartMotion) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = m.R, m.T
+    return T
+
+
+IDENTITY = PartMotion(np.eye(3), np.zeros(3), 1.0, 0.0, 0)
+
+
+class _Scene:
+    """Both states' fused clouds with their trees and neighbour graphs, and the thresholds."""
+
+    def __init__(self, clouds: dict[str, np.ndarray], views: dict[str, list[View]], tol: float, match_tol: float,
+                 extent: float, min_size: int, matches):
+        self.views = views
+        self._evidence: dict[tuple, tuple] = {}
+        self.clouds, self.tol, self.match_tol, self.extent, self.min_size = clouds, tol, match_tol, extent, min_size
+        self.trees = {s: cKDTree(clouds[s]) for s in STATES}
+        knn = {s: self.trees[s].query(clouds[s], k=9) for s in STATES}
+        self.nbr = {s: knn[s][1][:, 1:] for s in STATES}
+        self.normals = {s: _normals(clouds[s], knn[s][1]) for s in STATES}
+        self.spacing = {s: float(np.median(knn[s][0][:, 1])) for s in STATES}
+        self.nbr_dist = {s: _edge_weights(knn[s][1], knn[s][0], self.normals[s]) for s in STATES}
+        # How far a point that did not move lies from the other state's surface: the noise floor.
+        self.fit_tol = tol
+        static = self.fit(IDENTITY)["start"][0]
+        near = static < tol
+        if near.sum() >= min_size:
+            self.fit_tol = float(np.clip(FIT_TOL_P90 * np.percentile(static[near], 90), MIN_FIT_TOL, tol))
+        self.matches = matches
+        self.voxel = max(extent / 200.0, 0.003)
+
+    def fit(self, m: PartMotion) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+        """Per state, (M_s,) cost (m, capped: point-to-plane distance to the other state's surface)
+        and (M_s,) index of the nearest other-state point of motion ``m`` (start points moved forward onto the end state, end points moved back)."""
+        key = ("fit", id(m))
+        if key not in self._evidence:
+            cap = 3 * self.tol
+            out = {}
+            for s, mot in (("start", m), ("end", _inverse(m))):
+                o = OTHER[s]
+                x = self.clouds[s] @ mot.R.T + mot.T
+                d, idx = self.trees[o].query(x, distance_upper_bound=cap)
+                idx = np.minimum(idx, len(self.clouds[o]) - 1)
+                # Point-to-plane: the sampling of the other state's surface does not count as error,
+                # except beyond its edge (a nearest point further than the sampling allows).
+                plane = np.abs(np.einsum("mi,mi->m", x - self.clouds[o][idx], self.normals[o][idx]))
+                cost = np.maximum(plane, d - 2 * self.spacing[o])
+                out[s] = (np.where(np.isfinite(d), np.minimum(cost, cap), cap), idx)
+            self._evidence[key] = (m, out)  # the motion is kept so that its id is not reused
+        return self._evidence[key][1]
+
+    def contradicted(self, m: PartMotion) -> dict[str, np.ndarray]:
+        """Per state (M_s,) flags: ``m`` carries the point where the other state's views see through."""
+        key = ("contra", id(m))
+        if key not in self._evidence:
+            out = {}
+            for s, mot in (("start", m), ("end", _inverse(m))):
+                moved = self.clouds[s] @ mot.R.T + mot.T
+                out[s] = _contradicted(*free_space_votes(moved, self.views[OTHER[s]], self.tol))
+            self._evidence[key] = (m, out)
+        return self._evidence[key][1]
+
+    def costs(self, models: list[PartMotion]) -> dict[str, np.ndarray]:
+        """(M_s, K) costs per state."""
+        return {s: np.stack([self.fit(m)[s][0] for m in models], 1) for s in STATES}
+
+    def _label(self, models: list[PartMotion]) -> tuple[dict, dict, dict]:
+        """Per state, (M_s, K) costs, (M_s,) labels and (M_s,) reached flags.
+
+        Seeds are shared between the states: a point consistent with motion k whose landing point
+        in the other state is a seed of k is a seed too. That is what gives a cabinet's top face,
+        which a drawer's slide maps onto itself, to the base: in the state where the drawer is
+        further in, the face's front strip moved outward lands in free space.
+        """
+        cost = self.costs(models)
+        contra = {s: np.stack([self.contradicted(m)[s] for m in models], 1) for s in STATES}
+        land = {s: np.stack([self.fit(m)[s][1] for m in models], 1) for s in STATES}
+        cons = {s: cost[s] < self.fit_tol for s in STATES}
+        lab, reached, prev = {}, {}, None
+        for _ in range(1 + CROSS_CHECKS):
+            block = dict(contra)
+            if prev is not None:
+                # A motion may not carry a point onto a point the other state gives to another motion.
+                K = len(models)
+                block = {s: contra[s] | (cons[s] & (prev[OTHER[s]][land[s]] != np.arange(K)[None, :]))
+                         for s in STATES}
+            own = {s: _seeds(cost[s], block[s], self.nbr[s], self.fit_tol) for s in STATES}
+            for s in STATES:
+                seeds = own[s].copy()
+                for k in range(len(models)):
+                    seeds[:, k] |= cons[s][:, k] & own[OTHER[s]][land[s][:, k], k]
+                seeds[seeds.sum(1) > 1] = False
+                lab[s], reached[s] = _grow(cost[s], block[s], seeds, self.nbr[s], self.nbr_dist[s])
+            prev = {s: lab[s].copy() for s in STATES}
+        return cost, lab, reached
+
+    def assign(self, models: list[PartMotion]) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+        """Per state, (M_s, K) costs and (M_s,) labels."""
+        cost, lab, _ = self._label(models)
+        return cost, lab
+
+    def final_labels(self, models: list[PartMotion]) -> dict[str, np.ndarray]:
+        """Per state (M_s,) labels; points no motion's region reaches take the nearest reached point's."""
+        _, lab, reached = self._label(models)
+        for s in STATES:
+            if reached[s].any() and (~reached[s]).any():
+                _, nn = cKDTree(self.clouds[s][reached[s]]).query(self.clouds[s][~reached[s]])
+                lab[s][~reached[s]] = lab[s][reached[s]][nn]
+        return lab
+
+    def match_support(self, m: PartMotion, near: np.ndarray) -> int:
+        """Lifted matches starting near the start points ``near`` (N,3) that ``m`` carries to their partner."""
+        if len(self.matches) == 0 or len(near) == 0:
+            return 0
+        on = np.isfinite(cKDTree(near).query(self.matches.p, distance_upper_bound=self.tol)[0])
+        p, q = self.matches.p[on], self.matches.q[on]
+        return int((np.linalg.norm(p @ m.R.T + m.T - q, axis=1) < self.match_tol).sum())
+
+    def refit(self, m: PartMotion, start_pts: np.ndarray, end_pts: np.ndarray) -> PartMotion:
+        """ICP of the start points onto the end points from ``m``.
+
+        A motion that hardly rotates is also refitted as a pure translation, which wins when it
+        fits about as well: a drawer's few points (its front, and long faces that slide along
+        themselves) leave a rigid fit free to tilt by a degree or two.
+        """
+        if len(start_pts) < 10 or len(end_pts) < 10:
+            return m
+        T, fit, rmse = _icp(start_pts, end_pts, _as_matrix(m), 2 * self.voxel, self.voxel)
+        rigid = PartMotion(T[:3, :3].copy(), T[:3, 3].copy(), fit, rmse, m.n_matches)
+        if rigid.angle_deg > SLIDE_DEG:
+            return rigid
+        c = start_pts.mean(0)
+        t_fit, t_rmse, t = _translation_fit(start_pts, end_pts, m.R @ c + m.T - c, 2 * self.voxel, self.voxel)
+        if t_fit >= fit - 0.02:
+            return PartMotion(np.eye(3), t, t_fit, t_rmse, m.n_matches)
+        return rigid
+
+
+def _unique(cost: dict[str, np.ndarray], lab: dict[str, np.ndarray], tol: float) -> np.ndarray:
+    """(K,) the fewest points, over the two states, that carry a motion's label and that it alone explains."""
+    K = cost["start"].shape[1]
+    out = np.full(K, np.inf)
+    for s in STATES:
+        cons = cost[s] < tol
+        alone = cons & (cons.sum(1) == 1)[:, None]
+        out = np.minimum(out, [int((alone[:, k] & (lab[s] == k)).sum()) for k in range(K)])
+    return out
+
+
+def _cover(scene: _Scene, cands: list[PartMotion]) -> list[PartMotion]:
+    """Greedy cover: from the identity, add the candidate that adds the most fit no chosen motion
+    gives (counted in the state where it adds less), while that is a part's worth of points.
+
+    A point's fit under a motion is 1 - (cost / tol)^2 (0 beyond tol), so a precise motion beats a
+    blurred one: one motion halfway between two drawers' fits both drawers within tol, but each
+    drawer's own motion still adds what the blur misses. Cheap (nearest-neighbour costs only), so it
+    sifts dozens of candidates; near-duplicates of a chosen motion add nothing. Among candidates
+    within 10 % of the best gain the one the lifted matches back most is taken (a symmetric part's
+    flip fits its points as well as its motion).
+    """
+    fit = {s: np.stack([np.clip(1.0 - (scene.fit(m)[s][0] / scene.fit_tol) ** 2, 0.0, 1.0) for m in cands], 1)
+           for s in STATES}
+    chosen = [0]
+    have = {s: fit[s][:, 0].copy() for s in STATES}
+    while True:
+        gain = np.min([np.clip(fit[s] - have[s][:, None], 0.0, None).sum(0) for s in STATES], axis=0)
+        gain[chosen] = -1
+        if gain.max() < scene.min_size:
+            return [cands[k] for k in chosen]
+        near = np.nonzero(gain >= 0.9 * gain.max())[0]
+        k = int(near[0])
+        if len(near) > 1:
+            pts = scene.clouds["start"]
+            k = int(max(near, key=lambda k: scene.match_support(cands[k], pts[fit["start"][:, k] > have["start"]])))
+        chosen.append(k)
+        for s in STATES:
+            have[s] = np.maximum(have[s], fit[s][:, k])
+
+
+def _select(scene: _Scene, models: list[PartMotion]) -> list[PartMotion]:
+    """Refit every motion by ICP on its labelled points and drop, one at a time, the motion that
+    alone explains fewest points while that is under half a part's worth; until nothing changes."""
+    for _ in range(ROUNDS):
+        cost, lab = scene.assign(models)
+        uniq = _unique(cost, lab, scene.fit_tol)
+        uniq[0] = np.inf  # the identity stays
+        if uniq.min() < scene.min_size / 2:
+            models = [m for i, m in enumerate(models) if i != int(uniq.argmin())]
+            continue
+        refit = [models[0]] + [scene.refit(m, scene.clouds["start"][lab["start"] == k],
+                                           scene.clouds["end"][lab["end"] == k])
+                               for k, m in enumerate(models[1:], 1)]
+        change = max((np.abs(_as_matrix(a) - _as_matrix(b)).max() for a, b in zip(models, refit)), default=0.0)
+        models = refit
+        if change < 1e-4:
+            break
+    return models
+
+
+def _ransac_candidates(scene: _Scene, rng: np.random.Generator, max_models: int) -> list[PartMotion]:
+    """Sequential RANSAC over the lifted matches: each model's inliers removed before the next."""
+    out = []
+    p, q = scene.matches.p, scene.matches.q
+    while len(p) >= 5 and len(out) < max_models:
+        R, t, inl = ransac_rigid(p, q, threshold=0.6 * scene.match_tol, rng=rng)
+        if inl.sum() < 5:
+            break
+        out.append(_polish(scene, PartMotion(R, t, 0.0, 0.0, int(inl.sum())), p[inl]))
+        p, q = p[~inl], q[~inl]
+    return out
+
+
+def _residual_candidates(scene: _Scene, models: list[PartMotion], moved: dict[str, np.ndarray],
+                         rng: np.random.Generator, max_models: int) -> list[PartMotion]:
+    """Motions of clusters of moved points that no current motion explains, registered on their own."""
+    cost = scene.costs(models)
+    out = []
+    for s in STATES:
+        lost = moved[s] & (cost[s].min(1) >= scene.fit_tol)
+        target = scene.clouds[OTHER[s]][cost[OTHER[s]].min(1) >= scene.fit_tol]
+        if len(target) < scene.min_size:
+            continue
+        pts = scene.clouds[s][lost]
+        for cl in _clusters(pts, 2.5 * scene.tol, scene.min_size)[:max_models]:
+            sub = None
+            if len(scene.matches) and s == "start":
+                on = np.isfinite(cKDTree(pts[cl]).query(scene.matches.p, distance_upper_bound=scene.tol)[0])
+                sub = scene.matches.subset(on)
+            m = estimate_part_motion({s: pts[cl], OTHER[s]: target}, s, OTHER[s], sub, scene.extent, rng)
+            out.append(m if s == "start" else _inverse(m))
+    return out
+
+
+def split_disconnected(scene: _Scene, models: list[PartMotion], labels: dict[str, np.ndarray]
+                       ) -> tuple[dict[str, np.ndarray], int]:
+    """Per state (M_s,) labels with every moving label split into its spatially separate pieces,
+    and the number of labels.
+
+    Two drawers on one axis that open by nearly the same amount (116.8 and 120.5 mm) have one
+    motion within the sensor's noise; they are two parts when their surfaces do not touch. A
+    piece is a connected component of the start points with the label (edges shorter than 2.5
+    times the sampling); pieces with fewer than a part's worth of points stay with the largest.
+    End points follow the piece whose moved start points lie nearest.
+    """
+    out = {s: labels[s].copy() for s in STATES}
+    n = len(models)
+    S, E = scene.clouds["start"], scene.clouds["end"]
+    for k in range(1, len(models)):
+        idx = np.nonzero(labels["start"] == k)[0]
+        eidx = np.nonzero(labels["end"] == k)[0]
+        if len(idx) < 2 * scene.min_size or len(eidx) == 0:
+            continue
+        pieces = _clusters(S[idx], 2.5 * scene.spacing["start"], 1)
+        m = models[k]
+        owner = np.zeros(len(idx), np.int64)
+        for i, piece in enumerate(pieces):
+            owner[piece] = i
+        _, nn = cKDTree(S[idx] @ m.R.T + m.T).query(E[eidx])
+        e_owner = owner[nn]
+        big = [i for i, piece in enumerate(pieces)
+               if len(piece) >= scene.min_size and (e_owner == i).sum() >= scene.min_size]
+        for i in big[1:]:  # the largest keeps label k
+            out["start"][idx[owner == i]] = n
+            out["end"][eidx[e_owner == i]] = n
+            n += 1
+    return out, n
+
+
+def _patch_candidates(scene: _Scene, inits: list[PartMotion], moved: dict[str, np.ndarray]) -> list[PartMotion]:
+    """Motions of small patches of moved points (cubes of about a twelfth of the object), each
+    registered by ICP from the initial motion that fits it best (where one fits a third of it).
+
+    Matches alone blur parts that move alike (two drawers on one axis opening 9.4 and 8.2 cm give
+    one RANSAC model in between): a patch lies on one part, so its own fit separates them.
+    """
+    out = []
+    cell = max(0.06, scene.extent / 12)
+    for s in STATES:
+        idx = np.nonzero(moved[s])[0]
+        if len(idx) < scene.min_size / 4:
+            continue
+        _, patch = np.unique(np.floor(scene.clouds[s][idx] / cell).astype(np.int64), axis=0, return_inverse=True)
+        patch = patch.reshape(-1)
+        fits = np.stack([scene.fit(m)[s][0][idx] < scene.fit_tol for m in inits], 1)
+        for c in np.nonzero(np.bincount(patch) >= scene.min_size / 4)[0]:
+            mine = idx[patch == c]
+            share = fits[patch == c].mean(0)
+            best = inits[int(share.argmax())]
+            init = best if s == "start" else _inverse(best)
+            src, dst = scene.clouds[s][mine], scene.clouds[OTHER[s]]
+            if share.max() >= 0.3:  # the rest are left to the residual pass, registered as whole clusters
+                m = scene.refit(init, src, dst)
+                out.append(m if s == "start" else _inverse(m))
+    return out
+
+
+def _polish(scene: _Scene, m: PartMotion, near: np.ndarray) -> PartMotion:
+    """A match-fitted motion refined by ICP on the start points within 3 cm of ``near`` (N,3)."""
+    if len(near) == 0:
+        return m
+    d, _ = cKDTree(near).query(scene.clouds["start"], distance_upper_bound=0.03)
+    src = scene.clouds["start"][np.isfinite(d)]
+    return scene.refit(m, src, scene.clouds["end"]) if len(src) >= scene.min_size / 4 else m
+
+
+def find_motions(scene: _Scene, moved: dict[str, np.ndarray], rng: np.random.Generator,
+                 max_parts: int = 24) -> list[PartMotion]:
+    """The identity (the static base) and the rigid motions of the moving parts, start -> end."""
+    cands = [IDENTITY] + _ransac_candidates(scene, rng, 3 * max_parts)
+    models = _select(scene, _cover(scene, cands + _patch_candidates(scene, cands, moved)))
+    for _ in range(PASSES):
+        extra = _residual_candidates(scene, models, moved, rng, max_parts)
+        if not extra:
+            break
+        grown = _select(scene, _cover(scene, models + extra))
+        if len(grown) <= len(models):
+            break
+        models = grown
+    return models[: max_parts + 1]
 
 
 def discover_parts(capture: Capture, seed: int = 0) -> PartLabels:
     """Part labels for a capture without masks, found from the motion between the two states."""
     from recon.correspondence import match_states
-    from recon.data import TrainView
+    from recon.data import train_views
 
     rng = np.random.default_rng(seed)
     clouds, lifted = {}, {}
@@ -107,138 +501,32 @@ def discover_parts(capture: Capture, seed: int = 0) -> PartLabels:
     footprint = float(np.median([np.median(v.depth[v.mask & (v.depth > 0)]) / v.camera.K[0, 0]
                                  for s in STATES for v in capture.train(s) if (v.mask & (v.depth > 0)).any()]))
     match_tol = max(tol, MATCH_PIXELS * footprint)
-    other = {"start": "end", "end": "start"}
     moved = {}
     for s in STATES:
-        same, through = free_space_votes(clouds[s], capture.train(other[s]), tol)
+        same, through = free_space_votes(clouds[s], capture.train(OTHER[s]), tol)
         moved[s] = (through >= 2) & (through > same)
-    n_moved = {s: int(moved[s].sum()) for s in STATES}
-    if min(n_moved.values()) < MIN_CLUSTER_POINTS:
+    min_size = max(MIN_CLUSTER_POINTS, int(MIN_CLUSTER_FRACTION * min(len(clouds[s]) for s in STATES)))
+    if max(int(moved[s].sum()) for s in STATES) < min_size:
         raise CaptureError(capture.root, "no part moved between the two states (the object is one rigid part); "
                                          "twin needs a moving part, or give --masks")
-
-    # Lifted matches between the states help find each cluster's motion.
-    def tv(state):
-        out = []
-        for i, v in enumerate(capture.train(state)):
-            t = lambda a, dt=torch.float32: torch.as_tensor(np.ascontiguousarray(a), dtype=dt)
-            out.append(TrainView(state, i, t(v.rgb), t(v.mask, torch.bool), t(v.depth),
-                                 t(np.where(v.mask, 0, -1), torch.int64), t(v.camera.w2c), t(v.camera.K), v.camera))
-        return out
-
-    matches = match_states(tv("start"), tv("end"), k=3)
-    start_tree = cKDTree(clouds["start"])
-    end_tree = cKDTree(clouds["end"])
-    min_size = max(MIN_CLUSTER_POINTS, int(MIN_CLUSTER_FRACTION * len(clouds["start"])))
-    moved_start, moved_end = clouds["start"][moved["start"]], clouds["end"][moved["end"]]
-    motions = find_motions(moved_start, moved_end, matches, tol, extent, min_size, rng, match_tol=match_tol)
+    matches = match_states(train_views(capture, "start"), train_views(capture, "end"), k=3)
+    scene = _Scene(clouds, {s: capture.train(s) for s in STATES}, tol, match_tol, extent, min_size, matches)
+    motions = find_motions(scene, moved, rng)
     if len(motions) == 1:
         raise CaptureError(capture.root, "no moving region could be registered between the two states; give --masks")
-    # Label every start point by the motion explaining it, smoothed; end points by the inverse motions.
-    labels_pts = {}
-    for s, tree_other, mots in (("start", end_tree, motions),
-                                ("end", start_tree, [_inverse(m) for m in motions])):
-        P = clouds[s]
-        cost = _explain(P, tree_other, mots, cap=10 * tol)
-        _, nbr = cKDTree(P).query(P, k=9)
-        lab = _smooth(cost.argmin(1), cost, nbr[:, 1:], SMOOTH_ITERS)
-        labels_pts[s] = lab
-    # Drop motions that ended with too few points in either state (they explained nothing of their own).
-    keep = [k for k in range(len(motions)) if k == 0 or
-            min((labels_pts[s] == k).sum() for s in STATES) >= min_size]
-    remap = {k: i for i, k in enumerate(keep)}
+    labels_pts, K = split_disconnected(scene, motions, scene.final_labels(motions))
     out = {}
     for s in STATES:
-        lab = np.array([remap.get(k, 0) for k in labels_pts[s]])
-        tree = cKDTree(clouds[s])
+        tree = scene.trees[s]
         views = []
         for v, (p, pix) in zip(capture.train(s), lifted[s]):
             img = np.full(v.depth.shape, -1, np.int32)
             if len(p):
                 _, nn = tree.query(p, k=5)
-                votes = lab[nn]
-                img[pix[:, 0], pix[:, 1]] = np.stack([(votes == k).sum(1) for k in range(len(keep))], 1).argmax(1)
+                votes = labels_pts[s][nn]
+                img[pix[:, 0], pix[:, 1]] = np.stack([(votes == k).sum(1) for k in range(K)], 1).argmax(1)
             views.append(img)
         out[s] = views
     notes = ["parts found from the motion between the two states (no masks); parts that did not move "
              "cannot be told apart from the static base"]
-    return PartLabels(labels=out, n_parts=len(keep), source="motion", static=0, notes=notes)
-
-
-def _same_motion(a: PartMotion, b: PartMotion, at: np.ndarray, tol: float) -> bool:
-    return (geodesic_angle(a.R, b.R) < np.radians(SAME_MOTION_DEG)
-            and np.linalg.norm(a.R @ at + a.T - (b.R @ at + b.T)) < 2 * tol)
-
-
-def find_motions(moved_start: np.ndarray, moved_end: np.ndarray, matches, tol: float, extent: float,
-                 min_size: int, rng: np.random.Generator, max_parts: int = 24, rounds: int = 4,
-                 match_tol: float | None = None) -> list[PartMotion]:
-    """The identity (the static base) and the rigid motions of the moved regions, start -> end.
-
-    Multi-model fitting: candidate motions come from sequential RANSAC on the lifted matches that
-    start on moved points, and from registering small spatial clusters of moved points; then each
-    moved point is assigned to the candidate that moves it closest to the other state's surface
-    (smoothed over neighbours), every candidate is refitted by ICP on its points, candidates left
-    with too few points are dropped and alike ones merged, for a few rounds. ``tol`` (m) bounds
-    point-to-surface distances, ``match_tol`` (m, default ``tol``) those of lifted matches.
-    """
-    match_tol = tol if match_tol is None else match_tol
-    from recon.motion_init import _icp, ransac_rigid
-
-    identity = PartMotion(np.eye(3), np.zeros(3), 1.0, 0.0, 0)
-    cands: list[PartMotion] = []
-    p = q = np.zeros((0, 3))
-    if len(matches):
-        on_moved = np.isfinite(cKDTree(moved_start).query(matches.p, distance_upper_bound=tol)[0])
-        p, q = matches.p[on_moved], matches.q[on_moved]
-    mp_, mq_ = p.copy(), q.copy()
-    while len(p) >= 5 and len(cands) < 3 * max_parts:
-        R, t, inl = ransac_rigid(p, q, threshold=0.6 * match_tol, rng=rng)
-        if inl.sum() < 5:
-            break
-        cands.append(PartMotion(R, t, 0.0, 0.0, int(inl.sum())))
-        p, q = p[~inl], q[~inl]
-
-    def support(m: PartMotion) -> int:
-        """Matches on moved points that the motion carries to their partner (the check symmetric
-        parts need: a box flipped by 180 degrees fits the other state's points, not the matches)."""
-        return int((np.linalg.norm(mp_ @ m.R.T + m.T - mq_, axis=1) < match_tol).sum()) if len(mp_) else 0
-
-    if not cands:  # no usable matches: register the moved regions on their own
-        for cl in _clusters(moved_start, 2.5 * tol, min_size)[:max_parts]:
-            cands.append(estimate_part_motion({"start": moved_start[cl], "end": moved_end}, "start", "end", None,
-                                              extent, rng))
-    if not cands:
-        return [identity]
-    end_tree = cKDTree(moved_end)
-    _, nbr = cKDTree(moved_start).query(moved_start, k=9)
-    voxel = max(extent / 200.0, 0.003)
-    models = cands
-    for _ in range(rounds):
-        cost = _explain(moved_start, end_tree, models, cap=3 * tol)
-        lab = _smooth(cost.argmin(1), cost, nbr[:, 1:], SMOOTH_ITERS)
-        refit = []
-        for k, m in enumerate(models):
-            pts = moved_start[lab == k]
-            if len(pts) < min_size:
-                continue
-            T0 = np.eye(4)
-            T0[:3, :3], T0[:3, 3] = m.R, m.T
-            T, fit, rmse = _icp(pts, moved_end, T0, 2 * voxel, voxel)
-            nm = PartMotion(T[:3, :3].copy(), T[:3, 3].copy(), fit, rmse, m.n_matches)
-            if not any(_same_motion(nm, o, pts.mean(0), tol) for o in refit):
-                refit.append(nm)
-        if not refit:
-            return [identity]
-        models = refit
-    cost = _explain(moved_start, end_tree, models, cap=3 * tol)
-    lab = _smooth(cost.argmin(1), cost, nbr[:, 1:], SMOOTH_ITERS)
-    need = 3 if len(mp_) else 0
-    final = [m for k, m in enumerate(models)
-             if (lab == k).sum() >= min_size and m.fitness >= 0.3 and support(m) >= need]
-    return [identity] + [m for m in final if not _same_motion(m, identity, moved_start.mean(0), tol)][:max_parts]
-
-
-def _inverse(m: PartMotion) -> PartMotion:
-    return PartMotion(m.R.T, -m.R.T @ m.T, m.fitness, m.rmse, m.n_matches)
-
+    return PartLabels(labels=out, n_parts=K, source="motion", static=0, notes=notes)

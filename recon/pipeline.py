@@ -180,7 +180,8 @@ def twin_from_model(model: ArticulatedGaussians, views: dict[str, list[TrainView
     R, T = R.detach().cpu().numpy(), T.detach().cpu().numpy()
     names = {k: ("base" if k == static else f"part_{k}") for k in range(model.n_parts)}
     fused = fuse_part_meshes(model, views, canonical, cfg.mesh_voxel, cfg.mesh_shell, cfg.mesh_min_component,
-                             cfg.mesh_views_other_state, cfg.mesh_source, cfg.mesh_upsample)
+                             cfg.mesh_views_other_state, cfg.mesh_source, cfg.mesh_upsample,
+                             support=cfg.mesh_label_support)
     parts, joints = [], []
     for k in range(model.n_parts):
         if fused[k] is None:
