@@ -7,7 +7,7 @@ ones after the best permutation of part ids (Hungarian): pixel accuracy per stat
 per-part IoU. With ``--end-to-end`` a few objects are also reconstructed with discovered and with
 ground-truth labels, side by side.
 
-    python benchmarks/discovery_accuracy.py --seeds 3 --out docs/part_discovery.md
+    python benchmarks/discovery_accuracy.py --seeds 3 --jobs 2 --out docs/part_discovery.md
     python benchmarks/discovery_accuracy.py --seeds 0 --end-to-end 2 --out docs/part_discovery_e2e.md
 """
 
@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 import datetime
 import json
+import multiprocessing
 import sys
 import tempfile
 import time
@@ -76,17 +77,46 @@ def end_to_end(count: int, work: Path) -> list[str]:
     return md + [""]
 
 
+def score_object(job: tuple[str, int, int]) -> list[dict]:
+    """Both discovery paths on one object and seed, scored against its consistent labels."""
+    from recon.discovery import part_labels_for
+    from twin.capture import STATES, load_capture
+    from twin.synth.objects import make_object
+    from twin.synth.synthesize import SynthOptions, synthesize
+
+    cat, n, seed = job
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        twin = make_object(cat, n, seed)
+        truth_dir = Path(tmp) / f"{cat}{n}_{seed}_gt"
+        synthesize(twin, truth_dir, SynthOptions(seed=seed, masks="consistent"))
+        truth_cap = load_capture(truth_dir, splits=("train",))
+        truth = {s: [v.labels for v in truth_cap.train(s)] for s in STATES}
+        for mode in ("inconsistent", "none"):
+            d = Path(tmp) / f"{cat}{n}_{seed}_{mode}"
+            synthesize(twin, d, SynthOptions(seed=seed, masks=mode))
+            cap = load_capture(d, splits=("train",))
+            t0 = time.perf_counter()
+            try:
+                pl = part_labels_for(cap)
+                r = score(pl.labels, truth)
+                r.update(parts_found=pl.n_parts, source=pl.source, error=None)
+            except Exception as exc:  # noqa: BLE001 - a failure is a data point, counted
+                r = {"error": repr(exc), "parts_found": 0, "parts_true": n, "accuracy": {}, "min_iou": 0.0}
+            r.update(category=cat, parts=n, seed=seed, mode=mode, seconds=round(time.perf_counter() - t0, 2))
+            rows.append(r)
+    return rows
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--seeds", type=int, default=3)
     ap.add_argument("--out", type=Path, default=Path("docs/part_discovery.md"))
     ap.add_argument("--end-to-end", type=int, default=0, help="also reconstruct this many objects both ways")
+    ap.add_argument("--jobs", type=int, default=1, help="objects scored in parallel (times are then per process, "
+                                                         "side by side)")
     args = ap.parse_args(argv)
-    from recon.discovery import part_labels_for
     from twin.bench import machine
-    from twin.capture import STATES, load_capture
-    from twin.synth.objects import make_object
-    from twin.synth.synthesize import SynthOptions, synthesize
 
     if args.seeds == 0:  # only the end-to-end comparison
         if not args.end_to_end:
@@ -96,32 +126,16 @@ def main(argv=None) -> int:
         md += end_to_end(args.end_to_end, Path("bench_out") / "part_discovery_e2e")
         args.out.write_text("\n".join(md) + "\n")
         return 0
+    jobs = [(cat, n, seed) for cat, n in OBJECTS for seed in range(args.seeds)]
     rows = []
-    with tempfile.TemporaryDirectory() as tmp:
-        for cat, n in OBJECTS:
-            for seed in range(args.seeds):
-                twin = make_object(cat, n, seed)
-                truth_dir = Path(tmp) / f"{cat}{n}_{seed}_gt"
-                synthesize(twin, truth_dir, SynthOptions(seed=seed, masks="consistent"))
-                truth_cap = load_capture(truth_dir, splits=("train",))
-                truth = {s: [v.labels for v in truth_cap.train(s)] for s in STATES}
-                for mode in ("inconsistent", "none"):
-                    d = Path(tmp) / f"{cat}{n}_{seed}_{mode}"
-                    synthesize(twin, d, SynthOptions(seed=seed, masks=mode))
-                    cap = load_capture(d, splits=("train",))
-                    t0 = time.perf_counter()
-                    try:
-                        pl = part_labels_for(cap)
-                        r = score(pl.labels, truth)
-                        r.update(parts_found=pl.n_parts, source=pl.source, error=None)
-                    except Exception as exc:  # noqa: BLE001 - a failure is a data point, counted
-                        r = {"error": repr(exc), "parts_found": 0, "parts_true": n, "accuracy": {}, "min_iou": 0.0}
-                    r.update(category=cat, parts=n, seed=seed, mode=mode, seconds=round(time.perf_counter() - t0, 2))
-                    rows.append(r)
-                    print(json.dumps({k: r[k] for k in ("category", "parts", "seed", "mode", "parts_found", "min_iou",
-                                                        "seconds", "error")}), flush=True)
-    md = [f"# Part discovery accuracy\n", f"{machine()}, {datetime.date.today()}; `twin synth` defaults (128 px, 32 "
-          f"views per state); {args.seeds} seeds per object; accuracy = labelled pixels with the ground-truth part "
+    with multiprocessing.Pool(args.jobs) as pool:
+        for object_rows in pool.imap(score_object, jobs):
+            for r in object_rows:
+                rows.append(r)
+                print(json.dumps({k: r[k] for k in ("category", "parts", "seed", "mode", "parts_found", "min_iou",
+                                                    "seconds", "error")}), flush=True)
+    md = ["# Part discovery accuracy\n", f"{machine()}, {datetime.date.today()}; `twin synth` defaults (128 px, 32 "
+          f"views per state); {args.seeds} seeds per object; {args.jobs} object(s) at a time; accuracy = labelled pixels with the ground-truth part "
           f"after the best permutation of ids.\n"]
     for mode in ("inconsistent", "none"):
         rs = [r for r in rows if r["mode"] == mode]

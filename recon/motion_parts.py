@@ -39,7 +39,9 @@ MAX_POINTS = 60000
 MATCH_PIXELS = 1.5  # lifted matches agree with a motion within this many pixel footprints
 FIT_TOL_P90 = 2.0  # a point fits a motion within this many times the static points' 90th-percentile residual
 MIN_FIT_TOL = 0.003  # m
+SPLIT_GAP = 0.02  # m: pieces of one motion's points further apart than this are separate parts
 SLIDE_DEG = 5.0  # motions rotating less than this are also refitted as pure translations
+TEXTURE_SCALE = 0.02  # region growing: a step costs (1 + (mismatch / this)^2) times its length
 CREASE = 10.0  # region growing: an edge across a 90-degree crease costs 1 + CREASE times its length
 CROSS_CHECKS = 2  # relabelling rounds in which each state's labels constrain the other's
 ROUNDS = 6  # assign / prune / refit rounds per outer pass
@@ -47,12 +49,17 @@ PASSES = 3  # outer passes adding motions for moved points nothing explains
 OTHER = {"start": "end", "end": "start"}
 
 
-def _fuse(views: list[View], rng: np.random.Generator, max_points: int) -> tuple[np.ndarray, list[tuple]]:
+def _fuse(views: list[View], rng: np.random.Generator, max_points: int
+          ) -> tuple[np.ndarray, np.ndarray, list[tuple]]:
+    """(M,3) world points of every view's object pixels (subsampled to ``max_points``), their (M,)
+    grey values, and each view's lifted (points, pixels)."""
     lifted = [v.points(v.mask) for v in views]
     P = np.vstack([p for p, _ in lifted])
+    G = np.concatenate([v.rgb[pix[:, 0], pix[:, 1]].mean(1) for v, (_, pix) in zip(views, lifted)])
     if len(P) > max_points:
-        P = P[rng.choice(len(P), max_points, replace=False)]
-    return P, lifted
+        sel = rng.choice(len(P), max_points, replace=False)
+        P, G = P[sel], G[sel]
+    return P, G, lifted
 
 
 def free_space_votes(points: np.ndarray, views: list[View], tol: float) -> tuple[np.ndarray, np.ndarray]:
@@ -127,14 +134,16 @@ def _edge_weights(nbr: np.ndarray, dist: np.ndarray, normals: np.ndarray) -> np.
 
 
 def _grow(cost: np.ndarray, contra: np.ndarray, seeds: np.ndarray, nbr: np.ndarray,
-          dist: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+          dist: np.ndarray, texture: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(M,) labels and (M,) reached flags by region growing from (M, K) ``seeds``.
 
     Every motion grows from its seeds over the neighbour graph (``nbr`` (M, k) indices, ``dist``
     (M, k) metres) through points it does not contradict, and a point takes the motion that
     reaches it first. Without this, a face that two motions both explain (the bottom of a drawer
-    sliding along itself) goes to whichever fits its points a millimetre better. Points no seed
-    reaches keep their cheapest motion, unreached.
+    sliding along itself) goes to whichever fits its points a millimetre better. A step costs more
+    where the motion carries the texture onto a different texture (``texture`` (M, K) mismatch):
+    the geometry of a drawer's bottom fits every drawer's slide, its texture only its own.
+    Points no seed reaches keep their cheapest motion, unreached.
     """
     M, K = cost.shape
     rows = np.repeat(np.arange(M), nbr.shape[1])
@@ -145,7 +154,8 @@ def _grow(cost: np.ndarray, contra: np.ndarray, seeds: np.ndarray, nbr: np.ndarr
         if len(src) == 0:
             continue
         on = ~contra[rows, k] & ~contra[cols, k]
-        g = coo_matrix((w[on], (rows[on], cols[on])), shape=(M, M)).tocsr()
+        wk = w * (1.0 + ((texture[rows, k] + texture[cols, k]) / (2 * TEXTURE_SCALE)) ** 2)
+        g = coo_matrix((wk[on], (rows[on], cols[on])), shape=(M, M)).tocsr()
         reach[:, k] = dijkstra(g, directed=False, indices=src, min_only=True)
     labels = reach.argmin(1)
     reached = np.isfinite(reach.min(1))
@@ -173,7 +183,8 @@ IDENTITY = PartMotion(np.eye(3), np.zeros(3), 1.0, 0.0, 0)
 class _Scene:
     """Both states' fused clouds with their trees and neighbour graphs, and the thresholds."""
 
-    def __init__(self, clouds: dict[str, np.ndarray], views: dict[str, list[View]], tol: float, match_tol: float,
+    def __init__(self, clouds: dict[str, np.ndarray], grey: dict[str, np.ndarray], views: dict[str, list[View]],
+                 tol: float, match_tol: float,
                  extent: float, min_size: int, matches):
         self.views = views
         self._evidence: dict[tuple, tuple] = {}
@@ -182,6 +193,9 @@ class _Scene:
         knn = {s: self.trees[s].query(clouds[s], k=9) for s in STATES}
         self.nbr = {s: knn[s][1][:, 1:] for s in STATES}
         self.normals = {s: _normals(clouds[s], knn[s][1]) for s in STATES}
+        # Texture relative to its neighbourhood: shading changes with a face's orientation, the
+        # ratio does not.
+        self.texture = {s: grey[s] / np.maximum(grey[s][knn[s][1]].mean(1), 1e-3) for s in STATES}
         self.spacing = {s: float(np.median(knn[s][0][:, 1])) for s in STATES}
         self.nbr_dist = {s: _edge_weights(knn[s][1], knn[s][0], self.normals[s]) for s in STATES}
         # How far a point that did not move lies from the other state's surface: the noise floor.
@@ -193,9 +207,10 @@ class _Scene:
         self.matches = matches
         self.voxel = max(extent / 200.0, 0.003)
 
-    def fit(self, m: PartMotion) -> dict[str, tuple[np.ndarray, np.ndarray]]:
-        """Per state, (M_s,) cost (m, capped: point-to-plane distance to the other state's surface)
-        and (M_s,) index of the nearest other-state point of motion ``m`` (start points moved forward onto the end state, end points moved back)."""
+    def fit(self, m: PartMotion) -> dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]:
+        """Per state, (M_s,) cost (m, capped: point-to-plane distance to the other state's surface),
+        (M_s,) index of the nearest other-state point and (M_s,) texture mismatch there (mean over
+        the point's neighbours of the relative grey difference) of motion ``m`` (start points moved forward onto the end state, end points moved back)."""
         key = ("fit", id(m))
         if key not in self._evidence:
             cap = 3 * self.tol
@@ -209,7 +224,8 @@ class _Scene:
                 # except beyond its edge (a nearest point further than the sampling allows).
                 plane = np.abs(np.einsum("mi,mi->m", x - self.clouds[o][idx], self.normals[o][idx]))
                 cost = np.maximum(plane, d - 2 * self.spacing[o])
-                out[s] = (np.where(np.isfinite(d), np.minimum(cost, cap), cap), idx)
+                texture = np.abs(self.texture[s] - self.texture[o][idx])[self.nbr[s]].mean(1)
+                out[s] = (np.where(np.isfinite(d), np.minimum(cost, cap), cap), idx, texture)
             self._evidence[key] = (m, out)  # the motion is kept so that its id is not reused
         return self._evidence[key][1]
 
@@ -239,6 +255,7 @@ class _Scene:
         cost = self.costs(models)
         contra = {s: np.stack([self.contradicted(m)[s] for m in models], 1) for s in STATES}
         land = {s: np.stack([self.fit(m)[s][1] for m in models], 1) for s in STATES}
+        texture = {s: np.stack([self.fit(m)[s][2] for m in models], 1) for s in STATES}
         cons = {s: cost[s] < self.fit_tol for s in STATES}
         lab, reached, prev = {}, {}, None
         for _ in range(1 + CROSS_CHECKS):
@@ -254,7 +271,7 @@ class _Scene:
                 for k in range(len(models)):
                     seeds[:, k] |= cons[s][:, k] & own[OTHER[s]][land[s][:, k], k]
                 seeds[seeds.sum(1) > 1] = False
-                lab[s], reached[s] = _grow(cost[s], block[s], seeds, self.nbr[s], self.nbr_dist[s])
+                lab[s], reached[s] = _grow(cost[s], block[s], seeds, self.nbr[s], self.nbr_dist[s], texture[s])
             prev = {s: lab[s].copy() for s in STATES}
         return cost, lab, reached
 
@@ -402,8 +419,8 @@ def split_disconnected(scene: _Scene, models: list[PartMotion], labels: dict[str
 
     Two drawers on one axis that open by nearly the same amount (116.8 and 120.5 mm) have one
     motion within the sensor's noise; they are two parts when their surfaces do not touch. A
-    piece is a connected component of the start points with the label (edges shorter than 2.5
-    times the sampling); pieces with fewer than a part's worth of points stay with the largest.
+    piece is a connected component of the start points with the label (edges shorter than
+    SPLIT_GAP: sampling holes in one part's surface at 128 px reach a centimetre); pieces with fewer than a part's worth of points stay with the largest.
     End points follow the piece whose moved start points lie nearest.
     """
     out = {s: labels[s].copy() for s in STATES}
@@ -414,7 +431,7 @@ def split_disconnected(scene: _Scene, models: list[PartMotion], labels: dict[str
         eidx = np.nonzero(labels["end"] == k)[0]
         if len(idx) < 2 * scene.min_size or len(eidx) == 0:
             continue
-        pieces = _clusters(S[idx], 2.5 * scene.spacing["start"], 1)
+        pieces = _clusters(S[idx], max(SPLIT_GAP, 4 * scene.spacing["start"]), 1)
         m = models[k]
         owner = np.zeros(len(idx), np.int64)
         for i, piece in enumerate(pieces):
@@ -489,9 +506,9 @@ def discover_parts(capture: Capture, seed: int = 0) -> PartLabels:
     from recon.data import train_views
 
     rng = np.random.default_rng(seed)
-    clouds, lifted = {}, {}
+    clouds, grey, lifted = {}, {}, {}
     for s in STATES:
-        clouds[s], lifted[s] = _fuse(capture.train(s), rng, MAX_POINTS)
+        clouds[s], grey[s], lifted[s] = _fuse(capture.train(s), rng, MAX_POINTS)
     allp = np.vstack([clouds[s] for s in STATES])
     extent = float(np.linalg.norm(np.percentile(allp, 99, 0) - np.percentile(allp, 1, 0)))
     spacing = float(np.median(cKDTree(clouds["start"]).query(clouds["start"][:2000], k=2)[0][:, 1]))
@@ -510,7 +527,7 @@ def discover_parts(capture: Capture, seed: int = 0) -> PartLabels:
         raise CaptureError(capture.root, "no part moved between the two states (the object is one rigid part); "
                                          "twin needs a moving part, or give --masks")
     matches = match_states(train_views(capture, "start"), train_views(capture, "end"), k=3)
-    scene = _Scene(clouds, {s: capture.train(s) for s in STATES}, tol, match_tol, extent, min_size, matches)
+    scene = _Scene(clouds, grey, {s: capture.train(s) for s in STATES}, tol, match_tol, extent, min_size, matches)
     motions = find_motions(scene, moved, rng)
     if len(motions) == 1:
         raise CaptureError(capture.root, "no moving region could be registered between the two states; give --masks")
