@@ -97,3 +97,110 @@ def test_a_small_part_one_state_shows_is_joined_to_its_neighbour():
     end[0][0, 10:] = 2
     labels, n = absorb_one_state_fragments(FakeCapture(), {"start": start, "end": end})
     assert n == 0 and labels["end"][0].max() == 2
+
+
+def test_region_growing_follows_texture_where_geometry_fits_both_motions():
+    # A strip of points that both motions carry onto the other state's surface (a drawer's bottom
+    # sliding along itself): seeds of motion 0 at the left end, of motion 1 at the right end. Motion
+    # 0 carries the texture onto a different texture over the right 70 %, so motion 1 must win
+    # there although motion 0's seed is nearer to the middle.
+    from recon.motion_parts import _grow
+
+    M = 100
+    x = np.arange(M, dtype=float) * 0.003
+    nbr = np.stack([np.clip(np.arange(M) - 1, 0, M - 1), np.clip(np.arange(M) + 1, 0, M - 1)], 1)
+    dist = np.abs(x[nbr] - x[:, None]) + 1e-6
+    cost = np.zeros((M, 2))
+    contra = np.zeros((M, 2), bool)
+    seeds = np.zeros((M, 2), bool)
+    seeds[0, 0] = seeds[M - 1, 1] = True
+    texture = np.zeros((M, 2))
+    labels, reached = _grow(cost, contra, seeds, nbr, dist, texture)
+    assert reached.all() and (labels[:50] == 0).all() and (labels[50:] == 1).all()  # the plain race
+    texture[30:, 0] = 0.1
+    labels, _ = _grow(cost, contra, seeds, nbr, dist, texture)
+    assert (labels[:30] == 0).all() and (labels[35:] == 1).all(), labels
+    # A point that motion 1 contradicts (it lands in free space) is not reached by it.
+    contra[60:, 1] = True
+    contra[:, 0] = False
+    seeds[M - 1, 1] = False
+    seeds[40, 1] = True
+    labels, _ = _grow(cost, contra, seeds, nbr, dist, np.zeros((M, 2)))
+    assert (labels[60:] == 0).all()
+
+
+def _plate(centre, size, n, rng, normal_axis):
+    """(n, 3) points on a square plate of ``size`` (m) around ``centre`` normal to ``normal_axis``."""
+    p = rng.uniform(-size / 2, size / 2, (n, 3))
+    p[:, normal_axis] = 0.0
+    return p + np.asarray(centre)
+
+
+def _scene(start, end, grey=None):
+    from recon.motion_parts import _Scene
+    from recon.correspondence import Matches
+
+    z = np.zeros((0, 3))
+    grey = grey or {s: np.ones(len(c)) for s, c in (("start", start), ("end", end))}
+    return _Scene({"start": start, "end": end}, grey, {"start": [], "end": []}, tol=0.01, match_tol=0.015,
+                  extent=1.0, min_size=200, matches=Matches(z, z, np.zeros(0, int), np.zeros(0, int)))
+
+
+def test_cover_keeps_two_drawers_apart_that_a_blurred_motion_fits_within_tolerance():
+    # Two drawer fronts slide out along x by 94 and 82 mm; a motion of 88 mm lies within the
+    # consistency tolerance of both. The greedy cover must still take both precise motions.
+    from recon.motion_init import PartMotion
+    from recon.motion_parts import IDENTITY, _cover
+
+    rng = np.random.default_rng(0)
+    base = _plate([0, 0, -0.3], 0.6, 4000, rng, 2)
+    fa, fb = _plate([0.3, -0.15, 0], 0.25, 3000, rng, 0), _plate([0.3, 0.15, 0], 0.25, 3000, rng, 0)
+    start = np.vstack([base, fa, fb])
+    end = np.vstack([base, fa + [0.094, 0, 0], fb + [0.082, 0, 0]])
+    scene = _scene(start, end)
+    assert scene.fit_tol < 0.01  # calibrated on the static points, below the 12 mm between the drawers
+    move = lambda t: PartMotion(np.eye(3), np.array([t, 0, 0]), 0.0, 0.0, 0)
+    blur, a, b = move(0.088), move(0.094), move(0.082)
+    chosen = _cover(scene, [IDENTITY, blur, a, b])
+    assert any(m is a for m in chosen) and any(m is b for m in chosen), [m.T for m in chosen]
+
+
+def test_parts_with_one_motion_are_split_where_their_surfaces_do_not_touch():
+    from recon.motion_init import PartMotion
+    from recon.motion_parts import IDENTITY, split_disconnected
+
+    rng = np.random.default_rng(1)
+    base = _plate([0, 0, -0.3], 0.6, 4000, rng, 2)
+    fa, fb = _plate([0.3, -0.2, 0], 0.15, 1500, rng, 0), _plate([0.3, 0.2, 0], 0.15, 1500, rng, 0)
+    t = np.array([0.1, 0, 0])
+    start, end = np.vstack([base, fa, fb]), np.vstack([base, fa + t, fb + t])
+    scene = _scene(start, end)
+    lab = np.r_[np.zeros(4000, int), np.ones(3000, int)]
+    labels, n = split_disconnected(scene, [IDENTITY, PartMotion(np.eye(3), t, 0.0, 0.0, 0)],
+                                   {"start": lab, "end": lab.copy()})
+    assert n == 3
+    for s in ("start", "end"):
+        assert (labels[s][:4000] == 0).all()
+        a, b = labels[s][4000:5500], labels[s][5500:]
+        assert len(set(a)) == 1 and len(set(b)) == 1 and a[0] != b[0] and {a[0], b[0]} == {1, 2}
+    # touching pieces stay one part
+    fb_near = _plate([0.3, -0.05, 0], 0.15, 1500, rng, 0)
+    scene = _scene(np.vstack([base, fa, fb_near]), np.vstack([base, fa + t, fb_near + t]))
+    _, n = split_disconnected(scene, [IDENTITY, PartMotion(np.eye(3), t, 0.0, 0.0, 0)],
+                              {"start": lab, "end": lab.copy()})
+    assert n == 2
+
+
+@pytest.mark.slow
+def test_no_masks_finds_two_drawers_on_one_axis_and_a_door(make_capture):
+    # storage 4p seed 1: two drawers on one axis opening 116.8 and 120.5 mm (one motion within
+    # the noise) and a door between them; the previous mask-free discovery found 3 parts here.
+    size = {"views": 32, "resolution": 128, "test_views": 0}
+    truth = part_labels_for(load_capture(make_capture("st4_c", "storage", 4, seed=1, **size), splits=("train",)))
+    cap = load_capture(make_capture("st4_n", "storage", 4, seed=1, masks="none", **size), splits=("train",))
+    pl = part_labels_for(cap)
+    assert pl.n_parts == 4
+    r = score_labels(pl.labels, truth.labels)
+    # measured 0.88 here (0.96 on the benchmark's capture of the same object): the drawers' insides
+    # are where the labels still err; the count and the split are what this checks
+    assert r["min_iou"] >= 0.85 and min(r["accuracy"].values()) >= 0.95, r

@@ -82,3 +82,33 @@ def test_capture_meshes_bring_the_other_state_through_the_part_motion():
     (p0, _), (p1, _) = part_points(model, views, "start", "capture", upsample=2)
     assert len(p0) == 0 and len(p1) > 0
     assert np.allclose(p1[:, 2], 1.0, atol=1e-5)  # the other state's slab, moved back onto the canonical one
+
+
+def test_label_support_drops_pixels_whose_part_has_no_gaussian_there():
+    # Part 0's Gaussians cover the left half of a plane 1 m ahead, part 1's the right half. The view's
+    # labels give a block of the right half to part 0 (a per-view segmenter's mistake): those pixels
+    # must leave part 0's surface; every correctly labelled pixel stays, boundary pixels included.
+    from recon.data import TrainView
+    from recon.gaussians import ArticulatedGaussians
+    from recon.mesh import LabelSupport
+
+    g = np.stack(np.meshgrid(np.linspace(-0.4, 0.4, 81), np.linspace(-0.4, 0.4, 81)), -1).reshape(-1, 2)
+    means = np.c_[g, np.ones(len(g))]
+    part = (g[:, 0] > 0).astype(int)
+    logits = np.where(part[:, None] == np.arange(2)[None], 5.0, -5.0)
+    model = ArticulatedGaussians(torch.as_tensor(means, dtype=torch.float32), torch.full((len(g), 3), 0.5),
+                                 torch.as_tensor(logits, dtype=torch.float32), torch.full((len(g), 3), 0.005), 0.5,
+                                 static=0, motion_R=np.stack([np.eye(3)] * 2), motion_T=np.zeros((2, 3)))
+    K = np.array([[80.0, 0, 32], [0, 80.0, 32], [0, 0, 1]])
+    cam = Camera(K, np.eye(4), 64, 64)
+    depth = np.ones((64, 64), np.float32)
+    labels = np.where(np.arange(64)[None, :] + 0.5 > 32, 1, 0).repeat(64, 0)
+    labels[20:30, 45:55] = 0  # wrong: right half, 14-28 cm from part 0's nearest Gaussian
+    view = TrainView(state="start", index=0, rgb=torch.zeros(64, 64, 3), mask=torch.ones(64, 64, dtype=torch.bool),
+                     depth=torch.as_tensor(depth), labels=torch.as_tensor(labels), viewmat=torch.eye(4),
+                     K=torch.as_tensor(K, dtype=torch.float32), camera=cam)
+    out = LabelSupport(model, radius=0.015).filter(view, depth, labels, moved=False)
+    assert (out[20:30, 45:55] == -1).all()
+    keep = np.ones((64, 64), bool)
+    keep[20:30, 45:55] = False
+    assert (out[keep] == labels[keep]).all()
