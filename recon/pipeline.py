@@ -179,9 +179,12 @@ def twin_from_model(model: ArticulatedGaussians, views: dict[str, list[TrainView
     R, T = model.part_motion()
     R, T = R.detach().cpu().numpy(), T.detach().cpu().numpy()
     names = {k: ("base" if k == static else f"part_{k}") for k in range(model.n_parts)}
+    # Labels a capture brings consistent (ground truth, MPArt-90) are taken as they are; labels that
+    # part discovery made are checked against the trained model, pixel by pixel.
+    discovered = provenance.get("part_labels") not in (None, "capture")
     fused = fuse_part_meshes(model, views, canonical, cfg.mesh_voxel, cfg.mesh_shell, cfg.mesh_min_component,
                              cfg.mesh_views_other_state, cfg.mesh_source, cfg.mesh_upsample,
-                             support=cfg.mesh_label_support)
+                             support=cfg.mesh_label_support if discovered else 0.0)
     parts, joints = [], []
     for k in range(model.n_parts):
         if fused[k] is None:
