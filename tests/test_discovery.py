@@ -59,14 +59,20 @@ def test_inconsistent_masks_become_consistent(make_capture):
     assert min(acc.values()) > 0.98, acc
 
 
+def _mask_free(make_capture, category: str, parts: int, seed: int):
+    """(ground-truth labels, labels discovered without masks) of one object at the default capture size."""
+    size = {"views": 32, "resolution": 128, "test_views": 0}
+    name = f"{category}{parts}_{seed}"
+    truth = part_labels_for(load_capture(make_capture(name + "_c", category, parts, seed=seed, **size),
+                                         splits=("train",)))
+    cap = load_capture(make_capture(name + "_n", category, parts, seed=seed, masks="none", **size), splits=("train",))
+    return truth, part_labels_for(cap)
+
+
 @pytest.mark.slow
 def test_no_masks_finds_the_moving_part_from_motion(make_capture):
-    # A laptop's lid at the default capture size; the mask-free path is far from its targets on
-    # multi-part objects (docs/part_discovery.md), this checks that the path itself works.
-    size = {"views": 32, "resolution": 128, "test_views": 0}
-    truth = part_labels_for(load_capture(make_capture("lp2_c", "laptop", 2, seed=0, **size), splits=("train",)))
-    cap = load_capture(make_capture("lp2_n", "laptop", 2, seed=0, masks="none", **size), splits=("train",))
-    pl = part_labels_for(cap)
+    # A laptop's lid at the default capture size: the mask-free path itself works.
+    truth, pl = _mask_free(make_capture, "laptop", 2, 0)
     assert pl.source == "motion" and pl.n_parts == 2
     assert any("cannot be told apart" in n for n in pl.notes)
     acc = score_labels(pl.labels, truth.labels)["accuracy"]
@@ -195,10 +201,7 @@ def test_parts_with_one_motion_are_split_where_their_surfaces_do_not_touch():
 def test_no_masks_finds_two_drawers_on_one_axis_and_a_door(make_capture):
     # storage 4p seed 1: two drawers on one axis opening 116.8 and 120.5 mm (one motion within
     # the noise) and a door between them; the previous mask-free discovery found 3 parts here.
-    size = {"views": 32, "resolution": 128, "test_views": 0}
-    truth = part_labels_for(load_capture(make_capture("st4_c", "storage", 4, seed=1, **size), splits=("train",)))
-    cap = load_capture(make_capture("st4_n", "storage", 4, seed=1, masks="none", **size), splits=("train",))
-    pl = part_labels_for(cap)
+    truth, pl = _mask_free(make_capture, "storage", 4, 1)
     assert pl.n_parts == 4
     r = score_labels(pl.labels, truth.labels)
     # measured 0.88 here (0.96 on the benchmark's capture of the same object): the drawers' insides
