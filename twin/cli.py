@@ -38,6 +38,16 @@ def _progress():
                     transient=True, disable=not sys.stderr.isatty())
 
 
+def _status(text: str):
+    """A spinner on stderr for a step without a count (part discovery takes seconds to minutes)."""
+    import contextlib
+
+    from rich.console import Console
+
+    console = Console(stderr=True)
+    return console.status(text) if console.is_terminal else contextlib.nullcontext()
+
+
 def _emit(data: dict, as_json: bool, lines: list[str]) -> None:
     if as_json:
         print(json.dumps(data, indent=2))
@@ -162,7 +172,8 @@ def reconstruct(
         raise TwinError(f"--profile: {exc}") from None
     _check_replaceable(out)
     cap = load_capture(capture, splits=("train",))  # test views and gt/ are never read here
-    part_labels = part_labels_for(cap, labels, masks)
+    with _status("finding the part labels"):
+        part_labels = part_labels_for(cap, labels, masks)
     t0 = time.perf_counter()
     with _progress() as prog:
         task = prog.add_task("reconstructing", total=cfg.warmup_steps + cfg.soft_steps + cfg.hard_steps)
