@@ -26,6 +26,9 @@ import numpy as np
 
 from recon.labels import score_labels as score
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import common  # noqa: E402
+
 OBJECTS = [("storage", 2), ("microwave", 2), ("laptop", 2), ("storage", 3), ("fridge", 3), ("oven", 3),
            ("table", 4), ("storage", 4), ("fridge", 4), ("storage", 5), ("table", 5), ("storage", 6), ("storage", 7)]
 
@@ -43,8 +46,6 @@ def end_to_end(count: int, work: Path) -> list[str]:
     from recon.labels import labels_from_capture
     from recon.pipeline import reconstruct
     from twin.capture import load_capture
-    from twin.synth.objects import make_object
-    from twin.synth.synthesize import SynthOptions, synthesize
 
     keys = ("axis_ang", "axis_pos", "part_motion", "cd_s", "cd_m")
     md = ["## End to end: reconstruction with discovered vs ground-truth labels\n",
@@ -56,12 +57,9 @@ def end_to_end(count: int, work: Path) -> list[str]:
           "| wall s |",
           "|---|" + "---|" * (len(keys) + 3)]
     for cat, n in E2E_OBJECTS[:count]:
-        twin = make_object(cat, n, 0)
         res = {}
         for mode in ("consistent", "inconsistent", "none"):
-            d = work / f"{cat}{n}_{mode}"
-            if not (d / "gt" / "trans.json").exists():
-                synthesize(twin, d, SynthOptions(seed=0, masks=mode))
+            d = common.ensure_capture(cat, n, 0, work / f"{cat}{n}_{mode}", masks=mode)
             cap = load_capture(d, splits=("train",))
             t0 = time.perf_counter()
             labels = labels_from_capture(cap) if mode == "consistent" else part_labels_for(cap)

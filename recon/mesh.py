@@ -207,10 +207,10 @@ class LabelSupport:
         out = labels.copy()
         for p in np.unique(labels[labels >= 0]):
             tree = self.trees[moved][p]
-            pts, pix = view.camera.backproject(depth, labels == p)
             if tree is None:
                 out[labels == p] = -1
                 continue
+            pts, pix = view.camera.backproject(depth, labels == p)
             d, _ = tree.query(pts, distance_upper_bound=self.radius)
             bad = ~np.isfinite(d)
             out[pix[bad, 0], pix[bad, 1]] = -1

@@ -2,20 +2,24 @@
 
 Multi-model rigid fitting over both states' fused depth, the part count decided by the data:
 
-1. Each state's depth is fused into a point cloud (start S, end E; same world frame). Lifted SIFT
-   matches S -> E give candidate motions by sequential RANSAC; the identity (the static base) is
-   always a candidate.
-2. Every point of S takes the motion that carries it closest to E's surface, and every point of E
-   the inverse motion that carries it closest to S's (capped costs, smoothed over neighbours).
-   A motion is kept only if it alone explains enough points *in both states*; a motion whose
-   points another motion explains about as well is dropped (this is what removes a 180-degree
-   flip of a symmetric part and the near-duplicate of a true motion, without a fixed angle
-   threshold: two doors on one hinge opening 38.9 and 37.1 degrees stay two parts, because at
-   their far edges the other door's motion misses by centimetres). Survivors are refined by ICP.
-3. Moved points no motion explains yet (the free-space test: the other state's views see through
-   where they are) are clustered and each cluster registered on its own; new motions go back to 2.
-4. Points seen in one state only (a cabinet's inside behind an opened door) take the label of the
-   nearest explained point; the labels are rendered back into every view.
+1. Each state's depth is fused into a point cloud (start S, end E; same world frame). Under a
+   motion a point is *consistent* (point-to-plane distance to the other state's surface within a
+   tolerance calibrated on the static points), *contradicted* (carried where the other state's
+   views see through) or *unknown* (carried out of their sight).
+2. Candidate motions: the identity (the static base), sequential RANSAC on lifted SIFT matches
+   S -> E, and ICP of small patches of moved points; motions that hardly rotate are also refitted
+   as pure translations.
+3. A greedy cover over the candidates' soft fits chooses the motions; then, repeatedly, every
+   point is labelled by region growing (:func:`_grow`, seeds shared between the states), the motion
+   that alone explains fewest points is dropped while under half a part's worth, and the rest are
+   refitted by ICP on their labelled points. No angle threshold merges motions: two doors on one
+   hinge opening 38.9 and 37.1 degrees stay two parts, because at their far edges the other
+   door's motion misses by centimetres.
+4. Moved points nothing explains yet are clustered and each cluster registered on its own; new
+   motions go back to 3.
+5. Labels of one motion whose points fall apart by more than SPLIT_GAP become separate parts
+   (drawers opening by the same amount); points no region reached (seen in one state only) take
+   the nearest reached point's label; the labels are rendered back into every view.
 
 Parts that did not move between the states cannot be told apart from the base; the note in the
 returned labels says so.
@@ -167,10 +171,6 @@ def _inverse(m: PartMotion) -> PartMotion:
     return PartMotion(m.R.T, -m.R.T @ m.T, m.fitness, m.rmse, m.n_matches)
 
 
-def _as_motion(T: np.ndarray, n_matches: int = 0) -> PartMotion:
-    return PartMotion(T[:3, :3].copy(), T[:3, 3].copy(), 0.0, 0.0, n_matches)
-
-
 def _as_matrix(m: PartMotion) -> np.ndarray:
     T = np.eye(4)
     T[:3, :3], T[:3, 3] = m.R, m.T
@@ -184,8 +184,7 @@ class _Scene:
     """Both states' fused clouds with their trees and neighbour graphs, and the thresholds."""
 
     def __init__(self, clouds: dict[str, np.ndarray], grey: dict[str, np.ndarray], views: dict[str, list[View]],
-                 tol: float, match_tol: float,
-                 extent: float, min_size: int, matches):
+                 tol: float, match_tol: float, extent: float, min_size: int, matches):
         self.views = views
         self._evidence: dict[tuple, tuple] = {}
         self.clouds, self.tol, self.match_tol, self.extent, self.min_size = clouds, tol, match_tol, extent, min_size
@@ -210,7 +209,8 @@ class _Scene:
     def fit(self, m: PartMotion) -> dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]:
         """Per state, (M_s,) cost (m, capped: point-to-plane distance to the other state's surface),
         (M_s,) index of the nearest other-state point and (M_s,) texture mismatch there (mean over
-        the point's neighbours of the relative grey difference) of motion ``m`` (start points moved forward onto the end state, end points moved back)."""
+        the point's neighbours of the relative grey difference) of motion ``m`` (start points moved
+        forward onto the end state, end points moved back)."""
         key = ("fit", id(m))
         if key not in self._evidence:
             cap = 3 * self.tol
@@ -420,8 +420,9 @@ def split_disconnected(scene: _Scene, models: list[PartMotion], labels: dict[str
     Two drawers on one axis that open by nearly the same amount (116.8 and 120.5 mm) have one
     motion within the sensor's noise; they are two parts when their surfaces do not touch. A
     piece is a connected component of the start points with the label (edges shorter than
-    SPLIT_GAP: sampling holes in one part's surface at 128 px reach a centimetre); pieces with fewer than a part's worth of points stay with the largest.
-    End points follow the piece whose moved start points lie nearest.
+    SPLIT_GAP: sampling holes in one part's surface at 128 px reach a centimetre); pieces with
+    fewer than a part's worth of points stay with the largest. End points follow the piece whose
+    moved start points lie nearest.
     """
     out = {s: labels[s].copy() for s in STATES}
     n = len(models)
@@ -466,12 +467,11 @@ def _patch_candidates(scene: _Scene, inits: list[PartMotion], moved: dict[str, n
         for c in np.nonzero(np.bincount(patch) >= scene.min_size / 4)[0]:
             mine = idx[patch == c]
             share = fits[patch == c].mean(0)
+            if share.max() < 0.3:  # left to the residual pass, registered as whole clusters
+                continue
             best = inits[int(share.argmax())]
-            init = best if s == "start" else _inverse(best)
-            src, dst = scene.clouds[s][mine], scene.clouds[OTHER[s]]
-            if share.max() >= 0.3:  # the rest are left to the residual pass, registered as whole clusters
-                m = scene.refit(init, src, dst)
-                out.append(m if s == "start" else _inverse(m))
+            m = scene.refit(best if s == "start" else _inverse(best), scene.clouds[s][mine], scene.clouds[OTHER[s]])
+            out.append(m if s == "start" else _inverse(m))
     return out
 
 
@@ -518,10 +518,7 @@ def discover_parts(capture: Capture, seed: int = 0) -> PartLabels:
     footprint = float(np.median([np.median(v.depth[v.mask & (v.depth > 0)]) / v.camera.K[0, 0]
                                  for s in STATES for v in capture.train(s) if (v.mask & (v.depth > 0)).any()]))
     match_tol = max(tol, MATCH_PIXELS * footprint)
-    moved = {}
-    for s in STATES:
-        same, through = free_space_votes(clouds[s], capture.train(OTHER[s]), tol)
-        moved[s] = (through >= 2) & (through > same)
+    moved = {s: _contradicted(*free_space_votes(clouds[s], capture.train(OTHER[s]), tol)) for s in STATES}
     min_size = max(MIN_CLUSTER_POINTS, int(MIN_CLUSTER_FRACTION * min(len(clouds[s]) for s in STATES)))
     if max(int(moved[s].sum()) for s in STATES) < min_size:
         raise CaptureError(capture.root, "no part moved between the two states (the object is one rigid part); "
