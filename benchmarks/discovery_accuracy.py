@@ -36,10 +36,11 @@ OBJECTS = [("storage", 2), ("microwave", 2), ("laptop", 2), ("storage", 3), ("fr
 E2E_OBJECTS = [("microwave", 2), ("storage", 3), ("storage", 4), ("fridge", 3)]
 
 
-def end_to_end(count: int, work: Path) -> list[str]:
+def end_to_end(objects: list[tuple[str, int]], work: Path) -> list[str]:
     """Reconstruct the same capture with ground-truth labels, with labels made consistent from
     inconsistent per-view masks, and with labels found from motion without masks; return the
-    markdown rows comparing their metrics."""
+    markdown rows comparing their metrics, and the time of each discovery beside the time of the
+    reconstruction that follows it (same process, same machine load)."""
     from recon.config import ReconConfig
     from recon.discovery import part_labels_for
     from recon.evaluate import evaluate
@@ -54,23 +55,27 @@ def end_to_end(count: int, work: Path) -> list[str]:
           "discovered / ground-truth ratio over the metrics (each floored at 1e-3 of its unit, below which "
           "a metric is noise).\n",
           "| object | " + " | ".join(f"{k} GT / incons. / none" for k in keys) + " | ratio incons. | ratio none "
-          "| wall s |",
-          "|---|" + "---|" * (len(keys) + 3)]
-    for cat, n in E2E_OBJECTS[:count]:
-        res = {}
+          "| discovery s incons. / none | reconstruction s GT / incons. / none |",
+          "|---|" + "---|" * (len(keys) + 4)]
+    for cat, n in objects:
+        res, found = {}, {}
         for mode in ("consistent", "inconsistent", "none"):
             d = common.ensure_capture(cat, n, 0, work / f"{cat}{n}_{mode}", masks=mode)
             cap = load_capture(d, splits=("train",))
             t0 = time.perf_counter()
             labels = labels_from_capture(cap) if mode == "consistent" else part_labels_for(cap)
+            t1 = time.perf_counter()
             rec = reconstruct(cap, labels, ReconConfig.named("cpu"), seed=0)
-            res[mode] = (evaluate(rec.twin, d)["mean"], time.perf_counter() - t0)
-            print(mode, cat, n, json.dumps(res[mode][0]), flush=True)
+            found[mode] = t1 - t0
+            res[mode] = (evaluate(rec.twin, d)["mean"], time.perf_counter() - t1)
+            print(mode, cat, n, f"parts {labels.n_parts}", f"discovery {t1 - t0:.1f} s", f"reconstruction {res[mode][1]:.0f} s",
+                  json.dumps(res[mode][0]), flush=True)
         g = res["consistent"][0]
         ratio = {m: max((res[m][0][k] / max(g[k], 1e-3) for k in keys), default=float("nan"))
                  for m in ("inconsistent", "none")}
         md.append(f"| {cat} {n}p | " + " | ".join(" / ".join(f"{res[m][0][k]:.3f}" for m in res) for k in keys)
                   + f" | {ratio['inconsistent']:.2f} | {ratio['none']:.2f} | "
+                  + f"{found['inconsistent']:.1f} / {found['none']:.1f} | "
                   + " / ".join(f"{res[m][1]:.0f}" for m in res) + " |")
     return md + [""]
 
@@ -111,17 +116,27 @@ def main(argv=None) -> int:
     ap.add_argument("--seeds", type=int, default=3)
     ap.add_argument("--out", type=Path, default=Path("docs/part_discovery.md"))
     ap.add_argument("--end-to-end", type=int, default=0, help="also reconstruct this many objects both ways")
+    ap.add_argument("--e2e-objects", default="", help="comma-separated objects for --end-to-end instead of the "
+                                                       "first N, e.g. storage4,fridge3")
     ap.add_argument("--jobs", type=int, default=1, help="objects scored in parallel (times are then per process, "
                                                          "side by side)")
     args = ap.parse_args(argv)
     from twin.bench import machine
 
+    e2e = E2E_OBJECTS[:args.end_to_end]
+    if args.e2e_objects:
+        try:
+            e2e = [(name.rstrip("0123456789"), int(name[len(name.rstrip("0123456789")):]))
+                   for name in args.e2e_objects.split(",")]
+        except ValueError:
+            ap.error(f"--e2e-objects: expected names like storage4,fridge3, got {args.e2e_objects!r}")
+
     if args.seeds == 0:  # only the end-to-end comparison
-        if not args.end_to_end:
-            ap.error("--seeds 0 needs --end-to-end N")
+        if not e2e:
+            ap.error("--seeds 0 needs --end-to-end N or --e2e-objects")
         md = ["# Part discovery end to end\n", f"{machine()}, {datetime.date.today()}; `python "
-              f"benchmarks/discovery_accuracy.py --seeds 0 --end-to-end {args.end_to_end} --out {args.out}`\n"]
-        md += end_to_end(args.end_to_end, Path("bench_out") / "part_discovery_e2e")
+              f"benchmarks/discovery_accuracy.py {' '.join(sys.argv[1:] if argv is None else argv)}`\n"]
+        md += end_to_end(e2e, Path("bench_out") / "part_discovery_e2e")
         args.out.write_text("\n".join(md) + "\n")
         return 0
     jobs = [(cat, n, seed) for cat, n in OBJECTS for seed in range(args.seeds)]
@@ -155,8 +170,8 @@ def main(argv=None) -> int:
                       f"{a.get('start', 0) * 100:.2f} | {a.get('end', 0) * 100:.2f} | {r['min_iou']:.3f} | "
                       f"{r['seconds']} | {(r['error'] or '')[:80]} |")
         md.append("")
-    if args.end_to_end:
-        md += end_to_end(args.end_to_end, Path("bench_out") / "part_discovery_e2e")
+    if e2e:
+        md += end_to_end(e2e, Path("bench_out") / "part_discovery_e2e")
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text("\n".join(md) + "\n")
     (args.out.with_suffix(".json")).write_text(json.dumps(rows, indent=1, default=float))

@@ -17,9 +17,16 @@ Multi-model rigid fitting over both states' fused depth, the part count decided 
    door's motion misses by centimetres.
 4. Moved points nothing explains yet are clustered and each cluster registered on its own; new
    motions go back to 3.
-5. Labels of one motion whose points fall apart by more than SPLIT_GAP become separate parts
-   (drawers opening by the same amount); points no region reached (seen in one state only) take
-   the nearest reached point's label; the labels are rendered back into every view.
+5. Labels of one motion whose points fall apart by more than SPLIT_GAP, or across a colour edge,
+   become separate parts (drawers opening by the same amount); points no region reached (seen in
+   one state only) take the nearest reached point's label; the labels are rendered back into every
+   view.
+
+Colour enters twice, as chromaticity (shading scales a face's RGB, it does not change its
+chromaticity): region growing pays dearly to cross a colour edge, and a colour edge splits one
+motion's label. Parts that share a colour, touch and move alike (two identical drawers opened by
+the same amount) stay one part: nothing in two RGB-D states tells them apart; open them by
+different amounts.
 
 Parts that did not move between the states cannot be told apart from the base; the note in the
 returned labels says so.
@@ -41,12 +48,16 @@ MIN_CLUSTER_FRACTION = 0.01  # of a state's points: fewer explained points than 
 MIN_CLUSTER_POINTS = 60
 MAX_POINTS = 60000
 MATCH_PIXELS = 1.5  # lifted matches agree with a motion within this many pixel footprints
+MATCH_VOTES = 3  # lifted matches in a motion's region that back another motion and none back it: it goes
 FIT_TOL_P90 = 2.0  # a point fits a motion within this many times the static points' 90th-percentile residual
 MIN_FIT_TOL = 0.003  # m
 SPLIT_GAP = 0.02  # m: pieces of one motion's points further apart than this are separate parts
 SLIDE_DEG = 5.0  # motions rotating less than this are also refitted as pure translations
 TEXTURE_SCALE = 0.02  # region growing: a step costs (1 + (mismatch / this)^2) times its length
 CREASE = 10.0  # region growing: an edge across a 90-degree crease costs 1 + CREASE times its length
+COLOUR_EDGE = 1e6  # region growing: an edge across a colour edge costs 1 + COLOUR_EDGE times its length
+COLOUR_P90 = 5.0  # a colour edge: chromaticity steps over this many times the 90th percentile of all steps
+MIN_COLOUR_STEP = 0.02  # chromaticity (r, g, b) / (r + g + b); sensor noise alone stays well under this
 CROSS_CHECKS = 2  # relabelling rounds in which each state's labels constrain the other's
 ROUNDS = 6  # assign / prune / refit rounds per outer pass
 PASSES = 3  # outer passes adding motions for moved points nothing explains
@@ -55,15 +66,21 @@ OTHER = {"start": "end", "end": "start"}
 
 def _fuse(views: list[View], rng: np.random.Generator, max_points: int
           ) -> tuple[np.ndarray, np.ndarray, list[tuple]]:
-    """(M,3) world points of every view's object pixels (subsampled to ``max_points``), their (M,)
-    grey values, and each view's lifted (points, pixels)."""
+    """(M,3) world points of every view's object pixels (subsampled to ``max_points``), their (M,3)
+    RGB in [0, 1], and each view's lifted (points, pixels)."""
     lifted = [v.points(v.mask) for v in views]
     P = np.vstack([p for p, _ in lifted])
-    G = np.concatenate([v.rgb[pix[:, 0], pix[:, 1]].mean(1) for v, (_, pix) in zip(views, lifted)])
+    C = np.vstack([v.rgb[pix[:, 0], pix[:, 1]] for v, (_, pix) in zip(views, lifted)]).astype(np.float64)
     if len(P) > max_points:
         sel = rng.choice(len(P), max_points, replace=False)
-        P, G = P[sel], G[sel]
-    return P, G, lifted
+        P, C = P[sel], C[sel]
+    return P, C, lifted
+
+
+def chromaticity(rgb: np.ndarray) -> np.ndarray:
+    """(M,3) chromaticity (r, g, b) / (r + g + b) of (M,3) RGB: shading scales all three channels
+    alike, so a face keeps its chromaticity where its brightness changes."""
+    return rgb / np.maximum(rgb.sum(1, keepdims=True), 1e-3)
 
 
 def free_space_votes(points: np.ndarray, views: list[View], tol: float) -> tuple[np.ndarray, np.ndarray]:
@@ -83,11 +100,15 @@ def free_space_votes(points: np.ndarray, views: list[View], tol: float) -> tuple
     return same, through
 
 
-def _clusters(points: np.ndarray, radius: float, min_size: int) -> list[np.ndarray]:
-    """Index arrays of the spatially connected groups of ``points`` (largest first, >= min_size)."""
+def _clusters(points: np.ndarray, radius: float, min_size: int, chroma: np.ndarray | None = None,
+              colour_tol: float = np.inf) -> list[np.ndarray]:
+    """Index arrays of the spatially connected groups of ``points`` (largest first, >= min_size);
+    with (N,3) ``chroma``, neighbours whose chromaticity differs by over ``colour_tol`` are not linked."""
     if len(points) == 0:
         return []
     pairs = cKDTree(points).query_pairs(radius, output_type="ndarray")
+    if chroma is not None:
+        pairs = pairs[np.linalg.norm(chroma[pairs[:, 0]] - chroma[pairs[:, 1]], axis=1) <= colour_tol]
     g = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(len(points), len(points)))
     n, comp = connected_components(g, directed=False)
     sizes = np.bincount(comp, minlength=n)
@@ -123,18 +144,21 @@ def _normals(points: np.ndarray, nbr: np.ndarray) -> np.ndarray:
     return np.linalg.eigh(np.einsum("mki,mkj->mij", local, local))[1][:, :, 0]
 
 
-def _edge_weights(nbr: np.ndarray, dist: np.ndarray, normals: np.ndarray) -> np.ndarray:
+def _edge_weights(nbr: np.ndarray, dist: np.ndarray, normals: np.ndarray, colour_edge: np.ndarray) -> np.ndarray:
     """(M, k) lengths of the neighbour graph's edges for region growing (``nbr``/``dist`` (M, k+1)
-    from a kNN query, self first), stretched where the edge leaves its surface.
+    from a kNN query, self first), stretched where the edge leaves its surface or its colour
+    (``colour_edge`` (M, k) flags).
 
-    An edge across a crease (normals apart) or a gap (much longer than the local spacing) costs
-    more than its length: a part then grows along its own faces before it jumps to a face of
-    another part that happens to touch, e.g. a drawer's side wall where it leaves the cabinet.
+    An edge across a crease (normals apart), a gap (much longer than the local spacing) or a colour
+    edge costs more than its length: a part then grows along its own faces before it jumps to a
+    face of another part that happens to touch, e.g. a drawer's side wall where it leaves the
+    cabinet, or the inside of the next drawer, which the slide of each drawer fits alike.
     """
     d = dist[:, 1:]
     bend = 1.0 - np.abs(np.einsum("mi,mki->mk", normals, normals[nbr[:, 1:]]))
     spacing = np.median(d[:, 0])
-    return np.maximum(d, 1e-6) * (1.0 + CREASE * bend) * (1.0 + (d / spacing) ** 2)
+    return (np.maximum(d, 1e-6) * (1.0 + CREASE * bend) * (1.0 + (d / spacing) ** 2)
+            * (1.0 + COLOUR_EDGE * colour_edge))
 
 
 def _grow(cost: np.ndarray, contra: np.ndarray, seeds: np.ndarray, nbr: np.ndarray,
@@ -183,7 +207,7 @@ IDENTITY = PartMotion(np.eye(3), np.zeros(3), 1.0, 0.0, 0)
 class _Scene:
     """Both states' fused clouds with their trees and neighbour graphs, and the thresholds."""
 
-    def __init__(self, clouds: dict[str, np.ndarray], grey: dict[str, np.ndarray], views: dict[str, list[View]],
+    def __init__(self, clouds: dict[str, np.ndarray], rgb: dict[str, np.ndarray], views: dict[str, list[View]],
                  tol: float, match_tol: float, extent: float, min_size: int, matches):
         self.views = views
         self._evidence: dict[tuple, tuple] = {}
@@ -194,9 +218,17 @@ class _Scene:
         self.normals = {s: _normals(clouds[s], knn[s][1]) for s in STATES}
         # Texture relative to its neighbourhood: shading changes with a face's orientation, the
         # ratio does not.
+        grey = {s: rgb[s].mean(1) for s in STATES}
         self.texture = {s: grey[s] / np.maximum(grey[s][knn[s][1]].mean(1), 1e-3) for s in STATES}
         self.spacing = {s: float(np.median(knn[s][0][:, 1])) for s in STATES}
-        self.nbr_dist = {s: _edge_weights(knn[s][1], knn[s][0], self.normals[s]) for s in STATES}
+        # Colour edges: chromaticity steps far above the sensor's noise between neighbours (most
+        # neighbours lie on one part, so the steps' 90th percentile measures that noise).
+        self.chroma = {s: chromaticity(rgb[s]) for s in STATES}
+        step = {s: np.linalg.norm(self.chroma[s][:, None] - self.chroma[s][self.nbr[s]], axis=2) for s in STATES}
+        self.colour_tol = max(MIN_COLOUR_STEP, COLOUR_P90 * float(np.percentile(np.concatenate(
+            [step[s].ravel() for s in STATES]), 90)))
+        self.nbr_dist = {s: _edge_weights(knn[s][1], knn[s][0], self.normals[s], step[s] > self.colour_tol)
+                         for s in STATES}
         # How far a point that did not move lies from the other state's surface: the noise floor.
         self.fit_tol = tol
         static = self.fit(IDENTITY)["start"][0]
@@ -358,15 +390,39 @@ def _cover(scene: _Scene, cands: list[PartMotion]) -> list[PartMotion]:
             have[s] = np.maximum(have[s], fit[s][:, k])
 
 
+def _outvoted(scene: _Scene, models: list[PartMotion], lab: np.ndarray) -> int | None:
+    """The moving motion no lifted match inside its own labelled start region (``lab`` (M,)
+    labels) backs while MATCH_VOTES there back one other motion (the most such), or None.
+
+    A part's flip about its symmetry plane, or a motion that fits a door's far edge where the
+    door's own motion is a millimetre off, can fit a region's geometry; the region's texture,
+    followed by the matches, still moves with the true motion.
+    """
+    worst, most = None, MATCH_VOTES - 1
+    for k in range(1, len(models)):
+        region = scene.clouds["start"][lab == k]
+        if scene.match_support(models[k], region) > 0:
+            continue
+        other = max(scene.match_support(m, region) for j, m in enumerate(models) if j != k)
+        if other > most:
+            worst, most = k, other
+    return worst
+
+
 def _select(scene: _Scene, models: list[PartMotion]) -> list[PartMotion]:
     """Refit every motion by ICP on its labelled points and drop, one at a time, the motion that
-    alone explains fewest points while that is under half a part's worth; until nothing changes."""
+    alone explains fewest points while that is under half a part's worth, or else one that the
+    matches in its region outvote (:func:`_outvoted`); until nothing changes."""
     for _ in range(ROUNDS):
         cost, lab = scene.assign(models)
         uniq = _unique(cost, lab, scene.fit_tol)
         uniq[0] = np.inf  # the identity stays
         if uniq.min() < scene.min_size / 2:
             models = [m for i, m in enumerate(models) if i != int(uniq.argmin())]
+            continue
+        out = _outvoted(scene, models, lab["start"])
+        if out is not None:
+            models = [m for i, m in enumerate(models) if i != out]
             continue
         refit = [models[0]] + [scene.refit(m, scene.clouds["start"][lab["start"] == k],
                                            scene.clouds["end"][lab["end"] == k])
@@ -412,17 +468,20 @@ def _residual_candidates(scene: _Scene, models: list[PartMotion], moved: dict[st
     return out
 
 
-def split_disconnected(scene: _Scene, models: list[PartMotion], labels: dict[str, np.ndarray]
-                       ) -> tuple[dict[str, np.ndarray], int]:
-    """Per state (M_s,) labels with every moving label split into its spatially separate pieces,
-    and the number of labels.
+def split_disconnected(scene: _Scene, models: list[PartMotion], labels: dict[str, np.ndarray],
+                       moved: dict[str, np.ndarray]) -> tuple[dict[str, np.ndarray], int]:
+    """Per state (M_s,) labels with every moving label split into its separate pieces, and the
+    number of labels.
 
-    Two drawers on one axis that open by nearly the same amount (116.8 and 120.5 mm) have one
-    motion within the sensor's noise; they are two parts when their surfaces do not touch. A
-    piece is a connected component of the start points with the label (edges shorter than
-    SPLIT_GAP: sampling holes in one part's surface at 128 px reach a centimetre); pieces with
-    fewer than a part's worth of points stay with the largest. End points follow the piece whose
-    moved start points lie nearest.
+    Two drawers on one axis that open by nearly the same amount (116.8 and 120.5 mm, or 127 and
+    128 mm) have one motion within the sensor's noise; they are two parts where their surfaces do
+    not touch or where the colour changes between them. A piece is a connected component of the
+    start points with the label (edges shorter than SPLIT_GAP, since sampling holes in one part's
+    surface at 128 px reach a centimetre, and not across a colour edge). A piece becomes a part of
+    its own if it holds a part's worth of points in both states and half a part's worth of them,
+    in one state, is seen to have ``moved`` (per state (M_s,) flags: the identity is contradicted
+    there; a piece of the base that the label grew into is not); other pieces keep the label. End
+    points follow the piece whose moved start points lie nearest.
     """
     out = {s: labels[s].copy() for s in STATES}
     n = len(models)
@@ -432,15 +491,21 @@ def split_disconnected(scene: _Scene, models: list[PartMotion], labels: dict[str
         eidx = np.nonzero(labels["end"] == k)[0]
         if len(idx) < 2 * scene.min_size or len(eidx) == 0:
             continue
-        pieces = _clusters(S[idx], max(SPLIT_GAP, 4 * scene.spacing["start"]), 1)
+        pieces = _clusters(S[idx], max(SPLIT_GAP, 4 * scene.spacing["start"]), 1,
+                           scene.chroma["start"][idx], scene.colour_tol)
         m = models[k]
         owner = np.zeros(len(idx), np.int64)
         for i, piece in enumerate(pieces):
             owner[piece] = i
         _, nn = cKDTree(S[idx] @ m.R.T + m.T).query(E[eidx])
         e_owner = owner[nn]
+
+        def evidence(i: int) -> int:
+            return max(int(moved["start"][idx[owner == i]].sum()), int(moved["end"][eidx[e_owner == i]].sum()))
+
         big = [i for i, piece in enumerate(pieces)
-               if len(piece) >= scene.min_size and (e_owner == i).sum() >= scene.min_size]
+               if len(piece) >= scene.min_size and (e_owner == i).sum() >= scene.min_size
+               and evidence(i) >= scene.min_size / 2]
         for i in big[1:]:  # the largest keeps label k
             out["start"][idx[owner == i]] = n
             out["end"][eidx[e_owner == i]] = n
@@ -506,9 +571,9 @@ def discover_parts(capture: Capture, seed: int = 0) -> PartLabels:
     from recon.data import train_views
 
     rng = np.random.default_rng(seed)
-    clouds, grey, lifted = {}, {}, {}
+    clouds, rgb, lifted = {}, {}, {}
     for s in STATES:
-        clouds[s], grey[s], lifted[s] = _fuse(capture.train(s), rng, MAX_POINTS)
+        clouds[s], rgb[s], lifted[s] = _fuse(capture.train(s), rng, MAX_POINTS)
     allp = np.vstack([clouds[s] for s in STATES])
     extent = float(np.linalg.norm(np.percentile(allp, 99, 0) - np.percentile(allp, 1, 0)))
     spacing = float(np.median(cKDTree(clouds["start"]).query(clouds["start"][:2000], k=2)[0][:, 1]))
@@ -524,11 +589,24 @@ def discover_parts(capture: Capture, seed: int = 0) -> PartLabels:
         raise CaptureError(capture.root, "no part moved between the two states (the object is one rigid part); "
                                          "twin needs a moving part, or give --masks")
     matches = match_states(train_views(capture, "start"), train_views(capture, "end"), k=3)
-    scene = _Scene(clouds, grey, {s: capture.train(s) for s in STATES}, tol, match_tol, extent, min_size, matches)
+    scene = _Scene(clouds, rgb, {s: capture.train(s) for s in STATES}, tol, match_tol, extent, min_size, matches)
     motions = find_motions(scene, moved, rng)
     if len(motions) == 1:
         raise CaptureError(capture.root, "no moving region could be registered between the two states; give --masks")
-    labels_pts, K = split_disconnected(scene, motions, scene.final_labels(motions))
+    labels_pts, K = split_disconnected(scene, motions, scene.final_labels(motions), moved)
+    if K > len(motions):
+        # A split piece may be a part whose own motion the cover missed (a door 4 deg from its
+        # neighbour on one hinge line, both under one blurred motion): each piece is refitted on
+        # its own points and the motions chosen again; pieces that really move alike refit to
+        # one motion, which the selection merges, and the split then parts them again.
+        old = scene.final_labels(motions)
+        pieces = [motions[0]]
+        for k in range(1, K):
+            sel = {s: labels_pts[s] == k for s in STATES}
+            src = motions[int(np.bincount(old["start"][sel["start"]]).argmax())]
+            pieces.append(scene.refit(src, scene.clouds["start"][sel["start"]], scene.clouds["end"][sel["end"]]))
+        motions = _select(scene, pieces)
+        labels_pts, K = split_disconnected(scene, motions, scene.final_labels(motions), moved)
     out = {}
     for s in STATES:
         tree = scene.trees[s]

@@ -135,6 +135,30 @@ def test_region_growing_follows_texture_where_geometry_fits_both_motions():
     assert (labels[60:] == 0).all()
 
 
+def test_region_growing_stops_at_a_colour_edge():
+    # The same strip, both motions fitting everywhere and no texture term: motion 1's seed is at the
+    # right end, but the points right of a colour edge at 30 % are reached from motion 0's side
+    # only across it, so the race is decided at the colour edge instead of the middle.
+    from recon.motion_parts import COLOUR_EDGE, _edge_weights, _grow
+
+    M = 100
+    pts = np.c_[np.arange(M) * 0.003, np.zeros((M, 2))]
+    nbr = np.stack([np.arange(M), np.clip(np.arange(M) - 1, 0, M - 1), np.clip(np.arange(M) + 1, 0, M - 1)], 1)
+    dist = np.linalg.norm(pts[nbr] - pts[:, None], axis=2)
+    normals = np.tile([0.0, 0.0, 1.0], (M, 1))
+    colour = np.arange(M) >= 30
+    edge = colour[nbr[:, 1:]] != colour[:, None]
+    assert COLOUR_EDGE > 0
+    w = _edge_weights(nbr, dist, normals, edge)
+    seeds = np.zeros((M, 2), bool)
+    seeds[0, 0] = seeds[M - 1, 1] = True
+    cost, contra, texture = np.zeros((M, 2)), np.zeros((M, 2), bool), np.zeros((M, 2))
+    labels, _ = _grow(cost, contra, seeds, nbr[:, 1:], w, texture)
+    assert (labels[:30] == 0).all() and (labels[30:] == 1).all(), labels
+    labels, _ = _grow(cost, contra, seeds, nbr[:, 1:], _edge_weights(nbr, dist, normals, np.zeros_like(edge)), texture)
+    assert (labels[:45] == 0).all() and (labels[55:] == 1).all()  # without the edge: the plain race
+
+
 def _plate(centre, size, n, rng, normal_axis):
     """(n, 3) points on a square plate of ``size`` (m) around ``centre`` normal to ``normal_axis``."""
     p = rng.uniform(-size / 2, size / 2, (n, 3))
@@ -142,13 +166,13 @@ def _plate(centre, size, n, rng, normal_axis):
     return p + np.asarray(centre)
 
 
-def _scene(start, end, grey=None):
+def _scene(start, end, rgb=None):
     from recon.motion_parts import _Scene
     from recon.correspondence import Matches
 
     z = np.zeros((0, 3))
-    grey = grey or {s: np.ones(len(c)) for s, c in (("start", start), ("end", end))}
-    return _Scene({"start": start, "end": end}, grey, {"start": [], "end": []}, tol=0.01, match_tol=0.015,
+    rgb = rgb or {s: np.full((len(c), 3), 0.5) for s, c in (("start", start), ("end", end))}
+    return _Scene({"start": start, "end": end}, rgb, {"start": [], "end": []}, tol=0.01, match_tol=0.015,
                   extent=1.0, min_size=200, matches=Matches(z, z, np.zeros(0, int), np.zeros(0, int)))
 
 
@@ -182,8 +206,9 @@ def test_parts_with_one_motion_are_split_where_their_surfaces_do_not_touch():
     start, end = np.vstack([base, fa, fb]), np.vstack([base, fa + t, fb + t])
     scene = _scene(start, end)
     lab = np.r_[np.zeros(4000, int), np.ones(3000, int)]
+    moved = {s: lab.astype(bool) for s in ("start", "end")}
     labels, n = split_disconnected(scene, [IDENTITY, PartMotion(np.eye(3), t, 0.0, 0.0, 0)],
-                                   {"start": lab, "end": lab.copy()})
+                                   {"start": lab, "end": lab.copy()}, moved)
     assert n == 3
     for s in ("start", "end"):
         assert (labels[s][:4000] == 0).all()
@@ -193,7 +218,41 @@ def test_parts_with_one_motion_are_split_where_their_surfaces_do_not_touch():
     fb_near = _plate([0.3, -0.05, 0], 0.15, 1500, rng, 0)
     scene = _scene(np.vstack([base, fa, fb_near]), np.vstack([base, fa + t, fb_near + t]))
     _, n = split_disconnected(scene, [IDENTITY, PartMotion(np.eye(3), t, 0.0, 0.0, 0)],
-                              {"start": lab, "end": lab.copy()})
+                              {"start": lab, "end": lab.copy()}, moved)
+    assert n == 2
+
+
+def test_parts_with_one_motion_are_split_where_their_colour_changes():
+    # Two drawer fronts that touch and open by the same amount: one motion, one connected surface.
+    # Their colours differ, so they are two parts; the same fronts in one colour stay one.
+    from recon.motion_init import PartMotion
+    from recon.motion_parts import IDENTITY, split_disconnected
+
+    rng = np.random.default_rng(2)
+    base = _plate([0, 0, -0.3], 0.6, 4000, rng, 2)
+    fa, fb = _plate([0.3, -0.075, 0], 0.15, 1500, rng, 0), _plate([0.3, 0.075, 0], 0.15, 1500, rng, 0)
+    t = np.array([0.1, 0, 0])
+    start, end = np.vstack([base, fa, fb]), np.vstack([base, fa + t, fb + t])
+    lab = np.r_[np.zeros(4000, int), np.ones(3000, int)]
+    motions = [IDENTITY, PartMotion(np.eye(3), t, 0.0, 0.0, 0)]
+    shade = rng.uniform(0.3, 1.0, (len(start), 1))  # brightness varies, chromaticity does not
+    rgb = np.vstack([np.tile([0.5, 0.5, 0.5], (4000, 1)), np.tile([0.8, 0.3, 0.2], (1500, 1)),
+                     np.tile([0.2, 0.4, 0.8], (1500, 1))]) * shade
+    one = np.tile([0.8, 0.3, 0.2], (len(start), 1)) * shade
+    moved = {s: lab.astype(bool) for s in ("start", "end")}  # the fronts are seen to have moved
+    for colours, parts in ((rgb, 3), (one, 2)):
+        scene = _scene(start, end, {"start": colours, "end": colours.copy()})
+        labels, n = split_disconnected(scene, motions, {"start": lab, "end": lab.copy()}, moved)
+        assert n == parts
+        if parts == 3:
+            for s in ("start", "end"):
+                a, b = labels[s][4000:5500], labels[s][5500:]
+                assert len(set(a)) == 1 and len(set(b)) == 1 and a[0] != b[0]
+    # A piece the identity fits (the base's colour, grown into by the drawer's label) stays with it.
+    scene = _scene(start, end, {"start": rgb, "end": rgb.copy()})
+    no_motion = lab.astype(bool).copy()
+    no_motion[5500:] = False
+    _, n = split_disconnected(scene, motions, {"start": lab, "end": lab.copy()}, {"start": no_motion, "end": no_motion})
     assert n == 2
 
 
