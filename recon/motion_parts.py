@@ -323,11 +323,15 @@ class _Scene:
 
     def match_support(self, m: PartMotion, near: np.ndarray) -> int:
         """Lifted matches starting near the start points ``near`` (N,3) that ``m`` carries to their partner."""
+        return self.match_supports([m], near)[0]
+
+    def match_supports(self, models: list[PartMotion], near: np.ndarray) -> list[int]:
+        """:meth:`match_support` of each of ``models`` in one region (its matches found once)."""
         if len(self.matches) == 0 or len(near) == 0:
-            return 0
+            return [0] * len(models)
         on = np.isfinite(cKDTree(near).query(self.matches.p, distance_upper_bound=self.tol)[0])
         p, q = self.matches.p[on], self.matches.q[on]
-        return int((np.linalg.norm(p @ m.R.T + m.T - q, axis=1) < self.match_tol).sum())
+        return [int((np.linalg.norm(p @ m.R.T + m.T - q, axis=1) < self.match_tol).sum()) for m in models]
 
     def refit(self, m: PartMotion, start_pts: np.ndarray, end_pts: np.ndarray) -> PartMotion:
         """ICP of the start points onto the end points from ``m``.
@@ -400,10 +404,10 @@ def _outvoted(scene: _Scene, models: list[PartMotion], lab: np.ndarray) -> int |
     """
     worst, most = None, MATCH_VOTES - 1
     for k in range(1, len(models)):
-        region = scene.clouds["start"][lab == k]
-        if scene.match_support(models[k], region) > 0:
+        support = scene.match_supports(models, scene.clouds["start"][lab == k])
+        if support[k] > 0:
             continue
-        other = max(scene.match_support(m, region) for j, m in enumerate(models) if j != k)
+        other = max(c for j, c in enumerate(support) if j != k)
         if other > most:
             worst, most = k, other
     return worst
@@ -593,17 +597,17 @@ def discover_parts(capture: Capture, seed: int = 0) -> PartLabels:
     motions = find_motions(scene, moved, rng)
     if len(motions) == 1:
         raise CaptureError(capture.root, "no moving region could be registered between the two states; give --masks")
-    labels_pts, K = split_disconnected(scene, motions, scene.final_labels(motions), moved)
+    grown = scene.final_labels(motions)
+    labels_pts, K = split_disconnected(scene, motions, grown, moved)
     if K > len(motions):
         # A split piece may be a part whose own motion the cover missed (a door 4 deg from its
         # neighbour on one hinge line, both under one blurred motion): each piece is refitted on
         # its own points and the motions chosen again; pieces that really move alike refit to
         # one motion, which the selection merges, and the split then parts them again.
-        old = scene.final_labels(motions)
         pieces = [motions[0]]
         for k in range(1, K):
             sel = {s: labels_pts[s] == k for s in STATES}
-            src = motions[int(np.bincount(old["start"][sel["start"]]).argmax())]
+            src = motions[int(np.bincount(grown["start"][sel["start"]]).argmax())]
             pieces.append(scene.refit(src, scene.clouds["start"][sel["start"]], scene.clouds["end"][sel["end"]]))
         motions = _select(scene, pieces)
         labels_pts, K = split_disconnected(scene, motions, scene.final_labels(motions), moved)

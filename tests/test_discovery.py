@@ -195,59 +195,63 @@ def test_cover_keeps_two_drawers_apart_that_a_blurred_motion_fits_within_toleran
     assert any(m is a for m in chosen) and any(m is b for m in chosen), [m.T for m in chosen]
 
 
-def test_parts_with_one_motion_are_split_where_their_surfaces_do_not_touch():
+def _two_fronts(rng, gap_y):
+    """A base plate and two 15 cm drawer fronts centred at y = -/+ ``gap_y``, both sliding 10 cm
+    along x: (start, end) points, (M,) labels (base 0, fronts 1), the two motions and the fronts'
+    ``moved`` flags."""
     from recon.motion_init import PartMotion
-    from recon.motion_parts import IDENTITY, split_disconnected
+    from recon.motion_parts import IDENTITY
+
+    base = _plate([0, 0, -0.3], 0.6, 4000, rng, 2)
+    fa, fb = _plate([0.3, -gap_y, 0], 0.15, 1500, rng, 0), _plate([0.3, gap_y, 0], 0.15, 1500, rng, 0)
+    t = np.array([0.1, 0, 0])
+    lab = np.r_[np.zeros(4000, int), np.ones(3000, int)]
+    motions = [IDENTITY, PartMotion(np.eye(3), t, 0.0, 0.0, 0)]
+    moved = {s: lab.astype(bool) for s in ("start", "end")}
+    return np.vstack([base, fa, fb]), np.vstack([base, fa + t, fb + t]), lab, motions, moved
+
+
+def _fronts_apart(labels):
+    """Each front carries one label of its own in both states."""
+    for s in ("start", "end"):
+        a, b = labels[s][4000:5500], labels[s][5500:]
+        assert len(set(a)) == 1 and len(set(b)) == 1 and a[0] != b[0]
+
+
+def test_parts_with_one_motion_are_split_where_their_surfaces_do_not_touch():
+    from recon.motion_parts import split_disconnected
 
     rng = np.random.default_rng(1)
-    base = _plate([0, 0, -0.3], 0.6, 4000, rng, 2)
-    fa, fb = _plate([0.3, -0.2, 0], 0.15, 1500, rng, 0), _plate([0.3, 0.2, 0], 0.15, 1500, rng, 0)
-    t = np.array([0.1, 0, 0])
-    start, end = np.vstack([base, fa, fb]), np.vstack([base, fa + t, fb + t])
+    start, end, lab, motions, moved = _two_fronts(rng, 0.2)
     scene = _scene(start, end)
-    lab = np.r_[np.zeros(4000, int), np.ones(3000, int)]
-    moved = {s: lab.astype(bool) for s in ("start", "end")}
-    labels, n = split_disconnected(scene, [IDENTITY, PartMotion(np.eye(3), t, 0.0, 0.0, 0)],
-                                   {"start": lab, "end": lab.copy()}, moved)
+    labels, n = split_disconnected(scene, motions, {"start": lab, "end": lab.copy()}, moved)
     assert n == 3
+    _fronts_apart(labels)
     for s in ("start", "end"):
-        assert (labels[s][:4000] == 0).all()
-        a, b = labels[s][4000:5500], labels[s][5500:]
-        assert len(set(a)) == 1 and len(set(b)) == 1 and a[0] != b[0] and {a[0], b[0]} == {1, 2}
+        assert (labels[s][:4000] == 0).all() and set(labels[s][4000:]) == {1, 2}
     # touching pieces stay one part
-    fb_near = _plate([0.3, -0.05, 0], 0.15, 1500, rng, 0)
-    scene = _scene(np.vstack([base, fa, fb_near]), np.vstack([base, fa + t, fb_near + t]))
-    _, n = split_disconnected(scene, [IDENTITY, PartMotion(np.eye(3), t, 0.0, 0.0, 0)],
-                              {"start": lab, "end": lab.copy()}, moved)
+    start, end, lab, motions, moved = _two_fronts(rng, 0.075)
+    _, n = split_disconnected(_scene(start, end), motions, {"start": lab, "end": lab.copy()}, moved)
     assert n == 2
 
 
 def test_parts_with_one_motion_are_split_where_their_colour_changes():
     # Two drawer fronts that touch and open by the same amount: one motion, one connected surface.
     # Their colours differ, so they are two parts; the same fronts in one colour stay one.
-    from recon.motion_init import PartMotion
-    from recon.motion_parts import IDENTITY, split_disconnected
+    from recon.motion_parts import split_disconnected
 
     rng = np.random.default_rng(2)
-    base = _plate([0, 0, -0.3], 0.6, 4000, rng, 2)
-    fa, fb = _plate([0.3, -0.075, 0], 0.15, 1500, rng, 0), _plate([0.3, 0.075, 0], 0.15, 1500, rng, 0)
-    t = np.array([0.1, 0, 0])
-    start, end = np.vstack([base, fa, fb]), np.vstack([base, fa + t, fb + t])
-    lab = np.r_[np.zeros(4000, int), np.ones(3000, int)]
-    motions = [IDENTITY, PartMotion(np.eye(3), t, 0.0, 0.0, 0)]
+    start, end, lab, motions, moved = _two_fronts(rng, 0.075)
     shade = rng.uniform(0.3, 1.0, (len(start), 1))  # brightness varies, chromaticity does not
     rgb = np.vstack([np.tile([0.5, 0.5, 0.5], (4000, 1)), np.tile([0.8, 0.3, 0.2], (1500, 1)),
                      np.tile([0.2, 0.4, 0.8], (1500, 1))]) * shade
     one = np.tile([0.8, 0.3, 0.2], (len(start), 1)) * shade
-    moved = {s: lab.astype(bool) for s in ("start", "end")}  # the fronts are seen to have moved
     for colours, parts in ((rgb, 3), (one, 2)):
         scene = _scene(start, end, {"start": colours, "end": colours.copy()})
         labels, n = split_disconnected(scene, motions, {"start": lab, "end": lab.copy()}, moved)
         assert n == parts
         if parts == 3:
-            for s in ("start", "end"):
-                a, b = labels[s][4000:5500], labels[s][5500:]
-                assert len(set(a)) == 1 and len(set(b)) == 1 and a[0] != b[0]
+            _fronts_apart(labels)
     # A piece the identity fits (the base's colour, grown into by the drawer's label) stays with it.
     scene = _scene(start, end, {"start": rgb, "end": rgb.copy()})
     no_motion = lab.astype(bool).copy()
