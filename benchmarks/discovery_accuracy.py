@@ -80,14 +80,14 @@ def end_to_end(objects: list[tuple[str, int]], work: Path) -> list[str]:
     return md + [""]
 
 
-def score_object(job: tuple[str, int, int]) -> list[dict]:
-    """Both discovery paths on one object and seed, scored against its consistent labels."""
+def score_object(job: tuple[str, int, int, tuple[str, ...]]) -> list[dict]:
+    """The discovery paths ``modes`` on one object and seed, scored against its consistent labels."""
     from recon.discovery import part_labels_for
     from twin.capture import STATES, load_capture
     from twin.synth.objects import make_object
     from twin.synth.synthesize import SynthOptions, synthesize
 
-    cat, n, seed = job
+    cat, n, seed, modes = job
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         twin = make_object(cat, n, seed)
@@ -95,7 +95,7 @@ def score_object(job: tuple[str, int, int]) -> list[dict]:
         synthesize(twin, truth_dir, SynthOptions(seed=seed, masks="consistent"))
         truth_cap = load_capture(truth_dir, splits=("train",))
         truth = {s: [v.labels for v in truth_cap.train(s)] for s in STATES}
-        for mode in ("inconsistent", "none"):
+        for mode in modes:
             d = Path(tmp) / f"{cat}{n}_{seed}_{mode}"
             synthesize(twin, d, SynthOptions(seed=seed, masks=mode))
             cap = load_capture(d, splits=("train",))
@@ -118,6 +118,8 @@ def main(argv=None) -> int:
     ap.add_argument("--end-to-end", type=int, default=0, help="also reconstruct this many objects both ways")
     ap.add_argument("--e2e-objects", default="", help="comma-separated objects for --end-to-end instead of the "
                                                        "first N, e.g. storage4,fridge3")
+    ap.add_argument("--modes", default="inconsistent,none", help="comma-separated discovery paths to score: "
+                                                                  "inconsistent (per-view masks), none (no masks)")
     ap.add_argument("--jobs", type=int, default=1, help="objects scored in parallel (times are then per process, "
                                                          "side by side)")
     args = ap.parse_args(argv)
@@ -139,7 +141,10 @@ def main(argv=None) -> int:
         md += end_to_end(e2e, Path("bench_out") / "part_discovery_e2e")
         args.out.write_text("\n".join(md) + "\n")
         return 0
-    jobs = [(cat, n, seed) for cat, n in OBJECTS for seed in range(args.seeds)]
+    modes = tuple(m for m in args.modes.split(",") if m)
+    if not modes or set(modes) - {"inconsistent", "none"}:
+        ap.error(f"--modes: expected inconsistent and/or none, got {args.modes!r}")
+    jobs = [(cat, n, seed, modes) for cat, n in OBJECTS for seed in range(args.seeds)]
     rows = []
     with multiprocessing.Pool(args.jobs) as pool:
         for object_rows in pool.imap(score_object, jobs):
@@ -150,7 +155,7 @@ def main(argv=None) -> int:
     md = ["# Part discovery accuracy\n", f"{machine()}, {datetime.date.today()}; `twin synth` defaults (128 px, 32 "
           f"views per state); {args.seeds} seeds per object; {args.jobs} object(s) at a time; accuracy = labelled pixels with the ground-truth part "
           f"after the best permutation of ids.\n"]
-    for mode in ("inconsistent", "none"):
+    for mode in modes:
         rs = [r for r in rows if r["mode"] == mode]
         ok = [r for r in rs if not r["error"]]
         count_right = sum(r["parts_found"] == r["parts_true"] for r in rs)

@@ -84,7 +84,6 @@ def iou_matrix(src: View, src_labels: np.ndarray, dst: View, dst_labels: np.ndar
     lab = src_labels[pix[:, 0], pix[:, 1]]
     i, j, ok = _project(pts, dst)
     lab = lab[ok]
-    tgt = dst_labels[i, j]
     covis = np.zeros(dst_labels.shape, bool)
     covis[i, j] = True
     S = np.zeros((len(src_ids), len(dst_ids)))
@@ -199,6 +198,9 @@ VOTE_NEIGHBOURS = 10
 MIN_AGREE = 3  # views that must read two neighbouring points alike to link them (two stray readings at a
 # depth edge, a point landing just across a boundary, linked a drawer to the base)...
 MIN_AGREE_FEW_VIEWS = 2  # ...but with fewer than 24 views per state, 3 cuts parts apart
+COVER_SPACINGS = 5  # a pixel whose nearest voted point is farther than this many point spacings is not
+# covered by the vote (storage 4p: the open drawer's floor, linked up by too few views, lay 4-18 cm from
+# any voted point and took the base's label; other pixels: median 3 mm, p90 0.6-2 cm)
 
 
 def interior(lab: np.ndarray) -> np.ndarray:
@@ -256,12 +258,16 @@ def drop_merged_masks(L: np.ndarray, src_view: np.ndarray, src_mask: np.ndarray,
 
 def merge_unseen_together(comp: np.ndarray, a: np.ndarray, b: np.ndarray, L: np.ndarray, min_size: int,
                           min_views: int, min_edges: int = 5, min_points: int = 10) -> np.ndarray:
-    """Join adjacent components that no view shows together: the two faces of one door or lid.
+    """Join components that no view shows apart: the two faces of one door or lid, pieces of one part.
 
     A part's outside and inside meet only along its thin edge, which few views read, so the vote
     leaves them apart. Two different parts that touch are both in view somewhere (a drawer and the
     cabinet around it) and read as different masks there; two faces of one part never are, or read
-    alike where they are.
+    alike where they are. Components that do not touch are joined too when at least ``min_views``
+    views read both and every one of them reads them as one mask: pieces of one part whose
+    connecting surface the lifted points miss (storage 7p: a drawer's inside, 19 cm from its front
+    and read alike with it in 10 views of 10) -- different parts would need every view to merge
+    them.
 
     Args:
         comp: (M,) component of each point. a, b: the neighbour pairs (point indices).
@@ -274,17 +280,13 @@ def merge_unseen_together(comp: np.ndarray, a: np.ndarray, b: np.ndarray, L: np.
     n_comp = int(comp.max()) + 1
     ca, cb = comp[a], comp[b]
     cross = ca != cb
-    if not cross.any():
-        return comp
     lo, hi = np.minimum(ca[cross], cb[cross]), np.maximum(ca[cross], cb[cross])
     pairs, counts = np.unique(lo * n_comp + hi, return_counts=True)
     # each component's majority mask per view (-1: fewer than min_points read there)
     n_views = L.shape[1]
     sizes = np.bincount(comp, minlength=n_comp)
     major = np.full((n_comp, n_views), -1)
-    for c in np.unique(np.concatenate([lo, hi])):
-        if sizes[c] < min_size:
-            continue
+    for c in np.nonzero(sizes >= min_size)[0]:
         rows = L[comp == c]
         for w in range(n_views):
             ids = rows[:, w]
@@ -301,8 +303,62 @@ def merge_unseen_together(comp: np.ndarray, a: np.ndarray, b: np.ndarray, L: np.
         if both.sum() - alike.sum() <= 1 and alike.sum() >= both.sum() - alike.sum():
             join_a.append(c1)
             join_b.append(c2)
+    touching = set(int(k) for k, cnt in zip(pairs, counts) if cnt >= min_edges)
+    read = np.nonzero((major >= 0).sum(1) >= min_views)[0]
+    for i, c1 in enumerate(read):
+        for c2 in read[i + 1:]:
+            if int(c1) * n_comp + int(c2) in touching:
+                continue
+            both = (major[c1] >= 0) & (major[c2] >= 0)
+            if both.sum() >= min_views and (major[c1][both] == major[c2][both]).all():
+                join_a.append(int(c1))
+                join_b.append(int(c2))
     joins = coo_matrix((np.ones(len(join_a)), (join_a, join_b)), shape=(n_comp, n_comp))
     return connected_components(joins, directed=False)[1][comp]
+
+
+def _nearest_in_image(img: np.ndarray, known: np.ndarray, query: np.ndarray) -> np.ndarray:
+    """Value of ``img`` at the ``known`` (K,2) pixel nearest in the image to each ``query`` (Q,2) pixel."""
+    _, idx = cKDTree(known).query(query)
+    return img[known[idx, 0], known[idx, 1]]
+
+
+def label_view(masks: np.ndarray, pix: np.ndarray, pix_part: np.ndarray, covered: np.ndarray,
+               merged: set[int], n_parts: int) -> np.ndarray:
+    """One view's consistent labels from its own masks and the 3D vote.
+
+    Args:
+        masks: (H,W) the view's own mask ids (-1: none). pix: (P,2) its labelled pixels (row, col).
+        pix_part: (P,) the part the vote gives each pixel's 3D point. covered: (P,) whether a voted
+            point lies near it (else its vote comes from a part far away).
+        merged: ids of this view's masks found to span several parts.
+    Returns:
+        (H,W) int32 part ids, -1 where unlabelled.
+    """
+    res = np.full(masks.shape, -1, np.int32)
+    ids = masks[pix[:, 0], pix[:, 1]]
+    for mk in np.unique(ids):
+        m = ids == mk
+        mc = m & covered
+        counts = np.bincount(pix_part[mc], minlength=n_parts)
+        clean = int(mk) not in merged
+        if not mc.any():
+            # nothing of this mask is near a voted part: its nearest part is a guess either way
+            res[pix[m, 0], pix[m, 1]] = pix_part[m]
+        # a detected merge gets per-pixel labels even when one part fills 90 % of it (a small drawer
+        # merged with the base)
+        elif clean and counts.max() >= CLEAN_MASK * mc.sum():
+            res[pix[m, 0], pix[m, 1]] = int(counts.argmax())
+        else:  # a mask spanning several parts: per-pixel 3D labels
+            res[pix[m, 0], pix[m, 1]] = pix_part[m]
+            far = m & ~covered
+            if far.any():
+                # Pixels far from every voted point (a drawer's floor, seen by too few views to link
+                # up) would take a part a hand's width away: the mask's own majority is the better
+                # guess for them, or in a merged mask its nearest covered pixel.
+                res[pix[far, 0], pix[far, 1]] = (int(counts.argmax()) if clean else
+                                                _nearest_in_image(res, pix[mc], pix[far]))
+    return res
 
 
 def state_parts_voting(views: list[View], labels: list[np.ndarray], seed: int = 0) -> tuple[list[np.ndarray], int]:
@@ -356,24 +412,17 @@ def state_parts_voting(views: list[View], labels: list[np.ndarray], seed: int = 
     good = part >= 0
     tree = cKDTree(pts[good])
     good_part = part[good]
+    spacing = float(np.median(cKDTree(pts).query(pts, k=2)[0][:, 1]))
+    cover = COVER_SPACINGS * spacing
     out = []
-    for w, ((p, pix), view, lab) in enumerate(zip(lifted, views, labels)):
-        res = np.full(lab.shape, -1, np.int32)
+    for w, ((p, pix), lab) in enumerate(zip(lifted, labels)):
+        pix_part, covered = np.zeros(0, int), np.zeros(0, bool)
         if len(p):
-            _, nn = tree.query(p, k=min(VOTE_K, len(good_part)))
+            dist, nn = tree.query(p, k=min(VOTE_K, len(good_part)))
             votes = good_part[np.atleast_2d(nn)]
             pix_part = np.stack([(votes == k).sum(1) for k in range(len(big))], 1).argmax(1)
-            masks = lab[pix[:, 0], pix[:, 1]]
-            for mk in np.unique(masks):
-                m = masks == mk
-                counts = np.bincount(pix_part[m], minlength=len(big))
-                # a detected merge gets per-pixel labels even when one part fills 90 % of it (a
-                # small drawer merged with the base)
-                if (w, int(mk)) not in merged and counts.max() >= CLEAN_MASK * m.sum():
-                    res[pix[m, 0], pix[m, 1]] = int(counts.argmax())
-                else:  # a mask spanning several parts: per-pixel 3D labels
-                    res[pix[m, 0], pix[m, 1]] = pix_part[m]
-        out.append(res)
+            covered = np.atleast_2d(dist)[:, 0] <= cover
+        out.append(label_view(lab, pix, pix_part, covered, {mk for v, mk in merged if v == w}, len(big)))
     return out, len(big)
 
 

@@ -6,7 +6,7 @@ import pytest
 
 from recon.discovery import part_labels_for
 from recon.labels import score_labels
-from recon.mask_consistency import drop_merged_masks, merge_unseen_together
+from recon.mask_consistency import drop_merged_masks, label_view, merge_unseen_together
 from twin.capture import load_capture
 
 
@@ -30,6 +30,28 @@ def test_merge_unseen_together_joins_two_faces_but_not_two_parts():
     assert len(np.unique(out)) == 3
 
 
+def test_merge_unseen_together_joins_pieces_apart_that_every_view_reads_as_one_mask():
+    # 0: a drawer's front, 1: its inside, touching nothing of it in the lifted points but read as the
+    # front's mask by the 4 views that see both. 2: the base, touching 0. 3: another drawer, apart,
+    # read as the base's mask by 3 views of 4 (a segmenter merging them there) and apart in one.
+    comp = np.repeat([0, 1, 2, 3], 50)
+    L = np.full((len(comp), 6), -1)
+    L[comp == 0, 0:4] = 1
+    L[comp == 1, 0:4] = 1
+    L[comp == 2, 0:6] = 2
+    L[comp == 3, 2:6] = [2, 2, 2, 5]
+    idx = {c: np.nonzero(comp == c)[0] for c in range(4)}
+    a, b = np.array([(idx[0][i], idx[2][i]) for i in range(10)]).T
+    out = merge_unseen_together(comp, a, b, L, min_size=30, min_views=3)
+    assert out[idx[0][0]] == out[idx[1][0]]
+    assert len({out[idx[0][0]], out[idx[2][0]], out[idx[3][0]]}) == 3
+    # read together in fewer than min_views views: not enough to join
+    L2 = L.copy()
+    L2[comp == 1, 2:4] = -1
+    out = merge_unseen_together(comp, a, b, L2, min_size=30, min_views=3)
+    assert out[idx[0][0]] != out[idx[1][0]]
+
+
 def test_drop_merged_masks_removes_a_mask_spanning_two_parts():
     # 5 views; parts A (points 0-99, a big base) and B (100-109, a small drawer beside it). View 0
     # gives both its mask 5; views 1-4 keep them apart. Points 110-209 are A again, lifted from view 1.
@@ -44,6 +66,25 @@ def test_drop_merged_masks_removes_a_mask_spanning_two_parts():
     merged = drop_merged_masks(out, src_view, src_mask, min_hits=10)
     assert merged == [(0, 5)]
     assert (out[:, 0] == -1).all() and (out[:, 1:] == L[:, 1:]).all()  # view 0's readings of mask 5 are gone
+
+
+def test_pixels_far_from_every_voted_point_follow_their_mask_not_a_distant_part():
+    # A 10x10 view. Mask 0 (rows 0-4) is one drawer: its covered pixels vote part 1, but its bottom
+    # row (a drawer floor seen by too few views to link up) lies far from every voted point and its
+    # nearest voted part is the base (0). Mask 1 (rows 5-9) merged the base (cols 0-4) and a door
+    # (cols 5-9, part 2); the door's last column is uncovered and its vote says base.
+    masks = np.repeat([0, 1], 5)[:, None].repeat(10, 1)
+    pix = np.argwhere(masks >= 0)
+    r, c = pix[:, 0], pix[:, 1]
+    pix_part = np.where(r < 5, 1, np.where(c < 5, 0, 2))
+    far = ((r == 4) | ((r >= 5) & (c == 9)))
+    pix_part[far] = 0
+    out = label_view(masks, pix, pix_part, ~far, merged={1}, n_parts=3)
+    assert (out[:5] == 1).all()  # the whole clean mask, its floor included
+    assert (out[5:, :5] == 0).all() and (out[5:, 5:] == 2).all()  # the merge split, the far column with its door
+    # Without the coverage rule the far pixels would take their (distant) votes: the test can fail.
+    naive = label_view(masks, pix, pix_part, np.ones(len(pix), bool), merged={1}, n_parts=3)
+    assert (naive[4] == 0).all() and (naive[5:, 9] == 0).all()
 
 
 @pytest.mark.slow
