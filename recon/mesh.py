@@ -182,14 +182,14 @@ def shell_mesh(points: np.ndarray, colors: np.ndarray, voxel: float, radius: flo
 class LabelSupport:
     """Which labelled pixels the trained model backs: a pixel labelled part p is kept when a
     Gaussian of p (hard labels, posed at the pixel's state) lies within ``radius`` (m) of its
-    back-projected point.
+    back-projected point, or no Gaussian of another part does.
 
     Input labels from part discovery are wrong on a fraction of a percent of pixels, and a
     mesh takes every pixel its label gives it: a door pixel labelled base puts a patch of door
     onto the base's mesh. The Gaussians' labels are fitted to all views at once, so a label that
     a few views get wrong is outvoted there. Only a contradiction removes a pixel -- no
-    Gaussian of its part near it -- not a weak rendering: a drawer's inside seen in one state
-    only is covered by few Gaussians, but by some of its own part.
+    Gaussian of its part near it and one of another part there -- not a sparse cover: a
+    drawer's inside, seen in one state only, may have no Gaussian of any part within ``radius``.
     """
 
     def __init__(self, model: ArticulatedGaussians, radius: float):
@@ -213,7 +213,14 @@ class LabelSupport:
             pts, pix = view.camera.backproject(depth, labels == p)
             d, _ = tree.query(pts, distance_upper_bound=self.radius)
             bad = ~np.isfinite(d)
-            out[pix[bad, 0], pix[bad, 1]] = -1
+            # Removed only where another part's Gaussians lie instead: a drawer's inside, which few
+            # Gaussians of any part cover, is not contradicted by their absence (storage 4p: dropping
+            # those pixels took the drawers' insides off their meshes, CD-m 0.38 -> 1.55).
+            other = np.zeros(len(pts), bool)
+            for q, t in enumerate(self.trees[moved]):
+                if q != p and t is not None and bad.any():
+                    other[bad] |= np.isfinite(t.query(pts[bad], distance_upper_bound=self.radius)[0])
+            out[pix[bad & other, 0], pix[bad & other, 1]] = -1
         return out
 
 

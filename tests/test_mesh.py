@@ -93,6 +93,9 @@ def test_label_support_drops_pixels_whose_part_has_no_gaussian_there():
     from recon.mesh import LabelSupport
 
     g = np.stack(np.meshgrid(np.linspace(-0.4, 0.4, 81), np.linspace(-0.4, 0.4, 81)), -1).reshape(-1, 2)
+    # a hole in part 1's cover (a drawer's inside that few Gaussians reached): pixels there are
+    # contradicted by no part and keep their label
+    g = g[~((g[:, 0] > 0.1) & (g[:, 0] < 0.25) & (g[:, 1] > -0.3) & (g[:, 1] < -0.15))]
     means = np.c_[g, np.ones(len(g))]
     part = (g[:, 0] > 0).astype(int)
     logits = np.where(part[:, None] == np.arange(2)[None], 5.0, -5.0)
@@ -112,3 +115,4 @@ def test_label_support_drops_pixels_whose_part_has_no_gaussian_there():
     keep = np.ones((64, 64), bool)
     keep[20:30, 45:55] = False
     assert (out[keep] == labels[keep]).all()
+    assert (out[11:18, 43:50] == 1).all()  # inside the hole: no Gaussian of any part within 1.5 cm
