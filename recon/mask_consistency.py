@@ -381,7 +381,7 @@ def state_parts_voting(views: list[View], labels: list[np.ndarray], seed: int = 
     pts, src_view, src_mask = P[sel], src_view[sel], src_mask[sel]
     L = label_signatures(pts, views, labels)
     merged = set(drop_merged_masks(L, src_view, src_mask))
-    _, nbr = cKDTree(pts).query(pts, k=VOTE_NEIGHBOURS + 1)
+    nbr_dist, nbr = cKDTree(pts).query(pts, k=VOTE_NEIGHBOURS + 1)
     a = np.repeat(np.arange(len(pts)), VOTE_NEIGHBOURS)
     b = nbr[:, 1:].reshape(-1)
     La, Lb = L[a], L[b]
@@ -412,8 +412,7 @@ def state_parts_voting(views: list[View], labels: list[np.ndarray], seed: int = 
     good = part >= 0
     tree = cKDTree(pts[good])
     good_part = part[good]
-    spacing = float(np.median(cKDTree(pts).query(pts, k=2)[0][:, 1]))
-    cover = COVER_SPACINGS * spacing
+    cover = COVER_SPACINGS * float(np.median(nbr_dist[:, 1]))  # the points' median spacing
     out = []
     for w, ((p, pix), lab) in enumerate(zip(lifted, labels)):
         pix_part, covered = np.zeros(0, int), np.zeros(0, bool)

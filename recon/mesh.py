@@ -216,11 +216,11 @@ class LabelSupport:
             # Removed only where another part's Gaussians lie instead: a drawer's inside, which few
             # Gaussians of any part cover, is not contradicted by their absence (storage 4p: dropping
             # those pixels took the drawers' insides off their meshes, CD-m 0.38 -> 1.55).
-            other = np.zeros(len(pts), bool)
-            for q, t in enumerate(self.trees[moved]):
-                if q != p and t is not None and bad.any():
-                    other[bad] |= np.isfinite(t.query(pts[bad], distance_upper_bound=self.radius)[0])
-            out[pix[bad & other, 0], pix[bad & other, 1]] = -1
+            if bad.any():
+                other = [np.isfinite(t.query(pts[bad], distance_upper_bound=self.radius)[0])
+                         for q, t in enumerate(self.trees[moved]) if q != p and t is not None]
+                bad[bad] = np.any(other, 0) if other else False
+            out[pix[bad, 0], pix[bad, 1]] = -1
         return out
 
 
