@@ -7,14 +7,16 @@ Multi-model rigid fitting over both states' fused depth, the part count decided 
    tolerance calibrated on the static points), *contradicted* (carried where the other state's
    views see through) or *unknown* (carried out of their sight).
 2. Candidate motions: the identity (the static base), sequential RANSAC on lifted SIFT matches
-   S -> E, and ICP of small patches of moved points; motions that hardly rotate are also refitted
-   as pure translations.
+   S -> E, and ICP of small patches of moved points; a fit that turns by under SLIDE_DEG is redone
+   as a pure translation.
 3. A greedy cover over the candidates' soft fits chooses the motions; then, repeatedly, every
-   point is labelled by region growing (:func:`_grow`, seeds shared between the states), the motion
-   that alone explains fewest points is dropped while under half a part's worth, and the rest are
-   refitted by ICP on their labelled points. No angle threshold merges motions: two doors on one
-   hinge opening 38.9 and 37.1 degrees stay two parts, because at their far edges the other
-   door's motion misses by centimetres.
+   point is labelled by region growing (:func:`_grow`, seeds shared between the states), each
+   motion is refitted on its labelled points where that raises their soft fit (ICP alone settles
+   between two drawers whose points share a label), and once the fits settle the motion whose own
+   points lose least when another motion carries them is dropped while that loss is under half a
+   part's worth. Motions that move no point of the object apart by the tolerance are one. No
+   angle threshold merges motions: two doors on one hinge opening 38.9 and 37.1 degrees stay two
+   parts, because at their far edges the other door's motion misses by centimetres.
 4. Moved points nothing explains yet are clustered and each cluster registered on its own; new
    motions go back to 3.
 5. Labels of one motion whose points fall apart by more than SPLIT_GAP, or across a colour edge,
@@ -52,7 +54,7 @@ MATCH_VOTES = 3  # lifted matches in a motion's region that back another motion 
 FIT_TOL_P90 = 2.0  # a point fits a motion within this many times the static points' 90th-percentile residual
 MIN_FIT_TOL = 0.003  # m
 SPLIT_GAP = 0.02  # m: pieces of one motion's points further apart than this are separate parts
-SLIDE_DEG = 5.0  # motions rotating less than this are also refitted as pure translations
+SLIDE_DEG = 5.0  # a refit turning by less than this is redone as a pure translation
 TEXTURE_SCALE = 0.02  # region growing: a step costs (1 + (mismatch / this)^2) times its length
 CREASE = 10.0  # region growing: an edge across a 90-degree crease costs 1 + CREASE times its length
 COLOUR_EDGE = 1e6  # region growing: an edge across a colour edge costs 1 + COLOUR_EDGE times its length
@@ -334,11 +336,12 @@ class _Scene:
         return [int((np.linalg.norm(p @ m.R.T + m.T - q, axis=1) < self.match_tol).sum()) for m in models]
 
     def refit(self, m: PartMotion, start_pts: np.ndarray, end_pts: np.ndarray) -> PartMotion:
-        """ICP of the start points onto the end points from ``m``.
+        """ICP of the (N,3) start points onto the (N',3) end points from ``m``.
 
-        A motion that hardly rotates is also refitted as a pure translation, which wins when it
-        fits about as well: a drawer's few points (its front, and long faces that slide along
-        themselves) leave a rigid fit free to tilt by a degree or two.
+        A fit that turns by under SLIDE_DEG is redone as a pure translation: a part slides or it
+        turns by a visible angle. A drawer's few points (its front, and long faces that slide along
+        themselves) leave a rigid fit free to tilt by a degree or two, and on points of two drawers
+        that slide different lengths a small turn fits both at once, a blur that is neither.
         """
         if len(start_pts) < 10 or len(end_pts) < 10:
             return m
@@ -348,19 +351,48 @@ class _Scene:
             return rigid
         c = start_pts.mean(0)
         t_fit, t_rmse, t = _translation_fit(start_pts, end_pts, m.R @ c + m.T - c, 2 * self.voxel, self.voxel)
-        if t_fit >= fit - 0.02:
-            return PartMotion(np.eye(3), t, t_fit, t_rmse, m.n_matches)
-        return rigid
+        return PartMotion(np.eye(3), t, t_fit, t_rmse, m.n_matches)
+
+    def soft_fit(self, m: PartMotion, sel: dict[str, np.ndarray]) -> float:
+        """Sum over both states of 1 - (cost / fit_tol)^2 (0 beyond fit_tol) over the points ``sel``
+        (per state (M_s,) flags) that ``m`` carries."""
+        return float(sum(np.clip(1.0 - (self.fit(m)[s][0][sel[s]] / self.fit_tol) ** 2, 0.0, None).sum()
+                         for s in STATES))
+
+    def refit_labelled(self, m: PartMotion, sel: dict[str, np.ndarray]) -> PartMotion:
+        """``m`` refitted on the points ``sel`` (per state (M_s,) flags) it is given, or kept.
+
+        ICP minimises squared residuals, so on a label that holds two parts (two drawers on one
+        axis, 1 cm apart in their slides) it settles between them, or tilts to fit both: then
+        neither part fits it any more. Of ``m`` and its refit, the one with the largest
+        :meth:`soft_fit` on the labelled points wins; the exact motion of the part that holds most
+        of them beats a blur of two.
+        """
+        new = self.refit(m, self.clouds["start"][sel["start"]], self.clouds["end"][sel["end"]])
+        if 0.0 < m.angle_deg <= SLIDE_DEG:  # a blur or a tilted slide: not a motion to keep
+            return new
+        return max([m, new], key=lambda c: self.soft_fit(c, sel))
 
 
-def _unique(cost: dict[str, np.ndarray], lab: dict[str, np.ndarray], tol: float) -> np.ndarray:
-    """(K,) the fewest points, over the two states, that carry a motion's label and that it alone explains."""
-    K = cost["start"].shape[1]
+def _needed(scene: _Scene, models: list[PartMotion], lab: dict[str, np.ndarray]) -> np.ndarray:
+    """(K,) how much fit each motion's own labelled points (``lab`` per state (M_s,) labels) lose,
+    in the state where they lose less, when the best other motion carries them instead.
+
+    Two motions a twentieth of a degree apart found for one door each keep hundreds of points that
+    only they fit within the tolerance (points near its edge), yet either carries the other's
+    points as well: nothing is lost. Two doors on one hinge line 2 degrees apart lose their far
+    edges' fit; two drawers on one axis 6 mm apart lose their fronts'.
+    """
+    K = len(models)
+    fit = {s: np.stack([np.clip(1.0 - (scene.fit(m)[s][0] / scene.fit_tol) ** 2, 0.0, None) for m in models], 1)
+           for s in STATES}
     out = np.full(K, np.inf)
-    for s in STATES:
-        cons = cost[s] < tol
-        alone = cons & (cons.sum(1) == 1)[:, None]
-        out = np.minimum(out, [int((alone[:, k] & (lab[s] == k)).sum()) for k in range(K)])
+    for k in range(K):
+        for s in STATES:
+            own = fit[s][lab[s] == k]
+            if K > 1:
+                loss = own[:, k].sum() - np.delete(own, k, axis=1).sum(0).max()
+                out[k] = min(out[k], loss)
     return out
 
 
@@ -413,28 +445,47 @@ def _outvoted(scene: _Scene, models: list[PartMotion], lab: np.ndarray) -> int |
     return worst
 
 
+def _distinct(scene: _Scene, models: list[PartMotion]) -> list[PartMotion]:
+    """``models`` without those that move no point of the object more than fit_tol away from
+    where an earlier one moves it.
+
+    Two such motions fit the same points, so neither has a seed (a point only it fits) and both
+    lose their regions to the other motions' growth; the split after the selection still parts
+    two drawers that share one motion.
+    """
+    pts = scene.clouds["start"]
+    keep: list[PartMotion] = []
+    for m in models:
+        if not any(np.linalg.norm(pts @ (m.R - k.R).T + (m.T - k.T), axis=1).max() < scene.fit_tol for k in keep):
+            keep.append(m)
+    return keep
+
+
 def _select(scene: _Scene, models: list[PartMotion]) -> list[PartMotion]:
-    """Refit every motion by ICP on its labelled points and drop, one at a time, the motion that
-    alone explains fewest points while that is under half a part's worth, or else one that the
-    matches in its region outvote (:func:`_outvoted`); until nothing changes."""
-    for _ in range(ROUNDS):
-        cost, lab = scene.assign(models)
-        uniq = _unique(cost, lab, scene.fit_tol)
-        uniq[0] = np.inf  # the identity stays
-        if uniq.min() < scene.min_size / 2:
-            models = [m for i, m in enumerate(models) if i != int(uniq.argmin())]
+    """Refit every motion on its labelled points until they settle; then drop, one at a time, the
+    motion whose points need it least (:func:`_needed`) while that is under half a part's worth,
+    or else one that the matches in its region outvote (:func:`_outvoted`); until nothing changes.
+
+    Refits come first: a rough motion (a drawer's slide registered as a 1-degree turn) is judged
+    on what it fits once refitted, not before.
+    """
+    for _ in range(2 * ROUNDS):
+        models = _distinct(scene, models)
+        _, lab = scene.assign(models)
+        refit = [models[0]] + [scene.refit_labelled(m, {s: lab[s] == k for s in STATES})
+                               for k, m in enumerate(models[1:], 1)]
+        if max(np.abs(_as_matrix(a) - _as_matrix(b)).max() for a, b in zip(models, refit)) >= 1e-4:
+            models = refit
+            continue
+        need = _needed(scene, models, lab)
+        need[0] = np.inf  # the identity stays
+        if need.min() < scene.min_size / 2:
+            models = [m for i, m in enumerate(models) if i != int(need.argmin())]
             continue
         out = _outvoted(scene, models, lab["start"])
-        if out is not None:
-            models = [m for i, m in enumerate(models) if i != out]
-            continue
-        refit = [models[0]] + [scene.refit(m, scene.clouds["start"][lab["start"] == k],
-                                           scene.clouds["end"][lab["end"] == k])
-                               for k, m in enumerate(models[1:], 1)]
-        change = max((np.abs(_as_matrix(a) - _as_matrix(b)).max() for a, b in zip(models, refit)), default=0.0)
-        models = refit
-        if change < 1e-4:
+        if out is None:
             break
+        models = [m for i, m in enumerate(models) if i != out]
     return models
 
 
@@ -453,7 +504,8 @@ def _ransac_candidates(scene: _Scene, rng: np.random.Generator, max_models: int)
 
 def _residual_candidates(scene: _Scene, models: list[PartMotion], moved: dict[str, np.ndarray],
                          rng: np.random.Generator, max_models: int) -> list[PartMotion]:
-    """Motions of clusters of moved points that no current motion explains, registered on their own."""
+    """Motions of clusters of moved points that no current motion explains (not linked across colour
+    edges), registered on their own; one turning by under SLIDE_DEG is redone as a translation."""
     cost = scene.costs(models)
     out = []
     for s in STATES:
@@ -462,12 +514,16 @@ def _residual_candidates(scene: _Scene, models: list[PartMotion], moved: dict[st
         if len(target) < scene.min_size:
             continue
         pts = scene.clouds[s][lost]
-        for cl in _clusters(pts, 2.5 * scene.tol, scene.min_size)[:max_models]:
+        # Not linked across colour edges: drawers side by side that touch are one cluster
+        # otherwise, and one registration of them all is a blur of their slides.
+        for cl in _clusters(pts, 2.5 * scene.tol, scene.min_size, scene.chroma[s][lost], scene.colour_tol)[:max_models]:
             sub = None
             if len(scene.matches) and s == "start":
                 on = np.isfinite(cKDTree(pts[cl]).query(scene.matches.p, distance_upper_bound=scene.tol)[0])
                 sub = scene.matches.subset(on)
             m = estimate_part_motion({s: pts[cl], OTHER[s]: target}, s, OTHER[s], sub, scene.extent, rng)
+            if m.angle_deg <= SLIDE_DEG:
+                m = scene.refit(m, pts[cl], target)
             out.append(m if s == "start" else _inverse(m))
     return out
 
@@ -563,9 +619,13 @@ def find_motions(scene: _Scene, moved: dict[str, np.ndarray], rng: np.random.Gen
         if not extra:
             break
         grown = _select(scene, _cover(scene, models + extra))
-        if len(grown) <= len(models):
+        if len(grown) < len(models):
             break
-        models = grown
+        # The same count can still be better motions: the selection saw the old ones beside the
+        # new (fridge 3p s2: a door's 26.8-deg blur replaced by its own 25.0-deg motion).
+        models, same = grown, len(grown) == len(models)
+        if same:
+            break
     return models[: max_parts + 1]
 
 
@@ -608,7 +668,7 @@ def discover_parts(capture: Capture, seed: int = 0) -> PartLabels:
         for k in range(1, K):
             sel = {s: labels_pts[s] == k for s in STATES}
             src = motions[int(np.bincount(grown["start"][sel["start"]]).argmax())]
-            pieces.append(scene.refit(src, scene.clouds["start"][sel["start"]], scene.clouds["end"][sel["end"]]))
+            pieces.append(scene.refit_labelled(src, sel))
         motions = _select(scene, pieces)
         labels_pts, K = split_disconnected(scene, motions, scene.final_labels(motions), moved)
     out = {}

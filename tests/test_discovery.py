@@ -311,3 +311,59 @@ def test_no_masks_finds_two_drawers_on_one_axis_and_a_door(make_capture):
     # measured 0.88 here (0.96 on the benchmark's capture of the same object): the drawers' insides
     # are where the labels still err; the count and the split are what this checks
     assert r["min_iou"] >= 0.85 and min(r["accuracy"].values()) >= 0.95, r
+
+
+def _drawer(x, y, n, rng):
+    """(n, 3) points of a 20 cm drawer: its front (normal x) at ``x`` and two sides (normal y)
+    behind it, centred at ``y``."""
+    front = _plate([x, y, 0], 0.2, n // 2, rng, 0)
+    sides = [_plate([x - 0.1, y + d, 0], 0.2, n // 4, rng, 1) for d in (-0.1, 0.1)]
+    return np.vstack([front] + sides)
+
+
+def test_refit_on_a_label_holding_two_drawers_keeps_the_motion_of_the_one_that_holds_most():
+    # Drawers slide 100 and 107 mm along x. A label holding all of the first and a third as many
+    # points of the second: plain ICP settles between the two; the scored refit keeps the first.
+    from recon.motion_init import PartMotion
+    from recon.motion_parts import STATES
+
+    rng = np.random.default_rng(1)
+    base = _plate([0, 0, -0.3], 0.8, 4000, rng, 2)
+    a, b = _drawer(0.3, -0.15, 3000, rng), _drawer(0.3, 0.15, 1000, rng)
+    start = np.vstack([base, a, b])
+    end = np.vstack([base, a + [0.100, 0, 0], b + [0.107, 0, 0]])
+    scene = _scene(start, end)
+    m = PartMotion(np.eye(3), np.array([0.100, 0, 0]), 0.0, 0.0, 0)
+    sel = {s: np.r_[np.zeros(4000, bool), np.ones(4000, bool)] for s in STATES}
+    plain = scene.refit(m, start[sel["start"]], end[sel["end"]])
+    scored = scene.refit_labelled(m, sel)
+    assert np.abs(plain.T - m.T).max() > 0.001, plain.T  # the blur this guards against
+    assert np.abs(scored.T - m.T).max() < 0.0005 and scored.angle_deg < 0.05, scored.T
+
+
+def test_motions_no_point_tells_apart_are_one_and_a_door_two_degrees_off_is_not():
+    from recon.motion_init import PartMotion
+    from recon.motion_parts import IDENTITY, _distinct, _needed, STATES
+    from scipy.spatial.transform import Rotation
+
+    rng = np.random.default_rng(2)
+    base = _plate([0, 0, -0.3], 0.8, 4000, rng, 2)
+    door = _plate([0.3, 0.2, 0], 0.4, 3000, rng, 0)  # hinged at its edge y = 0, x = 0.3
+
+    def hinge(deg):
+        R = Rotation.from_euler("z", deg, degrees=True).as_matrix()
+        pivot = np.array([0.3, 0.0, 0.0])
+        return PartMotion(R, pivot - R @ pivot, 0.0, 0.0, 0)
+
+    a, a2, b = hinge(30.0), hinge(30.05), hinge(32.0)
+    start = np.vstack([base, door])
+    end = np.vstack([base, door @ a.R.T + a.T])
+    scene = _scene(start, end)
+    assert len(_distinct(scene, [IDENTITY, a, a2])) == 2
+    assert len(_distinct(scene, [IDENTITY, a, b])) == 3
+    lab = {s: np.r_[np.zeros(4000, int), np.ones(3000, int)] for s in STATES}
+    lab_b = {s: np.r_[np.zeros(4000, int), np.full(1500, 1), np.full(1500, 2)] for s in STATES}
+    # The door's points lose nothing to a motion a twentieth of a degree off; half of them lose
+    # their fit to one 2 degrees off (the far half misses by over a centimetre).
+    assert _needed(scene, [IDENTITY, a, a2], lab_b)[2] < scene.min_size / 2
+    assert _needed(scene, [IDENTITY, a, b], lab)[1] > scene.min_size
