@@ -87,7 +87,7 @@ def main(argv=None) -> int:
                 np.add.at(c, (labels[s], g[s]), 1)
                 print(f"  {tag}, {s}: rows labels, columns true parts\n{c}")
 
-        select, cover, split = mp._select, mp._cover, mp.split_disconnected
+        select, cover, split, needed = mp._select, mp._cover, mp.split_disconnected, mp._needed
         refit_labelled = mp._Scene.refit_labelled
 
         def traced_select(scene, models):
@@ -113,7 +113,6 @@ def main(argv=None) -> int:
             confusion(scene, out, n, "after split")
             return out, n
 
-        needed = mp._needed
         mp._select, mp.split_disconnected = traced_select, traced_split
         if args.rounds:
             mp._Scene.refit_labelled, mp._needed = traced_refit, traced_needed

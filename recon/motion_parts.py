@@ -61,7 +61,7 @@ COLOUR_EDGE = 1e6  # region growing: an edge across a colour edge costs 1 + COLO
 COLOUR_P90 = 5.0  # a colour edge: chromaticity steps over this many times the 90th percentile of all steps
 MIN_COLOUR_STEP = 0.02  # chromaticity (r, g, b) / (r + g + b); sensor noise alone stays well under this
 CROSS_CHECKS = 2  # relabelling rounds in which each state's labels constrain the other's
-ROUNDS = 6  # assign / prune / refit rounds per outer pass
+ROUNDS = 12  # label-and-refit-or-drop rounds per motion selection
 PASSES = 3  # outer passes adding motions for moved points nothing explains
 OTHER = {"start": "end", "end": "start"}
 
@@ -353,11 +353,14 @@ class _Scene:
         t_fit, t_rmse, t = _translation_fit(start_pts, end_pts, m.R @ c + m.T - c, 2 * self.voxel, self.voxel)
         return PartMotion(np.eye(3), t, t_fit, t_rmse, m.n_matches)
 
+    def point_fit(self, m: PartMotion, s: str) -> np.ndarray:
+        """(M_s,) soft fit of state ``s``'s points under ``m``: 1 - (cost / fit_tol)^2, 0 beyond
+        fit_tol. A precise motion scores higher than a blurred one that is still within tolerance."""
+        return np.clip(1.0 - (self.fit(m)[s][0] / self.fit_tol) ** 2, 0.0, None)
+
     def soft_fit(self, m: PartMotion, sel: dict[str, np.ndarray]) -> float:
-        """Sum over both states of 1 - (cost / fit_tol)^2 (0 beyond fit_tol) over the points ``sel``
-        (per state (M_s,) flags) that ``m`` carries."""
-        return float(sum(np.clip(1.0 - (self.fit(m)[s][0][sel[s]] / self.fit_tol) ** 2, 0.0, None).sum()
-                         for s in STATES))
+        """Sum over both states of :meth:`point_fit` over the points ``sel`` (per state (M_s,) flags)."""
+        return float(sum(self.point_fit(m, s)[sel[s]].sum() for s in STATES))
 
     def refit_labelled(self, m: PartMotion, sel: dict[str, np.ndarray]) -> PartMotion:
         """``m`` refitted on the points ``sel`` (per state (M_s,) flags) it is given, or kept.
@@ -384,15 +387,14 @@ def _needed(scene: _Scene, models: list[PartMotion], lab: dict[str, np.ndarray])
     edges' fit; two drawers on one axis 6 mm apart lose their fronts'.
     """
     K = len(models)
-    fit = {s: np.stack([np.clip(1.0 - (scene.fit(m)[s][0] / scene.fit_tol) ** 2, 0.0, None) for m in models], 1)
-           for s in STATES}
     out = np.full(K, np.inf)
+    if K == 1:
+        return out
+    fit = {s: np.stack([scene.point_fit(m, s) for m in models], 1) for s in STATES}
     for k in range(K):
         for s in STATES:
             own = fit[s][lab[s] == k]
-            if K > 1:
-                loss = own[:, k].sum() - np.delete(own, k, axis=1).sum(0).max()
-                out[k] = min(out[k], loss)
+            out[k] = min(out[k], own[:, k].sum() - np.delete(own, k, axis=1).sum(0).max())
     return out
 
 
@@ -407,8 +409,7 @@ def _cover(scene: _Scene, cands: list[PartMotion]) -> list[PartMotion]:
     within 10 % of the best gain the one the lifted matches back most is taken (a symmetric part's
     flip fits its points as well as its motion).
     """
-    fit = {s: np.stack([np.clip(1.0 - (scene.fit(m)[s][0] / scene.fit_tol) ** 2, 0.0, 1.0) for m in cands], 1)
-           for s in STATES}
+    fit = {s: np.stack([scene.point_fit(m, s) for m in cands], 1) for s in STATES}
     chosen = [0]
     have = {s: fit[s][:, 0].copy() for s in STATES}
     while True:
@@ -469,7 +470,7 @@ def _select(scene: _Scene, models: list[PartMotion]) -> list[PartMotion]:
     Refits come first: a rough motion (a drawer's slide registered as a 1-degree turn) is judged
     on what it fits once refitted, not before.
     """
-    for _ in range(2 * ROUNDS):
+    for _ in range(ROUNDS):
         models = _distinct(scene, models)
         _, lab = scene.assign(models)
         refit = [models[0]] + [scene.refit_labelled(m, {s: lab[s] == k for s in STATES})
@@ -623,8 +624,9 @@ def find_motions(scene: _Scene, moved: dict[str, np.ndarray], rng: np.random.Gen
             break
         # The same count can still be better motions: the selection saw the old ones beside the
         # new (fridge 3p s2: a door's 26.8-deg blur replaced by its own 25.0-deg motion).
-        models, same = grown, len(grown) == len(models)
-        if same:
+        grew = len(grown) > len(models)
+        models = grown
+        if not grew:
             break
     return models[: max_parts + 1]
 
