@@ -40,6 +40,7 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components, dijkstra
 from scipy.spatial import cKDTree
+from scipy.spatial.transform import Rotation
 
 from recon.labels import PartLabels
 from recon.motion_init import PartMotion, _icp, _translation_fit, estimate_part_motion, ransac_rigid
@@ -55,6 +56,7 @@ FIT_TOL_P90 = 2.0  # a point fits a motion within this many times the static poi
 MIN_FIT_TOL = 0.003  # m
 SPLIT_GAP = 0.02  # m: pieces of one motion's points further apart than this are separate parts
 SLIDE_DEG = 5.0  # a refit turning by less than this is redone as a pure translation
+SNAP_DEG = 10.0  # a slide within this of another slide's direction is also tried along that direction
 TEXTURE_SCALE = 0.02  # region growing: a step costs (1 + (mismatch / this)^2) times its length
 CREASE = 10.0  # region growing: an edge across a 90-degree crease costs 1 + CREASE times its length
 COLOUR_EDGE = 1e6  # region growing: an edge across a colour edge costs 1 + COLOUR_EDGE times its length
@@ -206,6 +208,24 @@ def _as_matrix(m: PartMotion) -> np.ndarray:
 IDENTITY = PartMotion(np.eye(3), np.zeros(3), 1.0, 0.0, 0)
 
 
+def _hinged(m: PartMotion) -> PartMotion:
+    """``m`` as a turn about a fixed line if it turns by over SLIDE_DEG: its translation along its
+    rotation axis removed (a revolute joint does not screw).
+
+    A rigid fit may carry one door onto its identical neighbour above it, a 26-degree turn with a
+    30-cm shift along the hinge (storage 7p s0: each of two stacked doors' points fitted, 78 and
+    58 %, by the motion that carries it onto the other door's end pose). Without the shift such a
+    fit carries nothing onto anything, while a door's own fit moves by its noise (a millimetre).
+    """
+    if m.angle_deg <= SLIDE_DEG:
+        return m
+    axis = Rotation.from_matrix(m.R).as_rotvec()
+    axis /= np.linalg.norm(axis)
+    if abs(m.T @ axis) < 1e-9:
+        return m
+    return PartMotion(m.R, m.T - (m.T @ axis) * axis, m.fitness, m.rmse, m.n_matches)
+
+
 class _Scene:
     """Both states' fused clouds with their trees and neighbour graphs, and the thresholds."""
 
@@ -341,14 +361,15 @@ class _Scene:
         A fit that turns by under SLIDE_DEG is redone as a pure translation: a part slides or it
         turns by a visible angle. A drawer's few points (its front, and long faces that slide along
         themselves) leave a rigid fit free to tilt by a degree or two, and on points of two drawers
-        that slide different lengths a small turn fits both at once, a blur that is neither.
+        that slide different lengths a small turn fits both at once, a blur that is neither. A
+        turn is made a hinge's turn (:func:`_hinged`).
         """
         if len(start_pts) < 10 or len(end_pts) < 10:
             return m
         T, fit, rmse = _icp(start_pts, end_pts, _as_matrix(m), 2 * self.voxel, self.voxel)
         rigid = PartMotion(T[:3, :3].copy(), T[:3, 3].copy(), fit, rmse, m.n_matches)
         if rigid.angle_deg > SLIDE_DEG:
-            return rigid
+            return _hinged(rigid)
         c = start_pts.mean(0)
         t_fit, t_rmse, t = _translation_fit(start_pts, end_pts, m.R @ c + m.T - c, 2 * self.voxel, self.voxel)
         return PartMotion(np.eye(3), t, t_fit, t_rmse, m.n_matches)
@@ -361,6 +382,19 @@ class _Scene:
     def soft_fit(self, m: PartMotion, sel: dict[str, np.ndarray]) -> float:
         """Sum over both states of :meth:`point_fit` over the points ``sel`` (per state (M_s,) flags)."""
         return float(sum(self.point_fit(m, s)[sel[s]].sum() for s in STATES))
+
+    def around(self, sel: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        """Per state (M_s,) flags: the points ``sel`` and the moved points (the identity is
+        contradicted there) within SPLIT_GAP of them."""
+        moved = self.contradicted(IDENTITY)
+        out = {}
+        for s in STATES:
+            near = np.zeros(len(sel[s]), bool)
+            if sel[s].any():
+                d, _ = cKDTree(self.clouds[s][sel[s]]).query(self.clouds[s], distance_upper_bound=SPLIT_GAP)
+                near = np.isfinite(d)
+            out[s] = sel[s] | (near & moved[s])
+        return out
 
     def refit_labelled(self, m: PartMotion, sel: dict[str, np.ndarray]) -> PartMotion:
         """``m`` refitted on the points ``sel`` (per state (M_s,) flags) it is given, or kept.
@@ -409,6 +443,7 @@ def _cover(scene: _Scene, cands: list[PartMotion]) -> list[PartMotion]:
     within 10 % of the best gain the one the lifted matches back most is taken (a symmetric part's
     flip fits its points as well as its motion).
     """
+    cands = [_hinged(m) for m in cands]
     fit = {s: np.stack([scene.point_fit(m, s) for m in cands], 1) for s in STATES}
     chosen = [0]
     have = {s: fit[s][:, 0].copy() for s in STATES}
@@ -462,6 +497,37 @@ def _distinct(scene: _Scene, models: list[PartMotion]) -> list[PartMotion]:
     return keep
 
 
+def _is_slide(m: PartMotion) -> bool:
+    return bool(np.array_equal(m.R, np.eye(3)) and np.linalg.norm(m.T) > 0)
+
+
+def _parallel(scene: _Scene, m: PartMotion, others: list[PartMotion], sel: dict[str, np.ndarray]) -> PartMotion:
+    """Slide ``m`` or its length along the direction of another slide of ``others`` within
+    SNAP_DEG of it, whichever has the largest soft fit on :meth:`_Scene.around` the points ``sel``
+    (per state (M_s,) flags: its label).
+
+    Drawers of one cabinet slide along one axis, and a drawer whose label holds little more than
+    its front (its sides slide along themselves, so every slide fits them and another drawer's
+    region may take them) leaves its slide's sideways component to chance: table 4p s2 found a
+    13.5-cm slide 4.5 degrees off the 12.8-cm slide of the drawer beside it, 1 cm sideways, so that
+    its own sides no longer fitted it. The sides around the front tell the directions apart; a
+    drawer that really slides at an angle to its neighbour keeps its own direction.
+    """
+    if not _is_slide(m):
+        return m
+    cands = [m]
+    for o in others:
+        if not _is_slide(o):
+            continue
+        d = o.T / np.linalg.norm(o.T)
+        if 1e-3 < np.arccos(np.clip(m.T @ d / np.linalg.norm(m.T), -1.0, 1.0)) < np.radians(SNAP_DEG):
+            cands.append(PartMotion(np.eye(3), (m.T @ d) * d, m.fitness, m.rmse, m.n_matches))
+    if len(cands) == 1:
+        return m
+    region = scene.around(sel)
+    return max(cands, key=lambda c: scene.soft_fit(c, region))
+
+
 def _select(scene: _Scene, models: list[PartMotion]) -> list[PartMotion]:
     """Refit every motion on its labelled points until they settle; then drop, one at a time, the
     motion whose points need it least (:func:`_needed`) while that is under half a part's worth,
@@ -473,7 +539,8 @@ def _select(scene: _Scene, models: list[PartMotion]) -> list[PartMotion]:
     for _ in range(ROUNDS):
         models = _distinct(scene, models)
         _, lab = scene.assign(models)
-        refit = [models[0]] + [scene.refit_labelled(m, {s: lab[s] == k for s in STATES})
+        own = [{s: lab[s] == k for s in STATES} for k in range(len(models))]
+        refit = [models[0]] + [_parallel(scene, scene.refit_labelled(m, own[k]), models[:k] + models[k + 1:], own[k])
                                for k, m in enumerate(models[1:], 1)]
         if max(np.abs(_as_matrix(a) - _as_matrix(b)).max() for a, b in zip(models, refit)) >= 1e-4:
             models = refit
@@ -529,43 +596,83 @@ def _residual_candidates(scene: _Scene, models: list[PartMotion], moved: dict[st
     return out
 
 
+def _pieces(scene: _Scene, m: PartMotion, labels: dict[str, np.ndarray], k: int
+            ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The pieces of label ``k`` (motion ``m``): (N,) start and (N',) end point indices with the
+    label, and for each the (N,) / (N',) index of its piece.
+
+    A piece is a connected component of the start points with the label (edges shorter than
+    SPLIT_GAP, since sampling holes in one part's surface at 128 px reach a centimetre, and not
+    across a colour edge). End points follow the piece whose start points, moved by ``m``, lie
+    nearest.
+    """
+    idx = np.nonzero(labels["start"] == k)[0]
+    eidx = np.nonzero(labels["end"] == k)[0]
+    owner = np.zeros(len(idx), np.int64)
+    if len(idx) == 0 or len(eidx) == 0:
+        return idx, eidx, owner, np.zeros(len(eidx), np.int64)
+    S = scene.clouds["start"]
+    pieces = _clusters(S[idx], max(SPLIT_GAP, 4 * scene.spacing["start"]), 1,
+                       scene.chroma["start"][idx], scene.colour_tol)
+    for i, piece in enumerate(pieces):
+        owner[piece] = i
+    _, nn = cKDTree(S[idx] @ m.R.T + m.T).query(scene.clouds["end"][eidx])
+    return idx, eidx, owner, owner[nn]
+
+
+def reassign_pieces(scene: _Scene, models: list[PartMotion], labels: dict[str, np.ndarray]
+                    ) -> dict[str, np.ndarray]:
+    """Per state (M_s,) labels where each piece (:func:`_pieces`) of a moving label that another
+    motion fits clearly better (a quarter more soft fit, and a quarter of a part's worth) takes
+    that motion's label.
+
+    Region growing hands a point to the motion that reaches it first, not to the one that fits it:
+    a drawer whose own motion has few seeds (its faces slide along themselves, so other slides fit
+    them too) is grown into from its neighbour's region, across the colour edge between them
+    (table 4p s2: half of a drawer sliding 13.5 cm labelled with its neighbour's 12.8-cm slide,
+    which fits under 40 % of it). The piece is then a part of its own to the split, which cannot
+    refit its slide from faces that slide along themselves.
+    """
+    out = {s: labels[s].copy() for s in STATES}
+    fit = {s: np.stack([scene.point_fit(m, s) for m in models], 1) for s in STATES}
+    for k in range(1, len(models)):
+        idx, eidx, owner, e_owner = _pieces(scene, models[k], labels, k)
+        for i in range(owner.max() + 1 if len(idx) else 0):
+            got = fit["start"][idx[owner == i]].sum(0) + fit["end"][eidx[e_owner == i]].sum(0)
+            j = int(got.argmax())
+            if j != k and got[j] >= 1.25 * got[k] + scene.min_size / 4:
+                out["start"][idx[owner == i]] = j
+                out["end"][eidx[e_owner == i]] = j
+    return out
+
+
 def split_disconnected(scene: _Scene, models: list[PartMotion], labels: dict[str, np.ndarray],
                        moved: dict[str, np.ndarray]) -> tuple[dict[str, np.ndarray], int]:
-    """Per state (M_s,) labels with every moving label split into its separate pieces, and the
-    number of labels.
+    """Per state (M_s,) labels with every moving label split into its separate pieces
+    (:func:`_pieces`), and the number of labels.
 
     Two drawers on one axis that open by nearly the same amount (116.8 and 120.5 mm, or 127 and
     128 mm) have one motion within the sensor's noise; they are two parts where their surfaces do
-    not touch or where the colour changes between them. A piece is a connected component of the
-    start points with the label (edges shorter than SPLIT_GAP, since sampling holes in one part's
-    surface at 128 px reach a centimetre, and not across a colour edge). A piece becomes a part of
-    its own if it holds a part's worth of points in both states and half a part's worth of them,
-    in one state, is seen to have ``moved`` (per state (M_s,) flags: the identity is contradicted
-    there; a piece of the base that the label grew into is not); other pieces keep the label. End
-    points follow the piece whose moved start points lie nearest.
+    not touch or where the colour changes between them. A piece becomes a part of its own if it
+    holds a part's worth of points in both states and half a part's worth of them, in one state,
+    is seen to have ``moved`` (per state (M_s,) flags: the identity is contradicted there; a piece
+    of the base that the label grew into is not); other pieces keep the label.
     """
     out = {s: labels[s].copy() for s in STATES}
     n = len(models)
-    S, E = scene.clouds["start"], scene.clouds["end"]
     for k in range(1, len(models)):
-        idx = np.nonzero(labels["start"] == k)[0]
-        eidx = np.nonzero(labels["end"] == k)[0]
-        if len(idx) < 2 * scene.min_size or len(eidx) == 0:
+        if (labels["start"] == k).sum() < 2 * scene.min_size:
             continue
-        pieces = _clusters(S[idx], max(SPLIT_GAP, 4 * scene.spacing["start"]), 1,
-                           scene.chroma["start"][idx], scene.colour_tol)
-        m = models[k]
-        owner = np.zeros(len(idx), np.int64)
-        for i, piece in enumerate(pieces):
-            owner[piece] = i
-        _, nn = cKDTree(S[idx] @ m.R.T + m.T).query(E[eidx])
-        e_owner = owner[nn]
+        idx, eidx, owner, e_owner = _pieces(scene, models[k], labels, k)
+        if len(eidx) == 0:
+            continue
 
         def evidence(i: int) -> int:
             return max(int(moved["start"][idx[owner == i]].sum()), int(moved["end"][eidx[e_owner == i]].sum()))
 
-        big = [i for i, piece in enumerate(pieces)
-               if len(piece) >= scene.min_size and (e_owner == i).sum() >= scene.min_size
+        sizes = np.bincount(owner)
+        big = [i for i in np.argsort(-sizes, kind="stable")
+               if sizes[i] >= scene.min_size and (e_owner == i).sum() >= scene.min_size
                and evidence(i) >= scene.min_size / 2]
         for i in big[1:]:  # the largest keeps label k
             out["start"][idx[owner == i]] = n
@@ -659,7 +766,7 @@ def discover_parts(capture: Capture, seed: int = 0) -> PartLabels:
     motions = find_motions(scene, moved, rng)
     if len(motions) == 1:
         raise CaptureError(capture.root, "no moving region could be registered between the two states; give --masks")
-    grown = scene.final_labels(motions)
+    grown = reassign_pieces(scene, motions, scene.final_labels(motions))
     labels_pts, K = split_disconnected(scene, motions, grown, moved)
     if K > len(motions):
         # A split piece may be a part whose own motion the cover missed (a door 4 deg from its
@@ -672,7 +779,8 @@ def discover_parts(capture: Capture, seed: int = 0) -> PartLabels:
             src = motions[int(np.bincount(grown["start"][sel["start"]]).argmax())]
             pieces.append(scene.refit_labelled(src, sel))
         motions = _select(scene, pieces)
-        labels_pts, K = split_disconnected(scene, motions, scene.final_labels(motions), moved)
+        labels_pts, K = split_disconnected(scene, motions, reassign_pieces(scene, motions, scene.final_labels(motions)),
+                                           moved)
     out = {}
     for s in STATES:
         tree = scene.trees[s]

@@ -367,3 +367,69 @@ def test_motions_no_point_tells_apart_are_one_and_a_door_two_degrees_off_is_not(
     # their fit to one 2 degrees off (the far half misses by over a centimetre).
     assert _needed(scene, [IDENTITY, a, a2], lab_b)[2] < scene.min_size / 2
     assert _needed(scene, [IDENTITY, a, b], lab)[1] > scene.min_size
+
+
+def test_a_turn_that_screws_along_its_axis_is_made_a_hinge_and_a_hinge_is_kept():
+    # A door's own turn about a vertical line off the origin stays as it is; the same turn with a
+    # 30-cm shift along its axis (what carries a door onto an identical door above it) loses the
+    # shift and keeps where the line is.
+    from recon.motion_init import PartMotion
+    from recon.motion_parts import _hinged
+    from scipy.spatial.transform import Rotation
+
+    R = Rotation.from_rotvec(np.radians(26.0) * np.array([0.0, 0.6, 0.8])).as_matrix()
+    pivot = np.array([0.3, -0.2, 0.1])
+    door = PartMotion(R, pivot - R @ pivot, 0.0, 0.0, 0)
+    assert _hinged(door) is door
+    screw = PartMotion(R, door.T + 0.3 * np.array([0.0, 0.6, 0.8]), 0.0, 0.0, 0)
+    fixed = _hinged(screw)
+    assert np.allclose(fixed.R, R) and np.allclose(fixed.T, door.T, atol=1e-9), (fixed.T, door.T)
+    slide = PartMotion(np.eye(3), np.array([0.0, 0.0, 0.2]), 0.0, 0.0, 0)
+    assert _hinged(slide) is slide  # a slide is not a turn
+
+
+def test_a_slide_off_its_neighbours_direction_is_snapped_where_its_sides_say_so():
+    # A drawer (front and two sides) slides 10 cm along x; its slide was found 4.5 degrees off,
+    # 8 mm sideways, which its front fits but its sides do not. Its neighbour's slide along x gives
+    # the direction. A drawer that really slides 4.5 degrees off keeps its own direction.
+    from recon.motion_init import PartMotion
+    from recon.motion_parts import STATES, _parallel
+
+    rng = np.random.default_rng(3)
+    base = _plate([0, 0, -0.3], 0.8, 4000, rng, 2)
+    drawer = _drawer(0.3, 0.0, 3000, rng)
+    off = np.array([np.cos(np.radians(4.5)), np.sin(np.radians(4.5)), 0.0]) * 0.1
+    neighbour = PartMotion(np.eye(3), np.array([0.12, 0.0, 0.0]), 0.0, 0.0, 0)
+    sel = {s: np.r_[np.zeros(4000, bool), np.ones(3000, bool)] for s in STATES}
+    found = PartMotion(np.eye(3), off, 0.0, 0.0, 0)
+    for truth in (np.array([0.1, 0.0, 0.0]), off):
+        scene = _scene(np.vstack([base, drawer]), np.vstack([base, drawer + truth]))
+        out = _parallel(scene, found, [neighbour], sel)
+        if truth[1] == 0:
+            assert abs(out.T[1]) < 1e-9 and abs(out.T[0] - 0.1 * np.cos(np.radians(4.5))) < 1e-9, out.T
+        else:
+            assert out is found, out.T
+    rotated = PartMotion(np.eye(3), np.array([0.0, 0.1, 0.0]), 0.0, 0.0, 0)  # 90 degrees off: not tried
+    assert _parallel(scene, rotated, [neighbour], sel) is rotated
+
+
+def test_a_piece_another_motion_fits_clearly_better_takes_its_label():
+    # Two fronts apart, both in the label of a 10-cm slide; the second really slides 14 cm and its
+    # motion is in the set: it takes that label. A base plate the identity fits is left alone.
+    from recon.motion_init import PartMotion
+    from recon.motion_parts import IDENTITY, reassign_pieces
+
+    rng = np.random.default_rng(4)
+    start, _, lab, motions, _ = _two_fronts(rng, 0.2)
+    end = start.copy()
+    end[4000:5500] += [0.10, 0, 0]
+    end[5500:] += [0.14, 0, 0]
+    motions = [IDENTITY, motions[1], PartMotion(np.eye(3), np.array([0.14, 0, 0]), 0.0, 0.0, 0)]
+    out = reassign_pieces(_scene(start, end), motions, {"start": lab, "end": lab.copy()})
+    for s in ("start", "end"):
+        assert (out[s][:4000] == 0).all() and (out[s][4000:5500] == 1).all() and (out[s][5500:] == 2).all()
+    # Both fronts truly slide 10 cm: nothing changes hands.
+    start, end, lab, motions, _ = _two_fronts(rng, 0.2)
+    motions = motions + [PartMotion(np.eye(3), np.array([0.14, 0, 0]), 0.0, 0.0, 0)]
+    out = reassign_pieces(_scene(start, end), motions, {"start": lab, "end": lab.copy()})
+    assert all((out[s] == lab).all() for s in ("start", "end"))
