@@ -124,18 +124,29 @@ def _contradicted(same: np.ndarray, through: np.ndarray) -> np.ndarray:
     return (through >= 2) & (through > same)
 
 
-def _seeds(cost: np.ndarray, contra: np.ndarray, nbr: np.ndarray, tol: float) -> np.ndarray:
-    """(M, K) seeds: points consistent with one motion and contradicted by all others, most of
-    whose neighbours ``nbr`` (M, k) agree.
+def _seeds(cost: np.ndarray, contra: np.ndarray, land: np.ndarray, contra_other: np.ndarray, nbr: np.ndarray,
+           tol: float) -> np.ndarray:
+    """(M, K) seeds: points consistent with one motion and contradicted under every other, here or
+    where that motion carries them in the other state; most of whose neighbours ``nbr`` (M, k)
+    agree.
 
     Under motion k a point is *consistent* (cost < ``tol``: it lands on the other state's
     surface), *contradicted* (it lands where the other state's views see through) or *unknown*
-    (it lands out of their sight).
+    (it lands out of their sight). ``land`` (M, K) is the index of the other state's point each
+    motion carries a point onto and ``contra_other`` (M_o, K) the other state's contradictions: if
+    motion k is the point's, the point it lands on is the same piece of surface seen in the other
+    state, and a motion contradicted there is ruled out too. Of three drawers on one axis, the
+    middle one's front moved by the shorter slide lands behind its end pose, hidden, and only its
+    end pose moved back by that slide lands in free space (storage 5p s2: no seed, so its region
+    went to its neighbours).
     """
     M, K = cost.shape
     cons = cost < tol
     best = cost.argmin(1)
-    unique = cons[np.arange(M), best] & (cons.sum(1) == 1) & (contra.sum(1) == K - 1) & ~contra[np.arange(M), best]
+    rows = np.arange(M)
+    against = contra | contra_other[land[rows, best]]
+    against[rows, best] = False
+    unique = cons[rows, best] & (cons.sum(1) == 1) & (against.sum(1) == K - 1) & ~contra[rows, best]
     seed = unique & ((unique[nbr] & (best[nbr] == best[:, None])).mean(1) >= 0.5)
     out = np.zeros((M, K), bool)
     out[np.nonzero(seed)[0], best[seed]] = True
@@ -319,7 +330,7 @@ class _Scene:
                 K = len(models)
                 block = {s: contra[s] | (cons[s] & (prev[OTHER[s]][land[s]] != np.arange(K)[None, :]))
                          for s in STATES}
-            own = {s: _seeds(cost[s], block[s], self.nbr[s], self.fit_tol) for s in STATES}
+            own = {s: _seeds(cost[s], block[s], land[s], block[OTHER[s]], self.nbr[s], self.fit_tol) for s in STATES}
             for s in STATES:
                 seeds = own[s].copy()
                 for k in range(len(models)):

@@ -433,3 +433,28 @@ def test_a_piece_another_motion_fits_clearly_better_takes_its_label():
     motions = motions + [PartMotion(np.eye(3), np.array([0.14, 0, 0]), 0.0, 0.0, 0)]
     out = reassign_pieces(_scene(start, end), motions, {"start": lab, "end": lab.copy()})
     assert all((out[s] == lab).all() for s in ("start", "end"))
+
+
+def test_a_seed_may_rule_a_motion_out_where_its_points_land_in_the_other_state():
+    # 50 points of a middle drawer's front, consistent with its own slide (1) only. The longer
+    # slide (2) carries them into free space; the shorter one (0) carries them behind the front,
+    # hidden, and is contradicted only at the points they land on in the other state (the end
+    # pose moved back lands in front of the start pose). That rules it out too.
+    from recon.motion_parts import _seeds
+
+    M, K = 50, 3
+    cost = np.tile([0.014, 0.001, 0.008], (M, 1))
+    contra = np.zeros((M, K), bool)
+    contra[:, 2] = True
+    land = np.tile(np.arange(M)[:, None], (1, K))
+    nbr = np.stack([(np.arange(M) + d) % M for d in (1, 2, 3, 4)], 1)
+    hidden = np.zeros((M, K), bool)
+    assert not _seeds(cost, contra, land, hidden, nbr, tol=0.003).any()
+    seen = hidden.copy()
+    seen[:, 0] = True
+    seeds = _seeds(cost, contra, land, seen, nbr, tol=0.003)
+    assert seeds[:, 1].all() and not seeds[:, [0, 2]].any()
+    # The partner's contradiction of the point's own motion does not stand in for another's.
+    own = hidden.copy()
+    own[:, 1] = True
+    assert not _seeds(cost, contra, land, own, nbr, tol=0.003).any()
