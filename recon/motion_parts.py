@@ -8,18 +8,21 @@ Multi-model rigid fitting over both states' fused depth, the part count decided 
    views see through) or *unknown* (carried out of their sight).
 2. Candidate motions: the identity (the static base), sequential RANSAC on lifted SIFT matches
    S -> E, and ICP of small patches of moved points; a fit that turns by under SLIDE_DEG is redone
-   as a pure translation.
+   as a pure translation, one that turns by more loses its shift along its axis (a joint slides or
+   turns about a line; it does not screw).
 3. A greedy cover over the candidates' soft fits chooses the motions; then, repeatedly, every
    point is labelled by region growing (:func:`_grow`, seeds shared between the states), each
    motion is refitted on its labelled points where that raises their soft fit (ICP alone settles
-   between two drawers whose points share a label), and once the fits settle the motion whose own
-   points lose least when another motion carries them is dropped while that loss is under half a
-   part's worth. Motions that move no point of the object apart by the tolerance are one. No
+   between two drawers whose points share a label), a slide is also tried along a neighbouring
+   slide's direction (a drawer's front alone leaves its sideways component free), and once the
+   fits settle the motion whose own points lose least when another motion carries them is dropped
+   while that loss is under half a part's worth. Motions that move no point of the object apart by the tolerance are one. No
    angle threshold merges motions: two doors on one hinge opening 38.9 and 37.1 degrees stay two
    parts, because at their far edges the other door's motion misses by centimetres.
 4. Moved points nothing explains yet are clustered and each cluster registered on its own; new
    motions go back to 3.
-5. Labels of one motion whose points fall apart by more than SPLIT_GAP, or across a colour edge,
+5. A piece of a label (points apart by more than SPLIT_GAP, or across a colour edge) that another
+   motion fits clearly better takes that motion's label; other pieces of one motion's label
    become separate parts (drawers opening by the same amount); points no region reached (seen in
    one state only) take the nearest reached point's label; the labels are rendered back into every
    view.
@@ -56,7 +59,7 @@ FIT_TOL_P90 = 2.0  # a point fits a motion within this many times the static poi
 MIN_FIT_TOL = 0.003  # m
 SPLIT_GAP = 0.02  # m: pieces of one motion's points further apart than this are separate parts
 SLIDE_DEG = 5.0  # a refit turning by less than this is redone as a pure translation
-SNAP_DEG = 10.0  # a slide within this of another slide's direction is also tried along that direction
+SNAP_DEG = 20.0  # a slide within this of another slide's direction is also tried along that direction
 TEXTURE_SCALE = 0.02  # region growing: a step costs (1 + (mismatch / this)^2) times its length
 CREASE = 10.0  # region growing: an edge across a 90-degree crease costs 1 + CREASE times its length
 COLOUR_EDGE = 1e6  # region growing: an edge across a colour edge costs 1 + COLOUR_EDGE times its length
