@@ -59,6 +59,7 @@ FIT_TOL_P90 = 2.0  # a point fits a motion within this many times the static poi
 MIN_FIT_TOL = 0.003  # m
 SPLIT_GAP = 0.02  # m: pieces of one motion's points further apart than this are separate parts
 SLIDE_DEG = 5.0  # a refit turning by less than this is redone as a pure translation
+MAX_PITCH = 0.1  # of the object's extent: a turn shifting further along its axis is no joint's
 SNAP_DEG = 20.0  # a slide within this of another slide's direction is also tried along that direction
 TEXTURE_SCALE = 0.02  # region growing: a step costs (1 + (mismatch / this)^2) times its length
 CREASE = 10.0  # region growing: an edge across a 90-degree crease costs 1 + CREASE times its length
@@ -222,20 +223,23 @@ def _as_matrix(m: PartMotion) -> np.ndarray:
 IDENTITY = PartMotion(np.eye(3), np.zeros(3), 1.0, 0.0, 0)
 
 
-def _hinged(m: PartMotion) -> PartMotion:
-    """``m`` as a turn about a fixed line if it turns by over SLIDE_DEG: its translation along its
-    rotation axis removed (a revolute joint does not screw).
+def _hinged(m: PartMotion, max_pitch: float) -> PartMotion:
+    """``m`` as a turn about a fixed line if it turns by over SLIDE_DEG and shifts by over
+    ``max_pitch`` (m) along its rotation axis: that shift removed (a revolute joint does not screw).
 
     A rigid fit may carry one door onto its identical neighbour above it, a 26-degree turn with a
     30-cm shift along the hinge (storage 7p s0: each of two stacked doors' points fitted, 78 and
     58 %, by the motion that carries it onto the other door's end pose). Without the shift such a
-    fit carries nothing onto anything, while a door's own fit moves by its noise (a millimetre).
+    fit carries nothing onto anything. Smaller shifts are left alone: they are the noise of the
+    fitted axis's direction, which a hinge line 20 cm off the origin turns into centimetres (a
+    laptop lid's 41.5-degree fits shift by up to 2.6 cm along their axes; removing that moves the
+    lid by as much).
     """
     if m.angle_deg <= SLIDE_DEG:
         return m
     axis = Rotation.from_matrix(m.R).as_rotvec()
     axis /= np.linalg.norm(axis)
-    if abs(m.T @ axis) < 1e-9:
+    if abs(m.T @ axis) <= max_pitch:
         return m
     return PartMotion(m.R, m.T - (m.T @ axis) * axis, m.fitness, m.rmse, m.n_matches)
 
@@ -383,7 +387,7 @@ class _Scene:
         T, fit, rmse = _icp(start_pts, end_pts, _as_matrix(m), 2 * self.voxel, self.voxel)
         rigid = PartMotion(T[:3, :3].copy(), T[:3, 3].copy(), fit, rmse, m.n_matches)
         if rigid.angle_deg > SLIDE_DEG:
-            return _hinged(rigid)
+            return _hinged(rigid, MAX_PITCH * self.extent)
         c = start_pts.mean(0)
         t_fit, t_rmse, t = _translation_fit(start_pts, end_pts, m.R @ c + m.T - c, 2 * self.voxel, self.voxel)
         return PartMotion(np.eye(3), t, t_fit, t_rmse, m.n_matches)
@@ -457,7 +461,7 @@ def _cover(scene: _Scene, cands: list[PartMotion]) -> list[PartMotion]:
     within 10 % of the best gain the one the lifted matches back most is taken (a symmetric part's
     flip fits its points as well as its motion).
     """
-    cands = [_hinged(m) for m in cands]
+    cands = [_hinged(m, MAX_PITCH * scene.extent) for m in cands]
     fit = {s: np.stack([scene.point_fit(m, s) for m in cands], 1) for s in STATES}
     chosen = [0]
     have = {s: fit[s][:, 0].copy() for s in STATES}

@@ -370,9 +370,9 @@ def test_motions_no_point_tells_apart_are_one_and_a_door_two_degrees_off_is_not(
 
 
 def test_a_turn_that_screws_along_its_axis_is_made_a_hinge_and_a_hinge_is_kept():
-    # A door's own turn about a vertical line off the origin stays as it is; the same turn with a
-    # 30-cm shift along its axis (what carries a door onto an identical door above it) loses the
-    # shift and keeps where the line is.
+    # A door's own turn about a line off the origin stays as it is; the same turn with a 30-cm shift
+    # along its axis (what carries a door onto an identical door above it) loses the shift and
+    # keeps where the line is; a 2-cm shift (an axis fitted a degree off) is kept.
     from recon.motion_init import PartMotion
     from recon.motion_parts import _hinged
     from scipy.spatial.transform import Rotation
@@ -380,12 +380,14 @@ def test_a_turn_that_screws_along_its_axis_is_made_a_hinge_and_a_hinge_is_kept()
     R = Rotation.from_rotvec(np.radians(26.0) * np.array([0.0, 0.6, 0.8])).as_matrix()
     pivot = np.array([0.3, -0.2, 0.1])
     door = PartMotion(R, pivot - R @ pivot, 0.0, 0.0, 0)
-    assert _hinged(door) is door
+    assert _hinged(door, 0.1) is door
     screw = PartMotion(R, door.T + 0.3 * np.array([0.0, 0.6, 0.8]), 0.0, 0.0, 0)
-    fixed = _hinged(screw)
+    fixed = _hinged(screw, 0.1)
     assert np.allclose(fixed.R, R) and np.allclose(fixed.T, door.T, atol=1e-9), (fixed.T, door.T)
+    noisy = PartMotion(R, door.T + 0.02 * np.array([0.0, 0.6, 0.8]), 0.0, 0.0, 0)
+    assert _hinged(noisy, 0.1) is noisy  # an axis's noise, not a screw
     slide = PartMotion(np.eye(3), np.array([0.0, 0.0, 0.2]), 0.0, 0.0, 0)
-    assert _hinged(slide) is slide  # a slide is not a turn
+    assert _hinged(slide, 0.1) is slide  # a slide is not a turn
 
 
 def test_a_slide_off_its_neighbours_direction_is_snapped_where_its_sides_say_so():
