@@ -16,9 +16,10 @@ Multi-model rigid fitting over both states' fused depth, the part count decided 
    between two drawers whose points share a label), a slide is also tried along a neighbouring
    slide's direction (a drawer's front alone leaves its sideways component free), and once the
    fits settle the motion whose own points lose least when another motion carries them is dropped
-   while that loss is under half a part's worth. Motions that move no point of the object apart by the tolerance are one. No
-   angle threshold merges motions: two doors on one hinge opening 38.9 and 37.1 degrees stay two
-   parts, because at their far edges the other door's motion misses by centimetres.
+   while that loss is under half a part's worth. Motions that move no point of the object apart
+   by the tolerance are one. No angle threshold merges motions: two doors on one hinge opening
+   38.9 and 37.1 degrees stay two parts, because at their far edges the other door's motion
+   misses by centimetres.
 4. Moved points nothing explains yet are clustered and each cluster registered on its own; new
    motions go back to 3.
 5. A piece of a label (points apart by more than SPLIT_GAP, or across a colour edge) that another
