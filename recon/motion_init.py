@@ -230,6 +230,58 @@ def _translation_fit(src: np.ndarray, dst: np.ndarray, t0: np.ndarray, max_dist:
     return float(ok.mean()), (float(np.sqrt(np.mean(dist[ok] ** 2))) if ok.any() else float("inf")), t
 
 
+def hinge_axis(R: np.ndarray, T: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The (3,) point nearest the origin on the screw axis of ``x' = R x + T`` (m), and its (3,)
+    unit direction. ``R`` must turn by a visible angle (the point is ill-posed near the identity)."""
+    u = Rotation.from_matrix(R).as_rotvec()
+    u = u / np.linalg.norm(u)
+    p = np.linalg.lstsq(np.eye(3) - R, T - (T @ u) * u, rcond=None)[0]
+    return p - (p @ u) * u, u
+
+
+def hinge_fit(src: np.ndarray, dst: np.ndarray, R0: np.ndarray, T0: np.ndarray, max_dist: float, voxel: float,
+              iters: int = 30) -> tuple[np.ndarray, np.ndarray, float, float]:
+    """Point-to-plane ICP of the (N,3) ``src`` onto the (N',3) ``dst`` points restricted to turns
+    about a line, ``x' = R (x - p) + p``, from the rigid motion (R0, T0) (which need not be one).
+
+    A free rigid fit of a door or a lid also shifts it along its axis by the noise of the axis's
+    direction (centimetres, for a hinge 20 cm from the origin); removing that shift afterwards moves
+    the part by as much. Here the line's direction and position and the angle are fitted together,
+    so no shift arises. Each Gauss-Newton step linearises a left rotation increment w and a move dp
+    of the line's point: n_i . d x_i = ((R (a_i - p)) x n_i) . w + ((I - R)^T n_i) . dp, solved by
+    least squares (dp along the axis changes nothing; lstsq takes the minimum-norm step).
+
+    Returns: R (3,3), T (3,), the fraction of the downsampled ``src`` within ``max_dist`` (m) of
+    ``dst`` and their RMSE (m).
+    """
+    from scipy.spatial import cKDTree
+
+    o3d = open3d()
+    a = np.asarray(o3d.geometry.PointCloud(o3d.utility.Vector3dVector(src)).voxel_down_sample(voxel).points)
+    bp = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(dst)).voxel_down_sample(voxel)
+    bp.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=voxel * 4, max_nn=30))
+    b, nb = np.asarray(bp.points), np.asarray(bp.normals)
+    tree = cKDTree(b)
+    p, _ = hinge_axis(R0, T0)
+    R = R0.copy()
+    for d in [max_dist * 4] * (iters // 3) + [max_dist * 2] * (iters // 3) + [max_dist] * (iters // 3):
+        arm = (a - p) @ R.T
+        dist, idx = tree.query(arm + p, distance_upper_bound=d)
+        ok = np.isfinite(dist)
+        if ok.sum() < 6:
+            break
+        n = nb[idx[ok]]
+        r = np.einsum("ij,ij->i", b[idx[ok]] - (arm[ok] + p), n)
+        J = np.hstack([np.cross(arm[ok], n), n @ (np.eye(3) - R)])
+        step = np.linalg.lstsq(J, r, rcond=None)[0]
+        R = Rotation.from_rotvec(step[:3]).as_matrix() @ R
+        p = p + step[3:]
+    T = p - R @ p
+    dist, _ = tree.query(a @ R.T + T, distance_upper_bound=max_dist)
+    ok = np.isfinite(dist)
+    return R, T, float(ok.mean()), (float(np.sqrt(np.mean(dist[ok] ** 2))) if ok.any() else float("inf"))
+
+
 def choose_static(motions: list[PartMotion], extent: float, pixel_counts: np.ndarray) -> int:
     """The static part: the motion closest to the identity (rotation in rad + translation / extent).
 

@@ -8,15 +8,15 @@ Multi-model rigid fitting over both states' fused depth, the part count decided 
    views see through) or *unknown* (carried out of their sight).
 2. Candidate motions: the identity (the static base), sequential RANSAC on lifted SIFT matches
    S -> E, and ICP of small patches of moved points; a fit that turns by under SLIDE_DEG is redone
-   as a pure translation, one that turns by more loses its shift along its axis (a joint slides or
-   turns about a line; it does not screw).
+   as a pure translation, one that turns by more is refitted as a turn about a line (a joint
+   slides or turns about a line; it does not screw).
 3. A greedy cover over the candidates' soft fits chooses the motions; then, repeatedly, every
    point is labelled by region growing (:func:`_grow`, seeds shared between the states), each
    motion is refitted on its labelled points where that raises their soft fit (ICP alone settles
    between two drawers whose points share a label), a slide is also tried along a neighbouring
    slide's direction (a drawer's front alone leaves its sideways component free), and once the
    fits settle the motion whose own points lose least when another motion carries them is dropped
-   while that loss is under half a part's worth. Motions that move no point of the object apart
+   while that loss (counted beyond NEED_MARGIN per point) is under half a part's worth. Motions that move no point of the object apart
    by the tolerance are one. No angle threshold merges motions: two doors on one hinge opening
    38.9 and 37.1 degrees stay two parts, because at their far edges the other door's motion
    misses by centimetres.
@@ -47,7 +47,7 @@ from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
 from recon.labels import PartLabels
-from recon.motion_init import PartMotion, _icp, _translation_fit, estimate_part_motion, ransac_rigid
+from recon.motion_init import PartMotion, _icp, _translation_fit, estimate_part_motion, hinge_fit, ransac_rigid
 from twin.capture import STATES, Capture, View
 from twin.errors import CaptureError
 
@@ -61,6 +61,7 @@ MIN_FIT_TOL = 0.003  # m
 SPLIT_GAP = 0.02  # m: pieces of one motion's points further apart than this are separate parts
 SLIDE_DEG = 5.0  # a refit turning by less than this is redone as a pure translation
 MAX_PITCH = 0.1  # of the object's extent: a turn shifting further along its axis is no joint's
+NEED_MARGIN = 0.1  # of a point's soft fit: smaller losses are one part's fits differing in precision
 SNAP_DEG = 20.0  # a slide within this of another slide's direction is also tried along that direction
 TEXTURE_SCALE = 0.02  # region growing: a step costs (1 + (mismatch / this)^2) times its length
 CREASE = 10.0  # region growing: an edge across a 90-degree crease costs 1 + CREASE times its length
@@ -249,9 +250,14 @@ class _Scene:
     """Both states' fused clouds with their trees and neighbour graphs, and the thresholds."""
 
     def __init__(self, clouds: dict[str, np.ndarray], rgb: dict[str, np.ndarray], views: dict[str, list[View]],
-                 tol: float, match_tol: float, extent: float, min_size: int, matches):
+                 tol: float, match_tol: float, extent: float, min_size: int, matches,
+                 moved: dict[str, np.ndarray] | None = None):
+        """``moved``: per state (M_s,) flags where the identity is contradicted, if already known
+        (:meth:`contradicted` of IDENTITY, which then needs no free-space pass of its own)."""
         self.views = views
         self._evidence: dict[tuple, tuple] = {}
+        if moved is not None:
+            self._evidence[("contra", id(IDENTITY))] = (IDENTITY, moved)
         self.clouds, self.tol, self.match_tol, self.extent, self.min_size = clouds, tol, match_tol, extent, min_size
         self.trees = {s: cKDTree(clouds[s]) for s in STATES}
         knn = {s: self.trees[s].query(clouds[s], k=9) for s in STATES}
@@ -381,14 +387,15 @@ class _Scene:
         turns by a visible angle. A drawer's few points (its front, and long faces that slide along
         themselves) leave a rigid fit free to tilt by a degree or two, and on points of two drawers
         that slide different lengths a small turn fits both at once, a blur that is neither. A
-        turn is made a hinge's turn (:func:`_hinged`).
+        turn is refitted as a turn about a line (:func:`hinge_fit`): joints do not screw.
         """
         if len(start_pts) < 10 or len(end_pts) < 10:
             return m
         T, fit, rmse = _icp(start_pts, end_pts, _as_matrix(m), 2 * self.voxel, self.voxel)
         rigid = PartMotion(T[:3, :3].copy(), T[:3, 3].copy(), fit, rmse, m.n_matches)
         if rigid.angle_deg > SLIDE_DEG:
-            return _hinged(rigid, MAX_PITCH * self.extent)
+            R, t, fit, rmse = hinge_fit(start_pts, end_pts, rigid.R, rigid.T, 2 * self.voxel, self.voxel)
+            return PartMotion(R, t, fit, rmse, m.n_matches)
         c = start_pts.mean(0)
         t_fit, t_rmse, t = _translation_fit(start_pts, end_pts, m.R @ c + m.T - c, 2 * self.voxel, self.voxel)
         return PartMotion(np.eye(3), t, t_fit, t_rmse, m.n_matches)
@@ -437,7 +444,9 @@ def _needed(scene: _Scene, models: list[PartMotion], lab: dict[str, np.ndarray])
     Two motions a twentieth of a degree apart found for one door each keep hundreds of points that
     only they fit within the tolerance (points near its edge), yet either carries the other's
     points as well: nothing is lost. Two doors on one hinge line 2 degrees apart lose their far
-    edges' fit; two drawers on one axis 6 mm apart lose their fronts'.
+    edges' fit; two drawers on one axis 6 mm apart lose their fronts'. A point's loss counts only
+    beyond NEED_MARGIN: two fits of one laptop lid 0.1 degree apart differ by 0.02 in soft fit on
+    average, which over its 19 000 points is a part's worth (312) though no point is lost.
     """
     K = len(models)
     out = np.full(K, np.inf)
@@ -447,7 +456,9 @@ def _needed(scene: _Scene, models: list[PartMotion], lab: dict[str, np.ndarray])
     for k in range(K):
         for s in STATES:
             own = fit[s][lab[s] == k]
-            out[k] = min(out[k], own[:, k].sum() - np.delete(own, k, axis=1).sum(0).max())
+            gap = own[:, [k]] - np.delete(own, k, axis=1)
+            gap = np.sign(gap) * np.clip(np.abs(gap) - NEED_MARGIN, 0.0, None)
+            out[k] = min(out[k], gap.sum(0).min())
     return out
 
 
@@ -592,7 +603,7 @@ def _ransac_candidates(scene: _Scene, rng: np.random.Generator, max_models: int)
 def _residual_candidates(scene: _Scene, models: list[PartMotion], moved: dict[str, np.ndarray],
                          rng: np.random.Generator, max_models: int) -> list[PartMotion]:
     """Motions of clusters of moved points that no current motion explains (not linked across colour
-    edges), registered on their own; one turning by under SLIDE_DEG is redone as a translation."""
+    edges), registered on their own and refitted (:meth:`_Scene.refit`: a slide or a hinge's turn)."""
     cost = scene.costs(models)
     out = []
     for s in STATES:
@@ -608,9 +619,8 @@ def _residual_candidates(scene: _Scene, models: list[PartMotion], moved: dict[st
             if len(scene.matches) and s == "start":
                 on = np.isfinite(cKDTree(pts[cl]).query(scene.matches.p, distance_upper_bound=scene.tol)[0])
                 sub = scene.matches.subset(on)
-            m = estimate_part_motion({s: pts[cl], OTHER[s]: target}, s, OTHER[s], sub, scene.extent, rng)
-            if m.angle_deg <= SLIDE_DEG:
-                m = scene.refit(m, pts[cl], target)
+            m = scene.refit(estimate_part_motion({s: pts[cl], OTHER[s]: target}, s, OTHER[s], sub, scene.extent, rng),
+                            pts[cl], target)
             out.append(m if s == "start" else _inverse(m))
     return out
 
@@ -781,7 +791,8 @@ def discover_parts(capture: Capture, seed: int = 0) -> PartLabels:
         raise CaptureError(capture.root, "no part moved between the two states (the object is one rigid part); "
                                          "twin needs a moving part, or give --masks")
     matches = match_states(train_views(capture, "start"), train_views(capture, "end"), k=3)
-    scene = _Scene(clouds, rgb, {s: capture.train(s) for s in STATES}, tol, match_tol, extent, min_size, matches)
+    scene = _Scene(clouds, rgb, {s: capture.train(s) for s in STATES}, tol, match_tol, extent, min_size, matches,
+                   moved)
     motions = find_motions(scene, moved, rng)
     if len(motions) == 1:
         raise CaptureError(capture.root, "no moving region could be registered between the two states; give --masks")

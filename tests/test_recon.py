@@ -87,6 +87,40 @@ def test_motion_init_recovers_a_known_rigid_motion():
     assert np.linalg.norm(m.T - t) < 0.01
 
 
+def test_hinge_fit_turns_a_door_about_its_line_without_shifting_along_it():
+    """From a rigid start 3 degrees and 2 cm off (shifted along its axis too), the hinge-constrained
+    ICP recovers the door's 40-degree turn about a line 30 cm off the origin: no shift along the
+    axis, the line where it is, every point within a millimetre."""
+    import trimesh
+    from scipy.spatial.transform import Rotation
+
+    from recon.motion_init import hinge_axis, hinge_fit
+
+    door = trimesh.creation.box(extents=[0.4, 0.02, 0.6])
+    door.apply_translation([0.5, 0.2, 0.3])
+    handle = trimesh.creation.box(extents=[0.02, 0.04, 0.15])
+    handle.apply_translation([0.65, 0.23, 0.3])
+    pts = np.vstack([door.sample(12000, seed=1), handle.sample(1000, seed=2)])
+    line, u = np.array([0.3, 0.2, 0.0]), np.array([0.0, 0.0, 1.0])
+    R = Rotation.from_rotvec(np.radians(40.0) * u).as_matrix()
+    rng = np.random.default_rng(0)
+    end = np.vstack([door.sample(12000, seed=3), handle.sample(1000, seed=4)])
+    end = (end - line) @ R.T + line + rng.normal(0.0, 0.001, end.shape)
+    tilt = np.array([0.03, -0.02, 1.0]) / np.linalg.norm([0.03, -0.02, 1.0])
+    R0 = Rotation.from_rotvec(np.radians(37.0) * tilt).as_matrix()
+    T0 = line - R0 @ line + np.array([0.01, -0.01, 0.02])
+    Rf, Tf, fitness, rmse = hinge_fit(pts, end, R0, T0, 0.01, 0.005)
+    p, axis = hinge_axis(Rf, Tf)
+    assert abs(Tf @ axis) < 1e-9  # a turn about a line, whatever the start
+    assert abs(abs(axis @ u) - 1.0) < 1e-5 and np.linalg.norm(p - line) < 1e-3, (axis, p)
+    truth = (pts - line) @ R.T + line
+    assert np.abs(pts @ Rf.T + Tf - truth).max() < 1e-3
+    assert fitness > 0.99 and rmse < 0.005  # point-to-point: the two samplings are 6 mm apart
+    # hinge_axis: the point of a turn's line nearest the origin, whatever point built it.
+    q, v = hinge_axis(R, (line + 0.7 * u) - R @ (line + 0.7 * u))
+    assert np.allclose(q, line) and np.allclose(v, u)
+
+
 def test_locality_filter_drops_false_matches():
     from recon.correspondence import Matches, locality_filter
 
