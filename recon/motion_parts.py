@@ -44,10 +44,12 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components, dijkstra
 from scipy.spatial import cKDTree
+from scipy.optimize import minimize
 from scipy.spatial.transform import Rotation
 
 from recon.labels import PartLabels
-from recon.motion_init import PartMotion, _icp, _translation_fit, estimate_part_motion, hinge_fit, ransac_rigid
+from recon.motion_init import (PartMotion, _icp, _translation_fit, estimate_part_motion, hinge_axis, hinge_fit,
+                               ransac_rigid)
 from twin.capture import STATES, Capture, View
 from twin.errors import CaptureError
 
@@ -62,6 +64,9 @@ SPLIT_GAP = 0.02  # m: pieces of one motion's points further apart than this are
 SLIDE_DEG = 5.0  # a refit turning by less than this is redone as a pure translation
 MAX_PITCH = 0.1  # of the object's extent: a turn shifting further along its axis is no joint's
 NEED_MARGIN = 0.1  # of a point's soft fit: smaller losses are one part's fits differing in precision
+POLISH_EVALS = 400  # Nelder-Mead evaluations of a turn's soft fit (each a nearest-neighbour query of its points)
+POLISH_POINTS = 4000  # per state: a turn's soft fit is polished on at most this many of its points
+POLISH_GAIN = 0.05  # of a part's worth of points: a polished turn that gains less soft fit is not taken
 SNAP_DEG = 20.0  # a slide within this of another slide's direction is also tried along that direction
 TEXTURE_SCALE = 0.02  # region growing: a step costs (1 + (mismatch / this)^2) times its length
 CREASE = 10.0  # region growing: an edge across a 90-degree crease costs 1 + CREASE times its length
@@ -292,21 +297,26 @@ class _Scene:
         forward onto the end state, end points moved back)."""
         key = ("fit", id(m))
         if key not in self._evidence:
-            cap = 3 * self.tol
             out = {}
             for s, mot in (("start", m), ("end", _inverse(m))):
                 o = OTHER[s]
-                x = self.clouds[s] @ mot.R.T + mot.T
-                d, idx = self.trees[o].query(x, distance_upper_bound=cap)
-                idx = np.minimum(idx, len(self.clouds[o]) - 1)
-                # Point-to-plane: the sampling of the other state's surface does not count as error,
-                # except beyond its edge (a nearest point further than the sampling allows).
-                plane = np.abs(np.einsum("mi,mi->m", x - self.clouds[o][idx], self.normals[o][idx]))
-                cost = np.maximum(plane, d - 2 * self.spacing[o])
+                cost, idx = self._landing(o, self.clouds[s] @ mot.R.T + mot.T)
                 texture = np.abs(self.texture[s] - self.texture[o][idx])[self.nbr[s]].mean(1)
-                out[s] = (np.where(np.isfinite(d), np.minimum(cost, cap), cap), idx, texture)
+                out[s] = (cost, idx, texture)
             self._evidence[key] = (m, out)  # the motion is kept so that its id is not reused
         return self._evidence[key][1]
+
+    def _landing(self, o: str, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(N,) cost (m, capped at 3 tol) of the (N,3) points ``x`` against state ``o``'s surface and
+        (N,) the index of the nearest point of ``o``."""
+        cap = 3 * self.tol
+        d, idx = self.trees[o].query(x, distance_upper_bound=cap)
+        idx = np.minimum(idx, len(self.clouds[o]) - 1)
+        # Point-to-plane: the sampling of the other state's surface does not count as error,
+        # except beyond its edge (a nearest point further than the sampling allows).
+        plane = np.abs(np.einsum("mi,mi->m", x - self.clouds[o][idx], self.normals[o][idx]))
+        cost = np.maximum(plane, d - 2 * self.spacing[o])
+        return np.where(np.isfinite(d), np.minimum(cost, cap), cap), idx
 
     def contradicted(self, m: PartMotion) -> dict[str, np.ndarray]:
         """Per state (M_s,) flags: ``m`` carries the point where the other state's views see through."""
@@ -403,7 +413,58 @@ class _Scene:
     def point_fit(self, m: PartMotion, s: str) -> np.ndarray:
         """(M_s,) soft fit of state ``s``'s points under ``m``: 1 - (cost / fit_tol)^2, 0 beyond
         fit_tol. A precise motion scores higher than a blurred one that is still within tolerance."""
-        return np.clip(1.0 - (self.fit(m)[s][0] / self.fit_tol) ** 2, 0.0, None)
+        return self._soft(self.fit(m)[s][0])
+
+    def _soft(self, cost: np.ndarray) -> np.ndarray:
+        return np.clip(1.0 - (cost / self.fit_tol) ** 2, 0.0, None)
+
+    def polish_turn(self, m: PartMotion, sel: dict[str, np.ndarray]) -> PartMotion:
+        """The turn ``m`` moved to the turn about a line of the largest :meth:`soft_fit` on the
+        points ``sel`` (per state (M_s,) flags) nearby, by Nelder-Mead over the rotation (3) and the
+        line's position (2), from steps of a degree and a centimetre.
+
+        ICP on a flat door settles degrees off: its face fits any turn that keeps the face's plane,
+        and point-to-plane distances do not see the door's edges overhang. The soft fit does (a
+        point beyond the other state's edge costs its distance), so its maximum is the door's turn
+        (storage 5p s1: ICP 33.7 deg with the axis 4 deg from vertical even on the door's own
+        points, soft fit 0.37 per point; this 31.06 deg, true 31.02, soft fit 0.69).
+        """
+        # Every k-th point, at most POLISH_POINTS per state: the sum scaled back estimates the
+        # soft fit of all of them at a fraction of the cost.
+        idx = {s: np.nonzero(sel[s])[0] for s in STATES}
+        if min(len(idx[s]) for s in STATES) < 10:
+            return m
+        step = {s: max(1, -(-len(idx[s]) // POLISH_POINTS)) for s in STATES}
+        pts = {s: self.clouds[s][idx[s][:: step[s]]] for s in STATES}
+        p0, u = hinge_axis(m.R, m.T)
+        e1 = np.cross(u, np.eye(3)[int(np.argmin(np.abs(u)))])
+        e1 /= np.linalg.norm(e1)
+        e2 = np.cross(u, e1)
+        rv0 = Rotation.from_matrix(m.R).as_rotvec()
+
+        def motion(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            R = Rotation.from_rotvec(rv0 + x[:3]).as_matrix()
+            p = p0 + x[3] * e1 + x[4] * e2
+            return R, p - R @ p
+
+        def loss(x: np.ndarray) -> float:
+            R, T = motion(x)
+            return -float(step["start"] * self._soft(self._landing("end", pts["start"] @ R.T + T)[0]).sum()
+                          + step["end"] * self._soft(self._landing("start", (pts["end"] - T) @ R)[0]).sum())
+
+        # A restart with a quarter of the steps: one Nelder-Mead run stalls on the flat ridge of a
+        # door's face short of the optimum (5 mm at its far edge, where a restart gets to 1 mm).
+        x = np.zeros(5)
+        for scale, evals in ((1.0, POLISH_EVALS), (0.25, POLISH_EVALS // 2)):
+            steps = scale * np.r_[np.full(3, np.radians(1.0)), np.full(2, 0.01)]
+            res = minimize(loss, x, method="Nelder-Mead", options={
+                "initial_simplex": np.vstack([x, x + np.diag(steps)]), "maxfev": evals, "xatol": 1e-4,
+                "fatol": 0.5})
+            x = res.x
+        if -res.fun < -loss(np.zeros(5)) + POLISH_GAIN * self.min_size:
+            return m
+        R, T = motion(x)
+        return PartMotion(R, T, m.fitness, m.rmse, m.n_matches)
 
     def soft_fit(self, m: PartMotion, sel: dict[str, np.ndarray]) -> float:
         """Sum over both states of :meth:`point_fit` over the points ``sel`` (per state (M_s,) flags)."""
@@ -429,12 +490,15 @@ class _Scene:
         axis, 1 cm apart in their slides) it settles between them, or tilts to fit both: then
         neither part fits it any more. Of ``m`` and its refit, the one with the largest
         :meth:`soft_fit` on the labelled points wins; the exact motion of the part that holds most
-        of them beats a blur of two.
+        of them beats a blur of two. A turn is then polished (:meth:`polish_turn`) on the labelled
+        points and the moved points around them (:meth:`around`): a door's label may hold only the
+        part of it that the turn already fits.
         """
         new = self.refit(m, self.clouds["start"][sel["start"]], self.clouds["end"][sel["end"]])
         if 0.0 < m.angle_deg <= SLIDE_DEG:  # a blur or a tilted slide: not a motion to keep
             return new
-        return max([m, new], key=lambda c: self.soft_fit(c, sel))
+        best = max([m, new], key=lambda c: self.soft_fit(c, sel))
+        return self.polish_turn(best, self.around(sel)) if best.angle_deg > SLIDE_DEG else best
 
 
 def _needed(scene: _Scene, models: list[PartMotion], lab: dict[str, np.ndarray]) -> np.ndarray:

@@ -217,6 +217,37 @@ def _scene(start, end, rgb=None):
                   extent=1.0, min_size=200, matches=Matches(z, z, np.zeros(0, int), np.zeros(0, int)))
 
 
+def test_a_flat_door_turn_a_few_degrees_off_is_polished_onto_its_turn():
+    # A door panel (60 x 40 cm, 2 cm thick) on a base turns 30 degrees about a vertical line at
+    # its edge. From a turn 3 degrees off about a line tilted 3 degrees and 1 cm away, the polish
+    # finds the door's turn: within 0.5 degree, its far edge within 3 mm.
+    import trimesh
+    from scipy.spatial.transform import Rotation
+
+    from recon.motion_init import PartMotion, hinge_axis
+
+    rng = np.random.default_rng(0)
+    base = _plate([0.0, -0.3, -0.35], 0.7, 4000, rng, 2)
+    panel = trimesh.creation.box(extents=[0.4, 0.02, 0.6])
+    panel.apply_translation([0.2, 0.0, 0.0])
+    line = np.zeros(3)
+    R = Rotation.from_rotvec(np.radians(30.0) * np.array([0.0, 0.0, 1.0])).as_matrix()
+    door_s, door_e = panel.sample(6000, seed=1), panel.sample(6000, seed=2) @ R.T
+    scene = _scene(np.vstack([base, door_s]), np.vstack([base, door_e]))
+    tilt = np.array([0.05, 0.0, 1.0]) / np.linalg.norm([0.05, 0.0, 1.0])
+    R0 = Rotation.from_rotvec(np.radians(33.0) * tilt).as_matrix()
+    pivot = line + np.array([0.01, 0.0, 0.0])
+    off = PartMotion(R0, pivot - R0 @ pivot, 0.0, 0.0, 0)
+    sel = {s: np.r_[np.zeros(len(base), bool), np.ones(6000, bool)] for s in ("start", "end")}
+    got = scene.polish_turn(off, sel)
+    assert scene.soft_fit(got, sel) > scene.soft_fit(off, sel) + 1000
+    assert abs(got.angle_deg - 30.0) < 0.5, got.angle_deg
+    edge = np.array([0.4, 0.0, 0.3])
+    assert np.linalg.norm(got.R @ edge + got.T - R @ edge) < 0.003
+    assert abs(got.T @ hinge_axis(got.R, got.T)[1]) < 1e-9  # still a turn about a line
+    assert scene.polish_turn(got, sel) is got  # at its best: nothing to gain, kept as it is
+
+
 def test_cover_keeps_two_drawers_apart_that_a_blurred_motion_fits_within_tolerance():
     # Two drawer fronts slide out along x by 94 and 82 mm; a motion of 88 mm lies within the
     # consistency tolerance of both. The greedy cover must still take both precise motions.
