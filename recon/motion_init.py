@@ -200,13 +200,8 @@ def _pick(results, src, dst, colours, canonical, other, max_dist):
     return min(near, key=lambda r: geodesic_angle(r[0][:3, :3], np.eye(3)))
 
 
-def _translation_fit(src: np.ndarray, dst: np.ndarray, t0: np.ndarray, max_dist: float, voxel: float,
-                     iters: int = 30) -> tuple[float, float, np.ndarray]:
-    """Point-to-plane ICP with the rotation held at the identity: fitness, inlier RMSE, the translation.
-
-    Each step solves the 3x3 normal equations of sum ((p + t - q) . n_q)^2 over the nearest pairs,
-    which constrains motion along flat faces as well as across them.
-    """
+def _downsampled_pair(src: np.ndarray, dst: np.ndarray, voxel: float):
+    """(A,3) ``src`` and (B,3) ``dst`` voxel-downsampled, (B,3) normals of ``dst`` and its KD-tree."""
     from scipy.spatial import cKDTree
 
     o3d = open3d()
@@ -214,9 +209,31 @@ def _translation_fit(src: np.ndarray, dst: np.ndarray, t0: np.ndarray, max_dist:
     bp = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(dst)).voxel_down_sample(voxel)
     bp.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=voxel * 4, max_nn=30))
     b, nb = np.asarray(bp.points), np.asarray(bp.normals)
-    tree = cKDTree(b)
+    return a, b, nb, cKDTree(b)
+
+
+def _shrinking(max_dist: float, iters: int) -> list[float]:
+    """Correspondence distances (m) of ``iters`` ICP steps: a third each at 4, 2 and 1 x ``max_dist``."""
+    return [max_dist * 4] * (iters // 3) + [max_dist * 2] * (iters // 3) + [max_dist] * (iters // 3)
+
+
+def _inliers(tree, x: np.ndarray, max_dist: float) -> tuple[float, float]:
+    """Fraction of the (N,3) points ``x`` within ``max_dist`` (m) of ``tree``'s points, and their RMSE (m)."""
+    dist, _ = tree.query(x, distance_upper_bound=max_dist)
+    ok = np.isfinite(dist)
+    return float(ok.mean()), (float(np.sqrt(np.mean(dist[ok] ** 2))) if ok.any() else float("inf"))
+
+
+def _translation_fit(src: np.ndarray, dst: np.ndarray, t0: np.ndarray, max_dist: float, voxel: float,
+                     iters: int = 30) -> tuple[float, float, np.ndarray]:
+    """Point-to-plane ICP with the rotation held at the identity: fitness, inlier RMSE, the translation.
+
+    Each step solves the 3x3 normal equations of sum ((p + t - q) . n_q)^2 over the nearest pairs,
+    which constrains motion along flat faces as well as across them.
+    """
+    a, b, nb, tree = _downsampled_pair(src, dst, voxel)
     t = np.asarray(t0, float).copy()
-    for d in [max_dist * 4] * (iters // 3) + [max_dist * 2] * (iters // 3) + [max_dist] * (iters // 3):
+    for d in _shrinking(max_dist, iters):
         dist, idx = tree.query(a + t, distance_upper_bound=d)
         ok = np.isfinite(dist)
         if ok.sum() < 6:
@@ -225,9 +242,7 @@ def _translation_fit(src: np.ndarray, dst: np.ndarray, t0: np.ndarray, max_dist:
         r = np.einsum("ij,ij->i", b[idx[ok]] - (a[ok] + t), n)  # signed point-to-plane residuals
         A = n.T @ n + 1e-9 * np.eye(3)
         t = t + np.linalg.solve(A, n.T @ r)
-    dist, _ = tree.query(a + t, distance_upper_bound=max_dist)
-    ok = np.isfinite(dist)
-    return float(ok.mean()), (float(np.sqrt(np.mean(dist[ok] ** 2))) if ok.any() else float("inf")), t
+    return (*_inliers(tree, a + t, max_dist), t)
 
 
 def hinge_axis(R: np.ndarray, T: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -254,17 +269,10 @@ def hinge_fit(src: np.ndarray, dst: np.ndarray, R0: np.ndarray, T0: np.ndarray, 
     Returns: R (3,3), T (3,), the fraction of the downsampled ``src`` within ``max_dist`` (m) of
     ``dst`` and their RMSE (m).
     """
-    from scipy.spatial import cKDTree
-
-    o3d = open3d()
-    a = np.asarray(o3d.geometry.PointCloud(o3d.utility.Vector3dVector(src)).voxel_down_sample(voxel).points)
-    bp = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(dst)).voxel_down_sample(voxel)
-    bp.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=voxel * 4, max_nn=30))
-    b, nb = np.asarray(bp.points), np.asarray(bp.normals)
-    tree = cKDTree(b)
+    a, b, nb, tree = _downsampled_pair(src, dst, voxel)
     p, _ = hinge_axis(R0, T0)
     R = R0.copy()
-    for d in [max_dist * 4] * (iters // 3) + [max_dist * 2] * (iters // 3) + [max_dist] * (iters // 3):
+    for d in _shrinking(max_dist, iters):
         arm = (a - p) @ R.T
         dist, idx = tree.query(arm + p, distance_upper_bound=d)
         ok = np.isfinite(dist)
@@ -277,9 +285,7 @@ def hinge_fit(src: np.ndarray, dst: np.ndarray, R0: np.ndarray, T0: np.ndarray, 
         R = Rotation.from_rotvec(step[:3]).as_matrix() @ R
         p = p + step[3:]
     T = p - R @ p
-    dist, _ = tree.query(a @ R.T + T, distance_upper_bound=max_dist)
-    ok = np.isfinite(dist)
-    return R, T, float(ok.mean()), (float(np.sqrt(np.mean(dist[ok] ** 2))) if ok.any() else float("inf"))
+    return (R, T, *_inliers(tree, a @ R.T + T, max_dist))
 
 
 def choose_static(motions: list[PartMotion], extent: float, pixel_counts: np.ndarray) -> int:
