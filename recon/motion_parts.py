@@ -14,12 +14,13 @@ Multi-model rigid fitting over both states' fused depth, the part count decided 
    point is labelled by region growing (:func:`_grow`, seeds shared between the states), each
    motion is refitted on its labelled points where that raises their soft fit (ICP alone settles
    between two drawers whose points share a label), a slide is also tried along a neighbouring
-   slide's direction (a drawer's front alone leaves its sideways component free), and once the
-   fits settle the motion whose own points lose least when another motion carries them is dropped
-   while that loss (counted beyond NEED_MARGIN per point) is under half a part's worth. Motions that move no point of the object apart
-   by the tolerance are one. No angle threshold merges motions: two doors on one hinge opening
-   38.9 and 37.1 degrees stay two parts, because at their far edges the other door's motion
-   misses by centimetres.
+   slide's direction (a drawer's front alone leaves its sideways component free), a turn is
+   polished on its soft fit, and once the fits settle the motion whose own points lose least when
+   another motion carries them is dropped while that loss (counted beyond NEED_MARGIN per point)
+   is under half a part's worth. Motions that move no point of the object apart by the tolerance
+   are one. No angle threshold merges motions: two doors on one hinge opening 38.9 and 37.1
+   degrees stay two parts, because at their far edges the other door's motion misses by
+   centimetres.
 4. Moved points nothing explains yet are clustered and each cluster registered on its own; new
    motions go back to 3.
 5. A piece of a label (points apart by more than SPLIT_GAP, or across a colour edge) that another
@@ -244,8 +245,7 @@ def _hinged(m: PartMotion, max_pitch: float) -> PartMotion:
     """
     if m.angle_deg <= SLIDE_DEG:
         return m
-    axis = Rotation.from_matrix(m.R).as_rotvec()
-    axis /= np.linalg.norm(axis)
+    axis = hinge_axis(m.R, m.T)[1]
     if abs(m.T @ axis) <= max_pitch:
         return m
     return PartMotion(m.R, m.T - (m.T @ axis) * axis, m.fitness, m.rmse, m.n_matches)
@@ -455,13 +455,14 @@ class _Scene:
         # A restart with a quarter of the steps: one Nelder-Mead run stalls on the flat ridge of a
         # door's face short of the optimum (5 mm at its far edge, where a restart gets to 1 mm).
         x = np.zeros(5)
+        before = -loss(x)
         for scale, evals in ((1.0, POLISH_EVALS), (0.25, POLISH_EVALS // 2)):
             steps = scale * np.r_[np.full(3, np.radians(1.0)), np.full(2, 0.01)]
             res = minimize(loss, x, method="Nelder-Mead", options={
                 "initial_simplex": np.vstack([x, x + np.diag(steps)]), "maxfev": evals, "xatol": 1e-4,
                 "fatol": 0.5})
             x = res.x
-        if -res.fun < -loss(np.zeros(5)) + POLISH_GAIN * self.min_size:
+        if -res.fun - before < POLISH_GAIN * self.min_size:
             return m
         R, T = motion(x)
         return PartMotion(R, T, m.fitness, m.rmse, m.n_matches)
