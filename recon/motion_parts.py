@@ -2,11 +2,10 @@
 
 Multi-model rigid fitting over both states' fused depth, the part count decided by the data:
 
-1. Each state's depth is fused into a point cloud (start S, end E; same world frame), its normals
-   turned toward the cameras that saw it. Under a motion a point is *consistent* (point-to-plane
-   distance to the other state's surface within a tolerance calibrated on the static points,
-   landing on a face that faces its way), *contradicted* (carried where the other state's views
-   see through) or *unknown* (carried out of their sight).
+1. Each state's depth is fused into a point cloud (start S, end E; same world frame). Under a
+   motion a point is *consistent* (point-to-plane distance to the other state's surface within a
+   tolerance calibrated on the static points), *contradicted* (carried where the other state's
+   views see through) or *unknown* (carried out of their sight).
 2. Candidate motions: the identity (the static base), sequential RANSAC on lifted SIFT matches
    S -> E, and ICP of small patches of moved points; a fit that turns by under SLIDE_DEG is redone
    as a pure translation, one that turns by more is refitted as a turn about a line (a joint
@@ -69,10 +68,6 @@ NEED_MARGIN = 0.1  # of a point's soft fit: smaller losses are one part's fits d
 POLISH_EVALS = 400  # Nelder-Mead evaluations of a turn's soft fit (each a nearest-neighbour query of its points)
 POLISH_POINTS = 4000  # per state: a turn's soft fit is polished on at most this many of its points
 POLISH_GAIN = 0.05  # of a part's worth of points: a polished turn that gains less soft fit is not taken
-FACING_DEG = 120.0  # a point whose normal is further than this from its landing point's lands on the surface's back
-FACING_COS = float(np.cos(np.radians(FACING_DEG)))
-FACING_K = 8  # nearest points searched for one that faces a point's way
-GRAZING_COS = 0.25  # a face seen at a smaller cosine than this to its normal has no side for the facing test
 SNAP_DEG = 20.0  # a slide within this of another slide's direction is also tried along that direction
 TEXTURE_SCALE = 0.02  # region growing: a step costs (1 + (mismatch / this)^2) times its length
 CREASE = 10.0  # region growing: an edge across a 90-degree crease costs 1 + CREASE times its length
@@ -86,17 +81,16 @@ OTHER = {"start": "end", "end": "start"}
 
 
 def _fuse(views: list[View], rng: np.random.Generator, max_points: int
-          ) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[tuple]]:
+          ) -> tuple[np.ndarray, np.ndarray, list[tuple]]:
     """(M,3) world points of every view's object pixels (subsampled to ``max_points``), their (M,3)
-    RGB in [0, 1], (M,3) the centre of the camera that saw each, and each view's lifted (points, pixels)."""
+    RGB in [0, 1], and each view's lifted (points, pixels)."""
     lifted = [v.points(v.mask) for v in views]
     P = np.vstack([p for p, _ in lifted])
     C = np.vstack([v.rgb[pix[:, 0], pix[:, 1]] for v, (_, pix) in zip(views, lifted)]).astype(np.float64)
-    E = np.vstack([np.broadcast_to(v.camera.center, p.shape) for v, (p, _) in zip(views, lifted)])
     if len(P) > max_points:
         sel = rng.choice(len(P), max_points, replace=False)
-        P, C, E = P[sel], C[sel], E[sel]
-    return P, C, E, lifted
+        P, C = P[sel], C[sel]
+    return P, C, lifted
 
 
 def chromaticity(rgb: np.ndarray) -> np.ndarray:
@@ -262,12 +256,9 @@ class _Scene:
 
     def __init__(self, clouds: dict[str, np.ndarray], rgb: dict[str, np.ndarray], views: dict[str, list[View]],
                  tol: float, match_tol: float, extent: float, min_size: int, matches,
-                 moved: dict[str, np.ndarray] | None = None, eyes: dict[str, np.ndarray] | None = None):
+                 moved: dict[str, np.ndarray] | None = None):
         """``moved``: per state (M_s,) flags where the identity is contradicted, if already known
-        (:meth:`contradicted` of IDENTITY, which then needs no free-space pass of its own).
-        ``eyes``: per state (M_s,3) centre of the camera each point was seen from, which orients the
-        normals outward; without them normals are unoriented and a point may land on either side
-        of a surface."""
+        (:meth:`contradicted` of IDENTITY, which then needs no free-space pass of its own)."""
         self.views = views
         self._evidence: dict[tuple, tuple] = {}
         if moved is not None:
@@ -277,15 +268,6 @@ class _Scene:
         knn = {s: self.trees[s].query(clouds[s], k=9) for s in STATES}
         self.nbr = {s: knn[s][1][:, 1:] for s in STATES}
         self.normals = {s: _normals(clouds[s], knn[s][1]) for s in STATES}
-        # Outward normals where the camera saw the face well enough to tell its side (zero where
-        # it did not: a grazing view's sign is a coin toss), for the facing test of _landing.
-        self.oriented = eyes is not None
-        self.facing = {s: np.zeros_like(clouds[s]) for s in STATES}
-        if self.oriented:
-            for s in STATES:
-                view = eyes[s] - clouds[s]
-                cos = np.einsum("mi,mi->m", self.normals[s], view) / np.maximum(np.linalg.norm(view, axis=1), 1e-9)
-                self.facing[s] = self.normals[s] * (np.sign(cos) * (np.abs(cos) > GRAZING_COS))[:, None]
         # Texture relative to its neighbourhood: shading changes with a face's orientation, the
         # ratio does not.
         grey = {s: rgb[s].mean(1) for s in STATES}
@@ -318,45 +300,17 @@ class _Scene:
             out = {}
             for s, mot in (("start", m), ("end", _inverse(m))):
                 o = OTHER[s]
-                cost, idx = self._landing(o, self.clouds[s] @ mot.R.T + mot.T, self.facing[s] @ mot.R.T)
+                cost, idx = self._landing(o, self.clouds[s] @ mot.R.T + mot.T)
                 texture = np.abs(self.texture[s] - self.texture[o][idx])[self.nbr[s]].mean(1)
                 out[s] = (cost, idx, texture)
             self._evidence[key] = (m, out)  # the motion is kept so that its id is not reused
         return self._evidence[key][1]
 
-    def _landing(self, o: str, x: np.ndarray, n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(N,) cost (m, capped at 3 tol) of the (N,3) points ``x`` with (N,3) outward normals ``n``
-        (:attr:`facing`, moved with them; zero: side unknown) against state ``o``'s surface and (N,)
-        the index of the point of ``o`` each lands on.
-
-        With oriented normals a point lands only on a surface that faces its way (normals within
-        FACING_DEG): a door slab shifted by its thickness puts its front face on the plane of its
-        back face, which point-to-plane distances alone cannot tell from the door's turn (storage
-        6p s1: a turn 4.6 cm off the hinge line fitted as well as the true one). A point whose
-        nearest neighbour faces the other way takes the cheapest of its FACING_K nearest that
-        faces its way: by a thin part's edge the nearest may lie on the other face.
-        """
+    def _landing(self, o: str, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(N,) cost (m, capped at 3 tol) of the (N,3) points ``x`` against state ``o``'s surface and
+        (N,) the index of the nearest point of ``o``."""
         cap = 3 * self.tol
         d, idx = self.trees[o].query(x, distance_upper_bound=cap)
-        cost, idx = self._plane_cost(o, x, d, idx)
-        if self.oriented:
-            back = np.nonzero(np.einsum("mi,mi->m", n, self.facing[o][idx]) < FACING_COS)[0]
-            if len(back):
-                dk, ik = self.trees[o].query(x[back], k=FACING_K, distance_upper_bound=cap)
-                ck, ik = self._plane_cost(o, np.repeat(x[back], FACING_K, 0), dk.ravel(), ik.ravel())
-                ck, ik = ck.reshape(dk.shape), ik.reshape(dk.shape)
-                facing = np.einsum("mi,mki->mk", n[back], self.facing[o][ik]) >= FACING_COS
-                ck = np.where(facing, ck, cap)
-                j = ck.argmin(1)
-                rows = np.arange(len(back))
-                cost[back], idx[back] = ck[rows, j], ik[rows, j]
-        return cost, idx
-
-    def _plane_cost(self, o: str, x: np.ndarray, d: np.ndarray, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(N,) cost (m, capped at 3 tol) of the (N,3) points ``x`` against their (N,) nearest points
-        ``idx`` of state ``o`` at (N,) distances ``d`` (inf: none within the cap), and the indices
-        clipped to valid ones."""
-        cap = 3 * self.tol
         idx = np.minimum(idx, len(self.clouds[o]) - 1)
         # Point-to-plane: the sampling of the other state's surface does not count as error,
         # except beyond its edge (a nearest point further than the sampling allows).
@@ -482,7 +436,6 @@ class _Scene:
             return m
         step = {s: max(1, -(-len(idx[s]) // POLISH_POINTS)) for s in STATES}
         pts = {s: self.clouds[s][idx[s][:: step[s]]] for s in STATES}
-        nrm = {s: self.facing[s][idx[s][:: step[s]]] for s in STATES}
         p0, u = hinge_axis(m.R, m.T)
         e1 = np.cross(u, np.eye(3)[int(np.argmin(np.abs(u)))])
         e1 /= np.linalg.norm(e1)
@@ -496,9 +449,8 @@ class _Scene:
 
         def loss(x: np.ndarray) -> float:
             R, T = motion(x)
-            forward = self._landing("end", pts["start"] @ R.T + T, nrm["start"] @ R.T)[0]
-            back = self._landing("start", (pts["end"] - T) @ R, nrm["end"] @ R)[0]
-            return -float(step["start"] * self._soft(forward).sum() + step["end"] * self._soft(back).sum())
+            return -float(step["start"] * self._soft(self._landing("end", pts["start"] @ R.T + T)[0]).sum()
+                          + step["end"] * self._soft(self._landing("start", (pts["end"] - T) @ R)[0]).sum())
 
         # A restart with a quarter of the steps: one Nelder-Mead run stalls on the flat ridge of a
         # door's face short of the optimum (5 mm at its far edge, where a restart gets to 1 mm).
@@ -886,9 +838,9 @@ def discover_parts(capture: Capture, seed: int = 0) -> PartLabels:
     from recon.data import train_views
 
     rng = np.random.default_rng(seed)
-    clouds, rgb, eyes, lifted = {}, {}, {}, {}
+    clouds, rgb, lifted = {}, {}, {}
     for s in STATES:
-        clouds[s], rgb[s], eyes[s], lifted[s] = _fuse(capture.train(s), rng, MAX_POINTS)
+        clouds[s], rgb[s], lifted[s] = _fuse(capture.train(s), rng, MAX_POINTS)
     allp = np.vstack([clouds[s] for s in STATES])
     extent = float(np.linalg.norm(np.percentile(allp, 99, 0) - np.percentile(allp, 1, 0)))
     spacing = float(np.median(cKDTree(clouds["start"]).query(clouds["start"][:2000], k=2)[0][:, 1]))
@@ -905,7 +857,7 @@ def discover_parts(capture: Capture, seed: int = 0) -> PartLabels:
                                          "twin needs a moving part, or give --masks")
     matches = match_states(train_views(capture, "start"), train_views(capture, "end"), k=3)
     scene = _Scene(clouds, rgb, {s: capture.train(s) for s in STATES}, tol, match_tol, extent, min_size, matches,
-                   moved, eyes)
+                   moved)
     motions = find_motions(scene, moved, rng)
     if len(motions) == 1:
         raise CaptureError(capture.root, "no moving region could be registered between the two states; give --masks")

@@ -207,42 +207,14 @@ def _plate(centre, size, n, rng, normal_axis):
     return p + np.asarray(centre)
 
 
-def _scene(start, end, rgb=None, eyes=None):
+def _scene(start, end, rgb=None):
     from recon.motion_parts import _Scene
     from recon.correspondence import Matches
 
     z = np.zeros((0, 3))
     rgb = rgb or {s: np.full((len(c), 3), 0.5) for s, c in (("start", start), ("end", end))}
     return _Scene({"start": start, "end": end}, rgb, {"start": [], "end": []}, tol=0.01, match_tol=0.015,
-                  extent=1.0, min_size=200, matches=Matches(z, z, np.zeros(0, int), np.zeros(0, int)), eyes=eyes)
-
-
-def test_a_slab_shifted_by_its_thickness_lands_on_the_back_of_its_faces():
-    # A 2-cm slab seen from both sides. Shifted by its thickness along its normal, its front face
-    # lies on the plane of its back face: unoriented point-to-plane distances fit that as well as
-    # the slab staying put. With normals oriented toward the cameras that saw the points, the
-    # front face lands on the back of a surface and does not fit.
-    import trimesh
-
-    from recon.motion_init import PartMotion
-    from recon.motion_parts import IDENTITY
-
-    slab = trimesh.creation.box(extents=[0.4, 0.02, 0.6])
-    clouds, eyes = {}, {}
-    for k, s in enumerate(("start", "end")):
-        p, face = trimesh.sample.sample_surface(slab, 8000, seed=k)
-        clouds[s], eyes[s] = p, p + 1.0 * slab.face_normals[face]  # each point seen from its face's side
-    shift = PartMotion(np.eye(3), np.array([0.0, -0.02, 0.0]), 0.0, 0.0, 0)
-    big = np.abs(slab.face_normals[trimesh.sample.sample_surface(slab, 8000, seed=0)[1]][:, 1]) > 0.5
-    for oriented in (False, True):
-        scene = _scene(clouds["start"], clouds["end"], eyes=eyes if oriented else None)
-        stays, shifted = (scene.fit(m)["start"][0] < scene.fit_tol for m in (IDENTITY, shift))
-        assert stays.mean() > 0.95
-        front = big & (clouds["start"][:, 1] > 0)  # the face the shift moves onto the back face's plane
-        if oriented:
-            assert shifted[front].mean() < 0.05, shifted[front].mean()
-        else:
-            assert shifted[front].mean() > 0.9, shifted[front].mean()
+                  extent=1.0, min_size=200, matches=Matches(z, z, np.zeros(0, int), np.zeros(0, int)))
 
 
 def test_a_flat_door_turn_a_few_degrees_off_is_polished_onto_its_turn():
