@@ -18,7 +18,7 @@ from scipy.spatial.transform import Rotation
 from recon.correspondence import Matches
 from recon.data import TrainView, backproject
 from twin.deps import open3d
-from twin.geometry import geodesic_angle
+from twin.geometry import geodesic_angle, make_transform, screw_from_motion
 
 
 @dataclass
@@ -248,10 +248,8 @@ def _translation_fit(src: np.ndarray, dst: np.ndarray, t0: np.ndarray, max_dist:
 def hinge_axis(R: np.ndarray, T: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The (3,) point nearest the origin on the screw axis of ``x' = R x + T`` (m), and its (3,)
     unit direction. ``R`` must turn by a visible angle (the point is ill-posed near the identity)."""
-    u = Rotation.from_matrix(R).as_rotvec()
-    u = u / np.linalg.norm(u)
-    p = np.linalg.lstsq(np.eye(3) - R, T - (T @ u) * u, rcond=None)[0]
-    return p - (p @ u) * u, u
+    u, p, _, _ = screw_from_motion(make_transform(R, T))
+    return p, u
 
 
 def hinge_fit(src: np.ndarray, dst: np.ndarray, R0: np.ndarray, T0: np.ndarray, max_dist: float, voxel: float,
