@@ -68,6 +68,10 @@ NEED_MARGIN = 0.1  # of a point's soft fit: smaller losses are one part's fits d
 POLISH_EVALS = 400  # Nelder-Mead evaluations of a turn's soft fit (each a nearest-neighbour query of its points)
 POLISH_POINTS = 4000  # per state: a turn's soft fit is polished on at most this many of its points
 POLISH_GAIN = 0.05  # of a part's worth of points: a polished turn that gains less soft fit is not taken
+FACING_DEG = 120.0  # a point whose normal is further than this from its landing point's lands on the surface's back
+FACING_COS = float(np.cos(np.radians(FACING_DEG)))
+FACING_K = 8  # nearest points searched for one that faces a point's way
+GRAZING_COS = 0.25  # a face seen at a smaller cosine than this to its normal has no side for the facing test
 SNAP_DEG = 20.0  # a slide within this of another slide's direction is also tried along that direction
 TEXTURE_SCALE = 0.02  # region growing: a step costs (1 + (mismatch / this)^2) times its length
 CREASE = 10.0  # region growing: an edge across a 90-degree crease costs 1 + CREASE times its length
@@ -81,16 +85,17 @@ OTHER = {"start": "end", "end": "start"}
 
 
 def _fuse(views: list[View], rng: np.random.Generator, max_points: int
-          ) -> tuple[np.ndarray, np.ndarray, list[tuple]]:
+          ) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[tuple]]:
     """(M,3) world points of every view's object pixels (subsampled to ``max_points``), their (M,3)
-    RGB in [0, 1], and each view's lifted (points, pixels)."""
+    RGB in [0, 1], (M,3) the centre of the camera that saw each, and each view's lifted (points, pixels)."""
     lifted = [v.points(v.mask) for v in views]
     P = np.vstack([p for p, _ in lifted])
     C = np.vstack([v.rgb[pix[:, 0], pix[:, 1]] for v, (_, pix) in zip(views, lifted)]).astype(np.float64)
+    E = np.vstack([np.broadcast_to(v.camera.center, p.shape) for v, (p, _) in zip(views, lifted)])
     if len(P) > max_points:
         sel = rng.choice(len(P), max_points, replace=False)
-        P, C = P[sel], C[sel]
-    return P, C, lifted
+        P, C, E = P[sel], C[sel], E[sel]
+    return P, C, E, lifted
 
 
 def chromaticity(rgb: np.ndarray) -> np.ndarray:
@@ -256,9 +261,12 @@ class _Scene:
 
     def __init__(self, clouds: dict[str, np.ndarray], rgb: dict[str, np.ndarray], views: dict[str, list[View]],
                  tol: float, match_tol: float, extent: float, min_size: int, matches,
-                 moved: dict[str, np.ndarray] | None = None):
+                 moved: dict[str, np.ndarray] | None = None, eyes: dict[str, np.ndarray] | None = None):
         """``moved``: per state (M_s,) flags where the identity is contradicted, if already known
-        (:meth:`contradicted` of IDENTITY, which then needs no free-space pass of its own)."""
+        (:meth:`contradicted` of IDENTITY, which then needs no free-space pass of its own).
+        ``eyes``: per state (M_s,3) centre of the camera each point was seen from, which orients the
+        normals outward; without them normals are unoriented and a point may land on either side
+        of a surface."""
         self.views = views
         self._evidence: dict[tuple, tuple] = {}
         if moved is not None:
@@ -268,6 +276,15 @@ class _Scene:
         knn = {s: self.trees[s].query(clouds[s], k=9) for s in STATES}
         self.nbr = {s: knn[s][1][:, 1:] for s in STATES}
         self.normals = {s: _normals(clouds[s], knn[s][1]) for s in STATES}
+        # Outward normals where the camera saw the face well enough to tell its side (zero where
+        # it did not: a grazing view's sign is a coin toss), for the facing test of _landing.
+        self.oriented = eyes is not None
+        self.facing = {s: np.zeros_like(clouds[s]) for s in STATES}
+        if self.oriented:
+            for s in STATES:
+                view = eyes[s] - clouds[s]
+                cos = np.einsum("mi,mi->m", self.normals[s], view) / np.maximum(np.linalg.norm(view, axis=1), 1e-9)
+                self.facing[s] = self.normals[s] * (np.sign(cos) * (np.abs(cos) > GRAZING_COS))[:, None]
         # Texture relative to its neighbourhood: shading changes with a face's orientation, the
         # ratio does not.
         grey = {s: rgb[s].mean(1) for s in STATES}
@@ -306,11 +323,40 @@ class _Scene:
             self._evidence[key] = (m, out)  # the motion is kept so that its id is not reused
         return self._evidence[key][1]
 
-    def _landing(self, o: str, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _landing(self, o: str, x: np.ndarray, n: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """(N,) cost (m, capped at 3 tol) of the (N,3) points ``x`` against state ``o``'s surface and
-        (N,) the index of the nearest point of ``o``."""
+        (N,) the index of the point of ``o`` each lands on.
+
+        Given (N,3) outward normals ``n`` (:attr:`facing`, moved with the points; zero: side
+        unknown), a point lands only on a surface that faces its way (normals within FACING_DEG):
+        a door slab shifted by its thickness puts its front face on the plane of its back face,
+        which point-to-plane distances alone cannot tell from the door's turn (storage 6p s1: a
+        turn 4.6 cm off the hinge line fitted as well as the true one). A point whose nearest
+        neighbour faces the other way takes the cheapest of its FACING_K nearest that faces its
+        way: by a thin part's edge the nearest may lie on the other face. Only the polish of a
+        turn (:meth:`polish_turn`) asks for this; see there.
+        """
         cap = 3 * self.tol
         d, idx = self.trees[o].query(x, distance_upper_bound=cap)
+        cost, idx = self._plane_cost(o, x, d, idx)
+        if n is not None:
+            back = np.nonzero(np.einsum("mi,mi->m", n, self.facing[o][idx]) < FACING_COS)[0]
+            if len(back):
+                dk, ik = self.trees[o].query(x[back], k=FACING_K, distance_upper_bound=cap)
+                ck, ik = self._plane_cost(o, np.repeat(x[back], FACING_K, 0), dk.ravel(), ik.ravel())
+                ck, ik = ck.reshape(dk.shape), ik.reshape(dk.shape)
+                facing = np.einsum("mi,mki->mk", n[back], self.facing[o][ik]) >= FACING_COS
+                ck = np.where(facing, ck, cap)
+                j = ck.argmin(1)
+                rows = np.arange(len(back))
+                cost[back], idx[back] = ck[rows, j], ik[rows, j]
+        return cost, idx
+
+    def _plane_cost(self, o: str, x: np.ndarray, d: np.ndarray, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(N,) cost (m, capped at 3 tol) of the (N,3) points ``x`` against their (N,) nearest points
+        ``idx`` of state ``o`` at (N,) distances ``d`` (inf: none within the cap), and the indices
+        clipped to valid ones."""
+        cap = 3 * self.tol
         idx = np.minimum(idx, len(self.clouds[o]) - 1)
         # Point-to-plane: the sampling of the other state's surface does not count as error,
         # except beyond its edge (a nearest point further than the sampling allows).
@@ -428,6 +474,14 @@ class _Scene:
         point beyond the other state's edge costs its distance), so its maximum is the door's turn
         (storage 5p s1: ICP 33.7 deg with the axis 4 deg from vertical even on the door's own
         points, soft fit 0.37 per point; this 31.06 deg, true 31.02, soft fit 0.69).
+
+        Here, and only here, a point lands only on a face that faces its way (:meth:`_landing`):
+        the soft fit of a door slab also peaks where the turn shifts it by its own thickness (front
+        face on the back face's plane; storage 6p s1, hinge 4.6 cm off), and the polish, which
+        decides where the hinge line lies, must not settle there. Everywhere else the evidence
+        stays unoriented: with the test in every fit the selection took another path on storage
+        7p s1 (three drawers under one slide, a door lost), although the true motions' fits
+        changed by under 0.3 %.
         """
         # Every k-th point, at most POLISH_POINTS per state: the sum scaled back estimates the
         # soft fit of all of them at a fraction of the cost.
@@ -436,6 +490,7 @@ class _Scene:
             return m
         step = {s: max(1, -(-len(idx[s]) // POLISH_POINTS)) for s in STATES}
         pts = {s: self.clouds[s][idx[s][:: step[s]]] for s in STATES}
+        nrm = {s: self.facing[s][idx[s][:: step[s]]] for s in STATES}
         p0, u = hinge_axis(m.R, m.T)
         e1 = np.cross(u, np.eye(3)[int(np.argmin(np.abs(u)))])
         e1 /= np.linalg.norm(e1)
@@ -449,8 +504,9 @@ class _Scene:
 
         def loss(x: np.ndarray) -> float:
             R, T = motion(x)
-            return -float(step["start"] * self._soft(self._landing("end", pts["start"] @ R.T + T)[0]).sum()
-                          + step["end"] * self._soft(self._landing("start", (pts["end"] - T) @ R)[0]).sum())
+            forward = self._landing("end", pts["start"] @ R.T + T, nrm["start"] @ R.T if self.oriented else None)[0]
+            back = self._landing("start", (pts["end"] - T) @ R, nrm["end"] @ R if self.oriented else None)[0]
+            return -float(step["start"] * self._soft(forward).sum() + step["end"] * self._soft(back).sum())
 
         # A restart with a quarter of the steps: one Nelder-Mead run stalls on the flat ridge of a
         # door's face short of the optimum (5 mm at its far edge, where a restart gets to 1 mm).
@@ -750,7 +806,8 @@ def split_disconnected(scene: _Scene, models: list[PartMotion], labels: dict[str
     not touch or where the colour changes between them. A piece becomes a part of its own if it
     holds a part's worth of points in both states and half a part's worth of them, in one state,
     is seen to have ``moved`` (per state (M_s,) flags: the identity is contradicted there; a piece
-    of the base that the label grew into is not); other pieces keep the label.
+    of the base that the label grew into is not); the other pieces join the part piece
+    they lie nearest.
     """
     out = {s: labels[s].copy() for s in STATES}
     n = len(models)
@@ -768,10 +825,22 @@ def split_disconnected(scene: _Scene, models: list[PartMotion], labels: dict[str
         big = [i for i in np.argsort(-sizes, kind="stable")
                if sizes[i] >= scene.min_size and (e_owner == i).sum() >= scene.min_size
                and evidence(i) >= scene.min_size / 2]
-        for i in big[1:]:  # the largest keeps label k
-            out["start"][idx[owner == i]] = n
-            out["end"][eidx[e_owner == i]] = n
-            n += 1
+        if len(big) < 2:
+            continue
+        # Every other piece joins the part piece it lies nearest (most of its points' nearest),
+        # not the largest: the fragments of a drawer's sides (storage 7p s1: hundreds of pieces
+        # of a few to 70 points) belong to that drawer.
+        part = np.full(len(sizes), -1)
+        part[big] = np.arange(len(big))
+        on_big = part[owner] >= 0
+        _, nn = cKDTree(scene.clouds["start"][idx[on_big]]).query(scene.clouds["start"][idx[~on_big]])
+        nearest = part[owner[on_big]][nn]
+        for i in np.nonzero(part < 0)[0]:
+            part[i] = np.bincount(nearest[owner[~on_big] == i], minlength=len(big)).argmax()
+        new = np.concatenate([[k], n + np.arange(len(big) - 1)])  # the largest keeps label k
+        out["start"][idx] = new[part[owner]]
+        out["end"][eidx] = new[part[e_owner]]
+        n += len(big) - 1
     return out, n
 
 
@@ -838,9 +907,9 @@ def discover_parts(capture: Capture, seed: int = 0) -> PartLabels:
     from recon.data import train_views
 
     rng = np.random.default_rng(seed)
-    clouds, rgb, lifted = {}, {}, {}
+    clouds, rgb, eyes, lifted = {}, {}, {}, {}
     for s in STATES:
-        clouds[s], rgb[s], lifted[s] = _fuse(capture.train(s), rng, MAX_POINTS)
+        clouds[s], rgb[s], eyes[s], lifted[s] = _fuse(capture.train(s), rng, MAX_POINTS)
     allp = np.vstack([clouds[s] for s in STATES])
     extent = float(np.linalg.norm(np.percentile(allp, 99, 0) - np.percentile(allp, 1, 0)))
     spacing = float(np.median(cKDTree(clouds["start"]).query(clouds["start"][:2000], k=2)[0][:, 1]))
@@ -857,7 +926,7 @@ def discover_parts(capture: Capture, seed: int = 0) -> PartLabels:
                                          "twin needs a moving part, or give --masks")
     matches = match_states(train_views(capture, "start"), train_views(capture, "end"), k=3)
     scene = _Scene(clouds, rgb, {s: capture.train(s) for s in STATES}, tol, match_tol, extent, min_size, matches,
-                   moved)
+                   moved, eyes)
     motions = find_motions(scene, moved, rng)
     if len(motions) == 1:
         raise CaptureError(capture.root, "no moving region could be registered between the two states; give --masks")

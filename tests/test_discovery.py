@@ -207,14 +207,36 @@ def _plate(centre, size, n, rng, normal_axis):
     return p + np.asarray(centre)
 
 
-def _scene(start, end, rgb=None):
+def _scene(start, end, rgb=None, eyes=None):
     from recon.motion_parts import _Scene
     from recon.correspondence import Matches
 
     z = np.zeros((0, 3))
     rgb = rgb or {s: np.full((len(c), 3), 0.5) for s, c in (("start", start), ("end", end))}
     return _Scene({"start": start, "end": end}, rgb, {"start": [], "end": []}, tol=0.01, match_tol=0.015,
-                  extent=1.0, min_size=200, matches=Matches(z, z, np.zeros(0, int), np.zeros(0, int)))
+                  extent=1.0, min_size=200, matches=Matches(z, z, np.zeros(0, int), np.zeros(0, int)), eyes=eyes)
+
+
+def test_a_slab_shifted_by_its_thickness_lands_on_the_back_of_its_faces():
+    # A 2-cm slab seen from both sides. Shifted by its thickness along its normal, its front face
+    # lies on the plane of its back face: unoriented point-to-plane distances fit that as well as
+    # the slab staying put. With normals oriented toward the cameras that saw the points (as the
+    # polish of a turn lands them), the front face lands on the back of a surface and does not fit.
+    import trimesh
+
+    slab = trimesh.creation.box(extents=[0.4, 0.02, 0.6])
+    clouds, eyes = {}, {}
+    for k, s in enumerate(("start", "end")):
+        p, face = trimesh.sample.sample_surface(slab, 8000, seed=k)
+        clouds[s], eyes[s] = p, p + 1.0 * slab.face_normals[face]  # each point seen from its face's side
+    scene = _scene(clouds["start"], clouds["end"], eyes=eyes)
+    big = np.abs(scene.normals["start"][:, 1]) > 0.9
+    front = big & (clouds["start"][:, 1] > 0)  # the face the shift moves onto the back face's plane
+    shifted = clouds["start"] + np.array([0.0, -0.02, 0.0])
+    n = scene.facing["start"]
+    assert (scene._landing("end", clouds["start"], n)[0] < scene.fit_tol).mean() > 0.95
+    assert (scene._landing("end", shifted)[0][front] < scene.fit_tol).mean() > 0.9
+    assert (scene._landing("end", shifted, n)[0][front] < scene.fit_tol).mean() < 0.05
 
 
 def test_a_flat_door_turn_a_few_degrees_off_is_polished_onto_its_turn():
@@ -305,6 +327,27 @@ def test_parts_with_one_motion_are_split_where_their_surfaces_do_not_touch():
     start, end, lab, motions, moved = _two_fronts(rng, 0.075)
     _, n = split_disconnected(_scene(start, end), motions, {"start": lab, "end": lab.copy()}, moved)
     assert n == 2
+
+
+def test_fragments_of_a_split_label_join_the_part_they_lie_next_to():
+    # Two fronts far apart under one motion, and a few dozen points 5 cm past the smaller one's
+    # edge (a strip of its side, cut off by a sampling hole): too few to be a part, they belong to
+    # the front next to them, not to the larger front that keeps the label.
+    from recon.motion_parts import split_disconnected
+
+    rng = np.random.default_rng(3)
+    start, end, lab, motions, moved = _two_fronts(rng, 0.2)
+    fragment = _plate([0.3, 0.33, 0], 0.02, 40, rng, 0)
+    t = motions[1].T
+    start, end = np.vstack([start, fragment]), np.vstack([end, fragment + t])
+    lab = np.r_[lab, np.ones(40, int)]
+    moved = {s: lab.astype(bool) for s in ("start", "end")}
+    labels, n = split_disconnected(_scene(start, end), motions, {"start": lab, "end": lab.copy()}, moved)
+    assert n == 3
+    for s in ("start", "end"):
+        near, far = labels[s][5500:7000], labels[s][4000:5500]
+        assert len(set(near)) == 1 and near[0] != far[0]
+        assert (labels[s][7000:] == near[0]).all(), (s, np.unique(labels[s][7000:], return_counts=True), near[0])
 
 
 def test_parts_with_one_motion_are_split_where_their_colour_changes():
