@@ -42,6 +42,7 @@ returned labels says so.
 from __future__ import annotations
 
 import numpy as np
+from scipy.ndimage import maximum_filter, minimum_filter
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components, dijkstra
 from scipy.spatial import cKDTree
@@ -104,20 +105,44 @@ def chromaticity(rgb: np.ndarray) -> np.ndarray:
     return rgb / np.maximum(rgb.sum(1, keepdims=True), 1e-3)
 
 
-def free_space_votes(points: np.ndarray, views: list[View], tol: float) -> tuple[np.ndarray, np.ndarray]:
-    """(M,) counts of views of the other state that see ``points`` in place, and that see through them."""
+def depth_windows(views: list[View]) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Per view, (H,W) the nearest object depth (m) in each pixel's 3x3 window (inf where there is
+    none) and (H,W) flags where the whole window is background: what :func:`free_space_votes`
+    compares with."""
+    out = []
+    for v in views:
+        obj = v.mask & (v.depth > 0)
+        out.append((minimum_filter(np.where(obj, v.depth, np.inf), size=3, mode="nearest"),
+                    ~maximum_filter(v.mask, size=3, mode="nearest")))
+    return out
+
+
+def free_space_votes(points: np.ndarray, views: list[View], tol: float,
+                     windows: list[tuple[np.ndarray, np.ndarray]] | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """(M,) counts of views of the other state that see ``points`` in place, and that see through them.
+
+    A view sees through a point only where every pixel around the one it projects to (3x3) sees
+    further, or none of them sees the object: a face seen at a grazing angle spans centimetres of
+    depth within a pixel, and a point a fraction of a pixel off a silhouette falls on background
+    (table 5p s2: the underside of the drawers' cabinet, seen from below at a slant, had 47 % and
+    77 % of its points "seen through" by the other state's views, so it was taken for moving and
+    its points joined the drawers' labels). ``windows``: :func:`depth_windows` of ``views``, if
+    already computed.
+    """
+    windows = windows if windows is not None else depth_windows(views)
     same = np.zeros(len(points), np.int32)
     through = np.zeros(len(points), np.int32)
-    for v in views:
+    for v, (near, all_bg) in zip(views, windows):
         uv, z = v.camera.project(points)
         H, W = v.depth.shape
         j, i = np.floor(uv[:, 0]).astype(int), np.floor(uv[:, 1]).astype(int)
         inside = (i >= 0) & (i < H) & (j >= 0) & (j < W) & (z > 0)
         idx = np.nonzero(inside)[0]
-        d = v.depth[i[idx], j[idx]]
-        bg = ~v.mask[i[idx], j[idx]]
-        same[idx[(d > 0) & (np.abs(d - z[idx]) < tol)]] += 1
-        through[idx[bg | ((d > 0) & (d > z[idx] + tol))]] += 1
+        i, j, z = i[idx], j[idx], z[idx]
+        d = v.depth[i, j]
+        same[idx[(d > 0) & (np.abs(d - z) < tol)]] += 1
+        w = near[i, j]
+        through[idx[all_bg[i, j] | (np.isfinite(w) & (w > z + tol))]] += 1
     return same, through
 
 
@@ -268,6 +293,7 @@ class _Scene:
         normals outward; without them normals are unoriented and a point may land on either side
         of a surface."""
         self.views = views
+        self.windows = {s: depth_windows(views[s]) for s in STATES}
         self._evidence: dict[tuple, tuple] = {}
         if moved is not None:
             self._evidence[("contra", id(IDENTITY))] = (IDENTITY, moved)
@@ -371,7 +397,7 @@ class _Scene:
             out = {}
             for s, mot in (("start", m), ("end", _inverse(m))):
                 moved = self.clouds[s] @ mot.R.T + mot.T
-                out[s] = _contradicted(*free_space_votes(moved, self.views[OTHER[s]], self.tol))
+                out[s] = _contradicted(*free_space_votes(moved, self.views[OTHER[s]], self.tol, self.windows[OTHER[s]]))
             self._evidence[key] = (m, out)
         return self._evidence[key][1]
 
