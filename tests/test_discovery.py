@@ -200,6 +200,38 @@ def test_region_growing_stops_at_a_colour_edge():
     assert (labels[:45] == 0).all() and (labels[55:] == 1).all()  # without the edge: the plain race
 
 
+def test_a_face_seen_at_a_grazing_angle_is_not_seen_through_but_free_space_is():
+    # A plane whose depth grows by 2.5 cm per pixel (seen at ~79 degrees from its normal): points
+    # on it that fall between pixel centres differ from their pixel's depth by more than the
+    # 1-cm tolerance, yet the view sees them in place. Points 10 cm in front of it, and just off
+    # the object's silhouette by more than a pixel, are free space.
+    from recon.motion_parts import free_space_votes
+    from twin.camera import Camera
+    from twin.capture import View
+
+    H = W = 64
+    fx, a = 200.0, 5.0  # plane z = 1 + a x in the camera frame
+    cam = Camera(K=np.array([[fx, 0, W / 2], [0, fx, H / 2], [0, 0, 1]]), c2w=np.eye(4), width=W, height=H)
+    jj, ii = np.meshgrid(np.arange(W) + 0.5, np.arange(H) + 0.5)
+    depth = 1.0 / (1.0 - a * (jj - W / 2) / fx)
+    alpha = np.ones((H, W), np.float32)
+    alpha[:, 48:] = 0.0  # the object ends at column 48
+    depth = np.where(alpha > 0.5, depth, 0.0).astype(np.float32)
+    view = View("v", "end", "train", cam, np.zeros((H, W, 3), np.float32), alpha, depth)
+    rng = np.random.default_rng(0)
+    u, v = rng.uniform(12, 44, 2000), rng.uniform(12, 52, 2000)  # continuous pixel coordinates
+    x = (u - W / 2) / fx
+    t = 1.0 / (1.0 - a * x)
+    on_plane = np.stack([x * t, (v - H / 2) / fx * t, t], 1)
+    same, through = free_space_votes(on_plane, [view], tol=0.01)
+    assert through.mean() < 0.01 and same.mean() > 0.5, (through.mean(), same.mean())
+    in_front = on_plane * ((t - 0.1) / t)[:, None]
+    assert free_space_votes(in_front, [view], tol=0.01)[1].mean() > 0.99
+    u_off = rng.uniform(49.5, 60, 500)  # two pixels or more past the silhouette's last column
+    off = np.stack([(u_off - W / 2) / fx, (rng.uniform(12, 52, 500) - H / 2) / fx, np.ones(500)], 1)
+    assert free_space_votes(off, [view], tol=0.01)[1].mean() > 0.99
+
+
 def _plate(centre, size, n, rng, normal_axis):
     """(n, 3) points on a square plate of ``size`` (m) around ``centre`` normal to ``normal_axis``."""
     p = rng.uniform(-size / 2, size / 2, (n, 3))
