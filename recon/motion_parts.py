@@ -42,7 +42,7 @@ returned labels says so.
 from __future__ import annotations
 
 import numpy as np
-from scipy.ndimage import maximum_filter, minimum_filter
+from scipy.ndimage import minimum_filter
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components, dijkstra
 from scipy.spatial import cKDTree
@@ -105,34 +105,30 @@ def chromaticity(rgb: np.ndarray) -> np.ndarray:
     return rgb / np.maximum(rgb.sum(1, keepdims=True), 1e-3)
 
 
-def depth_windows(views: list[View]) -> list[tuple[np.ndarray, np.ndarray]]:
+def depth_windows(views: list[View]) -> list[np.ndarray]:
     """Per view, (H,W) the nearest object depth (m) in each pixel's 3x3 window (inf where there is
-    none) and (H,W) flags where the whole window is background: what :func:`free_space_votes`
-    compares with."""
-    out = []
-    for v in views:
-        obj = v.mask & (v.depth > 0)
-        out.append((minimum_filter(np.where(obj, v.depth, np.inf), size=3, mode="nearest"),
-                    ~maximum_filter(v.mask, size=3, mode="nearest")))
-    return out
+    none): what :func:`free_space_votes` compares with."""
+    return [minimum_filter(np.where(v.mask & (v.depth > 0), v.depth, np.inf), size=3, mode="nearest")
+            for v in views]
 
 
 def free_space_votes(points: np.ndarray, views: list[View], tol: float,
-                     windows: list[tuple[np.ndarray, np.ndarray]] | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """(M,) counts of views of the other state that see ``points`` in place, and that see through them.
+                     windows: list[np.ndarray] | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """(M,) counts of views of the other state that see ``points`` in place, and that see through them
+    (background at the point's pixel, or depth beyond it).
 
-    A view sees through a point only where every pixel around the one it projects to (3x3) sees
-    further, or none of them sees the object: a face seen at a grazing angle spans centimetres of
-    depth within a pixel, and a point a fraction of a pixel off a silhouette falls on background
-    (table 5p s2: the underside of the drawers' cabinet, seen from below at a slant, had 47 % and
-    77 % of its points "seen through" by the other state's views, so it was taken for moving and
-    its points joined the drawers' labels). ``windows``: :func:`depth_windows` of ``views``, if
+    Depth sees through a point only where every pixel around the one it projects to (3x3) sees
+    further: a face seen at a grazing angle spans centimetres of depth within a pixel (table 5p
+    s2: the underside of the drawers' cabinet, seen from below at a slant, had 47 % and 77 % of
+    its points "seen through" by the other state's views, so they were taken for moving and
+    joined the drawers' labels; every static point was seen through by 4 views on average in
+    storage 4p s1, by none with the window). ``windows``: :func:`depth_windows` of ``views``, if
     already computed.
     """
     windows = windows if windows is not None else depth_windows(views)
     same = np.zeros(len(points), np.int32)
     through = np.zeros(len(points), np.int32)
-    for v, (near, all_bg) in zip(views, windows):
+    for v, near in zip(views, windows):
         uv, z = v.camera.project(points)
         H, W = v.depth.shape
         j, i = np.floor(uv[:, 0]).astype(int), np.floor(uv[:, 1]).astype(int)
@@ -142,7 +138,7 @@ def free_space_votes(points: np.ndarray, views: list[View], tol: float,
         d = v.depth[i, j]
         same[idx[(d > 0) & (np.abs(d - z) < tol)]] += 1
         w = near[i, j]
-        through[idx[all_bg[i, j] | (np.isfinite(w) & (w > z + tol))]] += 1
+        through[idx[~v.mask[i, j] | (np.isfinite(w) & (w > z + tol))]] += 1
     return same, through
 
 
@@ -639,20 +635,27 @@ def _cover(scene: _Scene, cands: list[PartMotion]) -> list[PartMotion]:
             have[s] = np.maximum(have[s], fit[s][:, k])
 
 
-def _outvoted(scene: _Scene, models: list[PartMotion], lab: np.ndarray) -> int | None:
-    """The moving motion no lifted match inside its own labelled start region (``lab`` (M,)
-    labels) backs while MATCH_VOTES there back one other motion (the most such), or None.
+def _outvoted(scene: _Scene, models: list[PartMotion], lab: dict[str, np.ndarray]) -> int | None:
+    """The moving motion no lifted match inside its own labelled start region (``lab``: per state
+    (M_s,) labels) backs while MATCH_VOTES there back one other motion (the most such) that also
+    fits the region (half its soft fit there, or more), or None.
 
     A part's flip about its symmetry plane, or a motion that fits a door's far edge where the
     door's own motion is a millimetre off, can fit a region's geometry; the region's texture,
-    followed by the matches, still moves with the true motion.
+    followed by the matches, still moves with the true motion, which fits that geometry too. A
+    motion that does not fit the region is no alternative: a door with no matches of its own
+    whose region took in a strip of the drawer beside it (8 matches there, of the drawer's
+    slide, which fits a tenth of the door) keeps its turn.
     """
     worst, most = None, MATCH_VOTES - 1
     for k in range(1, len(models)):
-        support = scene.match_supports(models, scene.clouds["start"][lab == k])
+        support = scene.match_supports(models, scene.clouds["start"][lab["start"] == k])
         if support[k] > 0:
             continue
-        other = max(c for j, c in enumerate(support) if j != k)
+        own = {s: lab[s] == k for s in STATES}
+        fit = scene.soft_fit(models[k], own)
+        other = max((c for j, c in enumerate(support)
+                     if j != k and c > most and scene.soft_fit(models[j], own) >= 0.5 * fit), default=0)
         if other > most:
             worst, most = k, other
     return worst
@@ -727,7 +730,7 @@ def _select(scene: _Scene, models: list[PartMotion]) -> list[PartMotion]:
         if need.min() < scene.min_size / 2:
             models = [m for i, m in enumerate(models) if i != int(need.argmin())]
             continue
-        out = _outvoted(scene, models, lab["start"])
+        out = _outvoted(scene, models, lab)
         if out is None:
             break
         models = [m for i, m in enumerate(models) if i != out]

@@ -203,8 +203,8 @@ def test_region_growing_stops_at_a_colour_edge():
 def test_a_face_seen_at_a_grazing_angle_is_not_seen_through_but_free_space_is():
     # A plane whose depth grows by 2.5 cm per pixel (seen at ~79 degrees from its normal): points
     # on it that fall between pixel centres differ from their pixel's depth by more than the
-    # 1-cm tolerance, yet the view sees them in place. Points 10 cm in front of it, and just off
-    # the object's silhouette by more than a pixel, are free space.
+    # 1-cm tolerance, yet the view sees them in place. Points 10 cm in front of it, and past the
+    # object's silhouette, are free space.
     from recon.motion_parts import free_space_votes
     from twin.camera import Camera
     from twin.capture import View
