@@ -232,6 +232,43 @@ def test_a_face_seen_at_a_grazing_angle_is_not_seen_through_but_free_space_is():
     assert free_space_votes(off, [view], tol=0.01)[1].mean() > 0.99
 
 
+def test_matches_outvote_a_motion_only_for_one_that_fits_its_region():
+    # A door turning 30 deg with no matches of its own, whose region took in a strip of the drawer
+    # beside it: the strip's 8 matches back the drawer's slide, which fits a sliver of the region,
+    # so the door keeps its turn. Matches on the door backing its true turn outvote a turn 4 deg
+    # off, which fits the region less but still well enough to be an alternative.
+    from scipy.spatial.transform import Rotation
+
+    from recon.correspondence import Matches
+    from recon.motion_init import PartMotion
+    from recon.motion_parts import IDENTITY, _outvoted
+
+    rng = np.random.default_rng(4)
+    base = _plate([0, 0, -0.3], 0.6, 4000, rng, 2)
+    door = _plate([0.0, -0.2, 0.0], 0.3, 3000, rng, 0)  # in the plane x = 0, hinge at y = -0.35
+    strip = _plate([0.0, 0.0, 0.0], 0.1, 300, rng, 0)
+    hinge = np.array([0.0, -0.35, 0.0])
+
+    def turn(deg):
+        R = Rotation.from_rotvec(np.radians(deg) * np.array([0, 0, 1.0])).as_matrix()
+        return PartMotion(R, hinge - R @ hinge, 0.0, 0.0, 0)
+
+    slide = PartMotion(np.eye(3), np.array([0.1, 0, 0]), 0.0, 0.0, 0)
+    door_turn = turn(30.0)
+    start = np.vstack([base, door, strip])
+    end = np.vstack([base, door @ door_turn.R.T + door_turn.T, strip + slide.T])
+    lab = np.r_[np.zeros(len(base), int), np.full(len(door) + len(strip), 2)]
+    labels = {"start": lab, "end": lab.copy()}
+    on_strip = strip[:8]
+    far_edge = door[np.argsort(door[:, 1])[-8:]]  # where the two turns' matches are over 1.5 cm apart
+    for motions, p, q, out in (
+            ([IDENTITY, slide, door_turn], on_strip, on_strip + slide.T, None),
+            ([IDENTITY, door_turn, turn(26.0)], far_edge, far_edge @ door_turn.R.T + door_turn.T, 2)):
+        scene = _scene(start, end)
+        scene.matches = Matches(p, q, np.zeros(len(p), int), np.zeros(len(p), int))
+        assert _outvoted(scene, motions, labels) == out
+
+
 def _plate(centre, size, n, rng, normal_axis):
     """(n, 3) points on a square plate of ``size`` (m) around ``centre`` normal to ``normal_axis``."""
     p = rng.uniform(-size / 2, size / 2, (n, 3))
