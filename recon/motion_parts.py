@@ -758,7 +758,8 @@ def _residual_candidates(scene: _Scene, models: list[PartMotion], moved: dict[st
     out = []
     for s in STATES:
         lost = moved[s] & (cost[s].min(1) >= scene.fit_tol)
-        target = scene.clouds[OTHER[s]][cost[OTHER[s]].min(1) >= scene.fit_tol]
+        unexplained = cost[OTHER[s]].min(1) >= scene.fit_tol
+        target = scene.clouds[OTHER[s]][unexplained]
         if len(target) < scene.min_size:
             continue
         pts = scene.clouds[s][lost]
@@ -771,7 +772,15 @@ def _residual_candidates(scene: _Scene, models: list[PartMotion], moved: dict[st
                 sub = scene.matches.subset(on)
             m = scene.refit(estimate_part_motion({s: pts[cl], OTHER[s]: target}, s, OTHER[s], sub, scene.extent, rng),
                             pts[cl], target)
-            out.append(m if s == "start" else _inverse(m))
+            m = m if s == "start" else _inverse(m)
+            if m.angle_deg > SLIDE_DEG:
+                # A door registered on its own cluster settles degrees off as often as not (storage
+                # 7p s1: 31.6 deg fitting 41 % of the door, true 29.9); the selection would polish
+                # it only once chosen, and the cover does not choose it.
+                sel = {s: np.zeros(len(scene.clouds[s]), bool), OTHER[s]: unexplained}
+                sel[s][np.nonzero(lost)[0][cl]] = True
+                m = scene.polish_turn(m, sel)
+            out.append(m)
     return out
 
 
