@@ -300,9 +300,9 @@ class _Scene:
         self.normals = {s: _normals(clouds[s], knn[s][1]) for s in STATES}
         # Outward normals where the camera saw the face well enough to tell its side (zero where
         # it did not: a grazing view's sign is a coin toss), for the facing test of _landing.
-        self.oriented = eyes is not None
+        # Without eyes every side is unknown: zero normals never fail the test.
         self.facing = {s: np.zeros_like(clouds[s]) for s in STATES}
-        if self.oriented:
+        if eyes is not None:
             for s in STATES:
                 view = eyes[s] - clouds[s]
                 cos = np.einsum("mi,mi->m", self.normals[s], view) / np.maximum(np.linalg.norm(view, axis=1), 1e-9)
@@ -526,8 +526,8 @@ class _Scene:
 
         def loss(x: np.ndarray) -> float:
             R, T = motion(x)
-            forward = self._landing("end", pts["start"] @ R.T + T, nrm["start"] @ R.T if self.oriented else None)[0]
-            back = self._landing("start", (pts["end"] - T) @ R, nrm["end"] @ R if self.oriented else None)[0]
+            forward = self._landing("end", pts["start"] @ R.T + T, nrm["start"] @ R.T)[0]
+            back = self._landing("start", (pts["end"] - T) @ R, nrm["end"] @ R)[0]
             return -float(step["start"] * self._soft(forward).sum() + step["end"] * self._soft(back).sum())
 
         # A restart with a quarter of the steps: one Nelder-Mead run stalls on the flat ridge of a
