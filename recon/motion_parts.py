@@ -68,6 +68,7 @@ MAX_PITCH = 0.1  # of the object's extent: a turn shifting further along its axi
 NEED_MARGIN = 0.1  # of a point's soft fit: smaller losses are one part's fits differing in precision
 POLISH_EVALS = 400  # Nelder-Mead evaluations of a turn's soft fit (each a nearest-neighbour query of its points)
 POLISH_POINTS = 4000  # per state: a turn's soft fit is polished on at most this many of its points
+RIDGE_STEPS = 60  # a turn's line is scanned along its part's flat ridge in slides of 1/this of its width
 POLISH_GAIN = 0.05  # of a part's worth of points: a polished turn that gains less soft fit is not taken
 FACING_DEG = 120.0  # a point whose normal is further than this from its landing point's lands on the surface's back
 FACING_COS = float(np.cos(np.radians(FACING_DEG)))
@@ -530,10 +531,11 @@ class _Scene:
             back = self._landing("start", (pts["end"] - T) @ R, nrm["end"] @ R)[0]
             return -float(step["start"] * self._soft(forward).sum() + step["end"] * self._soft(back).sum())
 
+        before = -loss(np.zeros(5))
+        fits = self._soft(self._landing("end", pts["start"] @ m.R.T + m.T, nrm["start"] @ m.R.T)[0])
+        x = self._ridge_scan(loss, pts["start"], fits, m.R, u, e1, e2)
         # A restart with a quarter of the steps: one Nelder-Mead run stalls on the flat ridge of a
         # door's face short of the optimum (5 mm at its far edge, where a restart gets to 1 mm).
-        x = np.zeros(5)
-        before = -loss(x)
         for scale, evals in ((1.0, POLISH_EVALS), (0.25, POLISH_EVALS // 2)):
             steps = scale * np.r_[np.full(3, np.radians(1.0)), np.full(2, 0.01)]
             res = minimize(loss, x, method="Nelder-Mead", options={
@@ -544,6 +546,41 @@ class _Scene:
             return m
         R, T = motion(x)
         return PartMotion(R, T, m.fitness, m.rmse, m.n_matches)
+
+    def _ridge_scan(self, loss, pts: np.ndarray, fits: np.ndarray, R: np.ndarray, u: np.ndarray,
+                    e1: np.ndarray, e2: np.ndarray) -> np.ndarray:
+        """(5,) start of :meth:`polish_turn`'s search: the best of ``loss`` over hinge lines moved
+        along the flat ridge of the turn's part, zero if none beats the line it has.
+
+        Moving a turn's line by dp shifts what it carries by (I - R) dp. Along one direction of dp
+        that shift lies in the part's own plane, across its width: a door slides along itself,
+        which only its edges see. A local search from a line found centimetres out along that
+        ridge climbs it a few points of soft fit at a time over dips, and stalls (storage 7p s0: a
+        door's line 9 cm out, sliding it 3.1 cm; the soft fit on the true part 2295 there, 2457 at
+        the true line, dips of 2277 between), so the line is first scanned along the ridge,
+        sliding the part by up to a third of its width either way (that door: polished to 3 mm
+        from the true line, IoU 0.88 -> 0.92).
+        ``pts``: (N,3) the part's start points (m); ``fits``: (N,) their soft fit under the turn,
+        which weighs the part's width direction (the points given may take in a strip of a
+        neighbour: storage 7p s0's door with a strip of drawers in it came out 49 deg off); ``R``: the
+        turn; ``u``: its axis; ``e1``, ``e2``: the unit vectors ``loss``'s last two entries move the
+        line along.
+        """
+        if fits.sum() <= 0:
+            return np.zeros(5)
+        w = fits / fits.sum()
+        c = pts - w @ pts
+        c -= np.outer(c @ u, u)
+        width_dir = np.linalg.svd(c * np.sqrt(w)[:, None], full_matrices=False)[2][0]
+        along = (c @ width_dir)[fits > 0]
+        width = float(np.percentile(along, 95) - np.percentile(along, 5))
+        basis = np.stack([e1, e2], 1)
+        # Per metre of slide along the part's width in the end state, the line's move in (e1, e2).
+        per_metre = np.linalg.solve(np.eye(2) - basis.T @ R @ basis, basis.T @ (R @ width_dir))
+        step = max(self.spacing["start"], width / RIDGE_STEPS)
+        slides = np.arange(-width / 3, width / 3 + step / 2, step)
+        cands = [np.zeros(5)] + [np.r_[0.0, 0.0, 0.0, t * per_metre] for t in slides]
+        return cands[int(np.argmin([loss(x) for x in cands]))]
 
     def soft_fit(self, m: PartMotion, sel: dict[str, np.ndarray]) -> float:
         """Sum over both states of :meth:`point_fit` over the points ``sel`` (per state (M_s,) flags)."""

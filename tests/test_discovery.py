@@ -339,6 +339,36 @@ def test_a_flat_door_turn_a_few_degrees_off_is_polished_onto_its_turn():
     assert scene.polish_turn(got, sel) is got  # at its best: nothing to gain, kept as it is
 
 
+def test_the_polish_starts_from_the_best_line_along_the_door_s_flat_ridge():
+    # A turn about a line moved by dp shifts the door by (I - R) dp; along one direction that
+    # shift slides the door along its own width, which only its edges see, and the soft fit there
+    # has dips a local search stalls on (storage 7p s0: the true line 3.1 cm of slide away, over
+    # a dip). The scan that starts the polish searches that ridge. Its loss here has a small peak
+    # at the line given and the true one 3.1 cm of slide along the turned door's width; the door's
+    # points come with a strip of base the turn does not fit, which must not turn the ridge.
+    from scipy.spatial.transform import Rotation
+
+    rng = np.random.default_rng(0)
+    door = np.c_[rng.uniform(0.0, 0.4, 3000), rng.uniform(-0.01, 0.01, 3000), rng.uniform(-0.3, 0.3, 3000)]
+    strip = _plate([-0.3, -0.3, -0.35], 0.3, 1500, rng, 2)
+    pts = np.vstack([door, strip])
+    fits = np.r_[np.full(len(door), 0.8), np.zeros(len(strip))]
+    R = Rotation.from_rotvec(np.radians(20.8) * np.array([0.0, 0.0, 1.0])).as_matrix()
+    u, e1, e2 = np.array([0.0, 0.0, 1.0]), np.array([0.0, 1.0, 0.0]), np.array([-1.0, 0.0, 0.0])
+    target = -0.031 * (R @ np.array([1.0, 0.0, 0.0]))
+
+    def loss(x):
+        shift = (np.eye(3) - R) @ (x[3] * e1 + x[4] * e2)
+        return -(np.exp(-(shift @ shift) / 0.003 ** 2) + 2 * np.exp(-((shift - target) @ (shift - target)) / 0.003 ** 2))
+
+    scene = _scene(pts, pts)
+    x = scene._ridge_scan(loss, pts, fits, R, u, e1, e2)
+    assert -loss(x) > 1.5, (x, -loss(x))  # on the true line's peak (within 2 mm of slide), not the first
+    assert np.all(x[:3] == 0)  # the scan moves the line only; the turn stays
+    flat = lambda x: -np.exp(-(x[3:] @ x[3:]) / 0.01 ** 2)  # nothing better along the ridge: stay
+    assert np.all(scene._ridge_scan(flat, pts, fits, R, u, e1, e2) == 0)
+
+
 def test_cover_keeps_two_drawers_apart_that_a_blurred_motion_fits_within_tolerance():
     # Two drawer fronts slide out along x by 94 and 82 mm; a motion of 88 mm lies within the
     # consistency tolerance of both. The greedy cover must still take both precise motions.
