@@ -24,9 +24,10 @@ from pathlib import Path
 
 import numpy as np
 
-from recon.labels import score_labels as score
-
-sys.path.insert(0, str(Path(__file__).resolve().parent))
+# This tree's own code first, ahead of an installed (editable) copy: run from a `git archive`
+# snapshot, the benchmark must measure the snapshot, not the working tree it was taken from.
+sys.path[:0] = [str(Path(__file__).resolve().parents[1]), str(Path(__file__).resolve().parent)]
+from recon.labels import score_labels as score  # noqa: E402
 import common  # noqa: E402
 
 OBJECTS = [("storage", 2), ("microwave", 2), ("laptop", 2), ("storage", 3), ("fridge", 3), ("oven", 3),
