@@ -525,15 +525,20 @@ class _Scene:
             p = p0 + x[3] * e1 + x[4] * e2
             return R, p - R @ p
 
-        def loss(x: np.ndarray) -> float:
+        def fits(x: np.ndarray) -> dict[str, np.ndarray]:
+            """Per state the sampled points' soft fits under the turn moved by ``x``."""
             R, T = motion(x)
             forward = self._landing("end", pts["start"] @ R.T + T, nrm["start"] @ R.T)[0]
             back = self._landing("start", (pts["end"] - T) @ R, nrm["end"] @ R)[0]
-            return -float(step["start"] * self._soft(forward).sum() + step["end"] * self._soft(back).sum())
+            return {"start": self._soft(forward), "end": self._soft(back)}
 
-        before = -loss(np.zeros(5))
-        fits = self._soft(self._landing("end", pts["start"] @ m.R.T + m.T, nrm["start"] @ m.R.T)[0])
-        x = self._ridge_scan(loss, pts["start"], fits, m.R, u, e1, e2)
+        def loss(x: np.ndarray, fit: dict[str, np.ndarray] | None = None) -> float:
+            fit = fits(x) if fit is None else fit
+            return -float(sum(step[s] * fit[s].sum() for s in STATES))
+
+        given = fits(np.zeros(5))
+        before = -loss(np.zeros(5), given)
+        x = self._ridge_scan(loss, before, pts["start"], given["start"], m.R, u, e1, e2)
         # A restart with a quarter of the steps: one Nelder-Mead run stalls on the flat ridge of a
         # door's face short of the optimum (5 mm at its far edge, where a restart gets to 1 mm).
         for scale, evals in ((1.0, POLISH_EVALS), (0.25, POLISH_EVALS // 2)):
@@ -547,8 +552,8 @@ class _Scene:
         R, T = motion(x)
         return PartMotion(R, T, m.fitness, m.rmse, m.n_matches)
 
-    def _ridge_scan(self, loss, pts: np.ndarray, fits: np.ndarray, R: np.ndarray, u: np.ndarray,
-                    e1: np.ndarray, e2: np.ndarray) -> np.ndarray:
+    def _ridge_scan(self, loss, before: float, pts: np.ndarray, fits: np.ndarray, R: np.ndarray,
+                    u: np.ndarray, e1: np.ndarray, e2: np.ndarray) -> np.ndarray:
         """(5,) start of :meth:`polish_turn`'s search: the best of ``loss`` over hinge lines moved
         along the flat ridge of the turn's part, zero if none beats the line it has.
 
@@ -556,10 +561,12 @@ class _Scene:
         that shift lies in the part's own plane, across its width: a door slides along itself,
         which only its edges see. A local search from a line found centimetres out along that
         ridge climbs it a few points of soft fit at a time over dips, and stalls (storage 7p s0: a
-        door's line 9 cm out, sliding it 3.1 cm; the soft fit on the true part 2295 there, 2457 at
-        the true line, dips of 2277 between), so the line is first scanned along the ridge,
+        door's line 9 cm out, sliding it 3.1 cm; the soft fit on its label and the moved points
+        around it 2295 there, 2457 at the true line, dips of 2277 between), so the line is first
+        scanned along the ridge,
         sliding the part by up to a third of its width either way (that door: polished to 3 mm
         from the true line, IoU 0.88 -> 0.92).
+        ``before``: the soft fit at the line given (-``loss`` at zero);
         ``pts``: (N,3) the part's start points (m); ``fits``: (N,) their soft fit under the turn,
         which weighs the part's width direction (the points given may take in a strip of a
         neighbour: storage 7p s0's door with a strip of drawers in it came out 49 deg off); ``R``: the
@@ -580,7 +587,8 @@ class _Scene:
         step = max(self.spacing["start"], width / RIDGE_STEPS)
         slides = np.arange(-width / 3, width / 3 + step / 2, step)
         cands = [np.zeros(5)] + [np.r_[0.0, 0.0, 0.0, t * per_metre] for t in slides]
-        return cands[int(np.argmin([loss(x) for x in cands]))]
+        scores = [-before] + [loss(x) for x in cands[1:]]
+        return cands[int(np.argmin(scores))]
 
     def soft_fit(self, m: PartMotion, sel: dict[str, np.ndarray]) -> float:
         """Sum over both states of :meth:`point_fit` over the points ``sel`` (per state (M_s,) flags)."""

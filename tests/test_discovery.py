@@ -362,11 +362,11 @@ def test_the_polish_starts_from_the_best_line_along_the_door_s_flat_ridge():
         return -(np.exp(-(shift @ shift) / 0.003 ** 2) + 2 * np.exp(-((shift - target) @ (shift - target)) / 0.003 ** 2))
 
     scene = _scene(pts, pts)
-    x = scene._ridge_scan(loss, pts, fits, R, u, e1, e2)
+    x = scene._ridge_scan(loss, -loss(np.zeros(5)), pts, fits, R, u, e1, e2)
     assert -loss(x) > 1.5, (x, -loss(x))  # on the true line's peak (within 2 mm of slide), not the first
     assert np.all(x[:3] == 0)  # the scan moves the line only; the turn stays
     flat = lambda x: -np.exp(-(x[3:] @ x[3:]) / 0.01 ** 2)  # nothing better along the ridge: stay
-    assert np.all(scene._ridge_scan(flat, pts, fits, R, u, e1, e2) == 0)
+    assert np.all(scene._ridge_scan(flat, -flat(np.zeros(5)), pts, fits, R, u, e1, e2) == 0)
 
 
 def test_cover_keeps_two_drawers_apart_that_a_blurred_motion_fits_within_tolerance():
