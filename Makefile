@@ -2,22 +2,48 @@
 PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
+LOCK := requirements.lock
+BUILD_LOCK := requirements-build.lock
+# The lock targets one platform: CPython 3.11 on x86-64 Linux (glibc >= 2.36, Debian 12).
+LOCK_PYTHON := 3.11
+LOCK_PLATFORM := x86_64-manylinux_2_36
+UV_VERSION := 0.13.15
+LOCK_TOOL := build/lock-tool
+TORCH_FIND_LINKS ?= /opt/wheels
+UV_COMPILE := $(LOCK_TOOL)/bin/uv pip compile -q --generate-hashes --python-version $(LOCK_PYTHON) \
+	--python-platform $(LOCK_PLATFORM) --find-links $(TORCH_FIND_LINKS) --no-emit-find-links \
+	--custom-compile-command "make lock"
 # Debian packages the Python wheels load at run time: open3d needs libusb; MuJoCo's offscreen
 # renderer (twin report) needs EGL and Mesa's software rasteriser.
 DEB_PACKAGES := libusb-1.0-0 libgl1 libegl1 libegl-mesa0 libgl1-mesa-dri libgomp1
 
-.PHONY: setup system-deps demo test bench assets clean
+.PHONY: setup lock system-deps demo test bench assets clean
 
 setup: $(VENV)/.installed
 
-$(VENV)/.installed: pyproject.toml Makefile
+# The venv is made anew from the lock files whenever they change, so `pip freeze` in it is exactly
+# requirements.lock (plus the editable project). --no-deps: the lock already lists every
+# transitive dependency; --require-hashes: a wheel whose bytes differ from the locked ones fails.
+$(VENV)/.installed: $(LOCK) $(BUILD_LOCK) pyproject.toml Makefile
 	@$(MAKE) --no-print-directory system-deps
+	rm -rf $(VENV)
 	$(PYTHON) -m venv $(VENV)
-	$(BIN)/python -m pip install -q --upgrade pip
-	@# torch first: any other resolution of `torch` pulls a multi-GB CUDA build.
-	$(BIN)/python -m pip install -q torch==2.13.0
-	$(BIN)/python -m pip install -q -e '.[dev]'
+	$(BIN)/python -m pip install -q --require-hashes --no-deps -r $(BUILD_LOCK)
+	$(BIN)/python -m pip install -q --require-hashes --no-deps -r $(LOCK)
+	$(BIN)/python -m pip install -q --no-deps --no-build-isolation -e .
+	$(BIN)/python -m pip check
 	@touch $@
+
+# Refresh the lock files from pyproject.toml's ranges (a deliberate change: commit it only with a
+# passing `make test`). uv runs from its own venv so it never enters .venv. torch's CPU wheel is
+# looked up in TORCH_FIND_LINKS (a folder or an index page of wheels). setuptools (a run-time
+# dependency of torch and dash) is pinned in the build lock only, beside pip and wheel: `pip freeze`
+# never lists those three, so .venv's `pip freeze` is requirements.lock line for line.
+lock:
+	$(PYTHON) -m venv $(LOCK_TOOL)
+	$(LOCK_TOOL)/bin/python -m pip install -q uv==$(UV_VERSION)
+	$(UV_COMPILE) pyproject.toml --extra dev -c requirements-torch.txt --no-emit-package setuptools -o $(LOCK)
+	$(UV_COMPILE) requirements-build.in -c $(LOCK) -o $(BUILD_LOCK)
 
 system-deps:
 	@if ! command -v dpkg >/dev/null 2>&1; then \

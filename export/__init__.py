@@ -7,7 +7,8 @@ Python API::
     xml_path = to_mjcf(twin, "out/mjcf")
 
 Each format goes into its own self-contained folder (the asset file, its meshes, and
-``twin_export.json`` recording the observed states and link frames), written atomically.
+``twin_export.json`` recording the observed states and link frames). ``export_twin`` writes the
+output folder whole -- every format and ``export.json`` -- or, interrupted or failing, nothing.
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ import numpy as np
 from export.asset import Asset, build_asset
 from export.collision import Decomposition
 from export.options import CollisionOptions, ExportOptions, JointDynamics
-from twin.atomic import atomic_directory
+from twin.atomic import atomic_directory, check_replaceable
 from twin.errors import InputError
 from twin.model import Twin
 
@@ -83,20 +84,21 @@ def _manifest(asset: Asset, fmt: str, file: Path, qpos_order: list[str] | None =
             "root": asset.root.name}
 
 
-def _write_format(asset: Asset, fmt: str, folder: Path, exclude: list[tuple[str, str]]) -> Path:
+def _write_format_into(asset: Asset, fmt: str, folder: Path, exclude: list[tuple[str, str]]) -> Path:
+    """Write one format's asset file, meshes and manifest into ``folder`` (created); returns the asset file."""
     from export import mjcf, urdf, usd
 
-    with atomic_directory(folder) as tmp:
-        qpos = None
-        if fmt == "urdf":
-            f = urdf.write_urdf(asset, tmp)
-        elif fmt == "mjcf":
-            f = mjcf.write_mjcf(asset, tmp, exclude)
-            qpos = mjcf.mjcf_tree(asset, exclude)[1]
-        else:
-            f = usd.write_usd(asset, tmp)
-        (tmp / MANIFEST).write_text(json.dumps(_manifest(asset, fmt, f, qpos), indent=2) + "\n")
-    return folder / f.name
+    folder.mkdir(parents=True, exist_ok=True)
+    qpos = None
+    if fmt == "urdf":
+        f = urdf.write_urdf(asset, folder)
+    elif fmt == "mjcf":
+        f = mjcf.write_mjcf(asset, folder, exclude)
+        qpos = mjcf.mjcf_tree(asset, exclude)[1]
+    else:
+        f = usd.write_usd(asset, folder)
+    (folder / MANIFEST).write_text(json.dumps(_manifest(asset, fmt, f, qpos), indent=2) + "\n")
+    return f
 
 
 def contact_exclusions(asset: Asset, depth: float = OVERLAP_EXCLUDE_DEPTH) -> list[tuple[str, str]]:
@@ -144,14 +146,16 @@ def export_twin(source: Twin | str | Path, out_dir: str | Path, formats: Iterabl
                 progress: Callable[[str, Decomposition], None] | None = None) -> ExportResult:
     """Write ``out_dir/{urdf,mjcf,usd}/`` for ``source`` (a twin, a twin directory or a URDF file).
 
-    Nothing is written before every part has been decomposed and checked, and each format folder
-    appears whole or not at all.
+    Nothing is written before every part has been decomposed and checked, and ``out_dir`` is replaced
+    whole (all formats and ``export.json``) or not at all; it must be absent, empty, or a folder twin
+    wrote (:func:`twin.atomic.check_replaceable`).
     """
     formats = list(dict.fromkeys(formats))
     bad = [f for f in formats if f not in FORMATS]
     if bad:
         raise InputError(None, f"unknown format(s) {bad}; choose from {', '.join(FORMATS)} or all", "--format")
     t0 = time.perf_counter()
+    check_replaceable(out_dir)  # before the decomposition's minutes, not after
     twin = load_source(source)
     asset = build_asset(twin, options, progress)
     exclude = contact_exclusions(asset)
@@ -161,11 +165,13 @@ def export_twin(source: Twin | str | Path, out_dir: str | Path, formats: Iterabl
         asset.notes.append(f"collision pieces of these part pairs overlap (contacts excluded in MJCF): {overlaps}")
     out_dir = Path(out_dir)
     result = ExportResult(asset=asset, excluded_pairs=exclude)
-    for fmt in formats:
-        result.files[fmt] = _write_format(asset, fmt, out_dir / fmt, exclude)
-    result.seconds = time.perf_counter() - t0
-    summary = result.summary()
-    (out_dir / "export.json").write_text(json.dumps(summary, indent=2, default=_json_default) + "\n")
+    with atomic_directory(out_dir, command="twin export") as tmp:
+        for fmt in formats:
+            f = _write_format_into(asset, fmt, tmp / fmt, exclude)
+            result.files[fmt] = out_dir / fmt / f.name
+        result.seconds = time.perf_counter() - t0
+        summary = result.summary()
+        (tmp / "export.json").write_text(json.dumps(summary, indent=2, default=_json_default) + "\n")
     return result
 
 
@@ -181,7 +187,10 @@ def _single(fmt: str, source, out_dir, options) -> Path:
     twin = load_source(source)
     asset = build_asset(twin, options)
     exclude = contact_exclusions(asset) if fmt == "mjcf" else []
-    return _write_format(asset, fmt, Path(out_dir), exclude)
+    out_dir = Path(out_dir)
+    with atomic_directory(out_dir, command=f"twin export --format {fmt}") as tmp:
+        f = _write_format_into(asset, fmt, tmp, exclude)
+    return out_dir / f.name
 
 
 def to_urdf(source: Twin | str | Path, out_dir: str | Path, options: ExportOptions | None = None) -> Path:

@@ -6,12 +6,14 @@ drawer to its cabinet). Every returned piece is a convex hull, so every simulato
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import os
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
@@ -93,6 +95,41 @@ def _load_npz(path: Path) -> list[tuple[np.ndarray, np.ndarray]]:
     return [(data[f"v{k}"], data[f"f{k}"]) for k in range(int(data["count"]))]
 
 
+_WORKERS: set[subprocess.Popen] = set()
+_WORKERS_LOCK = threading.Lock()
+
+
+def _run_worker(cmd: list[str], timeout_s: float) -> tuple[int | None, str]:
+    """Run a CoACD worker; (exit code, stderr), or (None, stderr) when it ran past ``timeout_s`` and was killed.
+
+    Live workers are registered so :func:`kill_workers` can end them: CoACD's native loop does not
+    return to Python to notice a signal, so an interrupted export must kill them itself.
+    """
+    env = dict(os.environ, OMP_NUM_THREADS="1")
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=env,
+                            cwd=str(Path(__file__).resolve().parent.parent), start_new_session=True)
+    with _WORKERS_LOCK:
+        _WORKERS.add(proc)
+    try:
+        _, err = proc.communicate(timeout=timeout_s)
+        return proc.returncode, err.decode(errors="replace")
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        _, err = proc.communicate()
+        return None, err.decode(errors="replace")
+    finally:
+        with _WORKERS_LOCK:
+            _WORKERS.discard(proc)
+
+
+def kill_workers() -> None:
+    """Kill every running CoACD worker (on an interrupt)."""
+    with _WORKERS_LOCK:
+        for proc in list(_WORKERS):
+            with contextlib.suppress(ProcessLookupError):
+                proc.kill()
+
+
 def decompose(mesh: trimesh.Trimesh, name: str, opts: CollisionOptions) -> Decomposition:
     """Decompose one part. CoACD runs in a child process with a timeout; failures fall back to the hull."""
     hull = part_hull(mesh, name)
@@ -119,15 +156,11 @@ def decompose(mesh: trimesh.Trimesh, name: str, opts: CollisionOptions) -> Decom
         src, dst = Path(tmp) / "in.npz", Path(tmp) / "out.npz"
         np.savez(src, vertices=np.asarray(mesh.vertices, np.float64), faces=np.asarray(mesh.faces, np.int64),
                  kwargs=json.dumps(kwargs))
-        env = dict(os.environ, OMP_NUM_THREADS="1")
-        try:
-            proc = subprocess.run([sys.executable, "-m", "export.coacd_worker", str(src), str(dst)],
-                                  capture_output=True, timeout=opts.timeout_s, env=env,
-                                  cwd=str(Path(__file__).resolve().parent.parent))
-            note = None if proc.returncode == 0 else (
-                f"CoACD exited with code {proc.returncode}: {proc.stderr.decode(errors='replace').strip()[-300:]}")
-        except subprocess.TimeoutExpired:
+        code, err = _run_worker([sys.executable, "-m", "export.coacd_worker", str(src), str(dst)], opts.timeout_s)
+        if code is None:
             note = f"CoACD ran longer than {opts.timeout_s:g} s"
+        else:
+            note = None if code == 0 else f"CoACD exited with code {code}: {err.strip()[-300:]}"
         seconds = time.perf_counter() - t0
         if note is None:
             raw = _load_npz(dst)
@@ -155,10 +188,15 @@ def decompose_all(meshes: dict[str, trimesh.Trimesh], opts: CollisionOptions,
     order = sorted(meshes, key=lambda n: -len(meshes[n].faces))
     with ThreadPoolExecutor(max_workers=max(1, jobs)) as pool:
         futures = {n: pool.submit(decompose, meshes[n], n, opts) for n in order}
-        for n in order:
-            out[n] = futures[n].result()
-            if progress:
-                progress(n, out[n])
+        try:
+            for n in order:
+                out[n] = futures[n].result()
+                if progress:
+                    progress(n, out[n])
+        except BaseException:  # an error or an interrupt: no worker may outlive the export
+            pool.shutdown(wait=False, cancel_futures=True)
+            kill_workers()
+            raise
     return {n: out[n] for n in meshes}
 
 

@@ -2,19 +2,13 @@
 
 from __future__ import annotations
 
-import re
 from pathlib import Path
 
 import numpy as np
 import trimesh
 
 from export.asset import Asset, LinkSpec
-
-
-def safe_name(name: str) -> str:
-    """A name usable as a file stem and an XML/USD identifier."""
-    s = re.sub(r"[^A-Za-z0-9_]", "_", name)
-    return s if s and not s[0].isdigit() else f"_{s}"
+from twin.names import safe_name
 
 
 def write_obj(mesh: trimesh.Trimesh, path: Path) -> None:

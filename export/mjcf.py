@@ -13,7 +13,8 @@ from xml.etree import ElementTree as ET
 import numpy as np
 
 from export.asset import Asset, LinkSpec
-from export.meshfiles import collision_files, safe_name, visual_file, write_meshes
+from export.meshfiles import collision_files, visual_file, write_meshes
+from twin.names import safe_name
 
 MESH_DIR = "meshes"
 TIMESTEP = 0.002  # s; with implicitfast integration and the default damping this is calm

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from export.asset import Asset, LinkSpec
-from export.meshfiles import safe_name
+from twin.names import safe_name
 from twin.geometry import quat_from_matrix, rotation_between
 
 

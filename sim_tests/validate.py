@@ -57,7 +57,7 @@ class Reference:
 
 
 def _norm(name: str) -> str:
-    from export.meshfiles import safe_name
+    from twin.names import safe_name
 
     return safe_name(name)
 

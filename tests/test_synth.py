@@ -4,6 +4,7 @@ import json
 
 import numpy as np
 import pytest
+import trimesh
 
 from twin.geometry import rotation_about_axis
 from twin.model import Twin
@@ -128,3 +129,19 @@ def test_urdf_with_escaping_mesh_or_entity_is_refused(tmp_path):
     ent.write_text('<?xml version="1.0"?><!DOCTYPE r [<!ENTITY x "y">]><robot name="&x;"/>')
     with pytest.raises(AssetError, match="ENTITY"):
         load_urdf(ent)
+
+
+@pytest.mark.parametrize("contact", ["edge", "corner"])
+def test_solids_touching_only_along_an_edge_unite_into_one_closed_volume(tmp_path, contact):
+    """A table leg set against the corner of its apron (table 2p/5p seed 5): a union whose solids share
+    only an edge or a corner must still be one watertight volume once coincident vertices are merged
+    (as writing and reading a PLY does). manifold3d 4 keeps such contacts as separate sheets."""
+    from twin.synth.shapes import Solid
+
+    near = [0.5, 0.5, 0.0] if contact == "edge" else [0.5, 0.5, 0.5]
+    s = Solid().box([0, 0, 0], [0.5, 0.5, 0.5]).box(near, np.add(near, 0.5))
+    s.mesh().export(tmp_path / "p.ply")
+    m = trimesh.load(tmp_path / "p.ply", force="mesh")
+    assert m.is_watertight and m.is_winding_consistent
+    assert len(m.split(only_watertight=False)) == 1
+    assert m.volume == pytest.approx(0.25, rel=1e-3)  # two 0.5 m cubes

@@ -13,13 +13,14 @@ Cameras are returned in twin's convention (OpenCV camera-to-world, see :mod:`twi
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterator
 
 import numpy as np
 
-from twin.atomic import atomic_directory
+from twin.atomic import atomic_directory, confined
 from twin.camera import Camera, opencv_from_opengl, opengl_from_opencv
 from twin.errors import CaptureError
 from twin.imageio import read_png, write_png
@@ -27,6 +28,7 @@ from twin.imageio import read_png, write_png
 STATES = ("start", "end")
 SPLITS = ("train", "test")
 STATE_TIME = {"start": 0.0, "end": 1.0}
+ROTATION_TOL = 1e-3  # max |R^T R - I| entry (and last-row error) of a camera-to-world matrix: float32-written poses pass
 
 
 @dataclass
@@ -121,6 +123,9 @@ def load_capture(root: str | Path, splits: tuple[str, ...] = SPLITS, labels: boo
                 views[state][split] = []
                 continue
             views[state][split] = _read_transforms(root, tf, state, split, labels)
+            if split == "train" and not any((v.mask & (v.depth > 0)).any() for v in views[state][split]):
+                raise CaptureError(tf, "no view shows the object: every image's alpha (object mask) is below 0.5, or "
+                                       "there is no depth inside it")
     _check_labels_everywhere(views)
     return Capture(views=views, root=root)
 
@@ -135,11 +140,23 @@ def _read_transforms(root: Path, tf: Path, state: str, split: str, labels: bool)
     frames = data.get("frames")
     if not isinstance(frames, list) or not frames:
         raise CaptureError(tf, "missing or empty; expected a list of {file_path, time, transform_matrix}", "frames")
-    has_fov = isinstance(data.get("camera_angle_x"), (int, float))
-    has_fl = all(isinstance(data.get(k), (int, float)) for k in ("fl_x", "fl_y"))
-    if not (has_fov or has_fl):
+    has_fl = "fl_x" in data or "fl_y" in data
+    if has_fl:
+        for k in ("fl_x", "fl_y"):
+            if not _positive_number(data.get(k)):
+                raise CaptureError(tf, f"expected a positive focal length in pixels, got {data.get(k)!r}", k)
+    elif "camera_angle_x" not in data:
         raise CaptureError(tf, "missing; expected the horizontal field of view in radians "
                                "(or nerfstudio's fl_x/fl_y)", "camera_angle_x")
+    for k in ("camera_angle_x", "camera_angle_y"):
+        if k in data and not (_positive_number(data[k]) and data[k] < math.pi):
+            raise CaptureError(tf, f"expected a field of view in radians in (0, pi), got {data[k]!r}", k)
+    for k in ("cx", "cy"):
+        if k in data and not _number(data[k]):
+            raise CaptureError(tf, f"expected the principal point in pixels, got {data[k]!r}", k)
+    for k in ("w", "h"):
+        if k in data and not (isinstance(data[k], int) and not isinstance(data[k], bool) and data[k] > 0):
+            raise CaptureError(tf, f"expected the image {'width' if k == 'w' else 'height'} in pixels, got {data[k]!r}", k)
     out = []
     for i, fr in enumerate(frames):
         fld = f"frames[{i}]"
@@ -151,12 +168,20 @@ def _read_transforms(root: Path, tf: Path, state: str, split: str, labels: bool)
             M = np.zeros(0)
         if M.shape != (4, 4) or not np.all(np.isfinite(M)):
             raise CaptureError(tf, "expected a 4x4 matrix of numbers", f"{fld}.transform_matrix")
-        if abs(abs(np.linalg.det(M[:3, :3])) - 1.0) > 1e-3:
-            raise CaptureError(tf, "the rotation part is not orthonormal", f"{fld}.transform_matrix")
-        rgba_path = _resolve(root, str(fr["file_path"]))
+        R = M[:3, :3]
+        if np.abs(R.T @ R - np.eye(3)).max() > ROTATION_TOL or np.linalg.det(R) < 0:
+            raise CaptureError(tf, "the rotation part is not a rotation (expected orthonormal columns and "
+                                   "determinant +1: no scale, shear or mirror)", f"{fld}.transform_matrix")
+        if np.abs(M[3] - [0, 0, 0, 1]).max() > ROTATION_TOL:
+            raise CaptureError(tf, "expected the last row to be [0, 0, 0, 1]", f"{fld}.transform_matrix")
+        if not isinstance(fr["file_path"], str) or not fr["file_path"]:
+            raise CaptureError(tf, "expected a relative image path", f"{fld}.file_path")
+        rgba_path = _resolve(root, tf, fld, fr["file_path"])
         view = _read_view(root, tf, fld, rgba_path, state, split, labels)
         c2w = opencv_from_opengl(M)
         H, W = view.rgb.shape[:2]
+        if data.get("w", W) != W or data.get("h", H) != H:
+            raise CaptureError(rgba_path, f"image is {W}x{H} but {tf.name} states {data.get('w', W)}x{data.get('h', H)} (w x h)")
         if has_fl:
             K = np.array([[data["fl_x"], 0, data.get("cx", W / 2)], [0, data["fl_y"], data.get("cy", H / 2)], [0, 0, 1]],
                          dtype=np.float64)
@@ -168,11 +193,34 @@ def _read_transforms(root: Path, tf: Path, state: str, split: str, labels: bool)
     return out
 
 
-def _resolve(root: Path, file_path: str) -> Path:
+def _number(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def _positive_number(v: Any) -> bool:
+    return _number(v) and v > 0
+
+
+def _resolve(root: Path, tf: Path, fld: str, file_path: str) -> Path:
+    """The image a frame names, which must lie inside the capture folder (no absolute path, no '..' out of
+    it, no symlink leading out)."""
     p = Path(file_path)
     if p.suffix.lower() != ".png":
         p = p.with_name(p.name + ".png")  # NeRF-style paths often omit the extension
-    return (root / p).resolve()
+    if p.is_absolute():
+        raise CaptureError(tf, f"{file_path!r} is absolute; expected a path relative to the capture folder",
+                           f"{fld}.file_path")
+    full = confined(root, p)
+    if full is None:
+        raise CaptureError(tf, f"{file_path!r} leads outside the capture folder", f"{fld}.file_path")
+    return full
+
+
+def _inside(root: Path, path: Path) -> Path:
+    """``path`` (a depth or label file beside an image) if it stays inside the capture folder."""
+    if confined(root, path) is None:
+        raise CaptureError(path, "leads outside the capture folder (a symlink?); captures are read from their own folder")
+    return path
 
 
 def _sibling(rgba_path: Path, kind: str, suffix: str) -> Path:
@@ -187,9 +235,9 @@ def _read_view(root: Path, tf: Path, fld: str, rgba_path: Path, state: str, spli
     if rgba.dtype != np.uint8 or rgba.ndim != 3 or rgba.shape[2] not in (3, 4):
         raise CaptureError(rgba_path, f"expected an 8-bit RGBA image, got {rgba.dtype} with shape {rgba.shape}")
     H, W = rgba.shape[:2]
-    depth_path = _sibling(rgba_path, "depth", ".png")
+    depth_path = _inside(root, _sibling(rgba_path, "depth", ".png"))
     if not depth_path.exists():
-        raise CaptureError(depth_path, "missing depth image for " + str(rgba_path.relative_to(root)))
+        raise CaptureError(depth_path, "missing depth image for " + str(rgba_path.relative_to(root.resolve())))
     depth_raw = read_png(depth_path, CaptureError)
     if depth_raw.ndim == 3:
         raise CaptureError(depth_path, f"expected a single-channel 16-bit depth PNG, got {depth_raw.shape[2]} channels")
@@ -207,6 +255,7 @@ def _read_view(root: Path, tf: Path, fld: str, rgba_path: Path, state: str, spli
     lab = None
     sem_path = _sibling(rgba_path, "semantic", ".npy")
     if labels and sem_path.exists():
+        _inside(root, sem_path)
         try:
             lab = np.load(sem_path, allow_pickle=False)
         except Exception as exc:  # noqa: BLE001 - numpy raises several types for corrupt files

@@ -16,7 +16,7 @@ from typing import Optional
 import numpy as np
 import typer
 
-from twin.errors import TwinError
+from twin.errors import Interrupted, TwinError
 
 os.environ.setdefault("MUJOCO_GL", "egl")  # offscreen MuJoCo rendering without a display (twin report)
 
@@ -39,13 +39,48 @@ def _progress():
 
 
 def _status(text: str):
-    """A spinner on stderr for a step without a count (part discovery takes seconds to minutes)."""
+    """A spinner on stderr for a step without a count (part discovery takes seconds to minutes); a plain
+    line when stderr is not a terminal."""
     import contextlib
 
     from rich.console import Console
 
     console = Console(stderr=True)
-    return console.status(text) if console.is_terminal else contextlib.nullcontext()
+    if console.is_terminal:
+        return console.status(text)
+    _log_line(text)
+    return contextlib.nullcontext()
+
+
+def _log_line(text: str) -> None:
+    """One progress line on stderr: what a log file or CI shows in place of the progress bar."""
+    print(text, file=sys.stderr, flush=True)
+
+
+def _stage_reporter(prog, task):
+    """Training progress: the bar on a terminal; elsewhere one line per stage, with the elapsed time."""
+    t0, seen = time.perf_counter(), []
+
+    def on_step(i, n, stage, loss):
+        prog.update(task, completed=i, description=f"{stage:8s} loss {loss:.4f}")
+        if not sys.stderr.isatty() and (not seen or seen[-1] != stage):
+            seen.append(stage)
+            _log_line(f"      {stage} (step {i}/{n}, {time.perf_counter() - t0:.0f} s)")
+
+    return on_step
+
+
+def _part_reporter(prog, task):
+    """Decomposition progress: the bar on a terminal; elsewhere one line per part, with the elapsed time."""
+    t0, done = time.perf_counter(), []
+
+    def on_part(name, d):
+        done.append(name)
+        prog.update(task, completed=len(done), description=f"decomposed {name} ({len(d.hulls)} pieces, {d.method})")
+        if not sys.stderr.isatty():
+            _log_line(f"      decomposed {name}: {len(d.hulls)} convex pieces ({d.method}, {time.perf_counter() - t0:.0f} s)")
+
+    return on_part
 
 
 def _emit(data: dict, as_json: bool, lines: list[str]) -> None:
@@ -125,14 +160,10 @@ def synth(
 
 
 def _check_replaceable(out: Path) -> None:
-    """Refuse to replace a non-empty folder that twin did not write (a typo must not erase a home folder)."""
-    if out.exists() and (not out.is_dir() or (any(out.iterdir()) and not _written_by_twin(out))):
-        raise TwinError(f"{out}: exists and was not written by twin; choose another --out or remove it")
+    """Refuse, before any slow work, an --out that twin may not replace (see :mod:`twin.atomic`)."""
+    from twin.atomic import check_replaceable
 
-
-def _written_by_twin(folder: Path) -> bool:
-    marks = ("gt/synth.json", "twin.json", "export.json", "transforms_train_start.json", "report.json")
-    return any((folder / m).exists() for m in marks)
+    check_replaceable(out)
 
 
 # ----------------------------------------------------------------------------------------- reconstruct
@@ -177,11 +208,8 @@ def reconstruct(
     t0 = time.perf_counter()
     with _progress() as prog:
         task = prog.add_task("reconstructing", total=cfg.warmup_steps + cfg.soft_steps + cfg.hard_steps)
-
-        def on_step(i, n, stage, loss):
-            prog.update(task, completed=i, description=f"{stage:8s} loss {loss:.4f}")
-
-        rec = run(cap, part_labels, cfg, device=device, seed=seed, progress=on_step, name=capture.resolve().name)
+        rec = run(cap, part_labels, cfg, device=device, seed=seed, progress=_stage_reporter(prog, task),
+                  name=capture.resolve().name)
     save_reconstruction(rec, out)
     dt = time.perf_counter() - t0
     tw = rec.twin
@@ -247,19 +275,10 @@ def export_cmd(
         if total_mass <= 0:
             raise TwinError("--total-mass must be positive")
         opts.total_mass = total_mass
-    for f in formats:
-        folder = out / f
-        if folder.exists() and any(folder.iterdir()) and not (folder / "twin_export.json").exists():
-            raise TwinError(f"{folder}: exists and was not written by twin export; choose another --out")
+    _check_replaceable(out)
     with _progress() as prog:
         task = prog.add_task("convex decomposition", total=None)
-        done = []
-
-        def on_part(name, d):
-            done.append(name)
-            prog.update(task, completed=len(done), description=f"decomposed {name} ({len(d.hulls)} pieces, {d.method})")
-
-        result = export_twin(source, out, formats, opts, on_part)
+        result = export_twin(source, out, formats, opts, _part_reporter(prog, task))
     summary = result.summary()
     fallbacks = [p for p in summary["parts"] if p["decomposition"] == "hull-fallback"]
     lines = [f"{f.upper():5s} {path}" for f, path in result.files.items()]
@@ -374,7 +393,7 @@ def demo(
     from recon.discovery import part_labels_for
     from recon.pipeline import reconstruct as run, save_reconstruction
     from sim_tests import validate as run_validate
-    from twin.atomic import atomic_write_text
+    from twin.atomic import atomic_directory
     from twin.capture import load_capture
     from twin.report import make_report
 
@@ -382,38 +401,41 @@ def demo(
     if not capture.exists():
         raise TwinError(f"{capture}: no such capture folder (the bundled one is made by `make assets`)")
     _check_replaceable(out)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "report.json").write_text("{}\n")  # marks the folder as twin's
     t0 = time.perf_counter()
     cap = load_capture(capture, splits=("train",))
     labels = part_labels_for(cap)
     cfg = ReconConfig.named(profile)
-    print(f"[1/4] reconstructing {capture} ({labels.n_parts} parts, labels: {labels.source}, profile {profile})", flush=True)
-    with _progress() as prog:
-        task = prog.add_task("reconstructing", total=cfg.warmup_steps + cfg.soft_steps + cfg.hard_steps)
-        rec = run(cap, labels, cfg, progress=lambda i, n, st, loss: prog.update(task, completed=i,
-                  description=f"{st:8s} loss {loss:.4f}"), name=capture.resolve().name)
-    twin_dir = save_reconstruction(rec, out / "twin")
-    print(f"      twin: {twin_dir} ({time.perf_counter() - t0:.0f} s)", flush=True)
-    print("[2/4] exporting URDF, MJCF and USD (per-part convex decomposition)", flush=True)
-    with _progress() as prog:
-        task = prog.add_task("convex decomposition", total=len(rec.twin.parts))
-        done = []
-        res = export_twin(rec.twin, twin_dir / "export",
-                          progress=lambda n, d: (done.append(n), prog.update(task, completed=len(done))))
-    for f, p in res.files.items():
-        print(f"      {f}: {p}")
-    print("[3/4] validating in MuJoCo, PyBullet, yourdfpy, usd-core and newton", flush=True)
-    rep = run_validate(twin_dir / "export", twin=rec.twin, capture=capture)
-    atomic_write_text(out / "validation.json", rep.dumps() + "\n")
-    print(f"      {'PASS' if rep.ok else 'FAIL'}: {len(rep.checks) - len(rep.failures)}/{len(rep.checks)} checks "
-          f"passed -> {out / 'validation.json'}")
-    for c in rep.failures:
-        print(f"      failed: {c.check} ({c.simulator}) {c.value} > {c.threshold} {c.unit} {c.detail}")
-    print("[4/4] drawing the report", flush=True)
-    png = make_report(twin_dir, capture, out / "report.png", res.files["mjcf"], labels.labels)
-    print(f"      report: {png}")
-    print(f"done in {time.perf_counter() - t0:.0f} s. The validated MJCF: {res.files['mjcf']}")
+    with atomic_directory(out, command="twin demo") as tmp:  # the whole folder appears at the end, or nothing
+
+        def shown(p: Path) -> Path:
+            """Where a file being written into the temporary folder will be once the demo is done."""
+            return out / Path(p).relative_to(tmp)
+
+        print(f"[1/4] reconstructing {capture} ({labels.n_parts} parts, labels: {labels.source}, profile {profile})",
+              flush=True)
+        with _progress() as prog:
+            task = prog.add_task("reconstructing", total=cfg.warmup_steps + cfg.soft_steps + cfg.hard_steps)
+            rec = run(cap, labels, cfg, progress=_stage_reporter(prog, task), name=capture.resolve().name)
+        twin_dir = save_reconstruction(rec, tmp / "twin")
+        print(f"      twin: {shown(twin_dir)} ({time.perf_counter() - t0:.0f} s)", flush=True)
+        print("[2/4] exporting URDF, MJCF and USD (per-part convex decomposition)", flush=True)
+        with _progress() as prog:
+            task = prog.add_task("convex decomposition", total=len(rec.twin.parts))
+            res = export_twin(rec.twin, twin_dir / "export", progress=_part_reporter(prog, task))
+        for f, p in res.files.items():
+            print(f"      {f}: {shown(p)}")
+        print("[3/4] validating in MuJoCo, PyBullet, yourdfpy, usd-core and newton", flush=True)
+        rep = run_validate(twin_dir / "export", twin=rec.twin, capture=capture)
+        (tmp / "validation.json").write_text(rep.dumps() + "\n")
+        print(f"      {'PASS' if rep.ok else 'FAIL'}: {len(rep.checks) - len(rep.failures)}/{len(rep.checks)} checks "
+              f"passed -> {out / 'validation.json'}")
+        for c in rep.failures:
+            print(f"      failed: {c.check} ({c.simulator}) {c.value} > {c.threshold} {c.unit} {c.detail}")
+        print("[4/4] drawing the report", flush=True)
+        png = make_report(twin_dir, capture, tmp / "report.png", res.files["mjcf"], labels.labels)
+        print(f"      report: {shown(png)}")
+        mjcf_file = shown(res.files["mjcf"])
+    print(f"done in {time.perf_counter() - t0:.0f} s. The validated MJCF: {mjcf_file}")
     if not rep.ok:
         raise typer.Exit(1)
 
@@ -445,7 +467,16 @@ def bench(
 
 
 # ----------------------------------------------------------------------------------------- entry
+def _raise_interrupted(signum, frame):
+    raise Interrupted(signum)
+
+
 def main(argv: list[str] | None = None) -> int:
+    """Run the CLI; returns the exit code. SIGINT and SIGTERM unwind the command (temporary folders removed,
+    CoACD workers killed, an output folder left as it was) and exit 128 + the signal number."""
+    import signal
+
+    handlers = {s: signal.signal(s, _raise_interrupted) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
         app(args=argv, prog_name="twin")
     except SystemExit as exc:  # click's own exits: --help (0), usage errors (2), typer.Exit(code)
@@ -453,9 +484,13 @@ def main(argv: list[str] | None = None) -> int:
     except TwinError as exc:
         print(f"twin: error: {exc}", file=sys.stderr)
         return exc.exit_code
-    except KeyboardInterrupt:
-        print("twin: interrupted", file=sys.stderr)
-        return 130
+    except (Interrupted, KeyboardInterrupt) as exc:
+        signum = exc.signum if isinstance(exc, Interrupted) else signal.SIGINT
+        print(f"twin: interrupted by {signal.Signals(signum).name}; nothing half-written was kept", file=sys.stderr)
+        return 128 + int(signum)
+    finally:
+        for s, h in handlers.items():
+            signal.signal(s, h)
     return 0
 
 

@@ -49,3 +49,12 @@ class AssetError(InputError):
 
 class MissingDependencyError(TwinError):
     """A system library or Python package is missing; the message names what to install."""
+
+
+class Interrupted(BaseException):
+    """SIGINT or SIGTERM arrived. A BaseException (like KeyboardInterrupt) so no ``except Exception`` swallows
+    it; not a KeyboardInterrupt, so the CLI framework does not turn it into its own exit."""
+
+    def __init__(self, signum: int):
+        self.signum = signum
+        super().__init__(signum)

@@ -18,14 +18,16 @@ from typing import Any, Literal
 
 import numpy as np
 
-from twin.atomic import atomic_directory
+from twin.atomic import atomic_directory, confined
 from twin.errors import TwinFormatError
 from twin.geometry import joint_motion
+from twin.names import NAME_RULE_TEXT, colliding, is_valid_name, safe_name
 
 FORMAT_VERSION = "1.0"
 TWIN_FILE = "twin.json"
 JOINT_TYPES = ("revolute", "prismatic", "fixed")
 STATE_NAMES = ("start", "end")
+MAX_LIMIT = 1e4  # rad or m: a joint range beyond this is no physical range (and overflows in USD's degrees)
 JointType = Literal["revolute", "prismatic", "fixed"]
 
 
@@ -249,14 +251,21 @@ class Twin:
             if not directory.exists():
                 raise TwinFormatError(directory, "no such twin directory")
             raise TwinFormatError(path, "missing: a twin directory holds twin.json (see docs/twin-format.md)")
+        if not path.is_file():
+            raise TwinFormatError(path, "is not a file; expected the twin's JSON description")
         try:
             data = json.loads(path.read_text())
         except (json.JSONDecodeError, UnicodeDecodeError) as exc:
             raise TwinFormatError(path, f"not valid JSON: {exc}") from None
+        except OSError as exc:
+            raise TwinFormatError(path, f"cannot read: {exc.strerror}") from None
         twin = cls.from_json(data, path)
         twin.root_dir = path.parent
         for p in twin.parts:
             mesh_path = twin.root_dir / p.mesh
+            if confined(twin.root_dir, p.mesh) is None:
+                raise TwinFormatError(path, f"mesh file {p.mesh} leads outside the twin directory (a symlink?)",
+                                      f"parts[{p.name}].mesh")
             if not mesh_path.is_file():
                 raise TwinFormatError(path, f"mesh file {mesh_path} does not exist", f"parts[{p.name}].mesh")
         return twin
@@ -310,6 +319,7 @@ class Twin:
                                 lower=float(lower), upper=float(upper),
                                 states={k: float(v) for k, v in states.items()}))
         observed = r.get(data, "observed_states", list, default=list(STATE_NAMES))
+        r.check(all(isinstance(o, str) for o in observed), "observed_states", "expected a list of state names (strings)")
         twin = cls(name=r.get(data, "name", str), parts=parts, joints=joints,
                    canonical_state=r.get(data, "canonical_state", str, default="rest"),
                    observed_states=tuple(observed), provenance=r.get(data, "provenance", dict, default={}),
@@ -320,13 +330,22 @@ class Twin:
     def validate(self, path: str | Path | None = None) -> None:
         """Structural checks: unique names, a tree rooted at one part, finite numbers, limits ordered."""
         r = _Reader(path)
+        r.check(is_valid_name(self.name), "name",
+                f"{self.name!r} is not a valid twin name: expected {NAME_RULE_TEXT} (it names the exported files)")
         names = [p.name for p in self.parts]
+        for i, n in enumerate(names):
+            r.check(is_valid_name(n), f"parts[{i}].name",
+                    f"{n!r}: part names must be {NAME_RULE_TEXT} (they become link and body names)")
         dup = sorted({n for n in names if names.count(n) > 1})
         r.check(not dup, "parts", f"duplicate part names {dup}")
-        r.check(all(n and n.replace("_", "a").replace("-", "a").isalnum() for n in names), "parts",
-                f"part names must be letters, digits, '_' or '-' (they become link names): {names}")
+        r.check("joints" not in names, "parts", "'joints' is reserved (the USD export keeps its joints there)")
         jnames = [j.name for j in self.joints]
-        r.check(len(set(jnames)) == len(jnames), "joints", "duplicate joint names")
+        for i, n in enumerate(jnames):
+            r.check(is_valid_name(n), f"joints[{i}].name", f"{n!r}: joint names must be {NAME_RULE_TEXT}")
+        jdup = sorted({n for n in jnames if jnames.count(n) > 1})
+        r.check(not jdup, "joints", f"duplicate joint names {jdup}")
+        for s in self.observed_states:
+            r.check(is_valid_name(s), "observed_states", f"{s!r}: state names must be {NAME_RULE_TEXT}")
         seen_children: set[str] = set()
         for i, j in enumerate(self.joints):
             f = f"joints[{i}]"
@@ -338,6 +357,8 @@ class Twin:
             r.check(np.all(np.isfinite(j.origin)) and np.all(np.isfinite(j.axis)), f, "origin/axis not finite")
             r.check(abs(float(np.linalg.norm(j.axis)) - 1.0) < 1e-4, f + ".axis", "expected a unit vector")
             r.check(math.isfinite(j.lower) and math.isfinite(j.upper), f + ".limits", "limits must be finite")
+            r.check(max(abs(j.lower), abs(j.upper)) <= MAX_LIMIT, f + ".limits",
+                    f"|limit| above {MAX_LIMIT:g} ({'rad' if j.type == 'revolute' else 'm'}); expected a physical range")
             r.check(j.lower <= j.upper, f + ".limits",
                     f"lower {j.lower:.6g} > upper {j.upper:.6g}; expected lower <= upper")
         roots = [n for n in names if n not in seen_children]
@@ -352,6 +373,10 @@ class Twin:
                     reach.add(j.child)
                     changed = True
         r.check(reach == set(names), "joints", f"parts {sorted(set(names) - reach)} are not connected to the root")
+        for kind, group in (("parts", names), ("joints", jnames + [f"{roots[0]}_to_world"])):
+            for a, b in colliding(group)[:1]:
+                r.check(False, kind, f"names {a!r} and {b!r} both become the identifier {safe_name(a)!r} in the "
+                                     f"exports; rename one")
 
 
 class _Reader:

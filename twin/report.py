@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
+from twin.atomic import add_to_manifest
 from twin.camera import Camera, look_at
 from twin.model import Twin
 
@@ -235,4 +236,5 @@ def make_report(twin_dir: str | Path, capture: str | Path | None = None, out: st
     fig.savefig(tmp_png)
     plt.close(fig)
     os.replace(tmp_png, out)
+    add_to_manifest(out)  # the twin folder stays replaceable by `twin reconstruct --out` with its report in it
     return out

@@ -49,6 +49,18 @@ def _floats(el: ET.Element | None, attr: str, n: int, default: list[float], path
     return np.asarray(vals, float)
 
 
+def _float(el: ET.Element, attr: str, default: float, path: Path, where: str) -> float:
+    return float(_floats(el, attr, 1, [default], path, where)[0])
+
+
+def _color(el: ET.Element, path: Path, where: str) -> np.ndarray:
+    """``<color rgba="r g b a"/>``: four numbers in [0, 1]."""
+    rgba = _floats(el, "rgba", 4, [0.7, 0.7, 0.7, 1.0], path, where)
+    if np.any(rgba < 0) or np.any(rgba > 1):
+        raise AssetError(path, f"expected 4 numbers in [0, 1], got {el.get('rgba')!r}", f"{where}@rgba")
+    return rgba
+
+
 def _origin(el: ET.Element, path: Path, where: str) -> np.ndarray:
     o = el.find("origin")
     T = np.eye(4)
@@ -102,20 +114,20 @@ def _geometry_mesh(urdf: Path, geom: ET.Element, where: str) -> trimesh.Trimesh 
     if child.tag == "box":
         return trimesh.creation.box(extents=_floats(child, "size", 3, [0, 0, 0], urdf, where + "/box"))
     if child.tag == "cylinder":
-        r, length = float(child.get("radius", 0)), float(child.get("length", 0))
+        r, length = _float(child, "radius", 0.0, urdf, where + "/cylinder"), _float(child, "length", 0.0, urdf, where + "/cylinder")
         return trimesh.creation.cylinder(radius=r, height=length, sections=32)
     if child.tag == "sphere":
-        return trimesh.creation.icosphere(subdivisions=2, radius=float(child.get("radius", 0)))
+        return trimesh.creation.icosphere(subdivisions=2, radius=_float(child, "radius", 0.0, urdf, where + "/sphere"))
     raise AssetError(urdf, f"unsupported geometry <{child.tag}>", where)
 
 
-def _rgba(el: ET.Element, materials: dict[str, np.ndarray]) -> np.ndarray | None:
+def _rgba(el: ET.Element, materials: dict[str, np.ndarray], path: Path, where: str) -> np.ndarray | None:
     mat = el.find("material")
     if mat is None:
         return None
     col = mat.find("color")
     if col is not None and col.get("rgba"):
-        return np.asarray([float(x) for x in col.get("rgba").split()][:4])
+        return _color(col, path, where + "/material/color")
     return materials.get(mat.get("name", ""))
 
 
@@ -131,7 +143,7 @@ def load_urdf(path: str | Path) -> Twin:
     for m in root_el.findall("material"):
         c = m.find("color")
         if c is not None and c.get("rgba"):
-            materials[m.get("name", "")] = np.asarray([float(x) for x in c.get("rgba").split()][:4])
+            materials[m.get("name", "")] = _color(c, path, f"material[{m.get('name', '')}]/color")
     links = {}
     for i, lk in enumerate(root_el.findall("link")):
         name = lk.get("name")
@@ -197,7 +209,7 @@ def load_urdf(path: str | Path) -> Twin:
                 if m is None:
                     continue
                 m.apply_transform(world[n] @ _origin(el, path, f"link[{n}]/{el.tag}[{k}]"))
-                rgba = _rgba(el, materials)
+                rgba = _rgba(el, materials, path, f"link[{n}]/{el.tag}[{k}]")
                 if rgba is not None:
                     m.visual = trimesh.visual.ColorVisuals(m, vertex_colors=np.tile((rgba * 255).astype(np.uint8),
                                                                                      (len(m.vertices), 1)))
@@ -224,10 +236,10 @@ def load_urdf(path: str | Path) -> Twin:
         else:
             if lim is None:
                 raise AssetError(path, "revolute/prismatic joint without <limit>", where + "/limit")
-            lower, upper = float(lim.get("lower", 0.0)), float(lim.get("upper", 0.0))
+            lower, upper = _float(lim, "lower", 0.0, path, where + "/limit"), _float(lim, "upper", 0.0, path, where + "/limit")
             if lower > upper:
                 raise AssetError(path, f"lower {lower:g} > upper {upper:g}", where + "/limit")
-        tjoints.append(Joint(name=re.sub(r"[^A-Za-z0-9_-]", "_", jt.get("name", f"joint_{len(tjoints)}")),
+        tjoints.append(Joint(name=re.sub(r"[^A-Za-z0-9_-]", "_", jt.get("name") or f"joint_{len(tjoints)}"),
                              type="revolute" if jtype in ("revolute", "continuous") else "prismatic",
                              parent=names[top(parent)], child=names[top(child)], origin=Tw[:3, 3].copy(),
                              axis=axis, lower=lower, upper=upper))

@@ -2,6 +2,14 @@
 
 Every synthetic part is a closed, consistently oriented volume, so that collision decomposition,
 volumes and inertias computed downstream are exact. Units are metres.
+
+Primitives that only touch along an edge or at a corner (a table leg set against the corner of its
+apron) have no volume in common, and how a boolean union treats such a contact is a choice of the
+library: manifold3d 4 keeps the two solids as separate sheets that share vertex positions, which a
+mesh whose coincident vertices are merged (every PLY written and read again) sees as non-manifold
+edges. So every *added* primitive is grown by :data:`CONTACT_OVERLAP` on each side: contacts become
+overlaps, and the union is one closed volume whatever the library's convention. Cuts are not grown,
+so openings keep their size.
 """
 
 from __future__ import annotations
@@ -11,6 +19,8 @@ import numpy as np
 import trimesh
 
 from twin.geometry import rotation_between
+
+CONTACT_OVERLAP = 1e-5  # m (10 um) each added primitive grows by on every side; far below mesh precision
 
 
 class Solid:
@@ -27,7 +37,9 @@ class Solid:
         size = hi - lo
         if np.any(size <= 0):
             raise ValueError(f"box with non-positive size {size}")
-        (self._cut if cut else self._add).append(mf.Manifold.cube(size.tolist(), False).translate(lo.tolist()))
+        grow = 0.0 if cut else CONTACT_OVERLAP
+        box = mf.Manifold.cube((size + 2 * grow).tolist(), False).translate((lo - grow).tolist())
+        (self._cut if cut else self._add).append(box)
         return self
 
     def cylinder(self, p0, p1, radius: float, segments: int = 24, cut: bool = False, radius_top: float | None = None) -> "Solid":
@@ -35,9 +47,11 @@ class Solid:
         p0, p1 = np.asarray(p0, float), np.asarray(p1, float)
         axis = p1 - p0
         length = float(np.linalg.norm(axis))
-        c = mf.Manifold.cylinder(length, radius, radius if radius_top is None else radius_top, segments)
+        grow = 0.0 if cut else CONTACT_OVERLAP
+        r_top = radius if radius_top is None else radius_top
+        c = mf.Manifold.cylinder(length + 2 * grow, radius + grow, r_top + grow, segments)
         R = rotation_between(np.array([0.0, 0.0, 1.0]), axis / length)
-        mat = np.hstack([R, p0[:, None]])
+        mat = np.hstack([R, (p0 - grow * axis / length)[:, None]])
         (self._cut if cut else self._add).append(c.transform(mat.tolist()))
         return self
 
