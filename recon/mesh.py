@@ -165,7 +165,7 @@ def shell_mesh(points: np.ndarray, colors: np.ndarray, voxel: float, radius: flo
     weight = np.zeros((n_vox, 1), np.float32)
     weight[index] = 1.0
     color = np.zeros((n_vox, 3), np.float32)
-    color[index[found]] = colors[nearest[found]]
+    color[index[found]] = 255.0 * colors[nearest[found]]  # the grid keeps colour in 0-255 (extraction divides by 255)
     grid.attribute("tsdf").reshape((-1, 1))[:] = o3c.Tensor(tsdf)
     grid.attribute("weight").reshape((-1, 1))[:] = o3c.Tensor(weight)
     grid.attribute("color").reshape((-1, 3))[:] = o3c.Tensor(color)

@@ -86,10 +86,14 @@ class NewtonSim(Simulator):
     name = "newton/usd"
 
     def __init__(self, path: Path, stage=None):
-        import newton
         import warp as wp
 
+        # Kernel-compilation timings and init banners are not for the user's terminal; errors still are.
+        wp.config.log_level = getattr(wp, "LOG_ERROR", 40)
         wp.config.quiet = True
+        with captured_stderr():  # the native library warns on stderr when no CUDA driver is found
+            wp.init()
+            import newton
         self.newton, self.wp = newton, wp
         builder = newton.ModelBuilder()
         with captured_stderr():

@@ -116,3 +116,18 @@ def test_label_support_drops_pixels_whose_part_has_no_gaussian_there():
     keep[20:30, 45:55] = False
     assert (out[keep] == labels[keep]).all()
     assert (out[11:18, 43:50] == 1).all()  # inside the hole: no Gaussian of any part within 1.5 cm
+
+
+def test_shell_carries_the_points_colours_onto_its_vertices():
+    """The twin must look like the object: a shell around a two-coloured plate gets each half's colour (the
+    voxel grid keeps colour in 0-255; colours in [0, 1] written as they are came back black)."""
+    rng = np.random.default_rng(0)
+    pts = rng.uniform(-0.1, 0.1, (5000, 3))
+    pts[:, 2] = 0.0
+    red, blue = np.array([0.9, 0.2, 0.1]), np.array([0.1, 0.3, 0.8])
+    cols = np.where(pts[:, :1] < 0, red, blue)
+    m = shell_mesh(pts, cols, 0.005, 0.006)
+    vc = np.asarray(m.visual.vertex_colors)[:, :3] / 255.0
+    left, right = m.vertices[:, 0] < -0.02, m.vertices[:, 0] > 0.02
+    np.testing.assert_allclose(vc[left].mean(0), red, atol=0.01)
+    np.testing.assert_allclose(vc[right].mean(0), blue, atol=0.01)

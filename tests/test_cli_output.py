@@ -1,0 +1,37 @@
+"""What the CLI prints is for people: progress lines when stderr is a pipe or a log file (one per stage, with the
+elapsed time), and none of the simulators' or libraries' own chatter (warp's kernel-compilation lines,
+RuntimeWarnings)."""
+
+from __future__ import annotations
+
+import os
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+NOISE = re.compile(r"Warp |Module .* load on device|RuntimeWarning|DeprecationWarning|UserWarning|Traceback")
+
+
+def twin(*args: str, cwd: Path) -> subprocess.CompletedProcess:
+    env = dict(os.environ, PYTHONPATH=str(ROOT), PYTHONWARNINGS="default")  # warnings shown unless twin silences them
+    return subprocess.run([sys.executable, "-m", "twin.cli", *args], capture_output=True, text=True, cwd=cwd, env=env,
+                          timeout=600)
+
+
+def test_reconstruct_export_and_validate_report_progress_without_noise(make_capture, tmp_path):
+    cap = make_capture("laptop_cli", "laptop", 2, views=6, test_views=1, resolution=48)
+    rec = twin("reconstruct", str(cap), "--out", str(tmp_path / "t"), "--profile", "tiny", cwd=tmp_path)
+    assert rec.returncode == 0, rec.stderr
+    for stage in ("finding the part labels", "warm-up (step", "soft (step", "hard (step"):
+        assert stage in rec.stderr, rec.stderr
+    assert re.search(r"hard \(step \d+/\d+, \d+ s\)", rec.stderr)
+    exp = twin("export", str(tmp_path / "t"), "--out", str(tmp_path / "e"), "--fast", "--no-cache", cwd=tmp_path)
+    assert exp.returncode == 0, exp.stderr
+    assert len(re.findall(r"decomposed \S+: \d+ convex pieces \(\S+, \d+ s\)", exp.stderr)) == 2, exp.stderr
+    val = twin("validate", str(tmp_path / "e"), cwd=tmp_path)
+    for out in (rec, exp, val):
+        noisy = [ln for ln in (out.stdout + out.stderr).splitlines() if NOISE.search(ln)]
+        assert not noisy, noisy
+    assert "newton/usd" in val.stdout  # the warp-based simulator ran
