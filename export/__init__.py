@@ -24,7 +24,7 @@ import numpy as np
 from export.asset import Asset, build_asset
 from export.collision import Decomposition
 from export.options import CollisionOptions, ExportOptions, JointDynamics
-from twin.atomic import atomic_directory, check_replaceable
+from twin.atomic import atomic_directory, check_replaceable, confined
 from twin.errors import InputError
 from twin.model import Twin
 
@@ -97,6 +97,8 @@ def _write_format_into(asset: Asset, fmt: str, folder: Path, exclude: list[tuple
         qpos = mjcf.mjcf_tree(asset, exclude)[1]
     else:
         f = usd.write_usd(asset, folder)
+    if confined(folder, f) is None:  # names are validated, so this holds; a writer must never leave its folder
+        raise InputError(f, f"{fmt} writer produced a file outside {folder}")
     (folder / MANIFEST).write_text(json.dumps(_manifest(asset, fmt, f, qpos), indent=2) + "\n")
     return f
 

@@ -212,6 +212,12 @@ def build_asset(twin: Twin, opts: ExportOptions | None = None,
     """Decompose, weigh and arrange every part of ``twin`` for the writers."""
     opts = opts or ExportOptions()
     twin.validate(twin.root_dir)
+    for option, named, known in (("part_density", opts.part_density, [p.name for p in twin.parts]),
+                                 ("part_mass", opts.part_mass, [p.name for p in twin.parts]),
+                                 ("joint_dynamics", opts.joint_dynamics, [j.name for j in twin.joints])):
+        unknown = sorted(set(named) - set(known))
+        if unknown:
+            raise InputError(None, f"names {unknown} that the twin does not have; it has {known}", option)
     origins = link_origins(twin)
     meshes = {}
     for p in twin.parts:

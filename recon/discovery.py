@@ -58,11 +58,13 @@ def label_agreement(capture: Capture, pairs_per_view: int = 2) -> float:
     return agree / total if total else 0.0
 
 
+LABEL_MODES = ("auto", "capture", "consistency", "motion")
+
+
 def part_labels_for(capture: Capture, mode: str = "auto", masks: Path | None = None) -> PartLabels:
-    """The part labels for ``capture``: ``mode`` is auto, capture, consistency or motion."""
-    modes = ("auto", "capture", "consistency", "motion")
-    if mode not in modes:
-        raise InputError(None, f"got {mode!r}; expected one of {', '.join(modes)}", "--labels")
+    """The part labels for ``capture``: ``mode`` is one of :data:`LABEL_MODES`."""
+    if mode not in LABEL_MODES:
+        raise InputError(None, f"got {mode!r}; expected one of {', '.join(LABEL_MODES)}", "--labels")
     if masks is not None:
         from recon.mask_consistency import consistent_labels, read_user_masks
 

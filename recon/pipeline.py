@@ -30,6 +30,7 @@ from twin.capture import STATES, Capture
 from twin.errors import InputError
 from twin.meshes import simplify
 from twin.model import Joint, Part, Twin
+from twin.names import name_from
 
 Progress = Callable[[int, int, str, float], None]
 
@@ -278,7 +279,7 @@ def reconstruct(capture: Capture, labels: PartLabels | None = None, cfg: ReconCo
     provenance = {"source": "twin reconstruct", "capture": str(capture.root) if capture.root else None,
                   "part_labels": labels.source, "label_notes": labels.notes, "profile": cfg.profile,
                   "seed": seed, "device": device, "gaussians": model.n}
-    twin = twin_from_model(model, views, canonical, cfg, name or (capture.root.name if capture.root else "twin"),
+    twin = twin_from_model(model, views, canonical, cfg, name_from(name or (capture.root.name if capture.root else ""), "twin"),
                            provenance, capture.root)
     timings["meshes"] = time.perf_counter() - t0
     twin.provenance["seconds"] = round(time.perf_counter() - t_start, 1)

@@ -9,7 +9,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from sim_tests.mujoco_sim import SHAKE_ANGULAR, SHAKE_LINEAR
-from sim_tests.simulator import JointInfo, Rollout, Simulator, captured_stderr, random_forces
+from sim_tests.simulator import JointInfo, Rollout, Simulator, captured_fd, random_forces
 
 TIMESTEP = 1.0 / 500.0
 
@@ -25,16 +25,17 @@ class PybulletSim(Simulator):
     name = "pybullet/urdf"
 
     def __init__(self, path: Path):
-        import pybullet as p
+        # The C library prints its build date on import and its importer's warnings on load, on both streams.
+        with captured_fd(1), captured_fd(2):
+            import pybullet as p
 
-        self.p = p
-        with captured_stderr():
+            self.p = p
             self.cid = p.connect(p.DIRECT)
-        # Self-collision on (but not between a link and its parent): drawers must not pass through
-        # each other. PyBullet's default ignores all contacts within one multibody.
-        self.body = p.loadURDF(str(path), useFixedBase=True, physicsClientId=self.cid,
-                               flags=p.URDF_USE_INERTIA_FROM_FILE | p.URDF_USE_SELF_COLLISION
-                               | p.URDF_USE_SELF_COLLISION_EXCLUDE_PARENT)
+            # Self-collision on (but not between a link and its parent): drawers must not pass through
+            # each other. PyBullet's default ignores all contacts within one multibody.
+            self.body = p.loadURDF(str(path), useFixedBase=True, physicsClientId=self.cid,
+                                   flags=p.URDF_USE_INERTIA_FROM_FILE | p.URDF_USE_SELF_COLLISION
+                                   | p.URDF_USE_SELF_COLLISION_EXCLUDE_PARENT)
         self.n = p.getNumJoints(self.body, physicsClientId=self.cid)
         self.info = [p.getJointInfo(self.body, i, physicsClientId=self.cid) for i in range(self.n)]
         self.base_name = p.getBodyInfo(self.body, physicsClientId=self.cid)[0].decode()

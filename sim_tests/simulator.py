@@ -9,6 +9,7 @@ from __future__ import annotations
 import abc
 import contextlib
 import os
+import sys
 import tempfile
 from dataclasses import dataclass, field
 
@@ -92,10 +93,12 @@ class Simulator(abc.ABC):
 
 
 @contextlib.contextmanager
-def captured_stderr():
-    """Capture what C libraries print on file descriptor 2 (MuJoCo's compiler warnings go there)."""
+def captured_fd(fd: int):
+    """Capture what C libraries print on file descriptor ``fd`` (MuJoCo's compiler warnings go to 2, PyBullet's
+    banner to 1); ``buf["text"]`` holds it once the block ends."""
     buf = {"text": ""}
-    fd = 2
+    for stream in (sys.stdout, sys.stderr):
+        stream.flush()
     saved = os.dup(fd)
     with tempfile.TemporaryFile(mode="w+b") as tmp:
         os.dup2(tmp.fileno(), fd)
@@ -106,6 +109,10 @@ def captured_stderr():
             os.close(saved)
             tmp.seek(0)
             buf["text"] = tmp.read().decode(errors="replace")
+
+
+def captured_stderr():
+    return captured_fd(2)
 
 
 def random_forces(rng: np.random.Generator, steps: int, n: int, smooth: int = 25) -> np.ndarray:

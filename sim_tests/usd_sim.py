@@ -24,9 +24,14 @@ def usd_static_report(path: Path) -> dict:
     """usd-core's view: validator errors and what UsdPhysics finds (articulations, bodies, joints)."""
     from pxr import Usd, UsdPhysics, UsdValidation
 
-    stage = Usd.Stage.Open(str(path))
+    try:
+        with captured_stderr() as err:  # usd-core reports a bad layer on stderr and then raises
+            stage = Usd.Stage.Open(str(path))
+    except Exception:  # noqa: BLE001 - pxr raises its own Tf error types
+        stage = None
     if stage is None:
-        raise ValueError(f"usd-core cannot open {path}")
+        why = " ".join(ln.strip() for ln in err["text"].splitlines() if ln.strip())[-200:]
+        raise ValueError(f"usd-core cannot open {path.name}" + (f": {why}" if why else ""))
     reg = UsdValidation.ValidationRegistry()
     ctx = UsdValidation.ValidationContext(reg.GetOrLoadAllValidators())
     errors = [f"{e.GetName()}: {e.GetMessage()}" for e in ctx.Validate(stage)
@@ -100,6 +105,8 @@ class NewtonSim(Simulator):
             builder.add_usd(str(path))
             self.model = builder.finalize(device="cpu")
         m = self.model
+        if m.body_count == 0 or m.joint_count == 0:
+            raise ValueError("newton finds no rigid body or joint in the stage")
         self._bodies = [k.rsplit("/", 1)[-1] for k in m.body_label]
         self._joint_names = [k.rsplit("/", 1)[-1] for k in m.joint_label]
         self.jt = m.joint_type.numpy()

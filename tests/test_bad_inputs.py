@@ -532,3 +532,70 @@ def test_an_interrupted_export_kills_its_workers_and_leaves_nothing(good_twin, t
     assert _wait_for(lambda: not any(Path(f"/proc/{w}").exists() for w in workers), 5)
     assert not out.exists()
     assert not list(tmp_path.rglob(".*tmp-*")), list(tmp_path.rglob(".*tmp-*"))
+
+
+# ----------------------------------------------------------------------------------------- options
+OPTION_CASES = {
+    "density_a_word": ({"density": "heavy"}, "density"),
+    "density_negative": ({"density": -600}, "density"),
+    "total_mass_zero": ({"total_mass": 0}, "total_mass"),
+    "part_mass_negative": ({"part_mass": {"base": -3}}, "part_mass.base"),
+    "part_mass_unknown_part": ({"part_mass": {"no_such_part": 3}}, "part_mass"),
+    "part_density_a_list": ({"part_density": [1, 2]}, "part_density"),
+    "joint_dynamics_a_number": ({"joint_dynamics": 5}, "joint_dynamics"),
+    "joint_dynamics_unknown_field": ({"revolute": {"stiffness": 1}}, "revolute"),
+    "joint_damping_negative": ({"prismatic": {"damping": -1}}, "prismatic.damping"),
+    "carve_overlaps_a_string": ({"carve_overlaps": "yes"}, "carve_overlaps"),
+    "unknown_option": ({"colour": "red"}, "unknown option"),
+    "not_an_object": ([1, 2], "JSON object"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(OPTION_CASES))
+def test_export_refuses_bad_options(good_twin, tmp_path, capsys, case):
+    data, expect = OPTION_CASES[case]
+    opts = tmp_path / "options.json"
+    opts.write_text(json.dumps(data))
+    out = tmp_path / "out"
+    refuse(tmp_path, capsys, ["export", str(good_twin), "--out", str(out), "--collision", "hull", "--options",
+                              str(opts)], out, expect)
+
+
+FLAG_CASES = {
+    "export_timeout_negative": (["export", "TWIN", "--timeout", "-5"], "--timeout"),
+    "export_jobs_zero": (["export", "TWIN", "--jobs", "0"], "--jobs"),
+    "export_max_hulls_zero": (["export", "TWIN", "--max-hulls", "0"], "--max-hulls"),
+    "export_threshold_above_one": (["export", "TWIN", "--coacd-threshold", "2"], "--coacd-threshold"),
+    "export_format_unknown": (["export", "TWIN", "--format", "obj"], "--format"),
+    "export_density_zero": (["export", "TWIN", "--density", "0"], "--density"),
+    "reconstruct_labels_unknown": (["reconstruct", "--labels", "bogus"], "--labels"),
+    "reconstruct_masks_missing": (["reconstruct", "--masks", "no_such_folder"], "--masks"),
+    "reconstruct_device_unknown": (["reconstruct", "--device", "tpu"], "--device"),
+    "reconstruct_profile_unknown": (["reconstruct", "--profile", "huge"], "--profile"),
+    "synth_masks_unknown": (["synth", "--category", "laptop", "--masks", "some"], "--masks"),
+    "synth_category_unknown": (["synth", "--category", "spaceship"], "--category"),
+    "synth_parts_out_of_range": (["synth", "--category", "laptop", "--parts", "9"], "--parts"),
+    "synth_noise_negative": (["synth", "--category", "laptop", "--depth-noise", "-1"], "noise"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(FLAG_CASES))
+def test_bad_flags_are_refused_before_any_work(good_twin, tmp_path, capsys, case):
+    argv, expect = FLAG_CASES[case]
+    out = tmp_path / "out"
+    argv = [str(good_twin) if a == "TWIN" else a for a in argv] + ["--out", str(out)]
+    refuse(tmp_path, capsys, argv, out, expect)
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("text", ["#usda 1.0\n", "garbage", ""])
+def test_validate_reports_a_broken_usd_as_a_failed_check(tmp_path, capsys, text):
+    """A USD that does not open, or holds nothing, fails validation (exit 1) with no traceback and no USD
+    diagnostics on the terminal."""
+    path = tmp_path / "thing.usda"
+    path.write_text(text)
+    capsys.readouterr()
+    assert main(["validate", str(path)]) == 1
+    out = capsys.readouterr()
+    assert "Traceback" not in out.err + out.out and "pxrInternal" not in out.err + out.out
+    assert "FAIL" in out.out

@@ -4,6 +4,7 @@ RuntimeWarnings)."""
 
 from __future__ import annotations
 
+import json
 import os
 import re
 import subprocess
@@ -21,12 +22,13 @@ def twin(*args: str, cwd: Path) -> subprocess.CompletedProcess:
 
 
 def test_reconstruct_export_and_validate_report_progress_without_noise(make_capture, tmp_path):
-    cap = make_capture("laptop_cli", "laptop", 2, views=6, test_views=1, resolution=48)
+    cap = make_capture("laptop cli.v2", "laptop", 2, views=6, test_views=1, resolution=48)  # not a valid twin name
     rec = twin("reconstruct", str(cap), "--out", str(tmp_path / "t"), "--profile", "tiny", cwd=tmp_path)
     assert rec.returncode == 0, rec.stderr
     for stage in ("finding the part labels", "warm-up (step", "soft (step", "hard (step"):
         assert stage in rec.stderr, rec.stderr
     assert re.search(r"hard \(step \d+/\d+, \d+ s\)", rec.stderr)
+    assert json.loads((tmp_path / "t" / "twin.json").read_text())["name"] == "laptop_cli_v2"
     exp = twin("export", str(tmp_path / "t"), "--out", str(tmp_path / "e"), "--fast", "--no-cache", cwd=tmp_path)
     assert exp.returncode == 0, exp.stderr
     assert len(re.findall(r"decomposed \S+: \d+ convex pieces \(\S+, \d+ s\)", exp.stderr)) == 2, exp.stderr

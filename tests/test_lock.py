@@ -57,6 +57,19 @@ def third_party_imports() -> dict[str, list[str]]:
     return found
 
 
+def owners_of(module: str) -> set[str]:
+    """Distributions whose installed files include ``module``'s file (for a top-level compiled extension such as
+    manifold3d's, which ``packages_distributions`` does not map)."""
+    import importlib.util
+
+    spec = importlib.util.find_spec(module)
+    if spec is None or not spec.origin:
+        return set()
+    origin = Path(spec.origin).resolve()
+    return {canonicalize_name(d.metadata["Name"]) for d in md.distributions()
+            if any(f.name == origin.name and Path(d.locate_file(f)).resolve() == origin for f in (d.files or []))}
+
+
 def test_every_pin_is_exact_and_hashed():
     for path in (ROOT / "requirements.lock", ROOT / "requirements-build.lock"):
         text = path.read_text()
@@ -78,7 +91,7 @@ def test_the_lock_covers_every_third_party_import():
     locked = set(LOCK) | set(BUILD_LOCK)
     missing = {}
     for module, files in sorted(imports.items()):
-        dists = {canonicalize_name(d) for d in provides.get(module, [])}
+        dists = {canonicalize_name(d) for d in provides.get(module, [])} or owners_of(module)
         if not dists & locked:
             missing[module] = (sorted(dists) or ["not installed"], files[:3])
     assert not missing, f"imported but not provided by a locked distribution: {missing}"

@@ -6,6 +6,7 @@ trace for a user's mistake), 1 when a check fails (``twin validate``).
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import sys
@@ -41,15 +42,20 @@ def _progress():
 def _status(text: str):
     """A spinner on stderr for a step without a count (part discovery takes seconds to minutes); a plain
     line when stderr is not a terminal."""
-    import contextlib
-
     from rich.console import Console
 
     console = Console(stderr=True)
     if console.is_terminal:
         return console.status(text)
-    _log_line(text)
-    return contextlib.nullcontext()
+    return _timed_line(text)
+
+
+@contextlib.contextmanager
+def _timed_line(text: str):
+    """Off a terminal: one line once the step is done, with its time (an error in it stays the only line)."""
+    t0 = time.perf_counter()
+    yield
+    _log_line(f"      {text}: done in {time.perf_counter() - t0:.0f} s")
 
 
 def _log_line(text: str) -> None:
@@ -188,7 +194,7 @@ def reconstruct(
     """Reconstruct a simulation-ready twin (part meshes, joints, limits) from a two-state RGB-D capture."""
     from recon.config import ReconConfig
     from recon.pipeline import reconstruct as run, save_reconstruction
-    from recon.discovery import part_labels_for
+    from recon.discovery import LABEL_MODES, part_labels_for
     from twin.capture import load_capture
 
     capture = capture or BUNDLED_CAPTURE
@@ -196,6 +202,15 @@ def reconstruct(
         raise TwinError(f"{capture}: no such capture folder")
     if device not in ("cpu", "cuda"):
         raise TwinError(f"--device: got {device!r}; expected cpu or cuda")
+    if labels not in LABEL_MODES:
+        raise TwinError(f"--labels: got {labels!r}; expected one of {', '.join(LABEL_MODES)}")
+    if masks is not None and not masks.is_dir():
+        raise TwinError(f"{masks}: --masks: no such folder of part masks")
+    if device == "cuda":
+        import torch
+
+        if not torch.cuda.is_available():
+            raise TwinError("--device: CUDA is not available on this machine; use --device cpu")
     try:
         cfg = ReconConfig.named(profile, use_sparsity=not no_sparsity, use_trajectory=not no_trajectory,
                                 use_part_init=not no_part_init, motion_init=not no_motion_init)
@@ -259,6 +274,12 @@ def export_cmd(
         out = (source.parent / f"{source.stem}_export") if source.suffix.lower() == ".urdf" else source / "export"
     if collision not in ("coacd", "hull") or preprocess not in ("auto", "on", "off"):
         raise TwinError("--collision takes coacd or hull; --preprocess takes auto, on or off")
+    for name, val, ok, want in (("--timeout", timeout, timeout > 0, "a positive number of seconds"),
+                                ("--jobs", jobs, jobs is None or jobs >= 1, "at least 1"),
+                                ("--max-hulls", max_hulls, max_hulls is None or max_hulls >= 1, "at least 1"),
+                                ("--coacd-threshold", threshold, threshold is None or 0 < threshold <= 1, "in (0, 1]")):
+        if not ok:
+            raise TwinError(f"{name}: got {val}; expected {want}")
     base = CollisionOptions.fast() if fast else CollisionOptions()
     copts = CollisionOptions(**{**base.__dict__, "method": collision, "preprocess": preprocess, "timeout_s": timeout,
                                 "jobs": jobs, **({"threshold": threshold} if threshold is not None else {}),
@@ -296,22 +317,51 @@ def _read_export_options(path: Path, opts, JointDynamics):
         data = json.loads(path.read_text())
     except (OSError, json.JSONDecodeError) as exc:
         raise TwinError(f"{path}: cannot read export options: {exc}") from None
+    if not isinstance(data, dict):
+        raise TwinError(f"{path}: expected a JSON object of export options")
     known = {"density", "total_mass", "part_density", "part_mass", "revolute", "prismatic", "joint_dynamics",
              "min_inertia", "min_mass", "carve_overlaps"}
     unknown = set(data) - known
     if unknown:
         raise TwinError(f"{path}: unknown option(s) {sorted(unknown)}; known: {sorted(known)}")
 
+    def positive(v, where):
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not (v > 0 and v < float("inf")):
+            raise TwinError(f"{path}: field '{where}': expected a positive number, got {v!r}")
+        return float(v)
+
+    def per_part(d, where):
+        if not isinstance(d, dict):
+            raise TwinError(f"{path}: field '{where}': expected an object of part name -> number")
+        return {str(k): positive(v, f"{where}.{k}") for k, v in d.items()}
+
     def dyn(d, where):
+        if not isinstance(d, dict):
+            raise TwinError(f"{path}: field '{where}': expected an object (fields: effort, velocity, damping, friction, armature)")
         try:
-            return JointDynamics(**d)
+            out = JointDynamics(**d)
         except TypeError as exc:
             raise TwinError(f"{path}: {where}: {exc} (fields: effort, velocity, damping, friction, armature)") from None
+        for k, v in out.__dict__.items():  # None: derived from the part's inertia
+            if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float)) or not 0 <= v < float("inf")):
+                raise TwinError(f"{path}: field '{where}.{k}': expected a number >= 0, got {v!r}")
+        return out
+
+    for key in ("density", "total_mass", "min_inertia", "min_mass"):
+        if key in data:
+            data[key] = positive(data[key], key)
+    for key in ("part_density", "part_mass"):
+        if key in data:
+            data[key] = per_part(data[key], key)
+    if "carve_overlaps" in data and not isinstance(data["carve_overlaps"], bool):
+        raise TwinError(f"{path}: field 'carve_overlaps': expected true or false")
 
     for key in ("revolute", "prismatic"):
         if key in data:
             data[key] = dyn({**getattr(opts, key).__dict__, **data[key]}, key)
     if "joint_dynamics" in data:
+        if not isinstance(data["joint_dynamics"], dict):
+            raise TwinError(f"{path}: field 'joint_dynamics': expected an object of joint name -> dynamics")
         data["joint_dynamics"] = {n: dyn(d, f"joint_dynamics.{n}") for n, d in data["joint_dynamics"].items()}
     for k, v in data.items():
         setattr(opts, k, v)

@@ -34,3 +34,9 @@ def colliding(names: list[str]) -> list[tuple[str, str]]:
             out.append((seen[s], n))
         seen.setdefault(s, n)
     return out
+
+
+def name_from(text: str, fallback: str) -> str:
+    """A valid name made from free text (a folder name, a URDF's robot name): other characters become ``_``."""
+    s = re.sub(r"[^A-Za-z0-9_-]", "_", text or "")
+    return s if s.strip("_") else fallback

@@ -19,6 +19,7 @@ from scipy.spatial.transform import Rotation
 
 from twin.errors import AssetError
 from twin.model import Joint, Part, Twin
+from twin.names import name_from
 
 _SUPPORTED = ("revolute", "continuous", "prismatic", "fixed")
 
@@ -194,7 +195,7 @@ def load_urdf(path: str | Path) -> Twin:
     part_links: dict[str, list[str]] = {}
     for n in links:
         part_links.setdefault(top(n), []).append(n)
-    names = {g: re.sub(r"[^A-Za-z0-9_-]", "_", g) for g in part_links}
+    names = {g: name_from(g, f"link_{i}") for i, g in enumerate(part_links)}
     parts = []
     for label, (g, members) in enumerate(part_links.items()):
         meshes = []
@@ -239,11 +240,11 @@ def load_urdf(path: str | Path) -> Twin:
             lower, upper = _float(lim, "lower", 0.0, path, where + "/limit"), _float(lim, "upper", 0.0, path, where + "/limit")
             if lower > upper:
                 raise AssetError(path, f"lower {lower:g} > upper {upper:g}", where + "/limit")
-        tjoints.append(Joint(name=re.sub(r"[^A-Za-z0-9_-]", "_", jt.get("name") or f"joint_{len(tjoints)}"),
+        tjoints.append(Joint(name=name_from(jt.get("name", ""), f"joint_{len(tjoints)}"),
                              type="revolute" if jtype in ("revolute", "continuous") else "prismatic",
                              parent=names[top(parent)], child=names[top(child)], origin=Tw[:3, 3].copy(),
                              axis=axis, lower=lower, upper=upper))
-    twin = Twin(name=re.sub(r"[^A-Za-z0-9_-]", "_", root_el.get("name", path.stem)) or "asset",
+    twin = Twin(name=name_from(root_el.get("name", path.stem), "asset"),
                 parts=parts, joints=tjoints, canonical_state="rest",
                 provenance={"source": "urdf", "path": str(path)})
     twin.validate(path)
