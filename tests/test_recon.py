@@ -43,6 +43,10 @@ def test_tiny_reconstruction_recovers_a_revolute_joint(revolute_capture, tmp_pat
     assert j["part_motion"] < 2.0, j
     lo, hi = joint.lower, joint.upper
     assert all(lo <= q <= hi for q in joint.states.values())
+    # Each part looks like its pixels: its colour is their mean RGB (black meshes were the bug).
+    for part in rec.twin.parts:
+        seen = np.concatenate([v.rgb[v.labels == part.label] for s in ("start", "end") for v in cap.train(s)])
+        np.testing.assert_allclose(part.color, seen.mean(0), atol=0.08, err_msg=part.name)
     out = save_reconstruction(rec, tmp_path / "twin_out")
     log = json.loads((out / "train_log.json").read_text())
     assert log["curves"] and log["events"]
