@@ -599,3 +599,12 @@ def test_validate_reports_a_broken_usd_as_a_failed_check(tmp_path, capsys, text)
     out = capsys.readouterr()
     assert "Traceback" not in out.err + out.out and "pxrInternal" not in out.err + out.out
     assert "FAIL" in out.out
+
+
+@pytest.mark.parametrize("where", ["itself", "its_parent"])
+def test_an_out_that_holds_the_input_is_refused(good_twin, tmp_path, capsys, where):
+    """`twin export T --out T` would replace the twin it reads with its export."""
+    t = tmp_path / "in_twin"
+    shutil.copytree(good_twin, t)
+    out = t if where == "itself" else tmp_path
+    refuse(tmp_path, capsys, ["export", str(t), "--out", str(out), "--collision", "hull"], out, "input")

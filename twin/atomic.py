@@ -84,6 +84,18 @@ def check_replaceable(target: str | Path, option: str = "--out") -> None:
     raise InputError(target, f"{why}; choose another {option} or remove it yourself", option)
 
 
+def check_not_input(target: str | Path, *inputs: str | Path | None, option: str = "--out") -> None:
+    """Refuse an output folder that is, or holds, one of the command's inputs: replacing it would erase them."""
+    t = Path(target).resolve()
+    for inp in inputs:
+        if inp is None:
+            continue
+        i = Path(inp).resolve()
+        if i == t or t in i.parents:
+            raise InputError(target, f"holds the input {inp}; replacing it would erase the input. Choose another {option}",
+                             option)
+
+
 def write_manifest(folder: Path, command: str = "") -> None:
     """List every file now under ``folder`` (symlinks excluded) in its manifest."""
     files = sorted(p.relative_to(folder).as_posix() for p in folder.rglob("*")

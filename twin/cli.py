@@ -153,7 +153,7 @@ def synth(
         twin.provenance.update({"seed": seed})
     else:
         twin = make_object(category, parts, seed)
-    _check_replaceable(out)
+    _check_replaceable(out, urdf)
     with _progress() as prog:
         task = prog.add_task(f"rendering {twin.name}", total=2 * (opts.views + opts.test_views))
         synthesize(twin, out, opts, progress=lambda d, t: prog.update(task, completed=d))
@@ -165,10 +165,12 @@ def synth(
            f"{opts.resolution}px, masks {masks}) in {dt:.1f} s", f"ground truth: {out}/gt/ (twin: {out}/gt/twin/)"])
 
 
-def _check_replaceable(out: Path) -> None:
-    """Refuse, before any slow work, an --out that twin may not replace (see :mod:`twin.atomic`)."""
-    from twin.atomic import check_replaceable
+def _check_replaceable(out: Path, *inputs: Path | None) -> None:
+    """Refuse, before any slow work, an --out that twin may not replace (see :mod:`twin.atomic`) or that holds
+    one of the command's inputs."""
+    from twin.atomic import check_not_input, check_replaceable
 
+    check_not_input(out, *inputs)
     check_replaceable(out)
 
 
@@ -216,7 +218,7 @@ def reconstruct(
                                 use_part_init=not no_part_init, motion_init=not no_motion_init)
     except ValueError as exc:
         raise TwinError(f"--profile: {exc}") from None
-    _check_replaceable(out)
+    _check_replaceable(out, capture, masks)
     cap = load_capture(capture, splits=("train",))  # test views and gt/ are never read here
     with _status("finding the part labels"):
         part_labels = part_labels_for(cap, labels, masks)
@@ -296,7 +298,7 @@ def export_cmd(
         if total_mass <= 0:
             raise TwinError("--total-mass must be positive")
         opts.total_mass = total_mass
-    _check_replaceable(out)
+    _check_replaceable(out, source)
     with _progress() as prog:
         task = prog.add_task("convex decomposition", total=None)
         result = export_twin(source, out, formats, opts, _part_reporter(prog, task))
@@ -450,7 +452,7 @@ def demo(
     capture = capture or BUNDLED_CAPTURE
     if not capture.exists():
         raise TwinError(f"{capture}: no such capture folder (the bundled one is made by `make assets`)")
-    _check_replaceable(out)
+    _check_replaceable(out, capture)
     t0 = time.perf_counter()
     cap = load_capture(capture, splits=("train",))
     labels = part_labels_for(cap)
