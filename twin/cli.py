@@ -250,7 +250,7 @@ def reconstruct(
 def export_cmd(
     source: Optional[Path] = typer.Argument(None, help="Twin folder (default: twin reconstruct's output, ./twin_out) or a .urdf file."),
     fmt: str = typer.Option("all", "--format", help="urdf, mjcf, usd or all (comma-separated list accepted)."),
-    out: Optional[Path] = typer.Option(None, "--out", help="Output folder [default: SOURCE/export]; each format gets a subfolder."),
+    out: Optional[Path] = typer.Option(None, "--out", help="Output folder [default: SOURCE/export], replaced whole; each format gets a subfolder."),
     density: Optional[float] = typer.Option(None, "--density", help="kg/m^3 for every part without its own [default: 600]."),
     total_mass: Optional[float] = typer.Option(None, "--total-mass", help="Scale densities so the object weighs this (kg)."),
     collision: str = typer.Option("coacd", "--collision", help="coacd (per-part convex decomposition) or hull (one hull per part)."),
