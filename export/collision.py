@@ -95,6 +95,7 @@ def _load_npz(path: Path) -> list[tuple[np.ndarray, np.ndarray]]:
     return [(data[f"v{k}"], data[f"f{k}"]) for k in range(int(data["count"]))]
 
 
+WORKER = ["-m", "export.coacd_worker"]  # python arguments that run one decomposition: IN.npz OUT.npz follow
 _WORKERS: set[subprocess.Popen] = set()
 _WORKERS_LOCK = threading.Lock()
 
@@ -156,7 +157,7 @@ def decompose(mesh: trimesh.Trimesh, name: str, opts: CollisionOptions) -> Decom
         src, dst = Path(tmp) / "in.npz", Path(tmp) / "out.npz"
         np.savez(src, vertices=np.asarray(mesh.vertices, np.float64), faces=np.asarray(mesh.faces, np.int64),
                  kwargs=json.dumps(kwargs))
-        code, err = _run_worker([sys.executable, "-m", "export.coacd_worker", str(src), str(dst)], opts.timeout_s)
+        code, err = _run_worker([sys.executable, *WORKER, str(src), str(dst)], opts.timeout_s)
         if code is None:
             note = f"CoACD ran longer than {opts.timeout_s:g} s"
         else:

@@ -96,28 +96,25 @@ def test_inertia_is_physical_and_matches_a_box():
 def test_coacd_crash_falls_back_to_the_hull_and_says_so(monkeypatch, tmp_path):
     import export.collision as col
 
-    def crash(*a, **k):
-        import subprocess
-        return subprocess.CompletedProcess(args=a, returncode=-11, stdout=b"", stderr=b"Segmentation fault")
-
-    monkeypatch.setattr(col.subprocess, "run", crash)
+    # A worker that dies of a segmentation fault, as CoACD has on self-intersecting input.
+    monkeypatch.setattr(col, "WORKER", ["-c", "import os, signal, sys; sys.stderr.write('boom'); os.kill(os.getpid(), signal.SIGSEGV)"])
     mesh = trimesh.creation.annulus(r_min=0.1, r_max=0.2, height=0.1)
     d = col.decompose(mesh, "ring", CollisionOptions(cache_dir=None))
-    assert d.method == "hull-fallback" and "code -11" in d.note
+    assert d.method == "hull-fallback" and "code -11" in d.note and "boom" in d.note
     assert len(d.hulls) == 1 and d.hulls[0].is_convex
 
 
 def test_coacd_hang_times_out(monkeypatch):
-    import subprocess
+    import time
 
     import export.collision as col
 
-    def hang(*a, **k):
-        raise subprocess.TimeoutExpired(cmd="coacd", timeout=k.get("timeout"))
-
-    monkeypatch.setattr(col.subprocess, "run", hang)
+    monkeypatch.setattr(col, "WORKER", ["-c", "import time; time.sleep(120)"])
+    t0 = time.monotonic()
     d = col.decompose(trimesh.creation.box(), "box", CollisionOptions(cache_dir=None, timeout_s=1.5))
     assert d.method == "hull-fallback" and "longer than 1.5 s" in d.note
+    assert time.monotonic() - t0 < 20  # the worker was killed, not waited for
+    assert not col._WORKERS
 
 
 def test_decomposition_cache_is_used(tmp_path):
