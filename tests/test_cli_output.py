@@ -37,3 +37,19 @@ def test_reconstruct_export_and_validate_report_progress_without_noise(make_capt
         noisy = [ln for ln in (out.stdout + out.stderr).splitlines() if NOISE.search(ln)]
         assert not noisy, noisy
     assert "newton/usd" in val.stdout  # the warp-based simulator ran
+
+
+def test_a_library_warning_does_not_reach_the_terminal(tmp_path):
+    """A flat part makes trimesh warn (division by a zero volume) before twin refuses it: the user sees twin's
+    one-line error only."""
+    import trimesh
+
+    from twin.synth.objects import make_object
+
+    t = tmp_path / "t"
+    make_object("laptop", 2, 0).save(t)
+    flat = trimesh.Trimesh([[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0]], [[0, 1, 2], [1, 3, 2]])
+    flat.export(next((t / "meshes").glob("lid*.ply")))
+    res = twin("export", str(t), "--out", str(tmp_path / "e"), "--collision", "hull", cwd=tmp_path)
+    assert res.returncode == 2
+    assert res.stderr.strip().splitlines() == [ln for ln in res.stderr.strip().splitlines() if "degenerate" in ln], res.stderr

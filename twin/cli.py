@@ -527,7 +527,11 @@ def main(argv: list[str] | None = None) -> int:
     """Run the CLI; returns the exit code. SIGINT and SIGTERM unwind the command (temporary folders removed,
     CoACD workers killed, an output folder left as it was) and exit 128 + the signal number."""
     import signal
+    import warnings
 
+    # Libraries' warnings (trimesh's RuntimeWarnings on degenerate input, newton's on USD joints) are not for
+    # the user's terminal: what matters reaches them as twin's own errors, notes and failed checks.
+    warnings.filterwarnings("ignore", module=r"(?!(twin|recon|export|sim_tests)(\.|$))")
     handlers = {s: signal.signal(s, _raise_interrupted) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
         app(args=argv, prog_name="twin")
