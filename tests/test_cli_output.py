@@ -29,7 +29,7 @@ def test_reconstruct_export_and_validate_report_progress_without_noise(make_capt
         assert stage in rec.stderr, rec.stderr
     assert re.search(r"hard \(step \d+/\d+, \d+ s\)", rec.stderr)
     assert json.loads((tmp_path / "t" / "twin.json").read_text())["name"] == "laptop_cli_v2"
-    exp = twin("export", str(tmp_path / "t"), "--out", str(tmp_path / "e"), "--fast", "--no-cache", cwd=tmp_path)
+    exp = twin("export", str(tmp_path / "t"), "--out", str(tmp_path / "e"), "--collision", "hull", cwd=tmp_path)
     assert exp.returncode == 0, exp.stderr
     assert len(re.findall(r"decomposed \S+: \d+ convex pieces \(\S+, \d+ s\)", exp.stderr)) == 2, exp.stderr
     val = twin("validate", str(tmp_path / "e"), cwd=tmp_path)
