@@ -12,7 +12,8 @@ import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-NOISE = re.compile(r"Warp |Module .* load on device|RuntimeWarning|DeprecationWarning|UserWarning|Traceback")
+NOISE = re.compile(r"Warp |Module .* load on device|pybullet build time|b3Warning|pxrInternal|"
+                   r"RuntimeWarning|DeprecationWarning|UserWarning|Traceback")
 
 
 def twin(*args: str, cwd: Path) -> subprocess.CompletedProcess:
