@@ -86,12 +86,8 @@ def check_replaceable(target: str | Path, option: str = "--out") -> None:
 
 def check_not_input(target: str | Path, *inputs: str | Path | None, option: str = "--out") -> None:
     """Refuse an output folder that is, or holds, one of the command's inputs: replacing it would erase them."""
-    t = Path(target).resolve()
     for inp in inputs:
-        if inp is None:
-            continue
-        i = Path(inp).resolve()
-        if i == t or t in i.parents:
+        if inp is not None and confined(target, Path(inp).resolve()) is not None:
             raise InputError(target, f"holds the input {inp}; replacing it would erase the input. Choose another {option}",
                              option)
 
