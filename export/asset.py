@@ -16,9 +16,10 @@ import numpy as np
 import trimesh
 
 from export.collision import Decomposition, carve_pieces, decompose_all
-from export.mass import MassProperties, check, from_pieces, regularised
+from export.mass import MassProperties, check, from_pieces, from_surface, regularised
 from export.options import ExportOptions, JointDynamics, resolve_dynamics
 from twin.errors import InputError
+from twin.meshes import repaired
 from twin.model import Twin
 
 
@@ -111,6 +112,26 @@ def link_origins(twin: Twin) -> dict[str, np.ndarray]:
 
 
 SIBLING_CLEARANCE = 0.005  # m left between two parts that are not parent and child
+SWEEP_STEP = {"revolute": np.radians(10.0), "prismatic": 0.05}  # rad, m between sampled joint positions
+MAX_SWEEP_SAMPLES = 12  # per joint
+
+
+def carving_configs(twin: Twin) -> list[dict[str, float]]:
+    """Joint configurations that collision geometry must be free at: rest, the observed states,
+    and each movable joint swept through its range (the others at rest).
+
+    Real models' hinges are approximate: a PartNet-Mobility door's edge sweeps 2 cm through its
+    cabinet's side panel on the way to 90 degrees. Free only at rest, such a door would be jammed
+    by the first push in a simulator that collides it with its parent (MuJoCo loading a URDF does).
+    """
+    configs = [twin.zero_config()] + [twin.state_config(s) for s in twin.observed_states
+                                      if any(s in j.states for j in twin.movable_joints)]
+    for j in twin.movable_joints:
+        span = j.upper - j.lower
+        n = int(min(MAX_SWEEP_SAMPLES, max(2, np.ceil(span / SWEEP_STEP[j.type]) + 1)))
+        for q in np.linspace(j.lower, j.upper, n):
+            configs.append({**twin.zero_config(), j.name: float(q)})
+    return configs
 
 
 def _carve_overlaps(twin: Twin, decomp: dict[str, Decomposition], origins: dict[str, np.ndarray]) -> list[str]:
@@ -120,13 +141,13 @@ def _carve_overlaps(twin: Twin, decomp: dict[str, Decomposition], origins: dict[
     cavity its drawer slides in, and a reconstruction's neighbouring doors can bleed into each other.
     Simulators that collide such pairs (MuJoCo loading a URDF collides parts on the fixed base with
     it; PyBullet with self-collision collides siblings) would start with parts jammed together. A
-    parent is cut by its child; of two other parts, the larger is cut by the smaller.
+    parent is cut by its child; of two other parts, the larger is cut by the smaller. The cuts are
+    made at every configuration of :func:`carving_configs`.
     """
     import itertools
 
     notes = []
-    configs = [twin.zero_config()] + [twin.state_config(s) for s in twin.observed_states
-                                      if any(s in j.states for j in twin.movable_joints)]
+    configs = carving_configs(twin)
     frames = [{n: T @ _translation(origins[n]) for n, T in twin.part_poses(cfg).items()} for cfg in configs]
     parent_of = {j.child: j.parent for j in twin.joints}
     names = [p.name for p in twin.parts]
@@ -237,7 +258,10 @@ def build_asset(twin: Twin, opts: ExportOptions | None = None,
     densities = {p.name: opts.part_density.get(p.name, p.density or opts.density) for p in twin.parts}
     inertials = {}
     for p in twin.parts:
-        mp = from_pieces(decomp[p.name].hulls, densities[p.name])
+        if opts.mass_model == "shell":
+            mp = from_surface(repaired(meshes[p.name]), densities[p.name], opts.wall_thickness, opts.max_wall)
+        else:
+            mp = from_pieces(decomp[p.name].hulls, densities[p.name])
         target = opts.part_mass.get(p.name, p.mass)
         if target is not None:
             mp = mp.scaled(target / mp.mass)

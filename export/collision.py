@@ -208,9 +208,10 @@ def _overlap_volume(a: trimesh.Trimesh, b: trimesh.Trimesh) -> float:
     if np.any(a.bounds[0] > b.bounds[1]) or np.any(b.bounds[0] > a.bounds[1]):
         return 0.0
 
+    # Both are convex: rebuilding each from its points always gives a valid manifold, where the
+    # pieces' own triangles (slivers of a real model's hulls, float32-rounded) may not be one.
     def man(m):
-        return mf.Manifold(mf.Mesh(vert_properties=np.asarray(m.vertices, np.float32),
-                                   tri_verts=np.asarray(m.faces, np.uint32)))
+        return mf.Manifold.hull_points(np.asarray(m.vertices, np.float64))
 
     return float((man(a) ^ man(b)).volume())
 

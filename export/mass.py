@@ -1,4 +1,5 @@
-"""Mass properties from convex collision pieces, and the checks every simulator's loader applies."""
+"""Mass properties -- of a part's surface taken as walls, or of its convex collision pieces -- and the checks
+every simulator's loader applies."""
 
 from __future__ import annotations
 
@@ -76,6 +77,78 @@ def from_pieces(pieces: list[trimesh.Trimesh], density: float) -> MassProperties
         d = ci - com
         I += Ii + mi * (np.dot(d, d) * np.eye(3) - np.outer(d, d))  # parallel axis theorem
     return MassProperties(M, com, 0.5 * (I + I.T), float(sum(p.volume for p in pieces)))
+
+
+def _triangle_moments(tri: np.ndarray) -> np.ndarray:
+    """Second moments integral of x x^T dA of each triangle, (F, 3, 3) in m^4, for ``tri`` (F, 3, 3) vertices."""
+    area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    s = tri.sum(axis=1)
+    outer = np.einsum("fvi,fvj->fij", tri, tri) + np.einsum("fi,fj->fij", s, s)
+    return area[:, None, None] / 12.0 * outer
+
+
+def wall_thickness(mesh: trimesh.Trimesh, default: float, max_wall: float, min_cos: float) -> np.ndarray:
+    """How much wall each face of a surface stands for, (F,) metres of material behind one side.
+
+    A ray is cast from each face's centre along both of its normals. If the first surface it meets
+    within ``max_wall`` is parallel to the face (|cos| >= ``min_cos``), the two are the two sides of
+    one wall of that thickness ``d`` and each side carries ``d / 2``. A face with no such partner is
+    a one-sided sheet (an open surface, or the outside of a body too thick to be a wall) and
+    carries ``default``: hollow furniture is a shell, whatever its mesh encloses.
+    """
+    from trimesh.ray.ray_triangle import RayMeshIntersector
+
+    n = np.asarray(mesh.face_normals, float)
+    c = np.asarray(mesh.triangles_center, float)
+    eps = 1e-6 * max(float(mesh.scale), 1e-3)
+    out = np.full(len(n), float(default))
+    best = np.full(len(n), np.inf)
+    ray = RayMeshIntersector(mesh)
+    for sign in (1.0, -1.0):
+        d = sign * n
+        loc, idx_ray, idx_tri = ray.intersects_location(c + eps * d, d, multiple_hits=False)
+        if not len(idx_ray):
+            continue
+        dist = np.linalg.norm(loc - c[idx_ray], axis=1)
+        ok = (dist <= max_wall) & (np.abs(np.einsum("ij,ij->i", n[idx_ray], n[idx_tri])) >= min_cos)
+        best[idx_ray[ok]] = np.minimum(best[idx_ray[ok]], dist[ok])
+    paired = np.isfinite(best)
+    out[paired] = 0.5 * best[paired]
+    return out
+
+
+def from_surface(mesh: trimesh.Trimesh, density: float, default_wall: float, max_wall: float,
+                 min_cos: float = 0.9) -> MassProperties:
+    """Mass properties of the material a surface mesh stands for: walls, not the space they enclose.
+
+    Every face carries its area times :func:`wall_thickness` of material of ``density`` (kg/m^3),
+    spread over the face (exact triangle second moments). A closed, consistently wound piece of the
+    mesh is never heavier than the solid it bounds (a knob thicker than ``max_wall`` is solid, not
+    a shell). The mesh should be repaired first (:func:`twin.meshes.repaired`): duplicated faces
+    would count twice.
+    """
+    if len(mesh.faces) == 0:
+        raise InertiaError("no surface to compute mass properties from")
+    w = wall_thickness(mesh, default_wall, max_wall, min_cos)
+    area = np.asarray(mesh.area_faces, float)
+    comp = trimesh.graph.connected_component_labels(mesh.face_adjacency, node_count=len(mesh.faces))
+    for k in np.unique(comp):
+        faces = np.flatnonzero(comp == k)
+        piece = mesh.submesh([faces], append=True)
+        if piece.is_watertight and piece.is_winding_consistent:
+            solid = abs(float(piece.volume))
+            shell = float(area[faces] @ w[faces])
+            if 0 < solid < shell:
+                w[faces] *= solid / shell
+    per_area = density * w * area  # kg per face
+    M = float(per_area.sum())
+    if not np.isfinite(M) or M <= 0:
+        raise InertiaError(f"the surface carries no mass ({M:.3g} kg)")
+    tri = np.asarray(mesh.triangles, float)
+    com = (per_area[:, None] * tri.mean(axis=1)).sum(0) / M
+    S = (density * w[:, None, None] * _triangle_moments(tri - com)).sum(0)  # integral of r r^T dm about the COM
+    inertia = np.trace(S) * np.eye(3) - S
+    return MassProperties(M, com, 0.5 * (inertia + inertia.T), float(w @ area))
 
 
 def regularised(mp: MassProperties, min_inertia: float) -> MassProperties:

@@ -139,6 +139,13 @@ class ExportOptions:
         min_inertia: kg m^2 floor for principal moments of inertia (tiny pieces otherwise make
             simulators stiff or unstable).
         min_mass: kg floor for a moving part's mass.
+        mass_model: ``shell`` (default): mass and inertia from the part's surface taken as walls
+            (:func:`export.mass.from_surface`: two parallel sides closer than ``max_wall`` are one
+            wall of their spacing; any other surface is a wall of ``wall_thickness``; a closed piece
+            is never heavier than its solid), so a hollow cabinet weighs what its boards weigh.
+            ``collision``: the volume of the convex collision pieces, solid throughout.
+        wall_thickness: m of material behind a one-sided surface (18 mm: particleboard, MDF).
+        max_wall: m; parallel sides further apart than this are not one wall.
         carve_overlaps: cut collision pieces where another part's pieces sit (at rest and at the
             observed states): a parent where its children are, the larger of two other parts where
             the smaller is, so no part starts inside another.
@@ -155,6 +162,9 @@ class ExportOptions:
     min_inertia: float = 1e-8
     min_mass: float = 1e-4
     carve_overlaps: bool = True
+    mass_model: Literal["shell", "collision"] = "shell"
+    wall_thickness: float = 0.018
+    max_wall: float = 0.06
 
     def dynamics(self, joint_name: str, joint_type: str) -> JointDynamics:
         if joint_name in self.joint_dynamics:

@@ -322,7 +322,7 @@ def _read_export_options(path: Path, opts, JointDynamics):
     if not isinstance(data, dict):
         raise TwinError(f"{path}: expected a JSON object of export options")
     known = {"density", "total_mass", "part_density", "part_mass", "revolute", "prismatic", "joint_dynamics",
-             "min_inertia", "min_mass", "carve_overlaps"}
+             "min_inertia", "min_mass", "carve_overlaps", "mass_model", "wall_thickness", "max_wall"}
     unknown = set(data) - known
     if unknown:
         raise TwinError(f"{path}: unknown option(s) {sorted(unknown)}; known: {sorted(known)}")
@@ -349,7 +349,7 @@ def _read_export_options(path: Path, opts, JointDynamics):
                 raise TwinError(f"{path}: field '{where}.{k}': expected a number >= 0, got {v!r}")
         return out
 
-    for key in ("density", "total_mass", "min_inertia", "min_mass"):
+    for key in ("density", "total_mass", "min_inertia", "min_mass", "wall_thickness", "max_wall"):
         if key in data:
             data[key] = positive(data[key], key)
     for key in ("part_density", "part_mass"):
@@ -357,6 +357,8 @@ def _read_export_options(path: Path, opts, JointDynamics):
             data[key] = per_part(data[key], key)
     if "carve_overlaps" in data and not isinstance(data["carve_overlaps"], bool):
         raise TwinError(f"{path}: field 'carve_overlaps': expected true or false")
+    if "mass_model" in data and data["mass_model"] not in ("shell", "collision"):
+        raise TwinError(f"{path}: field 'mass_model': expected \"shell\" or \"collision\", got {data['mass_model']!r}")
 
     for key in ("revolute", "prismatic"):
         if key in data:

@@ -1,4 +1,4 @@
-"""Mesh utilities shared by reconstruction and export."""
+"""Mesh utilities shared by model intake, reconstruction and export."""
 
 from __future__ import annotations
 
@@ -23,3 +23,25 @@ def simplify(mesh: trimesh.Trimesh, max_faces: int) -> trimesh.Trimesh:
     s.remove_unreferenced_vertices()
     colours = (np.clip(np.asarray(s.vertex_colors), 0, 1) * 255).astype(np.uint8) if s.has_vertex_colors() else None
     return trimesh.Trimesh(np.asarray(s.vertices), np.asarray(s.triangles), vertex_colors=colours, process=True)
+
+
+MERGE_DIGITS = 5  # vertices closer than 1e-5 m are one vertex (OBJ files split them at every UV seam)
+
+
+def repaired(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
+    """A clean copy of a mesh as real models come: one vertex per position, no duplicated,
+    degenerate or unreferenced geometry, and each connected piece consistently wound (a closed
+    piece outward). Vertex colours are kept.
+
+    Dataset meshes (PartNet-Mobility's OBJs) repeat every vertex per face, overlap shards, mix
+    windings and carry zero-area faces; nothing downstream (components, ray casts, volumes) is
+    meaningful before this.
+    """
+    m = mesh.copy()
+    if not hasattr(m.visual, "vertex_colors"):
+        m.visual = trimesh.visual.ColorVisuals(m)
+    m.merge_vertices(digits_vertex=MERGE_DIGITS, merge_tex=True, merge_norm=True)
+    m.update_faces(m.nondegenerate_faces() & m.unique_faces())
+    m.remove_unreferenced_vertices()
+    trimesh.repair.fix_normals(m, multibody=True)
+    return m
