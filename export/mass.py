@@ -87,38 +87,51 @@ def _triangle_moments(tri: np.ndarray) -> np.ndarray:
     return area[:, None, None] / 12.0 * outer
 
 
-def wall_thickness(mesh: trimesh.Trimesh, default: float, max_wall: float, min_cos: float) -> np.ndarray:
+def wall_thickness(mesh: trimesh.Trimesh, default: float, max_wall: float, min_cos: float,
+                   min_gap: float) -> np.ndarray:
     """How much wall each face of a surface stands for, (F,) metres of material behind one side.
 
-    A ray is cast from each face's centre along both of its normals. If the first surface it meets
-    within ``max_wall`` is parallel to the face (|cos| >= ``min_cos``), the two are the two sides of
-    one wall of that thickness ``d`` and each side carries ``d / 2``. A face with no such partner is
-    a one-sided sheet (an open surface, or the outside of a body too thick to be a wall) and
-    carries ``default``: hollow furniture is a shell, whatever its mesh encloses.
+    A ray is cast from each face's centre along both of its normals. Parallel surfaces (|cos| >=
+    ``min_cos``) closer than ``min_gap`` are the same surface more than once (a dataset's
+    duplicated shards): the face shares its material with them. If the next surface the ray meets
+    is parallel and within ``max_wall``, the two are the two sides of one wall of that thickness
+    ``d`` and each side carries ``d / 2``. A face with no such partner is a one-sided sheet (an
+    open surface, or the outside of a body too thick to be a wall) and carries ``default``:
+    hollow furniture is a shell, whatever its mesh encloses.
     """
     from trimesh.ray.ray_triangle import RayMeshIntersector
 
     n = np.asarray(mesh.face_normals, float)
     c = np.asarray(mesh.triangles_center, float)
-    eps = 1e-6 * max(float(mesh.scale), 1e-3)
-    out = np.full(len(n), float(default))
-    best = np.full(len(n), np.inf)
+    F = len(n)
+    best = np.full(F, np.inf)
+    copies = np.zeros(F)
     ray = RayMeshIntersector(mesh)
     for sign in (1.0, -1.0):
         d = sign * n
-        loc, idx_ray, idx_tri = ray.intersects_location(c + eps * d, d, multiple_hits=False)
-        if not len(idx_ray):
-            continue
-        dist = np.linalg.norm(loc - c[idx_ray], axis=1)
-        ok = (dist <= max_wall) & (np.abs(np.einsum("ij,ij->i", n[idx_ray], n[idx_tri])) >= min_cos)
-        best[idx_ray[ok]] = np.minimum(best[idx_ray[ok]], dist[ok])
-    paired = np.isfinite(best)
-    out[paired] = 0.5 * best[paired]
-    return out
+        # From just behind the face, so a coincident copy on either side is met in both directions.
+        loc, idx_ray, idx_tri = ray.intersects_location(c - min_gap * d, d, multiple_hits=True)
+        keep = idx_tri != idx_ray[:]  # the face itself
+        loc, idx_ray, idx_tri = loc[keep], idx_ray[keep], idx_tri[keep]
+        dist = np.einsum("ij,ij->i", loc - c[idx_ray], d[idx_ray])
+        front = dist > -min_gap
+        loc, idx_ray, idx_tri, dist = loc[front], idx_ray[front], idx_tri[front], np.abs(dist[front])
+        parallel = np.abs(np.einsum("ij,ij->i", n[idx_ray], n[idx_tri])) >= min_cos
+        near = parallel & (dist < min_gap)
+        np.add.at(copies, idx_ray[near], 0.5)  # each copy is seen from both directions
+        far = dist >= min_gap
+        order = np.lexsort((dist[far], idx_ray[far]))
+        r, t, dd, par = idx_ray[far][order], idx_tri[far][order], dist[far][order], parallel[far][order]
+        first = np.ones(len(r), bool)
+        first[1:] = r[1:] != r[:-1]
+        wall = first & par & (dd <= max_wall)
+        best[r[wall]] = np.minimum(best[r[wall]], dd[wall])
+    out = np.where(np.isfinite(best), 0.5 * best, float(default))
+    return out / (1.0 + np.round(copies))
 
 
 def from_surface(mesh: trimesh.Trimesh, density: float, default_wall: float, max_wall: float,
-                 min_cos: float = 0.9) -> MassProperties:
+                 min_cos: float = 0.9, min_gap: float = 1e-3) -> MassProperties:
     """Mass properties of the material a surface mesh stands for: walls, not the space they enclose.
 
     Every face carries its area times :func:`wall_thickness` of material of ``density`` (kg/m^3),
@@ -129,7 +142,7 @@ def from_surface(mesh: trimesh.Trimesh, density: float, default_wall: float, max
     """
     if len(mesh.faces) == 0:
         raise InertiaError("no surface to compute mass properties from")
-    w = wall_thickness(mesh, default_wall, max_wall, min_cos)
+    w = wall_thickness(mesh, default_wall, max_wall, min_cos, min_gap)
     area = np.asarray(mesh.area_faces, float)
     comp = trimesh.graph.connected_component_labels(mesh.face_adjacency, node_count=len(mesh.faces))
     for k in np.unique(comp):

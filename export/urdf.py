@@ -77,6 +77,7 @@ def write_source_urdf(twin: Twin, folder: Path) -> Path:
     not for simulation: use ``twin export`` for convex collision geometry.
     """
     folder.mkdir(parents=True, exist_ok=True)
-    asset = build_asset(twin, ExportOptions(collision=CollisionOptions(method="mesh", cache_dir=None)))
+    asset = build_asset(twin, ExportOptions(collision=CollisionOptions(method="mesh", cache_dir=None),
+                                            carve_overlaps=False))  # the meshes as they are: no convex cuts
     return write_urdf(asset, folder)
 

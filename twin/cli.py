@@ -114,6 +114,7 @@ def synth(
     pose_noise_deg: float = typer.Option(0.0, "--pose-noise-deg", help="Camera rotation error std written to the capture (deg)."),
     pose_noise_mm: float = typer.Option(0.0, "--pose-noise-mm", help="Camera position error std written to the capture (mm)."),
     paper: bool = typer.Option(False, "--paper", help="The MPArt-90 protocol: 800x800, 100 train + 20 test views per state."),
+    scale: float = typer.Option(1.0, "--scale", help="The URDF's lengths times this, to metres (dataset models are size-normalised)."),
     list_: bool = typer.Option(False, "--list", help="Print the category names, one per line, and exit."),
     as_json: bool = typer.Option(False, "--json", help="Print a JSON summary."),
 ) -> None:
@@ -144,7 +145,7 @@ def synth(
         from twin.urdf_import import load_urdf
         import numpy as np
 
-        twin = load_urdf(urdf)
+        twin = load_urdf(urdf, scale)
         if parts is not None and parts != len(twin.parts):
             raise TwinError(f"--parts {parts}: the URDF {urdf} has {len(twin.parts)} parts")
         if not twin.movable_joints:
@@ -152,6 +153,8 @@ def synth(
         draw_states(twin, np.random.default_rng([seed, 3]))
         twin.provenance.update({"seed": seed})
     else:
+        if scale != 1.0:
+            raise TwinError("--scale applies to --urdf models only")
         twin = make_object(category, parts, seed)
     _check_replaceable(out, urdf)
     with _progress() as prog:
@@ -262,6 +265,7 @@ def export_cmd(
     jobs: Optional[int] = typer.Option(None, "--jobs", help="Parts decomposed at once [default: one per core]."),
     no_cache: bool = typer.Option(False, "--no-cache", help="Do not read or write the decomposition cache."),
     options_file: Optional[Path] = typer.Option(None, "--options", help="JSON file of export options (joint dynamics, per-part density/mass)."),
+    scale: Optional[float] = typer.Option(None, "--scale", help="A URDF source's lengths times this, to metres (dataset models are size-normalised) [default: 1]."),
     as_json: bool = typer.Option(False, "--json", help="Print the export summary as JSON."),
 ) -> None:
     """Export a twin (or a URDF) to URDF, MJCF and USD with convex collision and real mass properties."""
@@ -299,9 +303,16 @@ def export_cmd(
             raise TwinError("--total-mass must be positive")
         opts.total_mass = total_mass
     _check_replaceable(out, source)
+    loaded = source
+    if scale is not None:
+        if source.suffix.lower() != ".urdf":
+            raise TwinError("--scale applies to a .urdf source only (a twin is in metres already)")
+        from twin.urdf_import import load_urdf
+
+        loaded = load_urdf(source, scale)
     with _progress() as prog:
         task = prog.add_task("convex decomposition", total=None)
-        result = export_twin(source, out, formats, opts, _part_reporter(prog, task))
+        result = export_twin(loaded, out, formats, opts, _part_reporter(prog, task))
     summary = result.summary()
     fallbacks = [p for p in summary["parts"] if p["decomposition"] == "hull-fallback"]
     lines = [f"{f.upper():5s} {path}" for f, path in result.files.items()]

@@ -18,6 +18,7 @@ import trimesh
 from scipy.spatial.transform import Rotation
 
 from twin.errors import AssetError
+from twin.meshes import repaired
 from twin.model import Joint, Part, Twin
 from twin.names import name_from
 
@@ -132,9 +133,16 @@ def _rgba(el: ET.Element, materials: dict[str, np.ndarray], path: Path, where: s
     return materials.get(mat.get("name", ""))
 
 
-def load_urdf(path: str | Path) -> Twin:
-    """Read a URDF into a twin at the URDF's zero configuration (fixed base at its root link)."""
+def load_urdf(path: str | Path, scale: float = 1.0) -> Twin:
+    """Read a URDF into a twin at the URDF's zero configuration (fixed base at its root link).
+
+    ``scale`` multiplies every length (meshes, joint origins, prismatic limits): dataset models
+    are size-normalised (PartNet-Mobility's fit a unit box), not in metres. Each part's meshes are
+    merged and repaired (:func:`twin.meshes.repaired`).
+    """
     path = Path(path)
+    if not (isinstance(scale, (int, float)) and math.isfinite(scale) and scale > 0):
+        raise AssetError(path, f"scale must be a positive number, got {scale!r}", "--scale")
     if not path.is_file():
         raise AssetError(path, "no such URDF file")
     root_el = read_xml_safely(path)
@@ -217,7 +225,10 @@ def load_urdf(path: str | Path) -> Twin:
                 meshes.append(m)
         if not meshes:
             raise AssetError(path, f"link {g!r} (and the links fixed to it) has no visual or collision geometry")
-        mesh = trimesh.util.concatenate(meshes)
+        mesh = repaired(trimesh.util.concatenate(meshes))
+        mesh.apply_scale(scale)
+        if len(mesh.faces) == 0:
+            raise AssetError(path, f"link {g!r} (and the links fixed to it): its meshes have no non-degenerate triangle")
         vc = getattr(mesh.visual, "vertex_colors", None)
         color = tuple(float(c) for c in (np.asarray(vc)[:, :3].mean(0) / 255.0)) if vc is not None and len(vc) else (0.7, 0.7, 0.7)
         parts.append(Part(name=names[g], mesh=f"meshes/{names[g]}.ply", color=color, label=label, trimesh=mesh))
@@ -242,10 +253,11 @@ def load_urdf(path: str | Path) -> Twin:
                 raise AssetError(path, f"lower {lower:g} > upper {upper:g}", where + "/limit")
         tjoints.append(Joint(name=name_from(jt.get("name", ""), f"joint_{len(tjoints)}"),
                              type="revolute" if jtype in ("revolute", "continuous") else "prismatic",
-                             parent=names[top(parent)], child=names[top(child)], origin=Tw[:3, 3].copy(),
-                             axis=axis, lower=lower, upper=upper))
+                             parent=names[top(parent)], child=names[top(child)], origin=scale * Tw[:3, 3],
+                             axis=axis, lower=lower * (scale if jtype == "prismatic" else 1.0),
+                             upper=upper * (scale if jtype == "prismatic" else 1.0)))
     twin = Twin(name=name_from(root_el.get("name", path.stem), "asset"),
                 parts=parts, joints=tjoints, canonical_state="rest",
-                provenance={"source": "urdf", "path": str(path)})
+                provenance={"source": "urdf", "path": str(path), "scale": float(scale)})
     twin.validate(path)
     return twin
