@@ -62,7 +62,7 @@ demo: setup
 	$(BIN)/twin demo
 
 test: setup
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n auto --dist worksteal
 
 # The bundled capture `twin reconstruct` and `twin demo` use when given none.
 assets: setup

@@ -51,7 +51,7 @@ class ExportResult:
             "name": a.name,
             "files": {k: str(v) for k, v in self.files.items()},
             "seconds": round(self.seconds, 3),
-            "parts": [{"name": lk.name, "mass_kg": lk.inertial.mass, "collision_volume_m3": lk.inertial.volume,
+            "parts": [{"name": lk.name, "mass_kg": lk.inertial.mass, "material_volume_m3": lk.inertial.volume,
                        "convex_pieces": len(lk.collision), "decomposition": lk.decomposition.method,
                        "decomposition_s": round(lk.decomposition.seconds, 3), "cached": lk.decomposition.cached}
                       for lk in a.links],

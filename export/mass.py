@@ -24,7 +24,7 @@ class MassProperties:
         mass: kg.
         com: (3,) centre of mass, metres, link frame.
         inertia: (3,3) inertia tensor about the centre of mass, kg m^2, link-frame axes.
-        volume: m^3 of the pieces the mass came from.
+        volume: m^3 of material the mass came from (walls, or collision pieces).
     """
 
     mass: float
@@ -88,8 +88,9 @@ def _triangle_moments(tri: np.ndarray) -> np.ndarray:
 
 
 def wall_thickness(mesh: trimesh.Trimesh, default: float, max_wall: float, min_cos: float,
-                   min_gap: float) -> np.ndarray:
-    """How much wall each face of a surface stands for, (F,) metres of material behind one side.
+                   min_gap: float) -> tuple[np.ndarray, np.ndarray]:
+    """How much wall each face of a surface stands for: (F,) metres of material behind one side,
+    and (F,) the share of it the face carries (1 / the number of copies of the surface).
 
     A ray is cast from each face's centre along both of its normals. Parallel surfaces (|cos| >=
     ``min_cos``) closer than ``min_gap`` are the same surface more than once (a dataset's
@@ -126,8 +127,8 @@ def wall_thickness(mesh: trimesh.Trimesh, default: float, max_wall: float, min_c
         first[1:] = r[1:] != r[:-1]
         wall = first & par & (dd <= max_wall)
         best[r[wall]] = np.minimum(best[r[wall]], dd[wall])
-    out = np.where(np.isfinite(best), 0.5 * best, float(default))
-    return out / (1.0 + np.round(copies))
+    share = 1.0 / (1.0 + np.round(copies))
+    return np.where(np.isfinite(best), 0.5 * best, float(default)) * share, share
 
 
 def from_surface(mesh: trimesh.Trimesh, density: float, default_wall: float, max_wall: float,
@@ -142,26 +143,39 @@ def from_surface(mesh: trimesh.Trimesh, density: float, default_wall: float, max
     """
     if len(mesh.faces) == 0:
         raise InertiaError("no surface to compute mass properties from")
-    w = wall_thickness(mesh, default_wall, max_wall, min_cos, min_gap)
+    w, share = wall_thickness(mesh, default_wall, max_wall, min_cos, min_gap)
     area = np.asarray(mesh.area_faces, float)
+    tri = np.asarray(mesh.triangles, float)
+    shift = tri.reshape(-1, 3).mean(0)  # moments about a nearby point, for precision
+    tri = tri - shift
+    on_surface = np.ones(len(w), bool)
+    M, first, J = 0.0, np.zeros(3), np.zeros((3, 3))  # kg, kg m, kg m^2 (integral of r r^T dm)
     comp = trimesh.graph.connected_component_labels(mesh.face_adjacency, node_count=len(mesh.faces))
     for k in np.unique(comp):
         faces = np.flatnonzero(comp == k)
         piece = mesh.submesh([faces], append=True)
-        if piece.is_watertight and piece.is_winding_consistent:
-            solid = abs(float(piece.volume))
-            shell = float(area[faces] @ w[faces])
-            if 0 < solid < shell:
-                w[faces] *= solid / shell
-    per_area = density * w * area  # kg per face
-    M = float(per_area.sum())
+        if not (piece.is_watertight and piece.is_winding_consistent):
+            continue
+        if piece.volume < 0:
+            piece.invert()
+        part = float(np.median(share[faces]))  # a duplicated piece carries its share of the solid
+        solid = float(piece.volume) * part
+        if 0 < solid < float(area[faces] @ w[faces]):  # thinner than a shell of walls: a solid
+            on_surface[faces] = False
+            m, c = density * solid, np.asarray(piece.center_mass, float) - shift
+            Ic = density * part * np.asarray(piece.moment_inertia, float)  # about its own centre of mass
+            M, first = M + m, first + m * c
+            J += 0.5 * np.trace(Ic) * np.eye(3) - Ic + m * np.outer(c, c)
+    per_face = density * w * area * on_surface  # kg
+    M += float(per_face.sum())
+    first += (per_face[:, None] * tri.mean(axis=1)).sum(0)
+    J += (density * (w * on_surface)[:, None, None] * _triangle_moments(tri)).sum(0)
     if not np.isfinite(M) or M <= 0:
         raise InertiaError(f"the surface carries no mass ({M:.3g} kg)")
-    tri = np.asarray(mesh.triangles, float)
-    com = (per_area[:, None] * tri.mean(axis=1)).sum(0) / M
-    S = (density * w[:, None, None] * _triangle_moments(tri - com)).sum(0)  # integral of r r^T dm about the COM
-    inertia = np.trace(S) * np.eye(3) - S
-    return MassProperties(M, com, 0.5 * (inertia + inertia.T), float(w @ area))
+    com = first / M
+    C = J - M * np.outer(com, com)  # about the centre of mass
+    inertia = np.trace(C) * np.eye(3) - C
+    return MassProperties(M, com + shift, 0.5 * (inertia + inertia.T), M / density)
 
 
 def regularised(mp: MassProperties, min_inertia: float) -> MassProperties:

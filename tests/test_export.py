@@ -43,12 +43,12 @@ def test_every_category_exports_and_validates(category, parts, tmp_path, collisi
     # Replay was checked in every simulator that has kinematics.
     replayed = {c.simulator for c in report.checks if c.check == "replay" and c.status == "pass"}
     assert replayed == {"mujoco/mjcf", "mujoco/urdf", "pybullet/urdf", "yourdfpy/urdf", "newton/usd"}
-    # Mass = density x collision volume, and every piece is convex.
+    # Mass comes from the walls: never more than the part's (closed) mesh would weigh solid, and
+    # every piece is convex.
     density = ExportOptions().density
-    total = sum(lk.inertial.mass for lk in res.asset.links)
-    volume = sum(p.volume for lk in res.asset.links for p in lk.collision)
-    assert total == pytest.approx(density * volume, rel=0.01)
     for lk in res.asset.links:
+        solid = density * abs(tw.mesh(lk.name).volume)
+        assert 0 < lk.inertial.mass <= solid * (1 + 1e-6), lk.name
         for p in lk.collision:
             assert p.is_convex and p.is_watertight
 
@@ -74,8 +74,12 @@ def test_total_mass_and_density_overrides(tmp_path, collision_cache):
     door = tw.movable_joints[0].child
     res2 = export_twin(tw, tmp_path / "b", formats=["urdf"],
                        options=fast_opts(collision_cache, part_density={door: 100.0}))
-    lk = res2.asset.link(door)
-    assert lk.inertial.mass == pytest.approx(100.0 * sum(p.volume for p in lk.collision), rel=1e-9)
+    res0 = export_twin(tw, tmp_path / "c", formats=["urdf"], options=fast_opts(collision_cache))
+    assert res2.asset.link(door).inertial.mass == pytest.approx(res0.asset.link(door).inertial.mass * 100.0
+                                                                / ExportOptions().density, rel=1e-9)
+    for lk in res2.asset.links:
+        if lk.name != door:
+            assert lk.inertial.mass == pytest.approx(res0.asset.link(lk.name).inertial.mass, rel=1e-9)
 
 
 def test_inertia_is_physical_and_matches_a_box():

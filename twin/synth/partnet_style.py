@@ -8,7 +8,8 @@ visual origins that undo the link frames, a size-normalised model (``scale`` giv
 * open surfaces: the body's side panels are two separate sheets (inside and outside), no edges;
 * a board duplicated as an overlapping shard, 0.1 mm off;
 * flipped faces, zero-area faces, unreferenced vertices and a T-junction;
-* a door with a UV-textured OBJ + MTL + PNG, and a knob on the door (a ``continuous`` joint
+* a door with a UV-textured OBJ + MTL + PNG, hinged inside its edge (the edge sweeps through the
+  side panel), and a knob on the door (a ``continuous`` joint
   whose parent is not the base: a chain two deep);
 * a drawer that is an open box of five boards.
 
@@ -138,9 +139,10 @@ def write_cabinet(folder: str | Path, size=(0.9, 0.5, 1.2), wall: float = 0.018,
     f = np.vstack([f[1:], [[0, 8, 2], [8, 1, 2], [0, 0, 3]]])  # bottom face 0,2,1 split at 8; a zero-area face
     add("link_body", v, f, vol, extra="v 7 7 7\nv 8 8 8\n")
 
-    # Door: one board across the upper opening, hinged at its left (-x) edge, UV-textured.
+    # Door: one board across the upper opening, UV-textured, hinged 12 mm inside its left (-x)
+    # edge as PartNet's approximate hinges are: that edge sweeps through the side panel.
     dz0, dz1 = split + t / 2, H - t
-    dlo, dhi = np.array([x0 + t, y0 - t, dz0]), np.array([x1 - t, y0, dz1])
+    dlo, dhi = np.array([x0 + t - 0.012, y0 - t, dz0]), np.array([x1 - t, y0, dz1])
     v, f, vol = _board(dlo, dhi)
     uv = np.column_stack([(v[:, 0] - x0) / W, (v[:, 2] - dz0) / (dz1 - dz0)])
     tex = np.zeros((64, 64, 3), np.uint8)

@@ -1,0 +1,103 @@
+"""Real object models end to end: `twin synth --urdf`, `twin export` and `twin validate` on a folder
+of PartNet-Mobility-style models (one sub-folder per model, each with its ``mobility.urdf``).
+
+    python benchmarks/real_models.py DIR [--scale S] [--out bench_out/real_models]
+
+One table row per model, failures listed with their one-line error, never dropped. The models
+themselves are not in the repository (their terms forbid redistribution); say where they came
+from when you publish the table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import subprocess
+import sys
+import time
+from datetime import datetime
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def _twin(*args: str, timeout: float = 3600) -> tuple[int, str, str, float]:
+    t0 = time.perf_counter()
+    r = subprocess.run([sys.executable, "-m", "twin.cli", *args], capture_output=True, text=True, timeout=timeout,
+                       cwd=ROOT)
+    return r.returncode, r.stdout, r.stderr, time.perf_counter() - t0
+
+
+def _last_line(text: str) -> str:
+    lines = [ln for ln in text.strip().splitlines() if ln.strip()]
+    return lines[-1][:160] if lines else ""
+
+
+def run_model(urdf: Path, out: Path, scale: float) -> dict:
+    row: dict = {"model": urdf.parent.name}
+    meta = urdf.parent / "meta.json"
+    if meta.exists():
+        row["category"] = json.loads(meta.read_text()).get("model_cat", "")
+    code, so, se, dt = _twin("synth", "--urdf", str(urdf), "--scale", str(scale), "--out", str(out / "capture"),
+                             "--views", "8", "--test-views", "2", "--resolution", "64", "--json")
+    row["synth"] = "ok" if code == 0 else f"exit {code}: {_last_line(se)}"
+    row["synth_s"] = round(dt, 1)
+    if code == 0:
+        row["parts"] = json.loads(so)["parts"]
+    code, so, se, dt = _twin("export", str(urdf), "--scale", str(scale), "--out", str(out / "export"), "--json")
+    row["export"] = "ok" if code == 0 else f"exit {code}: {_last_line(se)}"
+    row["export_s"] = round(dt, 1)
+    if code == 0:
+        summary = json.loads(so)
+        row["mass_kg"] = {p["name"]: round(p["mass_kg"], 2) for p in summary["parts"]}
+        row["total_kg"] = round(summary["total_mass_kg"], 1)
+        row["pieces"] = sum(p["convex_pieces"] for p in summary["parts"])
+        row["fallbacks"] = [p["name"] for p in summary["parts"] if p["decomposition"] == "hull-fallback"]
+        code, so, se, dt = _twin("validate", str(out / "export"), "--json", str(out / "validate.json"))
+        row["validate"] = "pass" if code == 0 else f"FAIL: {_last_line(so + se)}"
+        row["validate_s"] = round(dt, 1)
+        if code != 0 and (out / "validate.json").exists():
+            rep = json.loads((out / "validate.json").read_text())
+            row["failed_checks"] = [f"{c['check']} {c['simulator']}" for c in rep.get("checks", [])
+                                    if c.get("status") == "fail"]
+    return row
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("models", type=Path, help="folder of model folders, each with a mobility.urdf")
+    ap.add_argument("--scale", type=float, default=1.0, help="lengths times this, to metres")
+    ap.add_argument("--out", type=Path, default=ROOT / "bench_out" / "real_models")
+    args = ap.parse_args()
+    urdfs = sorted(args.models.glob("*/mobility.urdf"))
+    if not urdfs:
+        print(f"{args.models}: no */mobility.urdf", file=sys.stderr)
+        return 2
+    started = datetime.now().isoformat(timespec="minutes")
+    rows = []
+    for k, urdf in enumerate(urdfs):
+        print(f"[{k + 1}/{len(urdfs)}] {urdf.parent.name}", flush=True)
+        rows.append(run_model(urdf, args.out / urdf.parent.name, args.scale))
+        print("   ", json.dumps(rows[-1]), flush=True)
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / "results.json").write_text(json.dumps(rows, indent=2) + "\n")
+    cpu = platform.processor() or platform.machine()
+    print(f"\nMachine: {platform.node()} ({cpu}), started {started}. "
+          f"`python benchmarks/real_models.py {args.models} --scale {args.scale:g}`\n")
+    print("| model | category | parts | synth | export | total mass (kg) | per part (kg) | convex pieces | validate |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for r in rows:
+        per = ", ".join(f"{n} {m}" for n, m in r.get("mass_kg", {}).items())
+        val = r.get("validate", "-")
+        if r.get("failed_checks"):
+            val += " (" + "; ".join(r["failed_checks"]) + ")"
+        print(f"| {r['model']} | {r.get('category', '')} | {r.get('parts', '-')} | {r['synth']} ({r['synth_s']} s) | "
+              f"{r['export']} ({r['export_s']} s) | {r.get('total_kg', '-')} | {per} | {r.get('pieces', '-')} | {val} |")
+    failed = [r["model"] for r in rows if r["synth"] != "ok" or r["export"] != "ok" or r.get("validate") != "pass"]
+    print(f"\nfailed: {failed or 'none'}")
+    return 1 if failed else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
