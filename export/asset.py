@@ -112,8 +112,8 @@ def link_origins(twin: Twin) -> dict[str, np.ndarray]:
 
 
 SIBLING_CLEARANCE = 0.005  # m left between two parts that are not parent and child
-SWEEP_STEP = {"revolute": np.radians(10.0), "prismatic": 0.05}  # rad, m between sampled joint positions
-MAX_SWEEP_SAMPLES = 12  # per joint
+SWEEP_STEP = {"revolute": np.radians(15.0), "prismatic": 0.1}  # rad, m between sampled joint positions
+MAX_SWEEP_SAMPLES = 7  # per joint
 
 
 def carving_configs(twin: Twin) -> list[dict[str, float]]:

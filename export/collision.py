@@ -153,29 +153,35 @@ def decompose(mesh: trimesh.Trimesh, name: str, opts: CollisionOptions) -> Decom
         except Exception:  # noqa: BLE001 - a corrupt cache entry is recomputed
             pass
     t0 = time.perf_counter()
+    notes = []
+    # A crash (CoACD segfaults on some thin-walled closed meshes) is retried once with CoACD's
+    # manifold pre-processing and another seed before the part falls back to one hull; a timeout
+    # is not retried (it would only double the wait).
+    attempts = [kwargs, {**kwargs, "preprocess_mode": "on", "seed": int(kwargs.get("seed", 0)) + 1}]
     with tempfile.TemporaryDirectory(prefix="twin-coacd-") as tmp:
-        src, dst = Path(tmp) / "in.npz", Path(tmp) / "out.npz"
-        np.savez(src, vertices=np.asarray(mesh.vertices, np.float64), faces=np.asarray(mesh.faces, np.int64),
-                 kwargs=json.dumps(kwargs))
-        code, err = _run_worker([sys.executable, *WORKER, str(src), str(dst)], opts.timeout_s)
-        if code is None:
-            note = f"CoACD ran longer than {opts.timeout_s:g} s"
-        else:
-            note = None if code == 0 else f"CoACD exited with code {code}: {err.strip()[-300:]}"
-        seconds = time.perf_counter() - t0
-        if note is None:
-            raw = _load_npz(dst)
-            pieces = convex_pieces(raw)
+        for k, kw in enumerate(attempts):
+            src, dst = Path(tmp) / f"in{k}.npz", Path(tmp) / f"out{k}.npz"
+            np.savez(src, vertices=np.asarray(mesh.vertices, np.float64), faces=np.asarray(mesh.faces, np.int64),
+                     kwargs=json.dumps(kw))
+            code, err = _run_worker([sys.executable, *WORKER, str(src), str(dst)], opts.timeout_s)
+            if code is None:
+                notes.append(f"CoACD ran longer than {opts.timeout_s:g} s")
+                break
+            if code != 0:
+                notes.append(f"CoACD exited with code {code}: {err.strip()[-300:]}")
+                continue
+            pieces = convex_pieces(_load_npz(dst))
             if not pieces:
-                note = "CoACD returned no usable convex piece"
-            else:
-                if cached is not None:
-                    cached.parent.mkdir(parents=True, exist_ok=True)
-                    tmp_cache = cached.with_suffix(f".{os.getpid()}.tmp.npz")
-                    os.replace(dst, tmp_cache)
-                    os.replace(tmp_cache, cached)
-                return Decomposition(pieces, "coacd", seconds=seconds)
-    return Decomposition([hull], "hull-fallback", note=note, seconds=seconds)
+                notes.append("CoACD returned no usable convex piece")
+                continue
+            if cached is not None:
+                cached.parent.mkdir(parents=True, exist_ok=True)
+                tmp_cache = cached.with_suffix(f".{os.getpid()}.tmp.npz")
+                os.replace(dst, tmp_cache)
+                os.replace(tmp_cache, cached)
+            note = f"{notes[0]}; retried with pre-processing on" if notes else None
+            return Decomposition(pieces, "coacd", note=note, seconds=time.perf_counter() - t0)
+    return Decomposition([hull], "hull-fallback", note="; ".join(notes), seconds=time.perf_counter() - t0)
 
 
 def decompose_all(meshes: dict[str, trimesh.Trimesh], opts: CollisionOptions,

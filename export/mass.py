@@ -87,6 +87,9 @@ def _triangle_moments(tri: np.ndarray) -> np.ndarray:
     return area[:, None, None] / 12.0 * outer
 
 
+MAX_RAY_FACES = 3000  # faces a wall thickness is measured at; the others take their nearest one's
+
+
 def wall_thickness(mesh: trimesh.Trimesh, default: float, max_wall: float, min_cos: float,
                    min_gap: float) -> tuple[np.ndarray, np.ndarray]:
     """How much wall each face of a surface stands for: (F,) metres of material behind one side,
@@ -100,24 +103,28 @@ def wall_thickness(mesh: trimesh.Trimesh, default: float, max_wall: float, min_c
     open surface, or the outside of a body too thick to be a wall) and carries ``default``:
     hollow furniture is a shell, whatever its mesh encloses.
     """
-    from trimesh.ray.ray_triangle import RayMeshIntersector
-
-    n = np.asarray(mesh.face_normals, float)
-    c = np.asarray(mesh.triangles_center, float)
+    n_all = np.asarray(mesh.face_normals, float)
+    c_all = np.asarray(mesh.triangles_center, float)
+    # Rays from at most MAX_RAY_FACES faces (a fused scan has tens of thousands); every other face
+    # takes the value of the nearest one cast from (walls vary slowly across a part).
+    cast = np.arange(len(n_all))
+    if len(cast) > MAX_RAY_FACES:
+        cast = np.sort(np.random.default_rng(0).choice(len(cast), MAX_RAY_FACES, replace=False))
+    n, c = n_all[cast], c_all[cast]
     F = len(n)
     best = np.full(F, np.inf)
     copies = np.zeros(F)
-    ray = RayMeshIntersector(mesh)
+    ray = mesh.ray  # Embree where embreex is installed (the lock has it), trimesh's own otherwise
     for sign in (1.0, -1.0):
         d = sign * n
         # From just behind the face, so a coincident copy on either side is met in both directions.
         loc, idx_ray, idx_tri = ray.intersects_location(c - min_gap * d, d, multiple_hits=True)
-        keep = idx_tri != idx_ray[:]  # the face itself
+        keep = idx_tri != cast[idx_ray]  # the face itself
         loc, idx_ray, idx_tri = loc[keep], idx_ray[keep], idx_tri[keep]
         dist = np.einsum("ij,ij->i", loc - c[idx_ray], d[idx_ray])
         front = dist > -min_gap
         loc, idx_ray, idx_tri, dist = loc[front], idx_ray[front], idx_tri[front], np.abs(dist[front])
-        parallel = np.abs(np.einsum("ij,ij->i", n[idx_ray], n[idx_tri])) >= min_cos
+        parallel = np.abs(np.einsum("ij,ij->i", n[idx_ray], n_all[idx_tri])) >= min_cos
         near = parallel & (dist < min_gap)
         np.add.at(copies, idx_ray[near], 0.5)  # each copy is seen from both directions
         far = dist >= min_gap
@@ -128,7 +135,13 @@ def wall_thickness(mesh: trimesh.Trimesh, default: float, max_wall: float, min_c
         wall = first & par & (dd <= max_wall)
         best[r[wall]] = np.minimum(best[r[wall]], dd[wall])
     share = 1.0 / (1.0 + np.round(copies))
-    return np.where(np.isfinite(best), 0.5 * best, float(default)) * share, share
+    wall = np.where(np.isfinite(best), 0.5 * best, float(default)) * share
+    if F == len(n_all):
+        return wall, share
+    from scipy.spatial import cKDTree
+
+    _, nearest = cKDTree(c).query(c_all)
+    return wall[nearest], share[nearest]
 
 
 def from_surface(mesh: trimesh.Trimesh, density: float, default_wall: float, max_wall: float,

@@ -108,6 +108,22 @@ def test_coacd_crash_falls_back_to_the_hull_and_says_so(monkeypatch, tmp_path):
     assert len(d.hulls) == 1 and d.hulls[0].is_convex
 
 
+def test_coacd_crash_is_retried_with_preprocessing_before_falling_back(monkeypatch):
+    import export.collision as col
+
+    # A worker that crashes unless CoACD's manifold pre-processing is on, then returns a box.
+    script = ("import json, os, signal, sys, numpy as np, trimesh; d = np.load(sys.argv[1]); "
+              "kw = json.loads(str(d['kwargs'])); "
+              "kw['preprocess_mode'] == 'on' or os.kill(os.getpid(), signal.SIGSEGV); "
+              "b = trimesh.creation.box(extents=(0.3, 0.3, 0.1)); "
+              "np.savez(sys.argv[2], count=np.array(1), v0=b.vertices, f0=b.faces)")
+    monkeypatch.setattr(col, "WORKER", ["-c", script])
+    mesh = trimesh.creation.annulus(r_min=0.1, r_max=0.2, height=0.1)  # closed: pre-processing off at first
+    d = col.decompose(mesh, "ring", CollisionOptions(cache_dir=None))
+    assert d.method == "coacd" and "code -11" in d.note and "retried" in d.note
+    assert len(d.hulls) == 1 and d.hulls[0].volume == pytest.approx(0.009, rel=1e-6)
+
+
 def test_coacd_hang_times_out(monkeypatch):
     import time
 
