@@ -98,6 +98,7 @@ def _load_npz(path: Path) -> list[tuple[np.ndarray, np.ndarray]]:
 WORKER = ["-m", "export.coacd_worker"]  # python arguments that run one decomposition: IN.npz OUT.npz follow
 _WORKERS: set[subprocess.Popen] = set()
 _WORKERS_LOCK = threading.Lock()
+_STOPPING = threading.Event()  # set by kill_workers: no new worker starts, no crash is retried
 
 
 def _run_worker(cmd: list[str], timeout_s: float) -> tuple[int | None, str]:
@@ -125,6 +126,7 @@ def _run_worker(cmd: list[str], timeout_s: float) -> tuple[int | None, str]:
 
 def kill_workers() -> None:
     """Kill every running CoACD worker (on an interrupt)."""
+    _STOPPING.set()
     with _WORKERS_LOCK:
         for proc in list(_WORKERS):
             with contextlib.suppress(ProcessLookupError):
@@ -160,6 +162,9 @@ def decompose(mesh: trimesh.Trimesh, name: str, opts: CollisionOptions) -> Decom
     attempts = [kwargs, {**kwargs, "preprocess_mode": "on", "seed": int(kwargs.get("seed", 0)) + 1}]
     with tempfile.TemporaryDirectory(prefix="twin-coacd-") as tmp:
         for k, kw in enumerate(attempts):
+            if _STOPPING.is_set():
+                notes.append("interrupted")
+                break
             src, dst = Path(tmp) / f"in{k}.npz", Path(tmp) / f"out{k}.npz"
             np.savez(src, vertices=np.asarray(mesh.vertices, np.float64), faces=np.asarray(mesh.faces, np.int64),
                      kwargs=json.dumps(kw))
@@ -189,6 +194,7 @@ def decompose_all(meshes: dict[str, trimesh.Trimesh], opts: CollisionOptions,
     """Decompose every part, several at once (each CoACD run is single-threaded)."""
     for name, m in meshes.items():
         part_hull(m, name)  # fail fast on a degenerate part, before any slow work
+    _STOPPING.clear()
     jobs = opts.jobs or os.cpu_count() or 1
     out: dict[str, Decomposition] = {}
     # Largest parts first so the slowest decompositions start early.
