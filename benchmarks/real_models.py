@@ -16,7 +16,7 @@ import platform
 import subprocess
 import sys
 import time
-from datetime import datetime
+from datetime import datetime, timezone
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -74,7 +74,7 @@ def main() -> int:
     if not urdfs:
         print(f"{args.models}: no */mobility.urdf", file=sys.stderr)
         return 2
-    started = datetime.now().isoformat(timespec="minutes")
+    started = datetime.now(timezone.utc).isoformat(timespec="minutes")
     rows = []
     for k, urdf in enumerate(urdfs):
         print(f"[{k + 1}/{len(urdfs)}] {urdf.parent.name}", flush=True)
