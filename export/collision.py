@@ -108,10 +108,14 @@ def _run_worker(cmd: list[str], timeout_s: float) -> tuple[int | None, str]:
     return to Python to notice a signal, so an interrupted export must kill them itself.
     """
     env = dict(os.environ, OMP_NUM_THREADS="1")
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=env,
-                            cwd=str(Path(__file__).resolve().parent.parent), start_new_session=True)
+    # Started and registered under the lock, so a worker either exists before kill_workers looks
+    # (and is killed) or starts after it and is killed at once.
     with _WORKERS_LOCK:
+        proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=env,
+                                cwd=str(Path(__file__).resolve().parent.parent), start_new_session=True)
         _WORKERS.add(proc)
+        if _STOPPING.is_set():
+            proc.kill()
     try:
         _, err = proc.communicate(timeout=timeout_s)
         return proc.returncode, err.decode(errors="replace")

@@ -123,13 +123,13 @@ def wall_thickness(mesh: trimesh.Trimesh, default: float, max_wall: float, min_c
         loc, idx_ray, idx_tri = loc[keep], idx_ray[keep], idx_tri[keep]
         dist = np.einsum("ij,ij->i", loc - c[idx_ray], d[idx_ray])
         front = dist > -min_gap
-        loc, idx_ray, idx_tri, dist = loc[front], idx_ray[front], idx_tri[front], np.abs(dist[front])
+        idx_ray, idx_tri, dist = idx_ray[front], idx_tri[front], np.abs(dist[front])
         parallel = np.abs(np.einsum("ij,ij->i", n[idx_ray], n_all[idx_tri])) >= min_cos
         near = parallel & (dist < min_gap)
         np.add.at(copies, idx_ray[near], 0.5)  # each copy is seen from both directions
         far = dist >= min_gap
         order = np.lexsort((dist[far], idx_ray[far]))
-        r, t, dd, par = idx_ray[far][order], idx_tri[far][order], dist[far][order], parallel[far][order]
+        r, dd, par = idx_ray[far][order], dist[far][order], parallel[far][order]
         first = np.ones(len(r), bool)
         first[1:] = r[1:] != r[:-1]
         wall = first & par & (dd <= max_wall)
@@ -151,8 +151,8 @@ def from_surface(mesh: trimesh.Trimesh, density: float, default_wall: float, max
     Every face carries its area times :func:`wall_thickness` of material of ``density`` (kg/m^3),
     spread over the face (exact triangle second moments). A closed, consistently wound piece of the
     mesh is never heavier than the solid it bounds (a knob thicker than ``max_wall`` is solid, not
-    a shell). The mesh should be repaired first (:func:`twin.meshes.repaired`): duplicated faces
-    would count twice.
+    a shell). The mesh should be repaired first (:func:`twin.meshes.repaired`): faces repeated on
+    the same vertices would count twice (coincident copies on their own vertices are shared).
     """
     if len(mesh.faces) == 0:
         raise InertiaError("no surface to compute mass properties from")

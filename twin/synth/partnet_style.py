@@ -66,9 +66,7 @@ class _ObjWriter:
               material: str | None = None) -> str:
         name = f"original-{self.count}.obj"
         self.count += 1
-        lines = [f"mtllib {Path(material).with_suffix('.mtl').name}"] if material else []
-        if material:
-            lines.append(f"usemtl {Path(material).stem}")
+        lines = [f"mtllib {Path(material).name}", f"usemtl {Path(material).stem}"] if material else []
         k = 0
         body = []
         for f in faces:
