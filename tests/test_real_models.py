@@ -14,7 +14,7 @@ from export import CollisionOptions, ExportOptions, export_twin
 from export.asset import build_asset
 from export.collision import _overlap_volume
 from twin.synth.partnet_style import write_cabinet
-from twin.urdf_import import load_urdf
+from twin.urdf_import import CONTINUOUS_LIMIT, load_urdf
 
 
 @pytest.fixture(scope="module")
@@ -27,7 +27,8 @@ def test_intake_merges_fixed_links_and_keeps_a_joint_on_a_joint(cabinet):
     assert sorted(p.name for p in tw.parts) == ["base", "link_door", "link_drawer", "link_knob"]
     knob = next(j for j in tw.joints if j.child == "link_knob")
     assert knob.parent == "link_door" and knob.type == "revolute"
-    assert (knob.lower, knob.upper) == (-np.pi, np.pi)  # continuous: one full turn either way
+    assert (knob.lower, knob.upper) == (-CONTINUOUS_LIMIT, CONTINUOUS_LIMIT)  # continuous: nearly a turn either way
+    assert CONTINUOUS_LIMIT < np.pi
     drawer = next(j for j in tw.joints if j.child == "link_drawer")
     assert drawer.upper == pytest.approx(0.8 * cabinet.size[1], rel=1e-5)  # --scale applies to prismatic limits
     W, D, H = cabinet.size

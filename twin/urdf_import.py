@@ -23,6 +23,10 @@ from twin.model import Joint, Part, Twin
 from twin.names import name_from
 
 _SUPPORTED = ("revolute", "continuous", "prismatic", "fixed")
+# A continuous joint (a knob) becomes a revolute one limited to this either way (rad): the twin has
+# no unlimited joint, and a limit at +-pi sits where a wrapped joint angle jumps, which newton's
+# XPBD cannot hold (a knob limited to +-pi spun through it under the validator's pushes).
+CONTINUOUS_LIMIT = math.radians(170.0)
 
 
 def read_xml_safely(path: Path) -> ET.Element:
@@ -244,7 +248,7 @@ def load_urdf(path: str | Path, scale: float = 1.0) -> Twin:
         axis = Tw[:3, :3] @ (axis_local / n)
         lim = jt.find("limit")
         if jtype == "continuous":
-            lower, upper = -math.pi, math.pi
+            lower, upper = -CONTINUOUS_LIMIT, CONTINUOUS_LIMIT
         else:
             if lim is None:
                 raise AssetError(path, "revolute/prismatic joint without <limit>", where + "/limit")
