@@ -158,9 +158,13 @@ def _carve_overlaps(twin: Twin, decomp: dict[str, Decomposition], origins: dict[
             target, tool = b, a
         else:
             target, tool = (a, b) if decomp[a].volume >= decomp[b].volume else (b, a)
-        cutters = []
+        cutters, seen = [], set()
         for F in frames:
             T = np.linalg.inv(F[target]) @ F[tool]  # tool link frame -> target link frame at this config
+            key = tuple(np.round(T[:3], 9).ravel())
+            if key in seen:  # a configuration that moves neither part relative to the other cuts nothing new
+                continue
+            seen.add(key)
             for piece in decomp[tool].hulls:
                 c = piece.copy()
                 c.apply_transform(T)
