@@ -286,6 +286,11 @@ def carve_pieces(pieces: list[trimesh.Trimesh], cutters: list[trimesh.Trimesh],
     """
     carved = 0
     for cutter in cutters:
+        # A cutter whose box (grown by the clearance) touches no piece's box cuts nothing: most
+        # pairs of an object's parts are far apart, and the exact tests below cost far more.
+        lo, hi = cutter.bounds[0] - clearance, cutter.bounds[1] + clearance
+        if not any(np.all(p.bounds[0] <= hi) and np.all(lo <= p.bounds[1]) for p in pieces):
+            continue
         if len(_planes(cutter)) > MAX_CUTTER_PLANES:
             cutter = cutter.bounding_box_oriented.to_mesh()
         if clearance > 0:

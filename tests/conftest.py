@@ -8,6 +8,11 @@ from pathlib import Path
 import pytest
 
 os.environ.setdefault("MUJOCO_GL", "egl")
+# Under pytest-xdist every worker gets its share of the cores for OpenMP (torch, open3d): with the
+# default of all cores each, two workers on two cores spin-wait on each other's threads.
+_WORKERS = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
+if _WORKERS > 1:
+    os.environ.setdefault("OMP_NUM_THREADS", str(max(1, (os.cpu_count() or 1) // _WORKERS)))
 
 
 def _synth(root: Path, name: str, category: str, parts: int, seed: int = 0, **kw) -> Path:
