@@ -3,7 +3,7 @@
 Each object's ground-truth twin is exported (all three formats, fast CoACD settings -- the export
 is not what is timed here), then `sim_tests.validate` runs on the export folder with the twin and
 the capture, exactly as `twin validate EXPORT --twin TWIN --capture CAPTURE` does: MuJoCo (MJCF and
-URDF), PyBullet, yourdfpy, usd-core and newton, all six checks. Timed per object, with the time
+URDF), PyBullet, yourdfpy, usd-core and newton, every check. Timed per object, with the time
 each simulator took.
 
     python benchmarks/validate_timing.py --out bench_out/validate

@@ -112,26 +112,39 @@ def link_origins(twin: Twin) -> dict[str, np.ndarray]:
 
 
 SIBLING_CLEARANCE = 0.005  # m left between two parts that are not parent and child
-SWEEP_STEP = {"revolute": np.radians(15.0), "prismatic": 0.1}  # rad, m between sampled joint positions
-MAX_SWEEP_SAMPLES = 7  # per joint
+# m left between a part and its parent: the joint holds the child, so contact between the two is
+# only friction, and faces that touch exactly (a drawer on its carved shelf) jam it in MuJoCo.
+PARENT_CLEARANCE = 0.002
+# A revolute sweep is cut as the hulls of poses this far apart: the chord hull lies within
+# r (1 - cos(step / 2)) of the arc, 0.4 % of the radius (2 mm on a 60 cm door).
+SWEEP_STEP_REVOLUTE = np.radians(10.0)
+MAX_SWEEP_SEGMENTS = 18  # per revolute joint (180 degrees at the step; longer ranges get longer steps)
 
 
-def carving_configs(twin: Twin) -> list[dict[str, float]]:
-    """Joint configurations that collision geometry must be free at: rest, the observed states,
-    and each movable joint swept through its range (the others at rest).
+def carving_poses(twin: Twin) -> list[list[dict[str, float]]]:
+    """Groups of joint configurations whose hull each part's pieces must leave free: rest and each
+    observed state (one configuration each), and each movable joint's whole range (the others at
+    rest) as segments of consecutive positions.
 
-    Real models' hinges are approximate: a PartNet-Mobility door's edge sweeps 2 cm through its
-    cabinet's side panel on the way to 90 degrees. Free only at rest, such a door would be jammed
-    by the first push in a simulator that collides it with its parent (MuJoCo loading a URDF does).
+    A convex piece's hull at the two ends of a prismatic range is exactly what it sweeps, so a
+    drawer is one segment. Sampled positions alone leave what a thin wall passes between two
+    samples uncut: a drawer's back, 1.5 cm thick, ran into the cabinet hulls 1 cm out of its closed
+    position. Real models' hinges are approximate (a PartNet-Mobility door's edge sweeps 2 cm
+    through its cabinet's side panel on the way to 90 degrees); free only at rest, such a door is
+    jammed by the first push in a simulator that collides it with its parent (MuJoCo loading a
+    URDF does).
     """
-    configs = [twin.zero_config()] + [twin.state_config(s) for s in twin.observed_states
-                                      if any(s in j.states for j in twin.movable_joints)]
+    zero = twin.zero_config()
+    groups = [[zero]] + [[twin.state_config(s)] for s in twin.observed_states
+                         if any(s in j.states for j in twin.movable_joints)]
     for j in twin.movable_joints:
-        span = j.upper - j.lower
-        n = int(min(MAX_SWEEP_SAMPLES, max(2, np.ceil(span / SWEEP_STEP[j.type]) + 1)))
-        for q in np.linspace(j.lower, j.upper, n):
-            configs.append({**twin.zero_config(), j.name: float(q)})
-    return configs
+        if j.type == "prismatic":
+            qs = [j.lower, j.upper]
+        else:
+            n = int(min(MAX_SWEEP_SEGMENTS, max(1, np.ceil((j.upper - j.lower) / SWEEP_STEP_REVOLUTE))))
+            qs = np.linspace(j.lower, j.upper, n + 1)
+        groups += [[{**zero, j.name: float(a)}, {**zero, j.name: float(b)}] for a, b in zip(qs[:-1], qs[1:])]
+    return groups
 
 
 def _carve_overlaps(twin: Twin, decomp: dict[str, Decomposition], origins: dict[str, np.ndarray]) -> list[str]:
@@ -142,13 +155,13 @@ def _carve_overlaps(twin: Twin, decomp: dict[str, Decomposition], origins: dict[
     Simulators that collide such pairs (MuJoCo loading a URDF collides parts on the fixed base with
     it; PyBullet with self-collision collides siblings) would start with parts jammed together. A
     parent is cut by its child; of two other parts, the larger is cut by the smaller. The cuts are
-    made at every configuration of :func:`carving_configs`.
+    made with each piece's hull over every group of :func:`carving_poses`.
     """
     import itertools
 
     notes = []
-    configs = carving_configs(twin)
-    frames = [{n: T @ _translation(origins[n]) for n, T in twin.part_poses(cfg).items()} for cfg in configs]
+    groups = [[{n: T @ _translation(origins[n]) for n, T in twin.part_poses(cfg).items()} for cfg in g]
+              for g in carving_poses(twin)]
     parent_of = {j.child: j.parent for j in twin.joints}
     names = [p.name for p in twin.parts]
     for a, b in itertools.combinations(names, 2):
@@ -159,19 +172,23 @@ def _carve_overlaps(twin: Twin, decomp: dict[str, Decomposition], origins: dict[
         else:
             target, tool = (a, b) if decomp[a].volume >= decomp[b].volume else (b, a)
         cutters, seen = [], set()
-        for F in frames:
-            T = np.linalg.inv(F[target]) @ F[tool]  # tool link frame -> target link frame at this config
-            key = tuple(np.round(T[:3], 9).ravel())
-            if key in seen:  # a configuration that moves neither part relative to the other cuts nothing new
+        for frames in groups:
+            # tool link frame -> target link frame at each configuration of the group
+            Ts = [np.linalg.inv(F[target]) @ F[tool] for F in frames]
+            key = tuple(sorted({tuple(np.round(T[:3], 9).ravel()) for T in Ts}))
+            if key in seen:  # a group that moves neither part relative to the other cuts nothing new
                 continue
             seen.add(key)
             for piece in decomp[tool].hulls:
-                c = piece.copy()
-                c.apply_transform(T)
+                if len(key) == 1:
+                    c = piece.copy()
+                    c.apply_transform(Ts[0])
+                else:
+                    c = trimesh.convex.convex_hull(np.vstack([piece.vertices @ T[:3, :3].T + T[:3, 3] for T in Ts]))
                 cutters.append(c)
         before = decomp[target].volume
         sibling = parent_of.get(a) != b and parent_of.get(b) != a
-        pieces, n = carve_pieces(decomp[target].hulls, cutters, clearance=SIBLING_CLEARANCE if sibling else 0.0)
+        pieces, n = carve_pieces(decomp[target].hulls, cutters, clearance=SIBLING_CLEARANCE if sibling else PARENT_CLEARANCE)
         if n and pieces:
             decomp[target].hulls = pieces
             notes.append(f"part {target!r}: carved {n} collision overlaps with {tool!r} "

@@ -244,6 +244,23 @@ def _planes(cutter: trimesh.Trimesh) -> list[tuple[np.ndarray, np.ndarray]]:
     return out
 
 
+def _grown(cutter: trimesh.Trimesh, clearance: float) -> trimesh.Trimesh:
+    """The convex ``cutter`` with every face plane moved out by ``clearance`` (m): the same planes,
+    so it splits a piece no more often. (Moving vertices along their normals, which average faces
+    of any size, left a long swept hull's small faces well under the clearance.)"""
+    from scipy.spatial import HalfspaceIntersection
+
+    planes = _planes(cutter)
+    # scipy's half-spaces are A x + b <= 0: n . x - (n . p + clearance) <= 0
+    halfspaces = np.array([[*n, -(float(n @ p) + clearance)] for p, n in planes])
+    try:
+        corners = HalfspaceIntersection(halfspaces, np.asarray(cutter.vertices.mean(0), float)).intersections
+    except Exception:  # noqa: BLE001 - a degenerate cutter (a sliver): grow its bounding box instead
+        lo, hi = cutter.bounds
+        return trimesh.creation.box(bounds=[lo - clearance, hi + clearance])
+    return trimesh.convex.convex_hull(corners)
+
+
 MIN_CARVED_THICKNESS = 5e-4  # m: thinner remnants of a carved piece are slivers, dropped
 MIN_CARVED_VOLUME = 1e-8  # m^3 (10 mm^3): smaller remnants are dropped
 # A cutter with more face planes than this (a CoACD hull of a scan has 50-200) is replaced by its
@@ -294,7 +311,7 @@ def carve_pieces(pieces: list[trimesh.Trimesh], cutters: list[trimesh.Trimesh],
         if len(_planes(cutter)) > MAX_CUTTER_PLANES:
             cutter = cutter.bounding_box_oriented.to_mesh()
         if clearance > 0:
-            cutter = trimesh.convex.convex_hull(cutter.vertices + clearance * cutter.vertex_normals)
+            cutter = _grown(cutter, clearance)
         nxt = []
         for p in pieces:
             if _overlap_volume(p, cutter) > min_overlap:

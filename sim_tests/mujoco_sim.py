@@ -124,6 +124,14 @@ class MujocoSim(Simulator):
         return any((m.geom_contype[x] & m.geom_conaffinity[y]) or (m.geom_contype[y] & m.geom_conaffinity[x])
                    for x in ga for y in gb)
 
+    def collision_pieces(self) -> dict[str, int]:
+        m = self.model
+        out = {b: 0 for b in self._body_names}
+        for g in self._collision:
+            if m.geom_bodyid[g] > 0:
+                out[m.body(m.geom_bodyid[g]).name] += 1
+        return out
+
     def mass_properties(self) -> dict[str, tuple[float, np.ndarray]]:
         m = self.model
         return {m.body(i).name: (float(m.body_mass[i]), m.body_inertia[i].copy()) for i in range(1, m.nbody)}
@@ -177,7 +185,7 @@ class MujocoSim(Simulator):
                        max_speed=max_speed, energy_gain=worst_gain, energy_scale=max(total_mass * 9.81 * max(extent, 0.1), 1e-3),
                        seconds=time.perf_counter() - t0)
 
-    def penetration(self, config: dict[str, float]) -> dict[tuple[str, str], float]:
+    def penetration(self, config: dict[str, float], moving: set[str] | None = None) -> dict[tuple[str, str], float]:
         """Deepest overlap per body pair between collision geoms (every pair, contact filters ignored)."""
         mj, m, d = self.mj, self.model, self.data
         self._set(config)
@@ -188,12 +196,58 @@ class MujocoSim(Simulator):
         centres = d.geom_xpos[geoms]
         radii = m.geom_rbound[geoms]
         bodies = m.geom_bodyid[geoms]
+        moves = np.ones(len(geoms), bool) if moving is None else np.isin(bodies, [m.body(b).id for b in moving])
         for a in range(len(geoms)):
             near = np.nonzero((np.linalg.norm(centres[a + 1:] - centres[a], axis=1) < radii[a + 1:] + radii[a])
-                              & (bodies[a + 1:] != bodies[a]))[0] + a + 1
+                              & (bodies[a + 1:] != bodies[a]) & (moves[a] | moves[a + 1:]))[0] + a + 1
             for b in near:
                 dist = mj.mj_geomDistance(m, d, geoms[a], geoms[b], 0.0, fromto)
                 if dist < 0:
                     key = tuple(sorted((m.body(bodies[a]).name, m.body(bodies[b]).name)))
                     out[key] = max(out.get(key, 0.0), float(-dist))
         return out
+
+    def contact_depths(self, config: dict[str, float], moving: set[str]) -> dict[tuple[str, str], float]:
+        """MuJoCo's own collision pass (its filters and exclusions applied), which is in C."""
+        mj, m, d = self.mj, self.model, self.data
+        self._set(config)
+        mj.mj_fwdPosition(m, d)
+        out: dict[tuple[str, str], float] = {}
+        for c in d.contact[: d.ncon]:
+            if c.dist >= 0:
+                continue
+            a, b = m.body(m.geom_bodyid[c.geom1]).name, m.body(m.geom_bodyid[c.geom2]).name
+            if a in moving or b in moving:
+                key = tuple(sorted((a, b)))
+                out[key] = max(out.get(key, 0.0), float(-c.dist))
+        return out
+
+    def push(self, start: dict[str, float], joint: str, target: float, accel: float, speed: float,
+             seconds: float) -> float:
+        mj, m = self.mj, self.model
+        d = mj.MjData(m)
+        for name, q in start.items():
+            jid = mj.mj_name2id(m, mj.mjtObj.mjOBJ_JOINT, name)
+            if jid >= 0:
+                d.qpos[m.jnt_qposadr[jid]] = q
+        jid = mj.mj_name2id(m, mj.mjtObj.mjOBJ_JOINT, joint)
+        adr, dof = m.jnt_qposadr[jid], m.jnt_dofadr[jid]
+        mj.mj_forward(m, d)
+        sign = 1.0 if target >= d.qpos[adr] else -1.0
+        full = np.zeros((m.nv, m.nv))
+        mj.mj_fullM(m, d, full)
+        # Effective inertia includes the armature; the joint's dry friction is added so it does not eat the push.
+        drive = sign * (accel * full[dof, dof] + m.dof_frictionloss[dof])
+        best = abs(target - d.qpos[adr])
+        for _ in range(max(1, int(round(seconds / m.opt.timestep)))):
+            d.qfrc_applied[:] = 0.0
+            # qfrc_bias: gravity (and Coriolis) along the dof
+            d.qfrc_applied[dof] = (drive if sign * d.qvel[dof] < speed else 0.0) + d.qfrc_bias[dof]
+            mj.mj_step(m, d)
+            q = d.qpos[adr]
+            if not np.isfinite(q):
+                return float("inf")
+            best = min(best, max(0.0, sign * (target - q)))
+            if best == 0.0:
+                break
+        return float(best)

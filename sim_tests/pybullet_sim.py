@@ -160,7 +160,7 @@ class PybulletSim(Simulator):
                        energy_gain=worst_gain, energy_scale=max(total * 9.81 * 0.5, 1e-3),
                        seconds=time.perf_counter() - t0)
 
-    def penetration(self, config: dict[str, float]) -> dict[tuple[str, str], float]:
+    def penetration(self, config: dict[str, float], moving: set[str] | None = None) -> dict[tuple[str, str], float]:
         p = self.p
         self._reset(config)
         p.performCollisionDetection(physicsClientId=self.cid)
@@ -168,8 +168,49 @@ class PybulletSim(Simulator):
         links = list(range(-1, self.n))
         for a_i, a in enumerate(links):
             for b in links[a_i + 1:]:
+                if moving is not None and self._name(a) not in moving and self._name(b) not in moving:
+                    continue
                 for c in p.getClosestPoints(self.body, self.body, 0.0, a, b, physicsClientId=self.cid):
                     if c[8] < 0:
                         key = tuple(sorted((self._name(a), self._name(b))))
                         out[key] = max(out.get(key, 0.0), float(-c[8]))
         return out
+
+    def push(self, start: dict[str, float], joint: str, target: float, accel: float, speed: float,
+             seconds: float) -> float:
+        # Bullet's inverse dynamics prints warnings (a joint axis a float's rounding off unit) on stdout.
+        with captured_fd(1), captured_fd(2):
+            return self._push(start, joint, target, accel, speed, seconds)
+
+    def _push(self, start: dict[str, float], joint: str, target: float, accel: float, speed: float,
+              seconds: float) -> float:
+        p, cid = self.p, self.cid
+        p.setGravity(0, 0, -9.81, physicsClientId=cid)
+        p.setTimeStep(TIMESTEP, physicsClientId=cid)
+        self._reset(start)
+        movable = [i for i, inf in enumerate(self.info) if inf[2] in (p.JOINT_REVOLUTE, p.JOINT_PRISMATIC)]
+        p.setJointMotorControlArray(self.body, movable, p.VELOCITY_CONTROL, forces=[0.0] * len(movable),
+                                    physicsClientId=cid)
+        i = self.joint_index[joint]
+        k = movable.index(i)
+        q0 = [s[0] for s in p.getJointStates(self.body, movable, physicsClientId=cid)]
+        sign = 1.0 if target >= q0[k] else -1.0
+        zeros = [0.0] * len(movable)
+        inertia = np.asarray(p.calculateMassMatrix(self.body, q0, physicsClientId=cid))[k, k]
+        drive = sign * (accel * inertia + float(self.info[i][7]))  # + the joint's dry friction
+        best = abs(target - q0[k])
+        for _ in range(max(1, int(round(seconds / TIMESTEP)))):
+            states = p.getJointStates(self.body, movable, physicsClientId=cid)
+            q = [s[0] for s in states]
+            gravity = p.calculateInverseDynamics(self.body, q, zeros, zeros, physicsClientId=cid)
+            f = [0.0] * len(movable)
+            f[k] = (drive if sign * states[k][1] < speed else 0.0) + gravity[k]
+            p.setJointMotorControlArray(self.body, movable, p.TORQUE_CONTROL, forces=f, physicsClientId=cid)
+            p.stepSimulation(physicsClientId=cid)
+            qk = p.getJointState(self.body, i, physicsClientId=cid)[0]
+            if not np.isfinite(qk):
+                return float("inf")
+            best = min(best, max(0.0, sign * (target - qk)))
+            if best == 0.0:
+                break
+        return float(best)

@@ -83,8 +83,31 @@ class Simulator(abc.ABC):
     def rollout(self, start: dict[str, float], seconds: float, seed: int) -> Rollout | None:
         return None
 
-    def penetration(self, config: dict[str, float]) -> dict[tuple[str, str], float] | None:
-        """Deepest overlap (m, positive) of collision geometry per overlapping body pair at ``config``."""
+    def penetration(self, config: dict[str, float], moving: set[str] | None = None) -> dict[tuple[str, str], float] | None:
+        """Deepest overlap (m, positive) of collision geometry per overlapping body pair at ``config``;
+        with ``moving``, only the pairs that hold one of those bodies."""
+        return None
+
+    def contact_depths(self, config: dict[str, float], moving: set[str]) -> dict[tuple[str, str], float] | None:
+        """Like :meth:`penetration`, for the pairs this simulator collides only."""
+        res = self.penetration(config, moving=moving)
+        return None if res is None else {pair: d for pair, d in res.items() if self.collides(*pair)}
+
+    def collision_pieces(self) -> dict[str, int] | None:
+        """Collision geoms (convex pieces) per body."""
+        return None
+
+    def push(self, start: dict[str, float], joint: str, target: float, accel: float, speed: float,
+             seconds: float) -> float | None:
+        """Push ``joint`` from ``start`` towards ``target`` (rad or m) under gravity for ``seconds``.
+
+        The push is a generalised force worth ``accel`` (m/s^2 or rad/s^2) on the joint's
+        effective inertia at the start, plus its joint friction, applied while the joint moves
+        slower than ``speed`` (m/s or rad/s) towards the target -- a hand or a gripper closing a
+        drawer, not a blow; the joint's gravity load is held throughout and the other joints are
+        passive. Returns how far short of ``target`` the joint stayed at its closest (>= 0; 0 once
+        it got there): what the collision geometry or the dynamics kept it from.
+        """
         return None
 
     def collides(self, a: str, b: str) -> bool:

@@ -13,6 +13,14 @@ Checks (each with its measured figure and threshold in the report):
    warnings, limits held, no part flying away, energy bounded by what was put in.
 5. ``contacts``: the deepest interpenetration between parts at the observed states.
 6. ``mass``: positive masses, valid inertias, no massless moving body.
+7. ``sweep``: each joint moved through its whole range (the others at zero, as the exporter
+   carves them): the
+   deepest overlap of its moving parts with parts the simulator collides them with. Carving only
+   guarantees the observed states; this is where a drawer runs into its cabinet's hulls.
+8. ``push``: each joint pushed from its upper limit to its lower one (a constant force worth
+   ``PUSH_ACCEL`` of its effective inertia up to ``PUSH_SPEED``, gravity and joint friction held): a drawer must close
+   fully and a door swing through its range; what it falls short by is the figure. The report's
+   ``collision_pieces`` line counts the convex pieces per part.
 """
 
 from __future__ import annotations
@@ -43,6 +51,15 @@ DEPTH_MEDIAN_TOL = 0.01  # m, captured depth to posed geometry
 DEPTH_P95_TOL = 0.05
 MIN_MASS = 1e-4  # kg for a moving body
 ROLLOUT_S = 2.0
+SWEEP_STEP = {"revolute": math.radians(5.0), "prismatic": 0.01}  # rad, m between samples of a range
+MAX_SWEEP_SAMPLES = 25  # per joint; the step grows for longer ranges
+# The push: 2 g of acceleration on the joint's effective inertia (a drawer resting on its cabinet
+# with friction 1 still gets 1 g) up to a hand's closing speed, for PUSH_S; reaching the far limit
+# within PUSH_TOL passes.
+PUSH_ACCEL = {"revolute": 20.0, "prismatic": 19.62}  # rad/s^2, m/s^2
+PUSH_SPEED = {"revolute": 1.5, "prismatic": 0.5}  # rad/s, m/s
+PUSH_S = 4.0  # s: a 1 m slide or a 180-degree swing at PUSH_SPEED, with time to spare
+PUSH_TOL = {"revolute": math.radians(3.0), "prismatic": 0.005}  # rad, m short of the limit
 
 ASSET_SUFFIXES = {".urdf": "urdf", ".xml": "mjcf", ".usd": "usd", ".usda": "usd", ".usdc": "usd"}
 
@@ -402,6 +419,74 @@ def check_contacts(sim: Simulator, ref: Reference, report: Report) -> None:
     report.add(measured("contacts", sim.name, worst, PENETRATION_TOL, "m", detail))
 
 
+def _subtree(joints, body: str) -> set[str]:
+    """``body`` and every body below it, from (parent, child) of ``joints``."""
+    out, todo = set(), [body]
+    while todo:
+        b = todo.pop()
+        out.add(b)
+        todo += [j.child for j in joints if j.parent == b and j.child not in out]
+    return out
+
+
+def _sweep_values(j) -> np.ndarray:
+    """(n,) joint values from ``j.lower`` to ``j.upper``, both included."""
+    n = int(min(MAX_SWEEP_SAMPLES, max(2, math.ceil((j.upper - j.lower) / SWEEP_STEP[j.type]) + 1)))
+    return np.linspace(j.lower, j.upper, n)
+
+
+def _bounded(joints):
+    return [j for j in _movable(joints) if math.isfinite(j.lower) and math.isfinite(j.upper) and j.upper > j.lower]
+
+
+def check_sweep(sim: Simulator, report: Report) -> None:
+    """Deepest overlap between colliding parts while each joint runs through its range."""
+    joints = sim.joints()
+    worst, where, samples = 0.0, "", 0
+    for j in _bounded(joints):
+        moving = _subtree(joints, j.child)
+        for q in _sweep_values(j):
+            res = sim.contact_depths({j.name: float(q)}, moving)
+            if res is None:
+                return
+            samples += 1
+            for pair, depth in res.items():
+                if depth > worst:
+                    unit = "deg" if j.type == "revolute" else "m"
+                    val = math.degrees(q) if j.type == "revolute" else q
+                    worst, where = depth, f"{pair[0]} / {pair[1]} with {j.name} at {val:.3g} {unit}"
+    if not samples:
+        return
+    report.add(measured("sweep", sim.name, worst, PENETRATION_TOL, "m",
+                        f"deepest overlap over {samples} poses along the joint ranges: {where}" if where
+                        else f"no overlap between colliding parts over {samples} poses along the joint ranges"))
+
+
+def report_collision_pieces(sim: Simulator, report: Report) -> None:
+    counts = sim.collision_pieces()
+    if counts:
+        worst = max(counts, key=counts.get)
+        report.add(Check("collision_pieces", sim.name, "pass", float(counts[worst]), None, "pieces",
+                         f"most on {worst}; " + ", ".join(f"{b} {n}" for b, n in counts.items())))
+
+
+def check_push(sim: Simulator, report: Report) -> None:
+    """Each bounded joint pushed from its upper limit to its lower one (a drawer closed, a door swung
+    through its whole range); the worst shortfall, per joint type."""
+    worst: dict[str, tuple[float, str]] = {}
+    for j in _bounded(sim.joints()):
+        short = sim.push({j.name: j.upper}, j.name, j.lower, PUSH_ACCEL[j.type], PUSH_SPEED[j.type], PUSH_S)
+        if short is None:
+            return
+        if short >= worst.get(j.type, (-1.0, ""))[0]:
+            worst[j.type] = (short, f"{j.name} to its lower limit")
+    for kind, (short, what) in sorted(worst.items()):
+        unit = "rad" if kind == "revolute" else "m"
+        report.add(measured(f"push:{kind}", sim.name, short, PUSH_TOL[kind], unit,
+                            f"worst: {what} falls short by {short:.3g} {unit} after a {PUSH_S:g} s push"
+                            if short > PUSH_TOL[kind] else f"every {kind} joint reaches its lower limit (worst {what})"))
+
+
 def check_mass(sim: Simulator, report: Report) -> None:
     props = sim.mass_properties()
     if props is None:
@@ -451,7 +536,8 @@ def _capture_points(capture_dir: Path, per_state: int = 20000, seed: int = 0) ->
 
 
 def validate(path: str | Path, twin: str | Path | object | None = None, capture: str | Path | None = None,
-             seed: int = 0, checks: tuple[str, ...] = ("structure", "ranges", "replay", "stability", "contacts", "mass")) -> Report:
+             seed: int = 0, checks: tuple[str, ...] = ("structure", "ranges", "replay", "stability", "contacts", "mass",
+                                                       "sweep", "push")) -> Report:
     """Validate every export at ``path`` (a file or a folder of exports); see the module doc.
 
     Args:
@@ -512,6 +598,11 @@ def validate(path: str | Path, twin: str | Path | object | None = None, capture:
             check_mass(sim, report)
         if "contacts" in checks:
             check_contacts(sim, ref, report)
+        if "sweep" in checks:
+            report_collision_pieces(sim, report)
+            check_sweep(sim, report)
+        if "push" in checks:
+            check_push(sim, report)
         if "stability" in checks:
             check_stability(sim, ref, seed, report)
     report.seconds = time.perf_counter() - t0

@@ -39,7 +39,9 @@ def test_every_category_exports_and_validates(category, parts, tmp_path, collisi
     assert report.ok, report.table()
     names = {c.check for c in report.checks}
     assert {"load", "structure", "replay", "geometry", "joint_ranges", "mass", "usd_validation",
-            "usd_physics_parse", "fk_vs_authored", "contacts"} <= names
+            "usd_physics_parse", "fk_vs_authored", "contacts", "sweep", "collision_pieces"} <= names
+    kinds = {j.type for j in tw.movable_joints}
+    assert {f"push:{k}" for k in kinds} <= names
     # Replay was checked in every simulator that has kinematics.
     replayed = {c.simulator for c in report.checks if c.check == "replay" and c.status == "pass"}
     assert replayed == {"mujoco/mjcf", "mujoco/urdf", "pybullet/urdf", "yourdfpy/urdf", "newton/usd"}
@@ -51,6 +53,22 @@ def test_every_category_exports_and_validates(category, parts, tmp_path, collisi
         assert 0 < lk.inertial.mass <= solid * (1 + 1e-6), lk.name
         for p in lk.collision:
             assert p.is_convex and p.is_watertight
+
+
+def test_a_drawer_s_thin_back_wall_runs_free_from_closed_to_open(tmp_path, collision_cache):
+    """storage 5p seed 0: its drawers are open in both states. Carved only at sampled positions
+    10 cm apart, the cabinet kept hulls a 1.5 cm back wall passes between two samples: in MuJoCo
+    (which collides a URDF's parts with the fixed base) the drawer stuck 1 cm out of closed and
+    another could not be pushed in at all. Carved with each piece's swept hull, both run free."""
+    from sim_tests import validate
+
+    tw = make_object("storage", 5, seed=0)
+    export_twin(tw, tmp_path / "o", formats=["urdf"], options=fast_opts(collision_cache))
+    report = validate(tmp_path / "o", twin=tw, checks=("sweep", "push"))
+    assert report.ok, report.table()
+    checked = {(c.check, c.simulator) for c in report.checks}
+    assert {("sweep", "mujoco/urdf"), ("push:prismatic", "mujoco/urdf"), ("push:revolute", "mujoco/urdf"),
+            ("push:prismatic", "pybullet/urdf")} <= checked
 
 
 def test_visual_geometry_carries_no_mass(tmp_path, collision_cache):

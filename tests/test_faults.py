@@ -8,7 +8,9 @@ import math
 import shutil
 import xml.etree.ElementTree as ET
 
+import numpy as np
 import pytest
+from scipy.spatial.transform import Rotation
 
 from export import CollisionOptions, ExportOptions, export_twin
 from sim_tests import validate
@@ -85,6 +87,29 @@ def urdf_collision_overlap(tw, root):
         col.find("origin").set("xyz", " ".join(f"{v:.6f}" for v in off))
 
 
+def urdf_hull_in_a_drawer_s_path(tw, root):
+    """A 1 cm plate on the cabinet where a drawer's back wall is when closed: the drawer is free at
+    both observed states (it is open in both) but runs into the plate on the way in."""
+    j = _drawers(tw)[0]
+    closed = tw.part_poses({**tw.zero_config(), j.name: j.lower})[j.child]
+    v = tw.mesh(j.child).vertices @ closed[:3, :3].T + closed[:3, 3]
+    a = np.asarray(j.axis, float) / np.linalg.norm(j.axis)
+    assert all(q - j.lower > 0.03 for q in j.states.values())  # open in both states
+    s = v @ a
+    centre = v.mean(0) + (s.min() + 0.006 - v.mean(0) @ a) * a
+    # the plate's x along the axis, its other sides across the drawer (60 % of its width and height)
+    x = a
+    y = np.cross([0.0, 0.0, 1.0], x) if abs(x[2]) < 0.9 else np.cross([0.0, 1.0, 0.0], x)
+    y /= np.linalg.norm(y)
+    z = np.cross(x, y)
+    span = [0.6 * np.ptp(v @ y), 0.6 * np.ptp(v @ z)]
+    rpy = Rotation.from_matrix(np.c_[x, y, z]).as_euler("xyz")
+    base = root.find(f"link[@name='{j.parent}']")
+    col = ET.SubElement(base, "collision", name="plate")
+    ET.SubElement(col, "origin", xyz=" ".join(f"{c:.6f}" for c in centre), rpy=" ".join(f"{c:.6f}" for c in rpy))
+    ET.SubElement(ET.SubElement(col, "geometry"), "box", size=f"0.01 {span[0]:.6f} {span[1]:.6f}")
+
+
 def urdf_wrong_parent(tw, root):
     a, b = _drawers(tw)[:2]
     root.find(f"joint[@name='{b.name}']/parent").set("link", a.child)
@@ -98,6 +123,7 @@ URDF_FAULTS = {
     "inverted inertia": (urdf_inverted_inertia, {"load", "mass"}),
     "collision piece deep in its neighbour": (urdf_collision_overlap, {"contacts"}),
     "joint on the wrong parent": (urdf_wrong_parent, {"structure"}),
+    "cabinet hull in a drawer's path": (urdf_hull_in_a_drawer_s_path, {"sweep", "push:prismatic"}),
 }
 
 
@@ -251,6 +277,22 @@ def test_usd_fault_is_caught(good, tmp_path, fault):
     report = validate(folder, twin=tw)
     assert not report.ok, f"{fault} not caught:\n{report.table()}"
     assert _checks_failed(report) & USD_FAULTS[fault][1], report.table()
+
+
+def test_a_drawer_free_at_its_states_but_blocked_on_the_way_in_fails_sweep_and_push(good, tmp_path):
+    tw, folder, f = _copy(good, tmp_path, "urdf")
+    tree = ET.parse(f)
+    urdf_hull_in_a_drawer_s_path(tw, tree.getroot())
+    tree.write(f)
+    report = validate(folder, twin=tw)
+    failed = {(c.check, c.simulator) for c in report.failures}
+    # MuJoCo collides a URDF's parts with its fixed base; PyBullet never collides a link with its parent.
+    assert {("sweep", "mujoco/urdf"), ("push:prismatic", "mujoco/urdf")} <= failed, report.table()
+    assert not any(c.simulator == "pybullet/urdf" for c in report.failures), report.table()
+    contacts = next(c for c in report.checks if c.check == "contacts" and c.simulator == "mujoco/urdf")
+    assert contacts.passed, contacts  # nothing overlaps at the observed states: only the sweep sees it
+    drawer = _drawers(tw)[0]
+    assert drawer.name in next(c.detail for c in report.failures if c.check == "push:prismatic")
 
 
 def test_good_export_passes_and_exit_codes(good, tmp_path, capsys):
