@@ -99,7 +99,8 @@ class PybulletSim(Simulator):
             out[self._name(i)] = (float(dyn[0]), np.asarray(dyn[2], float))
         return out
 
-    def rollout(self, start: dict[str, float], seconds: float, seed: int) -> Rollout:
+    def _passive(self, start: dict[str, float]) -> list[int]:
+        """Set the joints to ``start`` at rest, gravity on, motors off; the movable joints' indices."""
         p, cid = self.p, self.cid
         p.setGravity(0, 0, -9.81, physicsClientId=cid)
         p.setTimeStep(TIMESTEP, physicsClientId=cid)
@@ -107,6 +108,11 @@ class PybulletSim(Simulator):
         movable = [i for i, inf in enumerate(self.info) if inf[2] in (p.JOINT_REVOLUTE, p.JOINT_PRISMATIC)]
         p.setJointMotorControlArray(self.body, movable, p.VELOCITY_CONTROL, forces=[0.0] * len(movable),
                                     physicsClientId=cid)
+        return movable
+
+    def rollout(self, start: dict[str, float], seconds: float, seed: int) -> Rollout:
+        p, cid = self.p, self.cid
+        movable = self._passive(start)
         steps = max(1, int(round(seconds / TIMESTEP)))
         noise = random_forces(np.random.default_rng(seed), steps, len(movable))
         masses = {i: p.getDynamicsInfo(self.body, i, physicsClientId=cid) for i in range(-1, self.n)}
@@ -185,12 +191,7 @@ class PybulletSim(Simulator):
     def _push(self, start: dict[str, float], joint: str, target: float, accel: float, speed: float,
               seconds: float) -> float:
         p, cid = self.p, self.cid
-        p.setGravity(0, 0, -9.81, physicsClientId=cid)
-        p.setTimeStep(TIMESTEP, physicsClientId=cid)
-        self._reset(start)
-        movable = [i for i, inf in enumerate(self.info) if inf[2] in (p.JOINT_REVOLUTE, p.JOINT_PRISMATIC)]
-        p.setJointMotorControlArray(self.body, movable, p.VELOCITY_CONTROL, forces=[0.0] * len(movable),
-                                    physicsClientId=cid)
+        movable = self._passive(start)
         i = self.joint_index[joint]
         k = movable.index(i)
         q0 = [s[0] for s in p.getJointStates(self.body, movable, physicsClientId=cid)]
