@@ -22,7 +22,7 @@ import numpy as np
 
 from twin.atomic import atomic_directory, confined
 from twin.camera import Camera, opencv_from_opengl, opengl_from_opencv
-from twin.errors import CaptureError
+from twin.errors import CaptureError, is_number
 from twin.imageio import read_png, write_png
 
 STATES = ("start", "end")
@@ -152,7 +152,7 @@ def _read_transforms(root: Path, tf: Path, state: str, split: str, labels: bool)
         if k in data and not (_positive_number(data[k]) and data[k] < math.pi):
             raise CaptureError(tf, f"expected a field of view in radians in (0, pi), got {data[k]!r}", k)
     for k in ("cx", "cy"):
-        if k in data and not _number(data[k]):
+        if k in data and not is_number(data[k]):
             raise CaptureError(tf, f"expected the principal point in pixels, got {data[k]!r}", k)
     for k in ("w", "h"):
         if k in data and not (isinstance(data[k], int) and not isinstance(data[k], bool) and data[k] > 0):
@@ -193,12 +193,8 @@ def _read_transforms(root: Path, tf: Path, state: str, split: str, labels: bool)
     return out
 
 
-def _number(v: Any) -> bool:
-    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
-
-
 def _positive_number(v: Any) -> bool:
-    return _number(v) and v > 0
+    return is_number(v) and v > 0
 
 
 def _resolve(root: Path, tf: Path, fld: str, file_path: str) -> Path:

@@ -17,7 +17,7 @@ from typing import Optional
 import numpy as np
 import typer
 
-from twin.errors import Interrupted, TwinError
+from twin.errors import Interrupted, TwinError, is_number
 
 os.environ.setdefault("MUJOCO_GL", "egl")  # offscreen MuJoCo rendering without a display (twin report)
 
@@ -339,7 +339,7 @@ def _read_export_options(path: Path, opts, JointDynamics):
         raise TwinError(f"{path}: unknown option(s) {sorted(unknown)}; known: {sorted(known)}")
 
     def positive(v, where):
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not (v > 0 and v < float("inf")):
+        if not is_number(v) or v <= 0:
             raise TwinError(f"{path}: field '{where}': expected a positive number, got {v!r}")
         return float(v)
 

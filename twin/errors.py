@@ -58,3 +58,10 @@ class Interrupted(BaseException):
     def __init__(self, signum: int):
         self.signum = signum
         super().__init__(signum)
+
+
+def is_number(v) -> bool:
+    """Whether a parsed JSON value is a finite number (an int or a float; not a bool, NaN or inf)."""
+    import math
+
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)

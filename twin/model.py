@@ -19,7 +19,7 @@ from typing import Any, Literal
 import numpy as np
 
 from twin.atomic import atomic_directory, confined
-from twin.errors import TwinFormatError
+from twin.errors import TwinFormatError, is_number
 from twin.geometry import joint_motion
 from twin.names import NAME_RULE_TEXT, colliding, is_valid_name, safe_name
 
@@ -285,7 +285,7 @@ class Twin:
             f = f"parts[{i}]"
             r.check(isinstance(pr, dict), f, "expected an object")
             color = r.get(pr, "color", list, f, default=[0.7, 0.7, 0.7])
-            r.check(len(color) == 3 and all(_is_num(c) and 0 <= c <= 1 for c in color), f + ".color",
+            r.check(len(color) == 3 and all(is_number(c) and 0 <= c <= 1 for c in color), f + ".color",
                     "expected 3 numbers in [0, 1]")
             density = r.get(pr, "density", (int, float), f, default=None)
             mass = r.get(pr, "mass", (int, float), f, default=None)
@@ -313,7 +313,7 @@ class Twin:
             upper = r.get(limits, "upper", (int, float), f + ".limits")
             states = r.get(jr, "states", dict, f, default={})
             for k, v in states.items():
-                r.check(_is_num(v), f"{f}.states.{k}", "expected a number")
+                r.check(is_number(v), f"{f}.states.{k}", "expected a number")
             joints.append(Joint(name=r.get(jr, "name", str, f), type=jtype, parent=r.get(jr, "parent", str, f),
                                 child=r.get(jr, "child", str, f), origin=origin, axis=axis / norm,
                                 lower=float(lower), upper=float(upper),
@@ -406,12 +406,8 @@ class _Reader:
 
     def vec3(self, obj: dict, key: str, prefix: str) -> np.ndarray:
         val = self.get(obj, key, list, prefix)
-        self.check(len(val) == 3 and all(_is_num(v) for v in val), f"{prefix}.{key}", "expected 3 numbers")
+        self.check(len(val) == 3 and all(is_number(v) for v in val), f"{prefix}.{key}", "expected 3 numbers")
         return np.asarray(val, dtype=np.float64)
-
-
-def _is_num(v: Any) -> bool:
-    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
 
 
 def _drop_none(d: dict) -> dict:
