@@ -137,14 +137,20 @@ class MujocoSim(Simulator):
         return {m.body(i).name: (float(m.body_mass[i]), m.body_inertia[i].copy()) for i in range(1, m.nbody)}
 
     # ------------------------------------------------------------------ dynamics
-    def rollout(self, start: dict[str, float], seconds: float, seed: int) -> Rollout:
+    def _data_at(self, start: dict[str, float]):
+        """Fresh MjData at joint values ``start`` (missing: 0), at rest; the shared one is left alone."""
         mj, m = self.mj, self.model
         d = mj.MjData(m)
-        m.opt.enableflags |= mj.mjtEnableBit.mjENBL_ENERGY
         for name, q in start.items():
             jid = mj.mj_name2id(m, mj.mjtObj.mjOBJ_JOINT, name)
             if jid >= 0:
                 d.qpos[m.jnt_qposadr[jid]] = q
+        return d
+
+    def rollout(self, start: dict[str, float], seconds: float, seed: int) -> Rollout:
+        mj, m = self.mj, self.model
+        m.opt.enableflags |= mj.mjtEnableBit.mjENBL_ENERGY
+        d = self._data_at(start)
         mj.mj_forward(m, d)
         steps = max(1, int(round(seconds / m.opt.timestep)))
         rng = np.random.default_rng(seed)
@@ -225,11 +231,7 @@ class MujocoSim(Simulator):
     def push(self, start: dict[str, float], joint: str, target: float, accel: float, speed: float,
              seconds: float) -> float:
         mj, m = self.mj, self.model
-        d = mj.MjData(m)
-        for name, q in start.items():
-            jid = mj.mj_name2id(m, mj.mjtObj.mjOBJ_JOINT, name)
-            if jid >= 0:
-                d.qpos[m.jnt_qposadr[jid]] = q
+        d = self._data_at(start)
         jid = mj.mj_name2id(m, mj.mjtObj.mjOBJ_JOINT, joint)
         adr, dof = m.jnt_qposadr[jid], m.jnt_dofadr[jid]
         mj.mj_forward(m, d)

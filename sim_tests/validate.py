@@ -14,11 +14,10 @@ Checks (each with its measured figure and threshold in the report):
 5. ``contacts``: the deepest interpenetration between parts at the observed states.
 6. ``mass``: positive masses, valid inertias, no massless moving body.
 7. ``sweep``: each joint moved through its whole range (the others at zero, as the exporter
-   carves them): the
-   deepest overlap of its moving parts with parts the simulator collides them with. Carving only
-   guarantees the observed states; this is where a drawer runs into its cabinet's hulls.
-8. ``push``: each joint pushed from its upper limit to its lower one (a constant force worth
-   ``PUSH_ACCEL`` of its effective inertia up to ``PUSH_SPEED``, gravity and joint friction held): a drawer must close
+   carves them): the deepest overlap of its moving parts with parts the simulator collides them
+   with -- where a drawer runs into its cabinet's hulls between the observed states.
+8. ``push``: each joint pushed from its upper limit to its lower one (``PUSH_ACCEL`` on its
+   effective inertia up to ``PUSH_SPEED``, gravity and joint friction held): a drawer must close
    fully and a door swing through its range; what it falls short by is the figure. The report's
    ``collision_pieces`` line counts the convex pieces per part.
 """
