@@ -124,7 +124,7 @@ def main(argv=None) -> int:
     ap.add_argument("--jobs", type=int, default=1, help="objects scored in parallel (times are then per process, "
                                                          "side by side)")
     args = ap.parse_args(argv)
-    from twin.bench import machine
+    from twin.app.bench import machine
 
     e2e = E2E_OBJECTS[:args.end_to_end]
     if args.e2e_objects:

@@ -56,7 +56,7 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args(argv)
     from export import CollisionOptions, ExportOptions, export_twin
-    from twin.bench import machine
+    from twin.app.bench import machine
     from common import ensure_capture
 
     args.out.mkdir(parents=True, exist_ok=True)

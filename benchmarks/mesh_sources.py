@@ -33,7 +33,7 @@ def main(argv=None) -> int:
     from recon.config import ReconConfig
     from recon.evaluate import evaluate
     from recon.labels import labels_from_capture
-    from twin.bench import machine
+    from twin.app.bench import machine
     from twin.capture import load_capture
     from twin.model import Twin
 

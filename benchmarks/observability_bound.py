@@ -56,7 +56,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     objects = [(o.split(":")[0], int(o.split(":")[1])) for o in args.objects] if args.objects else OBJECTS
     from recon.metrics import chamfer_points
-    from twin.bench import machine
+    from twin.app.bench import machine
     from twin.capture import load_capture
     from twin.model import Twin
     from twin.synth.objects import make_object

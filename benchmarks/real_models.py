@@ -24,7 +24,7 @@ ROOT = Path(__file__).resolve().parent.parent
 
 def _twin(*args: str, timeout: float = 3600) -> tuple[int, str, str, float]:
     t0 = time.perf_counter()
-    r = subprocess.run([sys.executable, "-m", "twin.cli", *args], capture_output=True, text=True, timeout=timeout,
+    r = subprocess.run([sys.executable, "-m", "twin.app.cli", *args], capture_output=True, text=True, timeout=timeout,
                        cwd=ROOT)
     return r.returncode, r.stdout, r.stderr, time.perf_counter() - t0
 

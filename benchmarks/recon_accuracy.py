@@ -47,7 +47,7 @@ ABLATIONS = {  # the full method's row is the acceptance group's run of the same
 def machine() -> str:
     import torch
 
-    from twin.bench import machine as host
+    from twin.app.bench import machine as host
 
     return f"{host()}, torch {torch.__version__} ({torch.get_num_threads()} threads)"
 
@@ -57,20 +57,15 @@ def ensure_capture(category: str, parts: int, seed: int, work: Path) -> Path:
 
 
 def run_one(category: str, parts: int, seed: int, profile: str, work: Path, overrides: dict) -> dict:
-    from recon.config import ReconConfig
     from recon.evaluate import evaluate
-    from recon.labels import labels_from_capture
-    from recon.pipeline import reconstruct, save_reconstruction
-    from twin.capture import load_capture
+    from twin.app import pipeline
 
     cap_dir = ensure_capture(category, parts, seed, work)
-    cap = load_capture(cap_dir, splits=("train",))
-    cfg = ReconConfig.named(profile, **overrides)
-    t0 = time.perf_counter()
-    rec = reconstruct(cap, labels_from_capture(cap), cfg, seed=seed)
-    wall = time.perf_counter() - t0
+    cap = pipeline.load_capture(cap_dir)
     out_dir = work / "twins" / f"{cap_dir.name}_{'_'.join(f'{k}{v}' for k, v in overrides.items()) or 'full'}"
-    save_reconstruction(rec, out_dir)
+    rec = pipeline.run_reconstruction(cap, pipeline.find_labels(cap, "capture"),
+                                      pipeline.recon_config(profile, **overrides), seed=seed, out=out_dir)
+    wall = rec.seconds
     res = evaluate(rec.twin, cap_dir)
     return {"category": category, "parts": parts, "seed": seed, "wall_s": round(wall, 1), "twin": str(out_dir),
             "metrics": res["mean"], "joints": res["joints"], "types_correct": res["types_correct"],

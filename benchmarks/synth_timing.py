@@ -22,7 +22,7 @@ def main(argv=None) -> int:
     ap.add_argument("--out", type=Path, default=Path("docs/synth_timing.md"))
     ap.add_argument("--repeats", type=int, default=3)
     args = ap.parse_args(argv)
-    from twin.bench import machine
+    from twin.app.bench import machine
     from twin.synth.categories import CATEGORIES
     from twin.synth.objects import make_object
     from twin.synth.synthesize import SynthOptions, synthesize

@@ -28,7 +28,7 @@ def main(argv=None) -> int:
     ap.add_argument("--repeats", type=int, default=2)
     args = ap.parse_args(argv)
     from export import CollisionOptions, ExportOptions, export_twin
-    from twin.bench import machine
+    from twin.app.bench import machine
     from sim_tests import validate
     from common import ensure_capture
 

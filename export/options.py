@@ -170,3 +170,68 @@ class ExportOptions:
         if joint_name in self.joint_dynamics:
             return self.joint_dynamics[joint_name]
         return self.revolute if joint_type == "revolute" else self.prismatic
+
+
+def read_options_file(path: str | Path, opts: "ExportOptions") -> "ExportOptions":
+    """``opts`` updated from a JSON file of export options (``twin export --options``); every bad field
+    raises :class:`twin.errors.InputError` naming it."""
+    import json
+
+    from twin.errors import InputError, is_number
+
+    path = Path(path)
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise InputError(path, f"cannot read export options: {exc}") from None
+    if not isinstance(data, dict):
+        raise InputError(path, "expected a JSON object of export options")
+    known = {"density", "total_mass", "part_density", "part_mass", "revolute", "prismatic", "joint_dynamics",
+             "min_inertia", "min_mass", "carve_overlaps", "mass_model", "wall_thickness", "max_wall"}
+    unknown = set(data) - known
+    if unknown:
+        raise InputError(path, f"unknown option(s) {sorted(unknown)}; known: {sorted(known)}")
+
+    def positive(v, where):
+        if not is_number(v) or v <= 0:
+            raise InputError(path, f"field '{where}': expected a positive number, got {v!r}")
+        return float(v)
+
+    def per_part(d, where):
+        if not isinstance(d, dict):
+            raise InputError(path, f"field '{where}': expected an object of part name -> number")
+        return {str(k): positive(v, f"{where}.{k}") for k, v in d.items()}
+
+    def dyn(d, where):
+        if not isinstance(d, dict):
+            raise InputError(path, f"field '{where}': expected an object (fields: effort, velocity, damping, friction, armature)")
+        try:
+            out = JointDynamics(**d)
+        except TypeError as exc:
+            raise InputError(path, f"{where}: {exc} (fields: effort, velocity, damping, friction, armature)") from None
+        for k, v in out.__dict__.items():  # None: derived from the part's inertia
+            if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float)) or not 0 <= v < float("inf")):
+                raise InputError(path, f"field '{where}.{k}': expected a number >= 0, got {v!r}")
+        return out
+
+    for key in ("density", "total_mass", "min_inertia", "min_mass", "wall_thickness", "max_wall"):
+        if key in data:
+            data[key] = positive(data[key], key)
+    for key in ("part_density", "part_mass"):
+        if key in data:
+            data[key] = per_part(data[key], key)
+    if "carve_overlaps" in data and not isinstance(data["carve_overlaps"], bool):
+        raise InputError(path, "field 'carve_overlaps': expected true or false")
+    if "mass_model" in data and data["mass_model"] not in ("shell", "collision"):
+        raise InputError(path, f"field 'mass_model': expected \"shell\" or \"collision\", got {data['mass_model']!r}")
+
+    for key in ("revolute", "prismatic"):
+        if key in data:
+            data[key] = dyn({**getattr(opts, key).__dict__, **data[key]}, key)
+    if "joint_dynamics" in data:
+        if not isinstance(data["joint_dynamics"], dict):
+            raise InputError(path, "field 'joint_dynamics': expected an object of joint name -> dynamics")
+        data["joint_dynamics"] = {n: dyn(d, f"joint_dynamics.{n}") for n, d in data["joint_dynamics"].items()}
+    for k, v in data.items():
+        setattr(opts, k, v)
+    return opts

@@ -438,11 +438,13 @@ def _bounded(joints):
     return [j for j in _movable(joints) if math.isfinite(j.lower) and math.isfinite(j.upper) and j.upper > j.lower]
 
 
-def check_sweep(sim: Simulator, report: Report) -> None:
-    """Deepest overlap between colliding parts while each joint runs through its range."""
+def check_sweep(sim: Simulator, report: Report, only: set[str] | None = None) -> None:
+    """Deepest overlap between colliding parts while each joint (of ``only``, when given) runs through its range."""
     joints = sim.joints()
     worst, where, samples = 0.0, "", 0
     for j in _bounded(joints):
+        if only is not None and j.name not in only:
+            continue
         moving = _subtree(joints, j.child)
         for q in _sweep_values(j):
             res = sim.contact_depths({j.name: float(q)}, moving)
@@ -469,11 +471,13 @@ def report_collision_pieces(sim: Simulator, report: Report) -> None:
                          f"most on {worst}; " + ", ".join(f"{b} {n}" for b, n in counts.items())))
 
 
-def check_push(sim: Simulator, report: Report) -> None:
-    """Each bounded joint pushed from its upper limit to its lower one (a drawer closed, a door swung
-    through its whole range); the worst shortfall, per joint type."""
+def check_push(sim: Simulator, report: Report, only: set[str] | None = None) -> None:
+    """Each bounded joint (of ``only``, when given) pushed from its upper limit to its lower one (a drawer
+    closed, a door swung through its whole range); the worst shortfall, per joint type."""
     worst: dict[str, tuple[float, str]] = {}
     for j in _bounded(sim.joints()):
+        if only is not None and j.name not in only:
+            continue
         short = sim.push({j.name: j.upper}, j.name, j.lower, PUSH_ACCEL[j.type], PUSH_SPEED[j.type], PUSH_S)
         if short is None:
             return
@@ -547,8 +551,11 @@ def validate(path: str | Path, twin: str | Path | object | None = None, capture:
             states come from ``twin_export.json`` or the MJCF keyframes.
         capture: the capture folder: posed geometry is compared with its depth.
     """
+    from sim_tests.scene import scene_manifest, validate_scene
     from twin.model import Twin
 
+    if scene_manifest(path) is not None:
+        return validate_scene(path, seed)
     t0 = time.perf_counter()
     path = Path(path)
     report = Report(target=str(path))

@@ -2,7 +2,7 @@
 field), nothing is written or deleted outside ``--out``, and nothing is read from outside the input folder.
 
 Each case builds its input in ``tmp_path``, snapshots every file under ``tmp_path`` (paths, sizes, contents'
-hashes), runs the command in-process through :func:`twin.cli.main`, and compares the snapshot afterwards.
+hashes), runs the command in-process through :func:`twin.app.cli.main`, and compares the snapshot afterwards.
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from twin.cli import main
+from twin.app.cli import main
 from twin.imageio import read_png, write_png
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -515,7 +515,7 @@ def test_an_interrupted_export_kills_its_workers_and_leaves_nothing(good_twin, t
     shutil.copytree(good_twin, t)
     out = tmp_path / "exp"
     env = dict(os.environ, PYTHONPATH=str(ROOT))
-    proc = subprocess.Popen([sys.executable, "-m", "twin.cli", "export", str(t), "--out", str(out), "--no-cache",
+    proc = subprocess.Popen([sys.executable, "-m", "twin.app.cli", "export", str(t), "--out", str(out), "--no-cache",
                              "--timeout", "120"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env, cwd=tmp_path)
     try:
         assert _wait_for(lambda: bool(_coacd_workers(proc.pid))), "no CoACD worker started"

@@ -201,7 +201,7 @@ def test_semantic_missing_in_one_view(broken):
 
 
 def test_cli_reports_bad_capture_in_one_line(broken, capsys):
-    from twin.cli import main
+    from twin.app.cli import main
     (broken / "transforms_train_end.json").unlink()
     # Any command that reads a capture; `synth --urdf` with a missing file is the one built first.
     rc = main(["synth", "--urdf", str(broken / "missing.urdf"), "--out", str(broken.parent / "o")])

@@ -18,7 +18,7 @@ NOISE = re.compile(r"Warp |Module .* load on device|pybullet build time|b3Warnin
 
 def twin(*args: str, cwd: Path) -> subprocess.CompletedProcess:
     env = dict(os.environ, PYTHONPATH=str(ROOT), PYTHONWARNINGS="default")  # warnings shown unless twin silences them
-    return subprocess.run([sys.executable, "-m", "twin.cli", *args], capture_output=True, text=True, cwd=cwd, env=env,
+    return subprocess.run([sys.executable, "-m", "twin.app.cli", *args], capture_output=True, text=True, cwd=cwd, env=env,
                           timeout=600)
 
 

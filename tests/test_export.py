@@ -271,7 +271,7 @@ def test_unsafe_urdf_is_refused(tmp_path, content, match):
 
 
 def test_cli_export_defaults_and_errors(tmp_path, monkeypatch, capsys):
-    from twin.cli import main
+    from twin.app.cli import main
 
     tw = make_object("laptop", 2, seed=0)
     monkeypatch.chdir(tmp_path)

@@ -296,7 +296,7 @@ def test_a_drawer_free_at_its_states_but_blocked_on_the_way_in_fails_sweep_and_p
 
 
 def test_good_export_passes_and_exit_codes(good, tmp_path, capsys):
-    from twin.cli import main
+    from twin.app.cli import main
 
     tw, out = good
     report = validate(out, twin=tw)

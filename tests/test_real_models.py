@@ -76,7 +76,7 @@ def test_model_exports_and_validates_with_the_door_free_along_its_sweep(cabinet,
 
 def test_synth_renders_a_scaled_model_with_a_nested_joint(cabinet, tmp_path):
     out = tmp_path / "cap"
-    r = subprocess.run([sys.executable, "-m", "twin.cli", "synth", "--urdf", str(cabinet.urdf), "--scale",
+    r = subprocess.run([sys.executable, "-m", "twin.app.cli", "synth", "--urdf", str(cabinet.urdf), "--scale",
                         str(cabinet.scale), "--out", str(out), "--views", "2", "--test-views", "0",
                         "--resolution", "32", "--json"], capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr

@@ -198,7 +198,7 @@ def test_ssim_matches_a_reference_convolution():
 
 
 def test_reconstruct_cli_rejects_bad_options(capsys, tmp_path):
-    from twin.cli import main
+    from twin.app.cli import main
 
     assert main(["reconstruct", str(tmp_path / "nope")]) == 2
     assert "no such capture" in capsys.readouterr().err

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from twin.bench import GROUPS, group_of, markdown, paper_table, suite_items
+from twin.app.bench import GROUPS, group_of, markdown, paper_table, suite_items
 
 
 def _row(obj, parts, metrics=None, error=None, validated=True):
@@ -43,7 +43,7 @@ def test_groups_cover_2_to_20_parts_and_suite_is_reproducible():
 
 def test_report_shows_both_states_and_the_mujoco_render(make_capture, tmp_path):
     from twin.model import Twin
-    from twin.report import make_report, render_mujoco, _viewpoint
+    from twin.app.report import make_report, render_mujoco, _viewpoint
     from export import CollisionOptions, ExportOptions, to_mjcf
     import matplotlib.image as mpimg
 
@@ -63,7 +63,7 @@ def test_report_shows_both_states_and_the_mujoco_render(make_capture, tmp_path):
 
 
 def test_report_and_demo_refuse_bad_input(tmp_path, capsys):
-    from twin.cli import main
+    from twin.app.cli import main
 
     assert main(["report", str(tmp_path / "nope")]) == 2
     assert "nope" in capsys.readouterr().err

@@ -103,7 +103,7 @@ def test_no_masks_writes_no_semantic_folder(make_capture):
 
 
 def test_cli_list_and_bad_parts(capsys):
-    from twin.cli import main
+    from twin.app.cli import main
 
     assert main(["synth", "--list"]) == 0
     names = capsys.readouterr().out.split()

@@ -73,13 +73,9 @@ def run_item(item: BenchItem, out: Path, profile: str, threads: int) -> dict:
     import torch
 
     torch.set_num_threads(max(1, threads))
-    from export import CollisionOptions, ExportOptions, export_twin
-    from recon.config import ReconConfig
-    from recon.discovery import part_labels_for
+    from export import CollisionOptions, ExportOptions
     from recon.evaluate import evaluate
-    from recon.pipeline import reconstruct, save_reconstruction
-    from sim_tests import validate
-    from twin.capture import load_capture
+    from twin.app import pipeline
     from twin.synth.objects import make_object
     from twin.synth.synthesize import SynthOptions, synthesize
 
@@ -90,20 +86,20 @@ def run_item(item: BenchItem, out: Path, profile: str, threads: int) -> dict:
         cap_dir = out / "captures" / item.name
         if not (cap_dir / "gt" / "trans.json").exists():
             synthesize(make_object(item.category, item.parts, item.seed), cap_dir, SynthOptions(seed=item.seed))
-        cap = load_capture(cap_dir, splits=("train",))
-        t1 = time.perf_counter()
-        rec = reconstruct(cap, part_labels_for(cap), ReconConfig.named(profile), seed=item.run_seed)
-        row["reconstruct_s"] = round(time.perf_counter() - t1, 1)
+        cap = pipeline.load_capture(cap_dir)
         twin_dir = out / "twins" / f"{item.name}_r{item.run_seed}"
-        save_reconstruction(rec, twin_dir)
+        t1 = time.perf_counter()
+        rec = pipeline.run_reconstruction(cap, pipeline.find_labels(cap), pipeline.recon_config(profile),
+                                          seed=item.run_seed, out=twin_dir)
+        row["reconstruct_s"] = round(time.perf_counter() - t1, 1)
         res = evaluate(rec.twin, cap_dir)
         row.update({"metrics": res["mean"], "joints": res["joints"], "types_correct": res["types_correct"],
                     "part_count_correct": res["part_count"]["correct"]})
         t2 = time.perf_counter()
-        export_twin(rec.twin, twin_dir / "export", options=ExportOptions(collision=CollisionOptions(
+        pipeline.export(rec.twin, twin_dir / "export", options=ExportOptions(collision=CollisionOptions(
             cache_dir=out / "collision_cache")))
         row["export_s"] = round(time.perf_counter() - t2, 1)
-        report = validate(twin_dir / "export", twin=rec.twin, capture=cap_dir)
+        report = pipeline.validate(twin_dir / "export", twin=rec.twin, capture=cap_dir)
         row["validated"] = report.ok
         row["validation_failures"] = [f"{c.check} ({c.simulator}): {c.value} > {c.threshold} {c.unit}"
                                       for c in report.failures]

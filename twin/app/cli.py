@@ -17,7 +17,7 @@ from typing import Optional
 import numpy as np
 import typer
 
-from twin.errors import Interrupted, TwinError, is_number
+from twin.errors import Interrupted, TwinError
 
 os.environ.setdefault("MUJOCO_GL", "egl")  # offscreen MuJoCo rendering without a display (twin report)
 
@@ -156,7 +156,9 @@ def synth(
         if scale != 1.0:
             raise TwinError("--scale applies to --urdf models only")
         twin = make_object(category, parts, seed)
-    _check_replaceable(out, urdf)
+    from twin.app.pipeline import check_out
+
+    check_out(out, urdf)
     with _progress() as prog:
         task = prog.add_task(f"rendering {twin.name}", total=2 * (opts.views + opts.test_views))
         synthesize(twin, out, opts, progress=lambda d, t: prog.update(task, completed=d))
@@ -168,19 +170,7 @@ def synth(
            f"{opts.resolution}px, masks {masks}) in {dt:.1f} s", f"ground truth: {out}/gt/ (twin: {out}/gt/twin/)"])
 
 
-def _check_replaceable(out: Path, *inputs: Path | None) -> None:
-    """Refuse, before any slow work, an --out that twin may not replace (see :mod:`twin.atomic`) or that holds
-    one of the command's inputs."""
-    from twin.atomic import check_not_input, check_replaceable
-
-    check_not_input(out, *inputs)
-    check_replaceable(out)
-
-
 # ----------------------------------------------------------------------------------------- reconstruct
-BUNDLED_CAPTURE = Path(__file__).resolve().parent.parent / "assets" / "demo_capture"
-
-
 @app.command()
 def reconstruct(
     capture: Optional[Path] = typer.Argument(None, help="Capture folder [default: the bundled assets/demo_capture]."),
@@ -197,41 +187,23 @@ def reconstruct(
     as_json: bool = typer.Option(False, "--json", help="Print a JSON summary."),
 ) -> None:
     """Reconstruct a simulation-ready twin (part meshes, joints, limits) from a two-state RGB-D capture."""
-    from recon.config import ReconConfig
-    from recon.pipeline import reconstruct as run, save_reconstruction
-    from recon.discovery import LABEL_MODES, part_labels_for
-    from twin.capture import load_capture
+    from twin.app import pipeline
 
-    capture = capture or BUNDLED_CAPTURE
+    capture = capture or pipeline.BUNDLED_CAPTURE
     if not capture.exists():
         raise TwinError(f"{capture}: no such capture folder")
-    if device not in ("cpu", "cuda"):
-        raise TwinError(f"--device: got {device!r}; expected cpu or cuda")
-    if labels not in LABEL_MODES:
-        raise TwinError(f"--labels: got {labels!r}; expected one of {', '.join(LABEL_MODES)}")
-    if masks is not None and not masks.is_dir():
-        raise TwinError(f"{masks}: --masks: no such folder of part masks")
-    if device == "cuda":
-        import torch
-
-        if not torch.cuda.is_available():
-            raise TwinError("--device: CUDA is not available on this machine; use --device cpu")
-    try:
-        cfg = ReconConfig.named(profile, use_sparsity=not no_sparsity, use_trajectory=not no_trajectory,
+    pipeline.check_device(device)
+    pipeline.check_labels(labels, masks)
+    cfg = pipeline.recon_config(profile, use_sparsity=not no_sparsity, use_trajectory=not no_trajectory,
                                 use_part_init=not no_part_init, motion_init=not no_motion_init)
-    except ValueError as exc:
-        raise TwinError(f"--profile: {exc}") from None
-    _check_replaceable(out, capture, masks)
-    cap = load_capture(capture, splits=("train",))  # test views and gt/ are never read here
+    pipeline.check_out(out, capture, masks)
+    cap = pipeline.load_capture(capture)  # test views and gt/ are never read here
     with _status("finding the part labels"):
-        part_labels = part_labels_for(cap, labels, masks)
-    t0 = time.perf_counter()
+        part_labels = pipeline.find_labels(cap, labels, masks)
     with _progress() as prog:
         task = prog.add_task("reconstructing", total=cfg.warmup_steps + cfg.soft_steps + cfg.hard_steps)
-        rec = run(cap, part_labels, cfg, device=device, seed=seed, progress=_stage_reporter(prog, task),
-                  name=capture.resolve().name)
-    save_reconstruction(rec, out)
-    dt = time.perf_counter() - t0
+        rec = pipeline.run_reconstruction(cap, part_labels, cfg, device, seed, _stage_reporter(prog, task), out)
+    dt = rec.seconds
     tw = rec.twin
     summary = {"out": str(out), "name": tw.name, "parts": len(tw.parts), "canonical_state": tw.canonical_state,
                "part_labels": part_labels.source, "seconds": round(dt, 1),
@@ -269,15 +241,14 @@ def export_cmd(
     as_json: bool = typer.Option(False, "--json", help="Print the export summary as JSON."),
 ) -> None:
     """Export a twin (or a URDF) to URDF, MJCF and USD with convex collision and real mass properties."""
-    from export import FORMATS, export_twin
-    from export.options import CollisionOptions, ExportOptions, JointDynamics
+    from export.options import CollisionOptions, ExportOptions, read_options_file
+    from twin.app import pipeline
 
     source = source or DEFAULT_TWIN_DIR
     if not source.exists():
         raise TwinError(f"{source}: no such twin folder or URDF (run `twin reconstruct` first, or give a path)")
-    formats = list(FORMATS) if fmt == "all" else [f.strip() for f in fmt.split(",") if f.strip()]
-    if out is None:
-        out = (source.parent / f"{source.stem}_export") if source.suffix.lower() == ".urdf" else source / "export"
+    formats = pipeline.formats_from(fmt)
+    out = out or pipeline.default_export_dir(source)
     if collision not in ("coacd", "hull") or preprocess not in ("auto", "on", "off"):
         raise TwinError("--collision takes coacd or hull; --preprocess takes auto, on or off")
     for name, val, ok, want in (("--timeout", timeout, timeout > 0, "a positive number of seconds"),
@@ -293,7 +264,7 @@ def export_cmd(
                                 **({"cache_dir": None} if no_cache else {})})
     opts = ExportOptions(collision=copts)
     if options_file is not None:
-        opts = _read_export_options(options_file, opts, JointDynamics)
+        opts = read_options_file(options_file, opts)
     if density is not None:
         if density <= 0:
             raise TwinError("--density must be positive")
@@ -302,17 +273,11 @@ def export_cmd(
         if total_mass <= 0:
             raise TwinError("--total-mass must be positive")
         opts.total_mass = total_mass
-    _check_replaceable(out, source)
-    loaded = source
-    if scale is not None:
-        if source.suffix.lower() != ".urdf":
-            raise TwinError("--scale applies to a .urdf source only (a twin is in metres already)")
-        from twin.urdf_import import load_urdf
-
-        loaded = load_urdf(source, scale)
+    if scale is not None and source.suffix.lower() != ".urdf":
+        raise TwinError("--scale applies to a .urdf source only (a twin is in metres already)")
     with _progress() as prog:
         task = prog.add_task("convex decomposition", total=None)
-        result = export_twin(loaded, out, formats, opts, _part_reporter(prog, task))
+        result = pipeline.export(source, out, formats, opts, _part_reporter(prog, task), scale)
     summary = result.summary()
     fallbacks = [p for p in summary["parts"] if p["decomposition"] == "hull-fallback"]
     lines = [f"{f.upper():5s} {path}" for f, path in result.files.items()]
@@ -325,64 +290,6 @@ def export_cmd(
     _emit(summary, as_json, lines)
 
 
-def _read_export_options(path: Path, opts, JointDynamics):
-    try:
-        data = json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError) as exc:
-        raise TwinError(f"{path}: cannot read export options: {exc}") from None
-    if not isinstance(data, dict):
-        raise TwinError(f"{path}: expected a JSON object of export options")
-    known = {"density", "total_mass", "part_density", "part_mass", "revolute", "prismatic", "joint_dynamics",
-             "min_inertia", "min_mass", "carve_overlaps", "mass_model", "wall_thickness", "max_wall"}
-    unknown = set(data) - known
-    if unknown:
-        raise TwinError(f"{path}: unknown option(s) {sorted(unknown)}; known: {sorted(known)}")
-
-    def positive(v, where):
-        if not is_number(v) or v <= 0:
-            raise TwinError(f"{path}: field '{where}': expected a positive number, got {v!r}")
-        return float(v)
-
-    def per_part(d, where):
-        if not isinstance(d, dict):
-            raise TwinError(f"{path}: field '{where}': expected an object of part name -> number")
-        return {str(k): positive(v, f"{where}.{k}") for k, v in d.items()}
-
-    def dyn(d, where):
-        if not isinstance(d, dict):
-            raise TwinError(f"{path}: field '{where}': expected an object (fields: effort, velocity, damping, friction, armature)")
-        try:
-            out = JointDynamics(**d)
-        except TypeError as exc:
-            raise TwinError(f"{path}: {where}: {exc} (fields: effort, velocity, damping, friction, armature)") from None
-        for k, v in out.__dict__.items():  # None: derived from the part's inertia
-            if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float)) or not 0 <= v < float("inf")):
-                raise TwinError(f"{path}: field '{where}.{k}': expected a number >= 0, got {v!r}")
-        return out
-
-    for key in ("density", "total_mass", "min_inertia", "min_mass", "wall_thickness", "max_wall"):
-        if key in data:
-            data[key] = positive(data[key], key)
-    for key in ("part_density", "part_mass"):
-        if key in data:
-            data[key] = per_part(data[key], key)
-    if "carve_overlaps" in data and not isinstance(data["carve_overlaps"], bool):
-        raise TwinError(f"{path}: field 'carve_overlaps': expected true or false")
-    if "mass_model" in data and data["mass_model"] not in ("shell", "collision"):
-        raise TwinError(f"{path}: field 'mass_model': expected \"shell\" or \"collision\", got {data['mass_model']!r}")
-
-    for key in ("revolute", "prismatic"):
-        if key in data:
-            data[key] = dyn({**getattr(opts, key).__dict__, **data[key]}, key)
-    if "joint_dynamics" in data:
-        if not isinstance(data["joint_dynamics"], dict):
-            raise TwinError(f"{path}: field 'joint_dynamics': expected an object of joint name -> dynamics")
-        data["joint_dynamics"] = {n: dyn(d, f"joint_dynamics.{n}") for n, d in data["joint_dynamics"].items()}
-    for k, v in data.items():
-        setattr(opts, k, v)
-    return opts
-
-
 # ----------------------------------------------------------------------------------------- validate
 @app.command()
 def validate(
@@ -393,9 +300,9 @@ def validate(
     seed: int = typer.Option(0, "--seed", help="Seeds the random joint pushes of the stability rollout."),
 ) -> None:
     """Load every export in MuJoCo, PyBullet, yourdfpy, usd-core and newton and check it (exit 1 on a failed check)."""
-    from sim_tests import validate as run
+    from twin.app import pipeline
 
-    report = run(path, twin=twin, capture=capture, seed=seed)
+    report = pipeline.validate(path, twin=twin, capture=capture, seed=seed)
     if json_out is not None and str(json_out) == "-":
         print(report.dumps())
     else:
@@ -440,7 +347,7 @@ def report(
     mjcf: Optional[Path] = typer.Option(None, "--mjcf", help="The exported MJCF to render [default: TWIN/export/mjcf/NAME.xml]."),
 ) -> None:
     """One PNG: input views, part labels, parts with joint axes, the MJCF in MuJoCo at both states, metrics."""
-    from twin.report import make_report
+    from twin.app.report import make_report
 
     print(f"wrote {make_report(twin, capture, out, mjcf)}")
 
@@ -453,23 +360,18 @@ def demo(
     profile: str = typer.Option("cpu", "--profile", help="Reconstruction profile (cpu, paper, tiny)."),
 ) -> None:
     """Reconstruct the bundled capture, export URDF/MJCF/USD, validate in the simulators, draw the report."""
-    from export import export_twin
-    from recon.config import ReconConfig
-    from recon.discovery import part_labels_for
-    from recon.pipeline import reconstruct as run, save_reconstruction
-    from sim_tests import validate as run_validate
+    from twin.app import pipeline
+    from twin.app.report import make_report
     from twin.atomic import atomic_directory
-    from twin.capture import load_capture
-    from twin.report import make_report
 
-    capture = capture or BUNDLED_CAPTURE
+    capture = capture or pipeline.BUNDLED_CAPTURE
     if not capture.exists():
         raise TwinError(f"{capture}: no such capture folder (the bundled one is made by `make assets`)")
-    _check_replaceable(out, capture)
+    pipeline.check_out(out, capture)
     t0 = time.perf_counter()
-    cap = load_capture(capture, splits=("train",))
-    labels = part_labels_for(cap)
-    cfg = ReconConfig.named(profile)
+    cap = pipeline.load_capture(capture)
+    labels = pipeline.find_labels(cap)
+    cfg = pipeline.recon_config(profile)
     with atomic_directory(out, command="twin demo") as tmp:  # the whole folder appears at the end, or nothing
 
         def shown(p: Path) -> Path:
@@ -478,19 +380,19 @@ def demo(
 
         print(f"[1/4] reconstructing {capture} ({labels.n_parts} parts, labels: {labels.source}, profile {profile})",
               flush=True)
+        twin_dir = tmp / "twin"
         with _progress() as prog:
             task = prog.add_task("reconstructing", total=cfg.warmup_steps + cfg.soft_steps + cfg.hard_steps)
-            rec = run(cap, labels, cfg, progress=_stage_reporter(prog, task), name=capture.resolve().name)
-        twin_dir = save_reconstruction(rec, tmp / "twin")
+            rec = pipeline.run_reconstruction(cap, labels, cfg, progress=_stage_reporter(prog, task), out=twin_dir)
         print(f"      twin: {shown(twin_dir)} ({time.perf_counter() - t0:.0f} s)", flush=True)
         print("[2/4] exporting URDF, MJCF and USD (per-part convex decomposition)", flush=True)
         with _progress() as prog:
             task = prog.add_task("convex decomposition", total=len(rec.twin.parts))
-            res = export_twin(rec.twin, twin_dir / "export", progress=_part_reporter(prog, task))
+            res = pipeline.export(rec.twin, twin_dir / "export", progress=_part_reporter(prog, task))
         for f, p in res.files.items():
             print(f"      {f}: {shown(p)}")
         print("[3/4] validating in MuJoCo, PyBullet, yourdfpy, usd-core and newton", flush=True)
-        rep = run_validate(twin_dir / "export", twin=rec.twin, capture=capture)
+        rep = pipeline.validate(twin_dir / "export", twin=rec.twin, capture=capture)
         (tmp / "validation.json").write_text(rep.dumps() + "\n")
         print(f"      {'PASS' if rep.ok else 'FAIL'}: {len(rep.checks) - len(rep.failures)}/{len(rep.checks)} checks "
               f"passed -> {out / 'validation.json'}")
@@ -516,7 +418,7 @@ def bench(
     profile: str = typer.Option("cpu", "--profile", help="Reconstruction profile."),
 ) -> None:
     """Synthesize a suite, reconstruct, evaluate, export and validate every object; the paper's table."""
-    from twin.bench import run_bench
+    from twin.app.bench import run_bench
 
     if suite not in ("small", "full"):
         raise TwinError(f"--suite: got {suite!r}; expected small or full")

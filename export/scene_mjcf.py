@@ -1,0 +1,63 @@
+"""A scene's MJCF: every item attached under its own frame and name prefix (``mujoco.MjSpec.attach``)."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+from export.scene import FLOOR_RGBA, FLOOR_SIZE, TABLE_RGBA
+from twin.errors import InputError
+
+
+def _child(path: Path, out: Path, here: Path):
+    """``path``'s spec with every file it names (meshes, textures, height fields) made relative to the
+    scene folder ``out``; ``here`` is where the spec is compiled from (``out`` or its temporary sibling)."""
+    import mujoco
+
+    try:
+        child = mujoco.MjSpec.from_file(str(path))
+    except ValueError as exc:
+        raise InputError(path, f"MuJoCo cannot read it: {' '.join(str(exc).split())}") from None
+    folders = {"meshes": child.meshdir, "textures": child.texturedir, "hfields": child.meshdir}
+    for kind, sub in folders.items():
+        for asset in getattr(child, kind):
+            if asset.file:
+                where = (path.parent / sub / asset.file).resolve()
+                asset.file = os.path.relpath(where, out)
+    child.meshdir = ""
+    child.texturedir = ""
+    child.modelfiledir = str(here) + os.sep
+    return child
+
+
+def scene_mjcf(scene, out: Path, here: Path) -> tuple[str, list[str]]:
+    """The scene's MJCF text and notes. ``out``: the scene folder (file paths are relative to it);
+    ``here``: the folder the spec is compiled from (a sibling of ``out``, so the same paths resolve)."""
+    import mujoco
+
+    spec = mujoco.MjSpec()
+    spec.modelname = scene.name
+    spec.compiler.degree = False
+    spec.option.timestep = scene.timestep
+    spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    spec.modelfiledir = str(here) + os.sep
+    world = spec.worldbody
+    world.add_light(name="light", pos=[0, 0, 4], dir=[0, 0, -1], type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL)
+    if scene.floor:
+        world.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[FLOOR_SIZE, FLOOR_SIZE, 0.05],
+                       rgba=list(FLOOR_RGBA))
+    for t in scene.tables:
+        lx, ly, h = t.size
+        world.add_geom(name=t.name, type=mujoco.mjtGeom.mjGEOM_BOX, size=[lx / 2, ly / 2, h / 2],
+                       pos=[t.pos[0], t.pos[1], h / 2], rgba=list(TABLE_RGBA))
+    for item in scene.items:
+        if item.mjcf is None:
+            continue
+        frame = world.add_frame(pos=item.pos.tolist(), quat=item.quat.tolist())
+        spec.attach(_child(item.mjcf, out, here), prefix=f"{item.name}/", frame=frame)
+    try:
+        spec.compile()
+    except ValueError as exc:
+        raise InputError(None, f"the scene does not compile in MuJoCo: {' '.join(str(exc).split())}", "items") from None
+    notes = [f"{i.name}: no MJCF or URDF file; the MJCF scene leaves it out" for i in scene.items if i.mjcf is None]
+    return spec.to_xml(), notes

@@ -1,0 +1,193 @@
+"""The one pipeline: capture -> part labels -> reconstruction -> export -> validation.
+
+The CLI, ``twin demo``, ``twin bench``, the benchmarks and the Python API (``import twin``) all call
+these functions, so they share defaults (labels ``"auto"``, profile ``"cpu"``) and errors (a
+:class:`twin.errors.TwinError` naming the file or option; the CLI prints it and exits 2).
+
+Units: metres, radians, kilograms, seconds.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable, Iterable
+
+from twin.atomic import check_not_input, check_replaceable
+from twin.capture import Capture
+from twin.errors import InputError
+from twin.model import Twin
+
+BUNDLED_CAPTURE = Path(__file__).resolve().parents[2] / "assets" / "demo_capture"
+DEFAULT_LABELS = "auto"
+DEFAULT_PROFILE = "cpu"
+DEVICES = ("cpu", "cuda")
+
+
+@dataclass
+class Reconstructed:
+    """What one reconstruction gives: the twin, the part labels it used, the training log (the
+    ``train_log.json`` written beside the twin) and the wall time in seconds."""
+
+    twin: Twin
+    labels: object  # recon.labels.PartLabels
+    log: dict
+    seconds: float
+
+
+def check_out(out: str | Path, *inputs: str | Path | None) -> Path:
+    """Refuse, before any slow work, an output folder twin may not replace (see :mod:`twin.atomic`) or
+    one that holds an input."""
+    out = Path(out)
+    check_not_input(out, *[Path(p) for p in inputs if p is not None])
+    check_replaceable(out)
+    return out
+
+
+# ------------------------------------------------------------------------------------------ capture
+def load_capture(path: str | Path | None = None, splits: tuple[str, ...] = ("train",)) -> Capture:
+    """Read a capture folder (default: the bundled ``assets/demo_capture``). Reconstruction reads the
+    training views only; ``gt/`` is never read."""
+    from twin.capture import load_capture as read
+
+    return read(Path(path) if path is not None else BUNDLED_CAPTURE, splits=splits)
+
+
+def find_labels(capture: Capture, labels: str = DEFAULT_LABELS, masks: str | Path | None = None):
+    """The part labels (:class:`recon.labels.PartLabels`): ``labels`` is auto, capture, consistency
+    or motion; ``masks`` a folder of the user's own per-view part masks."""
+    from recon.discovery import part_labels_for
+
+    check_labels(labels, masks)
+    return part_labels_for(capture, labels, None if masks is None else Path(masks))
+
+
+def check_labels(labels: str, masks: str | Path | None = None) -> None:
+    """Refuse an unknown label mode or a missing masks folder (before any slow work)."""
+    from recon.discovery import LABEL_MODES
+
+    if labels not in LABEL_MODES:
+        raise InputError(None, f"got {labels!r}; expected one of {', '.join(LABEL_MODES)}", "--labels")
+    if masks is not None and not Path(masks).is_dir():
+        raise InputError(masks, "no such folder of part masks", "--masks")
+
+
+def recon_config(profile: str = DEFAULT_PROFILE, **overrides):
+    """:class:`recon.config.ReconConfig` for a named profile (cpu, paper, tiny) with field overrides."""
+    from recon.config import ReconConfig
+
+    try:
+        return ReconConfig.named(profile, **overrides)
+    except ValueError as exc:
+        raise InputError(None, str(exc), "--profile") from None
+
+
+def check_device(device: str) -> None:
+    if device not in DEVICES:
+        raise InputError(None, f"got {device!r}; expected cpu or cuda", "--device")
+    if device == "cuda":
+        import torch
+
+        if not torch.cuda.is_available():
+            raise InputError(None, "CUDA is not available on this machine; use --device cpu", "--device")
+
+
+def run_reconstruction(capture: Capture, labels, config=None, device: str = "cpu", seed: int = 0,
+                       progress: Callable[[int, int, str, float], None] | None = None,
+                       out: str | Path | None = None) -> Reconstructed:
+    """Reconstruct with given part labels; write the twin folder to ``out`` when given.
+
+    ``progress(step, total, stage, loss)`` is called during training.
+    """
+    from recon.pipeline import reconstruct as train, save_reconstruction
+
+    check_device(device)
+    t0 = time.perf_counter()
+    rec = train(capture, labels, config or recon_config(), device=device, seed=seed, progress=progress,
+                name=Path(capture.root).resolve().name)
+    if out is not None:
+        save_reconstruction(rec, out)
+    return Reconstructed(rec.twin, labels, rec.log, time.perf_counter() - t0)
+
+
+def reconstruct(capture: Capture | str | Path | None = None, labels: str = DEFAULT_LABELS, *,
+                masks: str | Path | None = None, config=None, profile: str = DEFAULT_PROFILE,
+                device: str = "cpu", seed: int = 0, out: str | Path | None = None,
+                progress: Callable[[int, int, str, float], None] | None = None) -> Twin:
+    """A twin from a two-state capture (a :class:`twin.capture.Capture` or its folder; default the
+    bundled demo capture), as ``twin reconstruct`` makes it.
+
+    Args:
+        labels: where part labels come from (auto, capture, consistency, motion), as ``--labels``.
+        masks: a folder of your own per-view part masks, as ``--masks``.
+        config: a :class:`recon.config.ReconConfig`; default: the named ``profile``.
+        out: also write the twin folder here (replaced whole), as ``--out``.
+    """
+    check_device(device)
+    check_labels(labels, masks)
+    cfg = config or recon_config(profile)
+    source = None if isinstance(capture, Capture) else Path(capture) if capture is not None else BUNDLED_CAPTURE
+    if out is not None:
+        check_out(out, source, masks)
+    cap = capture if isinstance(capture, Capture) else load_capture(source)
+    return run_reconstruction(cap, find_labels(cap, labels, masks), cfg, device, seed, progress, out).twin
+
+
+# ------------------------------------------------------------------------------------------ export
+def load(path: str | Path, scale: float | None = None) -> Twin:
+    """A twin folder (``twin.json``) or a URDF file (lengths times ``scale``, to metres)."""
+    path = Path(path)
+    if path.suffix.lower() == ".urdf":
+        from twin.urdf_import import load_urdf
+
+        return load_urdf(path, 1.0 if scale is None else scale)
+    if scale is not None:
+        raise InputError(None, "applies to a .urdf source only (a twin is in metres already)", "--scale")
+    return Twin.load(path)
+
+
+def default_export_dir(source: str | Path) -> Path:
+    """Where ``twin export SOURCE`` writes by default: ``SOURCE/export``, or ``NAME_export`` beside a URDF."""
+    source = Path(source)
+    return (source.parent / f"{source.stem}_export") if source.suffix.lower() == ".urdf" else source / "export"
+
+
+def formats_from(spec: str | Iterable[str]) -> list[str]:
+    """``"all"``, ``"urdf,mjcf"`` or a list of format names -> the list of formats."""
+    from export import FORMATS
+
+    if isinstance(spec, str):
+        return list(FORMATS) if spec == "all" else [f.strip() for f in spec.split(",") if f.strip()]
+    return list(spec)
+
+
+def export(twin: Twin | str | Path, out: str | Path | None = None, formats: str | Iterable[str] = "all",
+           options=None, progress: Callable | None = None, scale: float | None = None):
+    """Write URDF, MJCF and USD (``formats``) for a twin (object, folder or .urdf) into ``out``
+    (default: as ``twin export``); returns :class:`export.ExportResult` (``.files``, ``.summary()``).
+
+    ``options``: :class:`export.options.ExportOptions`; ``progress(part_name, decomposition)`` per part.
+    """
+    from export import export_twin
+
+    source = None if isinstance(twin, Twin) else Path(twin)
+    if source is not None and not source.exists():
+        raise InputError(source, "no such twin folder or URDF (run `twin reconstruct` first, or give a path)")
+    if out is None:
+        if source is None and twin.root_dir is None:
+            raise InputError(None, "a twin made in memory has no folder to export beside; give out=", "out")
+        out = default_export_dir(source if source is not None else twin.root_dir)
+    check_out(out, source)
+    loaded = twin if source is None else (load(source, scale) if scale is not None else source)
+    return export_twin(loaded, Path(out), formats_from(formats), options, progress)
+
+
+# ------------------------------------------------------------------------------------------ validate
+def validate(path: str | Path, twin: Twin | str | Path | None = None, capture: str | Path | None = None,
+             seed: int = 0):
+    """Load every export (or scene) at ``path`` in the simulators and check it, as ``twin validate``;
+    returns :class:`sim_tests.Report` (``.ok``, ``.failures``, ``.table()``)."""
+    from sim_tests import validate as run
+
+    return run(path, twin=twin, capture=capture, seed=seed)
