@@ -164,11 +164,12 @@ class Scene:
         ``out`` is replaced whole or left as it was. Returns the files by format."""
         from export.scene_mjcf import scene_mjcf
         from export.scene_usd import scene_usd
-        from twin.atomic import atomic_directory
+        from twin.atomic import atomic_directory, check_not_input
 
         if not self.items and not self.tables:
             raise InputError(None, "the scene is empty: add a twin, an asset or a table", "items")
         out = Path(out).absolute()
+        check_not_input(out, *[p for i in self.items for p in (i.mjcf, i.usd) if p is not None])
         files = {"mjcf": out / "scene.xml"}
         with atomic_directory(out, command="twin scene") as tmp:
             xml, notes = scene_mjcf(self, out, tmp)
@@ -204,6 +205,6 @@ def _from_entry(entry, path: Path, where: str, known: set[str], make) -> None:
         make(entry)
     except InputError as exc:
         raise InputError(path, exc.detail if exc.path is None else str(exc),
-                         f"{where}.{exc.field}" if exc.field and exc.path is None else where) from None
+                         f"{where}.{exc.field.rsplit('.', 1)[-1]}" if exc.field and exc.path is None else where) from None
     except (TypeError, ValueError) as exc:
         raise InputError(path, str(exc), where) from None

@@ -3,10 +3,23 @@
 from __future__ import annotations
 
 import os
+import warnings
 from pathlib import Path
 
 from export.scene import FLOOR_RGBA, FLOOR_SIZE, TABLE_RGBA
 from twin.errors import InputError
+from twin.stdio import captured_stderr
+
+
+def _resolve(folder: Path, name: str) -> Path:
+    """A file a model names, from its folder; ``package://PKG/rest`` (ROS URDFs) is looked up as ``rest``
+    and ``PKG/rest`` beside the model, the usual layout of a robot description package."""
+    if not name.startswith("package:"):
+        return (folder / name).resolve()
+    rest = Path(name[len("package:"):].lstrip("/"))
+    tries = [folder / rest, folder / Path(*rest.parts[1:])] if len(rest.parts) > 1 else [folder / rest]
+    tries += [folder.parent / rest]
+    return next((t.resolve() for t in tries if t.is_file()), tries[0].resolve())
 
 
 def _child(path: Path, out: Path, here: Path):
@@ -22,8 +35,7 @@ def _child(path: Path, out: Path, here: Path):
     for kind, sub in folders.items():
         for asset in getattr(child, kind):
             if asset.file:
-                where = (path.parent / sub / asset.file).resolve()
-                asset.file = os.path.relpath(where, out)
+                asset.file = os.path.relpath(_resolve(path.parent / sub, asset.file), out)
     child.meshdir = ""
     child.texturedir = ""
     child.modelfiledir = str(here) + os.sep
@@ -50,14 +62,19 @@ def scene_mjcf(scene, out: Path, here: Path) -> tuple[str, list[str]]:
         lx, ly, h = t.size
         world.add_geom(name=t.name, type=mujoco.mjtGeom.mjGEOM_BOX, size=[lx / 2, ly / 2, h / 2],
                        pos=[t.pos[0], t.pos[1], h / 2], rgba=list(TABLE_RGBA))
-    for item in scene.items:
-        if item.mjcf is None:
-            continue
-        frame = world.add_frame(pos=item.pos.tolist(), quat=item.quat.tolist())
-        spec.attach(_child(item.mjcf, out, here), prefix=f"{item.name}/", frame=frame)
-    try:
-        spec.compile()
-    except ValueError as exc:
-        raise InputError(None, f"the scene does not compile in MuJoCo: {' '.join(str(exc).split())}", "items") from None
-    notes = [f"{i.name}: no MJCF or URDF file; the MJCF scene leaves it out" for i in scene.items if i.mjcf is None]
-    return spec.to_xml(), notes
+    with warnings.catch_warnings(record=True) as caught, captured_stderr():
+        warnings.simplefilter("always")
+        for item in scene.items:
+            if item.mjcf is None:
+                continue
+            frame = world.add_frame(pos=item.pos.tolist(), quat=item.quat.tolist())
+            spec.attach(_child(item.mjcf, out, here), prefix=f"{item.name}/", frame=frame)
+        try:
+            spec.compile()
+        except ValueError as exc:
+            raise InputError(None, f"the scene does not compile in MuJoCo: {' '.join(str(exc).split())}", "items") from None
+        xml = spec.to_xml()
+    # An item's own global settings (timestep, gravity, ...) give way to the scene's: MuJoCo says so per item.
+    notes = sorted({" ".join(str(w.message).split()) for w in caught})
+    notes += [f"{i.name}: no MJCF or URDF file; the MJCF scene leaves it out" for i in scene.items if i.mjcf is None]
+    return xml, notes

@@ -7,11 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
-from sim_tests.simulator import JointInfo, Rollout, Simulator, captured_stderr, random_forces
-
-# Random joint accelerations used to shake a model (rad/s^2 or m/s^2 per unit effective inertia).
-SHAKE_ANGULAR = 2.0
-SHAKE_LINEAR = 0.2
+from sim_tests.simulator import SHAKE_ANGULAR, SHAKE_LINEAR, JointInfo, Rollout, Simulator, random_forces
+from twin.stdio import captured_stderr
 
 
 class MujocoSim(Simulator):

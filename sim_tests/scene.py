@@ -27,8 +27,10 @@ from twin.errors import InputError
 
 MANIFEST = "twin_scene.json"
 SCENE_CONTACT_TOL = 0.002  # m: deeper than this between two items at rest is a scene built in collision
-NAMED = ("body", "joint", "geom", "site", "mesh", "material", "texture", "actuator", "sensor", "tendon",
-         "camera", "light", "key", "equality")
+# Element kind -> MjModel's count of it (names must be unique within a kind).
+NAMED = {"body": "nbody", "joint": "njnt", "geom": "ngeom", "site": "nsite", "mesh": "nmesh", "material": "nmat",
+         "texture": "ntex", "actuator": "nu", "sensor": "nsensor", "tendon": "ntendon", "camera": "ncam",
+         "light": "nlight", "key": "nkey", "equality": "neq"}
 
 
 def scene_manifest(path: Path) -> dict | None:
@@ -46,8 +48,8 @@ def scene_manifest(path: Path) -> dict | None:
 def check_names(model, items: list[str], report: Report) -> None:
     """Unique names per element kind; every body, joint and actuator under an item's prefix."""
     dups, strays = [], []
-    for kind in NAMED:
-        n = getattr(model, f"n{kind}", 0)
+    for kind, count in NAMED.items():
+        n = getattr(model, count)
         names = [getattr(model, kind)(i).name for i in range(n)]
         named = [x for x in names if x]
         dups += [f"{kind} {x}" for x in sorted(set(named)) if named.count(x) > 1]

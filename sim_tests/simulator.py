@@ -7,13 +7,13 @@ not inertial frames). Joint values are radians / metres, by joint name.
 from __future__ import annotations
 
 import abc
-import contextlib
-import os
-import sys
-import tempfile
 from dataclasses import dataclass, field
 
 import numpy as np
+
+# Random joint accelerations every adapter shakes a model with (rad/s^2 or m/s^2 per unit effective inertia).
+SHAKE_ANGULAR = 2.0
+SHAKE_LINEAR = 0.2
 
 
 @dataclass
@@ -113,29 +113,6 @@ class Simulator(abc.ABC):
     def collides(self, a: str, b: str) -> bool:
         """Whether this simulator makes bodies ``a`` and ``b`` collide (its contact filters applied)."""
         return True
-
-
-@contextlib.contextmanager
-def captured_fd(fd: int):
-    """Capture what C libraries print on file descriptor ``fd`` (MuJoCo's compiler warnings go to 2, PyBullet's
-    banner to 1); ``buf["text"]`` holds it once the block ends."""
-    buf = {"text": ""}
-    for stream in (sys.stdout, sys.stderr):
-        stream.flush()
-    saved = os.dup(fd)
-    with tempfile.TemporaryFile(mode="w+b") as tmp:
-        os.dup2(tmp.fileno(), fd)
-        try:
-            yield buf
-        finally:
-            os.dup2(saved, fd)
-            os.close(saved)
-            tmp.seek(0)
-            buf["text"] = tmp.read().decode(errors="replace")
-
-
-def captured_stderr():
-    return captured_fd(2)
 
 
 def random_forces(rng: np.random.Generator, steps: int, n: int, smooth: int = 25) -> np.ndarray:

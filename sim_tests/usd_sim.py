@@ -14,8 +14,8 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from sim_tests.mujoco_sim import SHAKE_ANGULAR, SHAKE_LINEAR
-from sim_tests.simulator import JointInfo, Rollout, Simulator, captured_stderr, random_forces
+from sim_tests.simulator import SHAKE_ANGULAR, SHAKE_LINEAR, JointInfo, Rollout, Simulator, random_forces
+from twin.stdio import captured_stderr
 
 TIMESTEP = 0.002
 

@@ -315,6 +315,35 @@ def validate(
         raise typer.Exit(1)
 
 
+# ----------------------------------------------------------------------------------------- scene
+@app.command()
+def scene(
+    spec: Path = typer.Argument(..., help="Scene spec (JSON): items (twin export folders, robot MJCF/URDF/USD files) with poses, tables, floor."),
+    out: Path = typer.Option(..., "--out", help="Scene folder to write (replaced whole): scene.xml, scene.usda, twin_scene.json."),
+    check: bool = typer.Option(True, "--validate/--no-validate", help="Validate the scene once written (exit 1 on a failed check)."),
+    as_json: bool = typer.Option(False, "--json", help="Print a JSON summary."),
+) -> None:
+    """Place twins, robots and tables on a floor: one MJCF (each item attached under NAME/) and one USD
+    stage that references each twin's USD. Paths in the spec are relative to the spec file."""
+    from twin.app import pipeline
+
+    scn = pipeline.Scene.load(spec)
+    pipeline.check_out(out, spec, *[i.mjcf for i in scn.items], *[i.usd for i in scn.items])
+    files = scn.write(out)
+    rep = pipeline.validate(out) if check else None
+    summary = {"out": str(out), "files": {k: str(v) for k, v in files.items()},
+               "items": [i.name for i in scn.items], "tables": [t.name for t in scn.tables],
+               "validated": None if rep is None else rep.ok,
+               "failed": [] if rep is None else [f"{c.check} ({c.simulator})" for c in rep.failures]}
+    lines = [f"{k.upper():5s} {v}" for k, v in files.items()]
+    lines.append(f"{len(scn.items)} items ({', '.join(i.name for i in scn.items)}), {len(scn.tables)} tables")
+    if rep is not None:
+        lines.append(rep.table())
+    _emit(summary, as_json, lines)
+    if rep is not None and not rep.ok:
+        raise typer.Exit(1)
+
+
 # ----------------------------------------------------------------------------------------- eval
 @app.command("eval")
 def eval_cmd(

@@ -14,10 +14,14 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Iterable
 
+from export.scene import Scene
 from twin.atomic import check_not_input, check_replaceable
 from twin.capture import Capture
 from twin.errors import InputError
 from twin.model import Twin
+
+__all__ = ["Scene", "default_export_dir", "export", "find_labels", "load", "load_capture", "reconstruct",
+           "recon_config", "run_reconstruction", "validate"]
 
 BUNDLED_CAPTURE = Path(__file__).resolve().parents[2] / "assets" / "demo_capture"
 DEFAULT_LABELS = "auto"
