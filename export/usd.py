@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from export.asset import Asset, LinkSpec
+from export.asset import Asset, JointSpec, LinkSpec
 from twin.names import safe_name
 from twin.geometry import quat_from_matrix, rotation_between
 
@@ -57,6 +57,52 @@ def _vertex_colors(link: LinkSpec):
         return None
     vc = np.asarray(vc)[:, :3] / 255.0
     return None if np.allclose(vc, vc[0]) else vc
+
+
+def _joint_prim(stage, jp: str, j: JointSpec, body_path: dict[str, str], states: dict) -> None:
+    """One joint at prim path ``jp``: limits (revolute in degrees), frames, and a damping drive with the
+    joint's friction, armature and observed states as custom data."""
+    from pxr import Gf, Sdf, UsdPhysics
+
+    if j.type == "revolute":
+        joint = UsdPhysics.RevoluteJoint.Define(stage, jp)
+        joint.CreateLowerLimitAttr(float(np.degrees(j.lower)))
+        joint.CreateUpperLimitAttr(float(np.degrees(j.upper)))
+    elif j.type == "prismatic":
+        joint = UsdPhysics.PrismaticJoint.Define(stage, jp)
+        joint.CreateLowerLimitAttr(float(j.lower))
+        joint.CreateUpperLimitAttr(float(j.upper))
+    else:
+        joint = UsdPhysics.FixedJoint.Define(stage, jp)
+    joint.CreateBody0Rel().SetTargets([Sdf.Path(body_path[j.parent])])
+    joint.CreateBody1Rel().SetTargets([Sdf.Path(body_path[j.child])])
+    # Child frame origin, expressed in the parent's frame (0 in the child's own frame).
+    joint.CreateLocalPos0Attr(Gf.Vec3f(*[float(v) for v in j.xyz]))
+    joint.CreateLocalPos1Attr(Gf.Vec3f(0, 0, 0))
+    q = _quatf(quat_from_matrix(rotation_between(np.array([1.0, 0, 0]), j.axis)))
+    joint.CreateLocalRot0Attr(q)
+    joint.CreateLocalRot1Attr(q)
+    if j.type != "fixed":
+        joint.CreateAxisAttr(UsdPhysics.Tokens.x)
+        drive_kind = "angular" if j.type == "revolute" else "linear"
+        drive = UsdPhysics.DriveAPI.Apply(joint.GetPrim(), drive_kind)
+        # A velocity drive to zero with this damping = viscous joint damping; no stiffness.
+        drive.CreateTypeAttr("force")
+        drive.CreateStiffnessAttr(0.0)
+        d = j.dynamics
+        # USD angular drive damping is per degree: N m s / deg.
+        drive.CreateDampingAttr(float(d.damping * (np.pi / 180.0 if j.type == "revolute" else 1.0)))
+        drive.CreateMaxForceAttr(float(d.effort))
+        drive.CreateTargetVelocityAttr(0.0)
+        prim = joint.GetPrim()
+        prim.SetCustomDataByKey("twin:friction", float(d.friction))
+        prim.SetCustomDataByKey("twin:armature", float(d.armature))
+        prim.SetCustomDataByKey("twin:maxVelocity", float(d.velocity))
+        for state, cfg in states.items():
+            if j.name in cfg:
+                val = cfg[j.name]
+                prim.SetCustomDataByKey(f"twin:state:{state}",
+                                        float(np.degrees(val)) if j.type == "revolute" else float(val))
 
 
 def write_usd(asset: Asset, folder: Path, ascii_file: bool = True) -> Path:
@@ -103,46 +149,7 @@ def write_usd(asset: Asset, folder: Path, ascii_file: bool = True) -> Path:
     fixed.CreateLocalPos0Attr(Gf.Vec3f(*[float(v) for v in world_poses[asset.root.name][:3, 3]]))
     fixed.CreateLocalPos1Attr(Gf.Vec3f(0, 0, 0))
     for j in asset.joints:
-        jp = f"{root_path}/joints/{safe_name(j.name)}"
-        if j.type == "revolute":
-            joint = UsdPhysics.RevoluteJoint.Define(stage, jp)
-            joint.CreateLowerLimitAttr(float(np.degrees(j.lower)))
-            joint.CreateUpperLimitAttr(float(np.degrees(j.upper)))
-        elif j.type == "prismatic":
-            joint = UsdPhysics.PrismaticJoint.Define(stage, jp)
-            joint.CreateLowerLimitAttr(float(j.lower))
-            joint.CreateUpperLimitAttr(float(j.upper))
-        else:
-            joint = UsdPhysics.FixedJoint.Define(stage, jp)
-        joint.CreateBody0Rel().SetTargets([Sdf.Path(body_path[j.parent])])
-        joint.CreateBody1Rel().SetTargets([Sdf.Path(body_path[j.child])])
-        # Child frame origin, expressed in the parent's frame (0 in the child's own frame).
-        joint.CreateLocalPos0Attr(Gf.Vec3f(*[float(v) for v in j.xyz]))
-        joint.CreateLocalPos1Attr(Gf.Vec3f(0, 0, 0))
-        q = _quatf(quat_from_matrix(rotation_between(np.array([1.0, 0, 0]), j.axis)))
-        joint.CreateLocalRot0Attr(q)
-        joint.CreateLocalRot1Attr(q)
-        if j.type != "fixed":
-            joint.CreateAxisAttr(UsdPhysics.Tokens.x)
-            drive_kind = "angular" if j.type == "revolute" else "linear"
-            drive = UsdPhysics.DriveAPI.Apply(joint.GetPrim(), drive_kind)
-            # A velocity drive to zero with this damping = viscous joint damping; no stiffness.
-            drive.CreateTypeAttr("force")
-            drive.CreateStiffnessAttr(0.0)
-            d = j.dynamics
-            # USD angular drive damping is per degree: N m s / deg.
-            drive.CreateDampingAttr(float(d.damping * (np.pi / 180.0 if j.type == "revolute" else 1.0)))
-            drive.CreateMaxForceAttr(float(d.effort))
-            drive.CreateTargetVelocityAttr(0.0)
-            prim = joint.GetPrim()
-            prim.SetCustomDataByKey("twin:friction", float(d.friction))
-            prim.SetCustomDataByKey("twin:armature", float(d.armature))
-            prim.SetCustomDataByKey("twin:maxVelocity", float(d.velocity))
-            for state, cfg in asset.states.items():
-                if j.name in cfg:
-                    val = cfg[j.name]
-                    prim.SetCustomDataByKey(f"twin:state:{state}",
-                                            float(np.degrees(val)) if j.type == "revolute" else float(val))
+        _joint_prim(stage, f"{root_path}/joints/{safe_name(j.name)}", j, body_path, asset.states)
     stage.GetRootLayer().customLayerData = {"twin:asset": asset.name, "twin:units": "m, kg, deg (revolute limits)"}
     stage.GetRootLayer().Save()
     return path

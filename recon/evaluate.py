@@ -235,6 +235,52 @@ def _mean(values: list[float | None]) -> float | None:
     return float(np.mean(vals)) if vals else None
 
 
+def _pair_metrics(movable, pred_axis, pred_motion, gt_joints, pr_s, gt_s):
+    """Every (predicted k, true i) pair's metrics and the matching cost [K, I] (coarse CD-m + axis
+    errors + a type-mismatch penalty), from the predicted axes/motions and both sides' surface samples."""
+    n_gt = len(gt_joints)
+    pair: dict[tuple[int, int], dict[str, Any]] = {}
+    cost = np.zeros((len(movable), n_gt))
+    for k, j in enumerate(movable):
+        p_kind = joint_kind(j.type)
+        d_p, o_p = pred_axis[k]
+        for i, g in enumerate(gt_joints):
+            ang = axis_angle_error(d_p, g["d"])
+            if g["type"] == PRISMATIC:
+                pos = 0.0
+            elif p_kind == REVOLUTE:
+                pos = axis_position_error(o_p, d_p, g["o"], g["d"])
+            else:
+                pos = None
+            motion = part_motion_error(pred_motion[k], g["motion"], g["type"])
+            cd_coarse = float(np.mean([_cd(pr_s[s]["dynamic"][k], gt_s[s]["dynamic"][i], coarse=True)
+                                       for s in STATES]))
+            pair[k, i] = {"axis_ang": ang, "axis_pos": pos, "part_motion": motion,
+                          "type_correct": p_kind == g["type"]}
+            cost[k, i] = cd_coarse + ang + (pos or 0.0) + (0.0 if p_kind == g["type"] else TYPE_MISMATCH_COST)
+    return pair, cost
+
+
+def _joint_entries(gt_joints, by_gt: dict[int, int], pair, movable) -> list[dict[str, Any]]:
+    """One report entry per true movable part (in ``trans.json`` order), with its matched prediction's metrics."""
+    joints = []
+    for i, g in enumerate(gt_joints):
+        entry: dict[str, Any] = {"gt_index": i, "gt_type": g["type"],
+                                 "part_motion_unit": "deg" if g["type"] == REVOLUTE else "m"}
+        if i in by_gt:
+            k = by_gt[i]
+            m = pair[k, i]
+            entry.update({"pred_part": movable[k].child, "pred_joint": movable[k].name,
+                          "pred_type": joint_kind(movable[k].type), "type_correct": bool(m["type_correct"]),
+                          "axis_ang": _f(m["axis_ang"]), "axis_pos": _f(m["axis_pos"]),
+                          "part_motion": _f(m["part_motion"]), "cd_m": _f(m["cd_m"])})
+        else:
+            entry.update({"pred_part": None, "pred_joint": None, "pred_type": None, "type_correct": None,
+                          "axis_ang": None, "axis_pos": None, "part_motion": None, "cd_m": None})
+        joints.append(entry)
+    return joints
+
+
 def evaluate(pred: Twin, gt_dir: str | Path, n_samples: int = 10000, seed: int = 0, *,
              filter_components: bool = True) -> dict[str, Any]:
     """Metrics of ``pred`` against the peer-format ground truth of the capture folder ``gt_dir``.
@@ -279,46 +325,13 @@ def evaluate(pred: Twin, gt_dir: str | Path, n_samples: int = 10000, seed: int =
                 "dynamic": [_Sampled(_posed(clean, groups[j.child], poses[s]), n_samples, seed) for j in movable]}
             for s in STATES}
 
-    # Every (pred k, true i) pair's metrics, and the matching cost.
-    pair: dict[tuple[int, int], dict[str, Any]] = {}
-    cost = np.zeros((len(movable), n_gt))
-    for k, j in enumerate(movable):
-        p_kind = joint_kind(j.type)
-        d_p, o_p = pred_axis[k]
-        for i, g in enumerate(gt_joints):
-            ang = axis_angle_error(d_p, g["d"])
-            if g["type"] == PRISMATIC:
-                pos = 0.0
-            elif p_kind == REVOLUTE:
-                pos = axis_position_error(o_p, d_p, g["o"], g["d"])
-            else:
-                pos = None
-            motion = part_motion_error(pred_motion[k], g["motion"], g["type"])
-            cd_coarse = float(np.mean([_cd(pr_s[s]["dynamic"][k], gt_s[s]["dynamic"][i], coarse=True)
-                                       for s in STATES]))
-            pair[k, i] = {"axis_ang": ang, "axis_pos": pos, "part_motion": motion,
-                          "type_correct": p_kind == g["type"]}
-            cost[k, i] = cd_coarse + ang + (pos or 0.0) + (0.0 if p_kind == g["type"] else TYPE_MISMATCH_COST)
+    pair, cost = _pair_metrics(movable, pred_axis, pred_motion, gt_joints, pr_s, gt_s)
     matches = match_parts(cost)
     by_gt = {i: k for k, i in matches}
     for k, i in matches:  # the reported CD-m: all samples
         pair[k, i]["cd_m"] = float(np.mean([_cd(pr_s[s]["dynamic"][k], gt_s[s]["dynamic"][i]) for s in STATES]))
 
-    joints = []
-    for i, g in enumerate(gt_joints):
-        entry: dict[str, Any] = {"gt_index": i, "gt_type": g["type"],
-                                 "part_motion_unit": "deg" if g["type"] == REVOLUTE else "m"}
-        if i in by_gt:
-            k = by_gt[i]
-            m = pair[k, i]
-            entry.update({"pred_part": movable[k].child, "pred_joint": movable[k].name,
-                          "pred_type": joint_kind(movable[k].type), "type_correct": bool(m["type_correct"]),
-                          "axis_ang": _f(m["axis_ang"]), "axis_pos": _f(m["axis_pos"]),
-                          "part_motion": _f(m["part_motion"]), "cd_m": _f(m["cd_m"])})
-        else:
-            entry.update({"pred_part": None, "pred_joint": None, "pred_type": None, "type_correct": None,
-                          "axis_ang": None, "axis_pos": None, "part_motion": None, "cd_m": None})
-        joints.append(entry)
+    joints = _joint_entries(gt_joints, by_gt, pair, movable)
 
     cd_s = float(np.mean([_cd(pr_s[s]["static"], gt_s[s]["static"]) for s in STATES]))
     cd_w = float(np.mean([_cd(pr_s[s]["whole"], gt_s[s]["whole"]) for s in STATES]))

@@ -105,7 +105,7 @@ def part_clouds(views: dict[str, list[TrainView]], part: int, max_points: int = 
     return out, cols
 
 
-def _icp(src: np.ndarray, dst: np.ndarray, init: np.ndarray, max_dist: float, voxel: float, iterations: int = 60):
+def icp(src: np.ndarray, dst: np.ndarray, init: np.ndarray, max_dist: float, voxel: float, iterations: int = 60):
     """Point-to-plane ICP in three rounds of shrinking correspondence distance; (T, fitness, inlier RMSE)."""
     o3d = open3d()
     a = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(src))
@@ -169,12 +169,12 @@ def estimate_part_motion(clouds: dict[str, np.ndarray], canonical: str, other: s
         inits += [T, np.eye(4)]
     if len(inits) > 3:
         # Many starts: a coarse pass for all, then the full-resolution pass for the best few.
-        coarse = [(_icp(src, dst, T0, 2 * max_dist, 2 * voxel, iterations=20), T0) for T0 in inits]
+        coarse = [(icp(src, dst, T0, 2 * max_dist, 2 * voxel, iterations=20), T0) for T0 in inits]
         coarse.sort(key=lambda r: -r[0][1])
         inits = [r[0][0] for r in coarse[:4]]
-    results = [_icp(src, dst, T0, max_dist, voxel) for T0 in inits]
+    results = [icp(src, dst, T0, max_dist, voxel) for T0 in inits]
     T, fit, rmse = _pick(results, src, dst, colours, canonical, other, max_dist)
-    t_fit, t_rmse, t_best = _translation_fit(src, dst, T[:3, 3] + T[:3, :3] @ src.mean(0) - src.mean(0),
+    t_fit, t_rmse, t_best = translation_fit(src, dst, T[:3, 3] + T[:3, :3] @ src.mean(0) - src.mean(0),
                                              max_dist, voxel)
     return PartMotion(T[:3, :3].copy(), T[:3, 3].copy(), fit, rmse, n_m, t_fit, t_rmse, t_best)
 
@@ -224,7 +224,7 @@ def _inliers(tree, x: np.ndarray, max_dist: float) -> tuple[float, float]:
     return float(ok.mean()), (float(np.sqrt(np.mean(dist[ok] ** 2))) if ok.any() else float("inf"))
 
 
-def _translation_fit(src: np.ndarray, dst: np.ndarray, t0: np.ndarray, max_dist: float, voxel: float,
+def translation_fit(src: np.ndarray, dst: np.ndarray, t0: np.ndarray, max_dist: float, voxel: float,
                      iters: int = 30) -> tuple[float, float, np.ndarray]:
     """Point-to-plane ICP with the rotation held at the identity: fitness, inlier RMSE, the translation.
 

@@ -50,7 +50,7 @@ from scipy.optimize import minimize
 from scipy.spatial.transform import Rotation
 
 from recon.labels import PartLabels
-from recon.motion_init import (PartMotion, _icp, _translation_fit, estimate_part_motion, hinge_axis, hinge_fit,
+from recon.motion_init import (PartMotion, icp, translation_fit, estimate_part_motion, hinge_axis, hinge_fit,
                                ransac_rigid)
 from twin.capture import STATES, Capture, View
 from twin.errors import CaptureError
@@ -470,13 +470,13 @@ class _Scene:
         """
         if len(start_pts) < 10 or len(end_pts) < 10:
             return m
-        T, fit, rmse = _icp(start_pts, end_pts, _as_matrix(m), 2 * self.voxel, self.voxel)
+        T, fit, rmse = icp(start_pts, end_pts, _as_matrix(m), 2 * self.voxel, self.voxel)
         rigid = PartMotion(T[:3, :3].copy(), T[:3, 3].copy(), fit, rmse, m.n_matches)
         if rigid.angle_deg > SLIDE_DEG:
             R, t, fit, rmse = hinge_fit(start_pts, end_pts, rigid.R, rigid.T, 2 * self.voxel, self.voxel)
             return PartMotion(R, t, fit, rmse, m.n_matches)
         c = start_pts.mean(0)
-        t_fit, t_rmse, t = _translation_fit(start_pts, end_pts, m.R @ c + m.T - c, 2 * self.voxel, self.voxel)
+        t_fit, t_rmse, t = translation_fit(start_pts, end_pts, m.R @ c + m.T - c, 2 * self.voxel, self.voxel)
         return PartMotion(np.eye(3), t, t_fit, t_rmse, m.n_matches)
 
     def point_fit(self, m: PartMotion, s: str) -> np.ndarray:

@@ -204,29 +204,13 @@ def twin_from_model(model: ArticulatedGaussians, views: dict[str, list[TrainView
     return Twin(name=name, parts=parts, joints=joints, canonical_state=canonical, provenance=provenance)
 
 
-def reconstruct(capture: Capture, labels: PartLabels | None = None, cfg: ReconConfig | None = None,
-                device: str = "cpu", seed: int = 0, progress: Progress | None = None,
-                name: str | None = None) -> Reconstruction:
-    """Reconstruct a twin from ``capture`` (the GaussianArt method; see the module docs of recon/)."""
-    cfg = cfg or ReconConfig()
-    t_start = time.perf_counter()
-    torch.manual_seed(seed)
-    rng = np.random.default_rng(seed)
-    labels = labels or labels_from_capture(capture)
-    if labels.n_parts < 2:
-        raise InputError(capture.root, "the part labels hold fewer than 2 parts: nothing articulates")
-    dev = torch.device(device)
-    if dev.type == "cuda" and not torch.cuda.is_available():
-        raise InputError(None, "CUDA is not available on this machine; use --device cpu", "--device")
-    views = training_views(capture, labels, cfg.max_resolution, dev)
-    extent, centre = _extent(views)
-    canonical = cfg.canonical if cfg.canonical != "auto" else choose_canonical(views, labels)
-    other = "end" if canonical == "start" else "start"
-    timings = {}
-    events = [f"canonical state: {canonical} ({'chosen by visibility' if cfg.canonical == 'auto' else 'given'})"]
+def initial_motions(views: dict[str, list[TrainView]], labels: PartLabels, cfg: ReconConfig, canonical: str,
+                    other: str, extent: float, rng: np.random.Generator, events: list[str]):
+    """Correspondences between the states and each part's initial rigid motion (registration), the static
+    part, and the matches that agree with the motions (the trajectory loss's). Appends to ``events``.
 
-    # ---------------------------------------------------------------- correspondences and motion init
-    t0 = time.perf_counter()
+    Returns ``(motions, static, traj)``: a :class:`PartMotion` per part, the static part's index, :class:`Matches`.
+    """
     raw = match_states(views[canonical], views[other], cfg.traj_neighbour_views, cfg.sift_features, cfg.sift_ratio)
     same = _same_part_matches(raw)
     filtered = locality_filter(same, cfg.traj_radius, cfg.traj_radius_out)
@@ -254,6 +238,33 @@ def reconstruct(capture: Capture, labels: PartLabels | None = None, cfg: ReconCo
     for k, mo in enumerate(motions):
         events.append(f"part {k}: initial motion {mo.angle_deg:.1f} deg, {np.linalg.norm(mo.T) * 1000:.0f} mm "
                       f"(ICP fitness {mo.fitness:.2f}, {mo.n_matches} matches){' [static]' if k == static else ''}")
+    return motions, static, traj
+
+
+def reconstruct(capture: Capture, labels: PartLabels | None = None, cfg: ReconConfig | None = None,
+                device: str = "cpu", seed: int = 0, progress: Progress | None = None,
+                name: str | None = None) -> Reconstruction:
+    """Reconstruct a twin from ``capture`` (the GaussianArt method; see the module docs of recon/)."""
+    cfg = cfg or ReconConfig()
+    t_start = time.perf_counter()
+    torch.manual_seed(seed)
+    rng = np.random.default_rng(seed)
+    labels = labels or labels_from_capture(capture)
+    if labels.n_parts < 2:
+        raise InputError(capture.root, "the part labels hold fewer than 2 parts: nothing articulates")
+    dev = torch.device(device)
+    if dev.type == "cuda" and not torch.cuda.is_available():
+        raise InputError(None, "CUDA is not available on this machine; use --device cpu", "--device")
+    views = training_views(capture, labels, cfg.max_resolution, dev)
+    extent, centre = _extent(views)
+    canonical = cfg.canonical if cfg.canonical != "auto" else choose_canonical(views, labels)
+    other = "end" if canonical == "start" else "start"
+    timings = {}
+    events = [f"canonical state: {canonical} ({'chosen by visibility' if cfg.canonical == 'auto' else 'given'})"]
+
+    # ---------------------------------------------------------------- correspondences and motion init
+    t0 = time.perf_counter()
+    motions, static, traj = initial_motions(views, labels, cfg, canonical, other, extent, rng, events)
     timings["motion_init"] = time.perf_counter() - t0
 
     # ---------------------------------------------------------------- Gaussians and training

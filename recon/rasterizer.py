@@ -265,28 +265,22 @@ class _Pairs:
     radii: Tensor
 
 
-@torch.no_grad()
-def _build_pairs(geo, z, cov, valid, width, height, min_transmittance, want_median) -> _Pairs:
-    """Every (pixel, Gaussian) pair inside the Gaussian's alpha >= 1/255 ellipse, sorted by pixel
-    then front to back, with its alpha and compositing weight; minus the pairs behind early
-    termination.
+# A hair of padding so that round-off never leaves out a pixel whose alpha is >= 1/255; the alpha test
+# in :func:`_pair_alpha` makes the decision.
+FOOTPRINT_PAD = 1.0 + 1e-4
 
-    Args (all detached):
-        geo: [N, 6] :func:`_pack_geometry`. z: [N] camera depth. cov: [N, 3] (a, b, c) 2D
-        covariance. valid: [N] z >= near.
-    """
-    dev, dt = geo.device, geo.dtype
-    n_pix = width * height
-    i32, i64 = torch.int32, torch.int64
+
+def _footprints(geo, cov, valid, width: int, height: int):
+    """Each Gaussian's pixel box: ``(vis, r2, y0, ny, radii)``, [N] each -- visible (in front, on the image,
+    opaque enough), the squared Mahalanobis radius of its alpha >= 1/255 ellipse, first row, row count,
+    and the radius in pixels (int32, 0 when not visible)."""
     u, v, log_o = geo[:, 0], geo[:, 1], geo[:, 5]
     # Exact footprint: alpha >= 1/255  <=>  d^T Sigma2d^-1 d <= r2 = 2 ln(255 o). Its bounding
     # box has half extents sqrt(r2 a), sqrt(r2 c) (a, c: the covariance's diagonal).
     r2 = 2.0 * (log_o + math.log(255.0))
     vis = valid & (r2 > 0)
     r2 = torch.where(vis, r2, torch.zeros_like(r2))
-    # A hair of padding so that round-off never leaves out a pixel whose alpha is >= 1/255; the
-    # alpha test in :func:`_pair_alpha` makes the decision.
-    pad = 1.0 + 1e-4
+    pad = FOOTPRINT_PAD
     ex = torch.sqrt(r2 * cov[:, 0]) * pad + 1e-4
     ey = torch.sqrt(r2 * cov[:, 2]) * pad + 1e-4
     # Column j is inside when its centre j + 0.5 lies in [u - ex, u + ex] (same for rows).
@@ -296,22 +290,29 @@ def _build_pairs(geo, z, cov, valid, width, height, min_transmittance, want_medi
     y1 = torch.floor(v + ey - 0.5).clamp(-1, height - 1)
     ny = (y1 - y0 + 1).clamp(min=0)
     vis = vis & (x1 >= x0) & (ny > 0)
-    radii = torch.where(vis, torch.ceil(torch.maximum(ex, ey)), torch.zeros_like(ex)).to(i32)
+    radii = torch.where(vis, torch.ceil(torch.maximum(ex, ey)), torch.zeros_like(ex)).to(torch.int32)
 
-    # Visible Gaussians front to back (stable: equal depths keep index order).
-    n_vis = int(vis.sum())
-    order = torch.argsort(torch.where(vis, z, torch.full_like(z, math.inf)), stable=True)[:n_vis]
-    geo_o = geo.index_select(0, order)
+    return vis, r2, y0, ny, radii
 
+
+def _expand_rows(geo_o, ny_o, r2_o, y0_o, width: int):
+    """Expand each visible Gaussian (front to back) into the rows of its box, and each row into its pairs.
+
+    Returns ``(pid_u, rank_u, row_start, cnt)``: per pair [P] its pixel index (int64) and its Gaussian's
+    rank (int32), grouped by Gaussian; per Gaussian its first row [V]; per row its pair count [R].
+    """
+    dev, dt = geo_o.device, geo_o.dtype
+    i32, i64 = torch.int32, torch.int64
+    pad = FOOTPRINT_PAD
+    n_vis = geo_o.shape[0]
     # Expand each Gaussian into the rows of its box, and each row into the span of columns where
     # the ellipse d^T Q d <= r2 (Q = [[A, B], [B, C]], the conic) crosses the row's centre line:
     # for row offset dy, dx lies in (-B dy +- sqrt(A r2 - det(Q) dy^2)) / A.
-    ny_o = ny.index_select(0, order).to(i32)
     n_rows = int(ny_o.sum()) if n_vis else 0
     row_rank = torch.repeat_interleave(torch.arange(n_vis, device=dev, dtype=i32), ny_o, output_size=n_rows)
     row_start = torch.cumsum(ny_o, 0, dtype=i32) - ny_o
     per_row = torch.stack([geo_o[:, 0], geo_o[:, 1], geo_o[:, 2], geo_o[:, 3], geo_o[:, 4],
-                           r2.index_select(0, order), y0.index_select(0, order) - row_start.to(dt)],
+                           r2_o, y0_o - row_start.to(dt)],
                           dim=-1).index_select(0, row_rank)
     gu, gv, qa, qb, qc, gr2, gy0 = per_row.unbind(-1)  # qa = -A/2, qb = -B, qc = -C/2
     row = gy0 + torch.arange(n_rows, device=dev, dtype=dt)
@@ -329,6 +330,34 @@ def _build_pairs(geo, z, cov, valid, width, height, min_transmittance, want_medi
     pr = torch.repeat_interleave(torch.stack([base, row_rank], dim=-1), cnt, dim=0, output_size=n_pairs)
     pid_u = (pr[:, 0] + torch.arange(n_pairs, device=dev, dtype=i32)).to(i64)  # grouped by Gaussian
     rank_u = pr[:, 1]
+
+    return pid_u, rank_u, row_start, cnt
+
+
+@torch.no_grad()
+def _build_pairs(geo, z, cov, valid, width, height, min_transmittance, want_median) -> _Pairs:
+    """Every (pixel, Gaussian) pair inside the Gaussian's alpha >= 1/255 ellipse, sorted by pixel
+    then front to back, with its alpha and compositing weight; minus the pairs behind early
+    termination.
+
+    Args (all detached):
+        geo: [N, 6] :func:`_pack_geometry`. z: [N] camera depth. cov: [N, 3] (a, b, c) 2D
+        covariance. valid: [N] z >= near.
+    """
+    dev, dt = geo.device, geo.dtype
+    n_pix = width * height
+    i32, i64 = torch.int32, torch.int64
+    vis, r2, y0, ny, radii = _footprints(geo, cov, valid, width, height)
+
+    # Visible Gaussians front to back (stable: equal depths keep index order).
+    n_vis = int(vis.sum())
+    order = torch.argsort(torch.where(vis, z, torch.full_like(z, math.inf)), stable=True)[:n_vis]
+    geo_o = geo.index_select(0, order)
+
+    ny_o = ny.index_select(0, order).to(i32)
+    pid_u, rank_u, row_start, cnt = _expand_rows(geo_o, ny_o, r2.index_select(0, order), y0.index_select(0, order),
+                                                 width)
+    n_pairs = int(pid_u.numel())
 
     # Group by pixel with a small key, stably, so that each pixel's pairs stay front to back.
     key, perm = torch.sort(pid_u.to(_pixel_key_dtype(n_pix)), stable=True)

@@ -45,6 +45,48 @@ def _rotmat(quats: Tensor) -> Tensor:
     return torch.stack(cols, dim=-1)
 
 
+def _project(pc: Tensor, zs: Tensor, quats: Tensor, scales: Tensor, Rv: Tensor, K: Tensor, width: int, height: int,
+             eps2d: float) -> tuple[Tensor, Tensor, Tensor]:
+    """EWA splatting: 2D covariance ``J Rv Sigma Rv^T J^T + eps2d I`` [N, 2, 2], its inverse (the conic)
+    and the projected centres [N, 2] in pixels, from camera-frame centres ``pc`` [N, 3] and depths ``zs`` [N]."""
+    dt, dev = pc.dtype, pc.device
+    R = _rotmat(quats)
+    S = torch.diag_embed(scales)
+    Sigma = R @ S @ S.transpose(-1, -2) @ R.transpose(-1, -2)
+    Sigma_cam = Rv @ Sigma @ Rv.T
+    fx, fy, cx, cy = K[0, 0], K[1, 1], K[0, 2], K[1, 2]
+    xlo, xhi, ylo, yhi = fov_limits(K, width, height)
+    xz = (pc[:, 0] / zs).clamp(xlo, xhi)
+    yz = (pc[:, 1] / zs).clamp(ylo, yhi)
+    zero = torch.zeros_like(zs)
+    J = torch.stack([
+        torch.stack([fx / zs, zero, -fx * xz / zs], dim=-1),
+        torch.stack([zero, fy / zs, -fy * yz / zs], dim=-1),
+    ], dim=-2)  # [N, 2, 3]
+    cov2d = J @ Sigma_cam @ J.transpose(-1, -2) + eps2d * torch.eye(2, dtype=dt, device=dev)
+    conic = torch.linalg.inv(cov2d)  # [N, 2, 2]
+    uv = torch.stack([fx * pc[:, 0] / zs + cx, fy * pc[:, 1] / zs + cy], dim=-1)  # [N, 2]
+    return cov2d, conic, uv
+
+
+def _radii(cov2d: Tensor, uv: Tensor, opacities: Tensor, valid: Tensor, width: int, height: int) -> Tensor:
+    """Footprint radii [N] (int32 pixels) by the fast path's definition: the half extent of the box where
+    alpha >= 1/255; 0 for a Gaussian behind the camera, transparent or off the image."""
+    r2 = 2.0 * torch.log((opacities * 255.0).clamp(min=1e-30))
+    ex = torch.sqrt(r2.clamp(min=0) * cov2d[:, 0, 0]) * (1.0 + 1e-5) + 1e-6
+    ey = torch.sqrt(r2.clamp(min=0) * cov2d[:, 1, 1]) * (1.0 + 1e-5) + 1e-6
+    u, v = uv.unbind(-1)
+
+    def overlaps(c: Tensor, e: Tensor, size: int) -> Tensor:
+        first = torch.ceil(c - e - 0.5).clamp(min=0)
+        last = torch.floor(c + e - 0.5).clamp(max=size - 1)
+        return last >= first
+
+    inside = overlaps(u, ex, width) & overlaps(v, ey, height)
+    vis = valid & (opacities > ALPHA_MIN) & (r2 > 0) & inside
+    return torch.where(vis, torch.ceil(torch.maximum(ex, ey)), torch.zeros_like(ex)).to(torch.int32).detach()
+
+
 def rasterize_reference(
     means: Tensor,  # [N, 3]
     quats: Tensor,  # [N, 4]
@@ -70,23 +112,7 @@ def rasterize_reference(
     valid = z >= near
     zs = torch.where(valid, z, torch.ones_like(z))
 
-    # 3D covariance, then EWA: Sigma2d = J Rv Sigma Rv^T J^T + eps2d I.
-    R = _rotmat(quats)
-    S = torch.diag_embed(scales)
-    Sigma = R @ S @ S.transpose(-1, -2) @ R.transpose(-1, -2)
-    Sigma_cam = Rv @ Sigma @ Rv.T
-    fx, fy, cx, cy = K[0, 0], K[1, 1], K[0, 2], K[1, 2]
-    xlo, xhi, ylo, yhi = fov_limits(K, width, height)
-    xz = (pc[:, 0] / zs).clamp(xlo, xhi)
-    yz = (pc[:, 1] / zs).clamp(ylo, yhi)
-    zero = torch.zeros_like(zs)
-    J = torch.stack([
-        torch.stack([fx / zs, zero, -fx * xz / zs], dim=-1),
-        torch.stack([zero, fy / zs, -fy * yz / zs], dim=-1),
-    ], dim=-2)  # [N, 2, 3]
-    cov2d = J @ Sigma_cam @ J.transpose(-1, -2) + eps2d * torch.eye(2, dtype=dt, device=dev)
-    conic = torch.linalg.inv(cov2d)  # [N, 2, 2]
-    uv = torch.stack([fx * pc[:, 0] / zs + cx, fy * pc[:, 1] / zs + cy], dim=-1)  # [N, 2]
+    cov2d, conic, uv = _project(pc, zs, quats, scales, Rv, K, width, height, eps2d)
 
     # Every pixel centre against every Gaussian.
     jj, ii = torch.meshgrid(torch.arange(width, dtype=dt, device=dev), torch.arange(height, dtype=dt, device=dev),
@@ -115,19 +141,6 @@ def rasterize_reference(
         zm = z[order][first]
         med = torch.where(has, zm, torch.zeros_like(zm)).reshape(height, width)
 
-    # Footprint radii by the same definition as the fast path (alpha >= 1/255 box half extent).
-    r2 = 2.0 * torch.log((opacities * 255.0).clamp(min=1e-30))
-    ex = torch.sqrt(r2.clamp(min=0) * cov2d[:, 0, 0]) * (1.0 + 1e-5) + 1e-6
-    ey = torch.sqrt(r2.clamp(min=0) * cov2d[:, 1, 1]) * (1.0 + 1e-5) + 1e-6
-    u, v = uv.unbind(-1)
-
-    def overlaps(c: Tensor, e: Tensor, size: int) -> Tensor:
-        first = torch.ceil(c - e - 0.5).clamp(min=0)
-        last = torch.floor(c + e - 0.5).clamp(max=size - 1)
-        return last >= first
-
-    inside = overlaps(u, ex, width) & overlaps(v, ey, height)
-    vis = valid & (opacities > ALPHA_MIN) & (r2 > 0) & inside
-    radii = torch.where(vis, torch.ceil(torch.maximum(ex, ey)), torch.zeros_like(ex)).to(torch.int32).detach()
+    radii = _radii(cov2d, uv, opacities, valid, width, height)
     return RenderOutput(features=feats, depth=depth, alpha=acc, median_depth=med, radii=radii, means2d=uv,
                         num_pairs=int((w > 0).sum()))

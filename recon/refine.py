@@ -15,7 +15,7 @@ import torch
 
 from recon.data import TrainView, backproject
 from recon.gaussians import ArticulatedGaussians, rotmat_to_quat
-from recon.motion_init import _icp, _translation_fit
+from recon.motion_init import icp, translation_fit
 from recon.rasterizer import rasterize
 
 
@@ -67,13 +67,13 @@ def refine_motions(model: ArticulatedGaussians, views: dict[str, list[TrainView]
             fit0, rmse0 = _fitness(src, dst, T1, md, vx)
             if bool(model.prismatic[k]):
                 # forward and backward fits averaged: partial overlap biases each the opposite way
-                fit, rmse, tf = _translation_fit(src, dst, T1[:3, 3], md, vx)
-                _, _, tb = _translation_fit(dst, src, -T1[:3, 3], md, vx)
+                fit, rmse, tf = translation_fit(src, dst, T1[:3, 3], md, vx)
+                _, _, tb = translation_fit(dst, src, -T1[:3, 3], md, vx)
                 Tn = np.eye(4)
                 Tn[:3, 3] = (tf - tb) / 2
                 fit, rmse = _fitness(src, dst, Tn, md, vx)
             else:
-                Tn, fit, rmse = _icp(src, dst, T1, md, vx)
+                Tn, fit, rmse = icp(src, dst, T1, md, vx)
             # ICP from a close start is reliable; refuse it only if it lost much of the part's overlap.
             if fit >= 0.95 * fit0:
                 T1 = Tn

@@ -137,21 +137,9 @@ def _rgba(el: ET.Element, materials: dict[str, np.ndarray], path: Path, where: s
     return materials.get(mat.get("name", ""))
 
 
-def load_urdf(path: str | Path, scale: float = 1.0) -> Twin:
-    """Read a URDF into a twin at the URDF's zero configuration (fixed base at its root link).
-
-    ``scale`` multiplies every length (meshes, joint origins, prismatic limits): dataset models
-    are size-normalised (PartNet-Mobility's fit a unit box), not in metres. Each part's meshes are
-    merged and repaired (:func:`twin.meshes.repaired`).
-    """
-    path = Path(path)
-    if not (isinstance(scale, (int, float)) and math.isfinite(scale) and scale > 0):
-        raise AssetError(path, f"scale must be a positive number, got {scale!r}", "--scale")
-    if not path.is_file():
-        raise AssetError(path, "no such URDF file")
-    root_el = read_xml_safely(path)
-    if root_el.tag != "robot":
-        raise AssetError(path, f"root element is <{root_el.tag}>, expected <robot>")
+def _elements(root_el: ET.Element, path: Path):
+    """``(materials, links, joints)``: named colours (rgba [4]), link elements by name, and per joint
+    ``(element, type, parent link, child link, where)``; a bad element raises naming it."""
     materials = {}
     for m in root_el.findall("material"):
         c = m.find("color")
@@ -176,12 +164,12 @@ def load_urdf(path: str | Path, scale: float = 1.0) -> Twin:
         if parent is None or child is None or parent.get("link") not in links or child.get("link") not in links:
             raise AssetError(path, "parent/child must name existing links", where)
         joints.append((jt, jtype, parent.get("link"), child.get("link"), where))
-    children = {c for _, _, _, c, _ in joints}
-    roots = [n for n in links if n not in children]
-    if len(roots) != 1:
-        raise AssetError(path, f"expected one root link, found {roots}")
-    # Forward kinematics at q = 0: world transform of every link frame.
-    world = {roots[0]: np.eye(4)}
+    return materials, links, joints
+
+
+def _link_frames(root: str, joints, path: Path) -> dict[str, np.ndarray]:
+    """Forward kinematics at q = 0: the world (4, 4) transform of every link frame."""
+    world = {root: np.eye(4)}
     pending = list(joints)
     while pending:
         progressed = False
@@ -193,6 +181,79 @@ def load_urdf(path: str | Path, scale: float = 1.0) -> Twin:
                 progressed = True
         if not progressed:
             raise AssetError(path, "the joints do not form a tree from the root link")
+    return world
+
+
+def _part_mesh(g: str, members: list[str], links, world, materials, path: Path, scale: float) -> trimesh.Trimesh:
+    """One part's mesh: the visual (else collision) geometry of its links, posed, coloured, merged, repaired
+    and scaled to metres."""
+    meshes = []
+    for n in members:
+        lk = links[n]
+        elems = lk.findall("visual") or lk.findall("collision")
+        for k, el in enumerate(elems):
+            geom = el.find("geometry")
+            if geom is None:
+                continue
+            m = _geometry_mesh(path, geom, f"link[{n}]/{el.tag}[{k}]/geometry")
+            if m is None:
+                continue
+            m.apply_transform(world[n] @ _origin(el, path, f"link[{n}]/{el.tag}[{k}]"))
+            rgba = _rgba(el, materials, path, f"link[{n}]/{el.tag}[{k}]")
+            if rgba is not None:
+                m.visual = trimesh.visual.ColorVisuals(m, vertex_colors=np.tile((rgba * 255).astype(np.uint8),
+                                                                                 (len(m.vertices), 1)))
+            meshes.append(m)
+    if not meshes:
+        raise AssetError(path, f"link {g!r} (and the links fixed to it) has no visual or collision geometry")
+    mesh = repaired(trimesh.util.concatenate(meshes))
+    mesh.apply_scale(scale)
+    if len(mesh.faces) == 0:
+        raise AssetError(path, f"link {g!r} (and the links fixed to it): its meshes have no non-degenerate triangle")
+    return mesh
+
+
+def _joint_axis_limits(jt: ET.Element, jtype: str, Tw: np.ndarray, path: Path, where: str):
+    """``(axis (3,) in the world frame, lower, upper)`` of a movable joint whose frame is ``Tw`` at q = 0
+    (limits in the URDF's units; continuous joints get +-CONTINUOUS_LIMIT)."""
+    axis_local = _floats(jt.find("axis"), "xyz", 3, [1, 0, 0], path, where + "/axis")
+    n = np.linalg.norm(axis_local)
+    if n < 1e-9:
+        raise AssetError(path, "joint axis is zero", where + "/axis@xyz")
+    axis = Tw[:3, :3] @ (axis_local / n)
+    lim = jt.find("limit")
+    if jtype == "continuous":
+        lower, upper = -CONTINUOUS_LIMIT, CONTINUOUS_LIMIT
+    else:
+        if lim is None:
+            raise AssetError(path, "revolute/prismatic joint without <limit>", where + "/limit")
+        lower, upper = _float(lim, "lower", 0.0, path, where + "/limit"), _float(lim, "upper", 0.0, path, where + "/limit")
+        if lower > upper:
+            raise AssetError(path, f"lower {lower:g} > upper {upper:g}", where + "/limit")
+    return axis, lower, upper
+
+
+def load_urdf(path: str | Path, scale: float = 1.0) -> Twin:
+    """Read a URDF into a twin at the URDF's zero configuration (fixed base at its root link).
+
+    ``scale`` multiplies every length (meshes, joint origins, prismatic limits): dataset models
+    are size-normalised (PartNet-Mobility's fit a unit box), not in metres. Each part's meshes are
+    merged and repaired (:func:`twin.meshes.repaired`).
+    """
+    path = Path(path)
+    if not (isinstance(scale, (int, float)) and math.isfinite(scale) and scale > 0):
+        raise AssetError(path, f"scale must be a positive number, got {scale!r}", "--scale")
+    if not path.is_file():
+        raise AssetError(path, "no such URDF file")
+    root_el = read_xml_safely(path)
+    if root_el.tag != "robot":
+        raise AssetError(path, f"root element is <{root_el.tag}>, expected <robot>")
+    materials, links, joints = _elements(root_el, path)
+    children = {c for _, _, _, c, _ in joints}
+    roots = [n for n in links if n not in children]
+    if len(roots) != 1:
+        raise AssetError(path, f"expected one root link, found {roots}")
+    world = _link_frames(roots[0], joints, path)
     # Fixed joints merge links into parts (union-find towards the parent).
     group = {n: n for n in links}
 
@@ -210,29 +271,7 @@ def load_urdf(path: str | Path, scale: float = 1.0) -> Twin:
     names = {g: name_from(g, f"link_{i}") for i, g in enumerate(part_links)}
     parts = []
     for label, (g, members) in enumerate(part_links.items()):
-        meshes = []
-        for n in members:
-            lk = links[n]
-            elems = lk.findall("visual") or lk.findall("collision")
-            for k, el in enumerate(elems):
-                geom = el.find("geometry")
-                if geom is None:
-                    continue
-                m = _geometry_mesh(path, geom, f"link[{n}]/{el.tag}[{k}]/geometry")
-                if m is None:
-                    continue
-                m.apply_transform(world[n] @ _origin(el, path, f"link[{n}]/{el.tag}[{k}]"))
-                rgba = _rgba(el, materials, path, f"link[{n}]/{el.tag}[{k}]")
-                if rgba is not None:
-                    m.visual = trimesh.visual.ColorVisuals(m, vertex_colors=np.tile((rgba * 255).astype(np.uint8),
-                                                                                     (len(m.vertices), 1)))
-                meshes.append(m)
-        if not meshes:
-            raise AssetError(path, f"link {g!r} (and the links fixed to it) has no visual or collision geometry")
-        mesh = repaired(trimesh.util.concatenate(meshes))
-        mesh.apply_scale(scale)
-        if len(mesh.faces) == 0:
-            raise AssetError(path, f"link {g!r} (and the links fixed to it): its meshes have no non-degenerate triangle")
+        mesh = _part_mesh(g, members, links, world, materials, path, scale)
         vc = getattr(mesh.visual, "vertex_colors", None)
         color = tuple(float(c) for c in (np.asarray(vc)[:, :3].mean(0) / 255.0)) if vc is not None and len(vc) else (0.7, 0.7, 0.7)
         parts.append(Part(name=names[g], mesh=f"meshes/{names[g]}.ply", color=color, label=label, trimesh=mesh))
@@ -240,24 +279,11 @@ def load_urdf(path: str | Path, scale: float = 1.0) -> Twin:
     for jt, jtype, parent, child, where in joints:
         if jtype == "fixed":
             continue
-        axis_local = _floats(jt.find("axis"), "xyz", 3, [1, 0, 0], path, where + "/axis")
-        n = np.linalg.norm(axis_local)
-        if n < 1e-9:
-            raise AssetError(path, "joint axis is zero", where + "/axis@xyz")
-        Tw = world[child]  # the joint frame is the child link frame at q = 0
-        axis = Tw[:3, :3] @ (axis_local / n)
-        lim = jt.find("limit")
-        if jtype == "continuous":
-            lower, upper = -CONTINUOUS_LIMIT, CONTINUOUS_LIMIT
-        else:
-            if lim is None:
-                raise AssetError(path, "revolute/prismatic joint without <limit>", where + "/limit")
-            lower, upper = _float(lim, "lower", 0.0, path, where + "/limit"), _float(lim, "upper", 0.0, path, where + "/limit")
-            if lower > upper:
-                raise AssetError(path, f"lower {lower:g} > upper {upper:g}", where + "/limit")
+        # the joint frame is the child link frame at q = 0
+        axis, lower, upper = _joint_axis_limits(jt, jtype, world[child], path, where)
         tjoints.append(Joint(name=name_from(jt.get("name", ""), f"joint_{len(tjoints)}"),
                              type="revolute" if jtype in ("revolute", "continuous") else "prismatic",
-                             parent=names[top(parent)], child=names[top(child)], origin=scale * Tw[:3, 3],
+                             parent=names[top(parent)], child=names[top(child)], origin=scale * world[child][:3, 3],
                              axis=axis, lower=lower * (scale if jtype == "prismatic" else 1.0),
                              upper=upper * (scale if jtype == "prismatic" else 1.0)))
     twin = Twin(name=name_from(root_el.get("name", path.stem), "asset"),

@@ -139,6 +139,48 @@ def render_mujoco(mjcf: Path, twin: Twin, cam: Camera) -> dict[str, np.ndarray]:
     return out
 
 
+def _input_rows(cap, labels) -> list[tuple[str, list]]:
+    """The report's input rows: the two views per state showing the most of the moving parts (or of the
+    object), and the part labels the reconstruction used (``labels[state][i]``, else the capture's)."""
+    def best_views(state):
+        vs = cap.train(state)
+        lab = labels[state] if labels is not None else [v.labels for v in vs] if cap.has_labels else None
+        score = [((lb > 0).sum() if lab is not None else v.mask.sum()) for v, lb in zip(vs, lab or [None] * len(vs))]
+        return list(np.argsort(score)[::-1][:2])
+
+    picks = {s: best_views(s) for s in ("start", "end")}
+    rows = [("input RGB views", [(f"{s} view {i}", cap.train(s)[i].rgb) for s in ("start", "end") for i in picks[s]])]
+    if labels is None and cap.has_labels:
+        labels = {s: [v.labels for v in cap.train(s)] for s in ("start", "end")}
+    if labels is not None:
+        rows.append(("part labels used by the reconstruction",
+                     [(f"{s} view {i}", colourise(labels[s][i])) for s in ("start", "end") for i in picks[s]]))
+    return rows
+
+
+def _mujoco_row(twin: Twin, twin_dir: Path, mjcf, cam) -> tuple[str, list]:
+    """The exported MJCF (given, ``TWIN/export/mjcf/NAME.xml``, or exported on the fly with one hull per
+    part) rendered by MuJoCo at its keyframes; when MuJoCo cannot render, a row that says why."""
+    tmp = None
+    try:
+        if mjcf is None:
+            guess = twin_dir / "export" / "mjcf" / f"{twin.name}.xml"
+            mjcf = guess if guess.exists() else None
+        if mjcf is None:
+            from export import CollisionOptions, ExportOptions, to_mjcf
+
+            tmp = tempfile.TemporaryDirectory(prefix="twin-report-")
+            mjcf = to_mjcf(twin, Path(tmp.name), ExportOptions(collision=CollisionOptions(method="hull", cache_dir=None)))
+        mj_images = render_mujoco(Path(mjcf), twin, cam)
+        return (f"exported MJCF rendered by MuJoCo at its keyframes ({Path(mjcf).name})",
+                [(f"{s} keyframe", mj_images[s]) for s in ("start", "end")])
+    except Exception as exc:  # noqa: BLE001 - the report still shows everything else, and says why
+        return (f"MuJoCo rendering unavailable: {' '.join(str(exc).split())[:150]}", [])
+    finally:
+        if tmp is not None:
+            tmp.cleanup()
+
+
 def make_report(twin_dir: str | Path, capture: str | Path | None = None, out: str | Path | None = None,
                 mjcf: str | Path | None = None, labels=None) -> Path:
     """Write the report PNG (default ``TWIN/report.png``) and return its path.
@@ -164,39 +206,10 @@ def make_report(twin_dir: str | Path, capture: str | Path | None = None, out: st
     cam = _viewpoint(twin)
     rows: list[tuple[str, list]] = []
     if cap is not None:
-        def best_views(state):  # the views showing the most of the moving parts (or of the object)
-            vs = cap.train(state)
-            lab = labels[state] if labels is not None else [v.labels for v in vs] if cap.has_labels else None
-            score = [((l > 0).sum() if lab is not None else v.mask.sum()) for v, l in zip(vs, lab or [None] * len(vs))]
-            return list(np.argsort(score)[::-1][:2])
-
-        picks = {s: best_views(s) for s in ("start", "end")}
-        rows.append(("input RGB views", [(f"{s} view {i}", cap.train(s)[i].rgb) for s in ("start", "end") for i in picks[s]]))
-        if labels is None and cap.has_labels:
-            labels = {s: [v.labels for v in cap.train(s)] for s in ("start", "end")}
-        if labels is not None:
-            rows.append(("part labels used by the reconstruction",
-                         [(f"{s} view {i}", colourise(labels[s][i])) for s in ("start", "end") for i in picks[s]]))
+        rows += _input_rows(cap, labels)
     rows.append(("reconstructed parts (one colour each) and joint axes: revolute = hinge line, prismatic = arrow",
                  [(f"{s} state", render_parts(twin, s, cam)) for s in ("start", "end")]))
-    tmp = None
-    try:
-        if mjcf is None:
-            guess = Path(twin_dir) / "export" / "mjcf" / f"{twin.name}.xml"
-            mjcf = guess if guess.exists() else None
-        if mjcf is None:
-            from export import CollisionOptions, ExportOptions, to_mjcf
-
-            tmp = tempfile.TemporaryDirectory(prefix="twin-report-")
-            mjcf = to_mjcf(twin, Path(tmp.name), ExportOptions(collision=CollisionOptions(method="hull", cache_dir=None)))
-        mj_images = render_mujoco(Path(mjcf), twin, cam)
-        rows.append((f"exported MJCF rendered by MuJoCo at its keyframes ({Path(mjcf).name})",
-                     [(f"{s} keyframe", mj_images[s]) for s in ("start", "end")]))
-    except Exception as exc:  # noqa: BLE001 - the report still shows everything else, and says why
-        rows.append((f"MuJoCo rendering unavailable: {' '.join(str(exc).split())[:150]}", []))
-    finally:
-        if tmp is not None:
-            tmp.cleanup()
+    rows.append(_mujoco_row(twin, Path(twin_dir), mjcf, cam))
     metrics_text = None
     if capture is not None and (Path(capture) / "gt" / "trans.json").exists():
         from recon.evaluate import evaluate, format_table

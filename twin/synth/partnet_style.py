@@ -88,6 +88,77 @@ def _board(lo, hi) -> tuple[np.ndarray, np.ndarray, float]:
     return _box_corners(lo, hi), BOX_FACES.copy(), float(np.prod(hi - lo))
 
 
+def _door_and_knob(add, folder: Path, xs: tuple[float, float, float], t: float, W: float,
+                   zs: tuple[float, float]) -> np.ndarray:
+    """The door (a UV-textured board across the upper opening, its texture written under ``images/``) and
+    its knob; returns the knob's centre (3,) in metres. ``xs``: the body's x0, x1 and front y0."""
+    x0, x1, y0 = xs
+    dz0, dz1 = zs
+    # Door: one board across the upper opening, UV-textured, hinged 12 mm inside its left (-x)
+    # edge as PartNet's approximate hinges are: that edge sweeps through the side panel.
+    dlo, dhi = np.array([x0 + t - 0.012, y0 - t, dz0]), np.array([x1 - t, y0, dz1])
+    v, f, vol = _board(dlo, dhi)
+    uv = np.column_stack([(v[:, 0] - x0) / W, (v[:, 2] - dz0) / (dz1 - dz0)])
+    tex = np.zeros((64, 64, 3), np.uint8)
+    tex[..., 0] = np.linspace(90, 200, 64, dtype=np.uint8)[None, :]
+    tex[..., 1] = 120
+    tex[::8] = (40, 30, 20)  # wood grain stripes
+    write_png(folder / "images" / "texture_0.png", tex)
+    (folder / "textured_objs" / "door.mtl").write_text(
+        "newmtl door\nKa 1 1 1\nKd 1 1 1\nmap_Kd ../images/texture_0.png\n")
+    add("link_door", v, f, vol, uv=uv, material="door.mtl")
+    # Knob: a small closed cylinder on the door's front, turning about the door's normal.
+    knob_c = np.array([x1 - t - 0.06, y0 - t, 0.5 * (dz0 + dz1)])
+    ang = np.linspace(0, 2 * np.pi, 13)[:-1]
+    r, L = 0.015, 0.025
+    ring = np.column_stack([r * np.cos(ang), np.zeros_like(ang), r * np.sin(ang)])
+    kv = np.vstack([ring + knob_c, ring + knob_c - [0, L, 0], [knob_c, knob_c - [0, L, 0]]])
+    n = len(ang)
+    kf = []
+    for i in range(n):
+        j = (i + 1) % n
+        kf += [[i, j, n + j], [i, n + j, n + i], [2 * n, j, i], [2 * n + 1, n + i, n + j]]
+    add("link_knob", kv, np.array(kf), 0.5 * n * r * r * np.sin(2 * np.pi / n) * L)  # a 12-gon prism
+    return knob_c
+
+
+def _cabinet_urdf(visuals: dict[str, list[str]], hinge: np.ndarray, knob_c: np.ndarray, slide: np.ndarray,
+                  travel: float, norm: float) -> str:
+    """The cabinet's mobility.urdf: fixed body frames (PartNet's rotated frame pair), the door's hinge,
+    the knob's continuous joint and the drawer's slide of ``travel`` metres; lengths / ``norm``."""
+    def visual_xml(link, offset):
+        o = " ".join(f"{-c / norm:.7f}" for c in offset)
+        return "".join(f'    <visual name="{link}-{k}"><origin xyz="{o}"/><geometry><mesh filename="{fn}"/></geometry></visual>\n'
+                       f'    <collision><origin xyz="{o}"/><geometry><mesh filename="{fn}"/></geometry></collision>\n'
+                       for k, fn in enumerate(visuals[link]))
+
+    s = lambda p: " ".join(f"{c / norm:.7f}" for c in p)  # noqa: E731
+    return f"""<?xml version="1.0" ?>
+<robot name="partnet_style_cabinet">
+  <link name="base"/>
+  <link name="link_body">
+{visual_xml("link_body", np.zeros(3))}  </link>
+  <joint name="joint_body" type="fixed"><origin rpy="0 0 1.570796326794897" xyz="0 0 0"/>
+    <child link="link_body_frame"/><parent link="base"/></joint>
+  <link name="link_body_frame"/>
+  <joint name="joint_body_mesh" type="fixed"><origin rpy="0 0 -1.570796326794897" xyz="0 0 0"/>
+    <child link="link_body"/><parent link="link_body_frame"/></joint>
+  <link name="link_door">
+{visual_xml("link_door", hinge)}  </link>
+  <joint name="joint_door" type="revolute"><origin xyz="{s(hinge)}"/><axis xyz="0 0 -1"/>
+    <child link="link_door"/><parent link="link_body"/><limit lower="0" upper="1.5707963"/></joint>
+  <link name="link_knob">
+{visual_xml("link_knob", knob_c)}  </link>
+  <joint name="joint_knob" type="continuous"><origin xyz="{s(knob_c - hinge)}"/><axis xyz="0 1 0"/>
+    <child link="link_knob"/><parent link="link_door"/></joint>
+  <link name="link_drawer">
+{visual_xml("link_drawer", slide)}  </link>
+  <joint name="joint_drawer" type="prismatic"><origin xyz="{s(slide)}"/><axis xyz="0 -1 0"/>
+    <child link="link_drawer"/><parent link="link_body"/><limit lower="0" upper="{travel / norm:.7f}"/></joint>
+</robot>
+"""
+
+
 def write_cabinet(folder: str | Path, size=(0.9, 0.5, 1.2), wall: float = 0.018, norm: float = 1.5,
                   seed: int = 0) -> PartnetStyleModel:
     """Write a defective PartNet-style cabinet (body, door with knob, drawer) into ``folder``.
@@ -137,32 +208,8 @@ def write_cabinet(folder: str | Path, size=(0.9, 0.5, 1.2), wall: float = 0.018,
     f = np.vstack([f[1:], [[0, 8, 2], [8, 1, 2], [0, 0, 3]]])  # bottom face 0,2,1 split at 8; a zero-area face
     add("link_body", v, f, vol, extra="v 7 7 7\nv 8 8 8\n")
 
-    # Door: one board across the upper opening, UV-textured, hinged 12 mm inside its left (-x)
-    # edge as PartNet's approximate hinges are: that edge sweeps through the side panel.
     dz0, dz1 = split + t / 2, H - t
-    dlo, dhi = np.array([x0 + t - 0.012, y0 - t, dz0]), np.array([x1 - t, y0, dz1])
-    v, f, vol = _board(dlo, dhi)
-    uv = np.column_stack([(v[:, 0] - x0) / W, (v[:, 2] - dz0) / (dz1 - dz0)])
-    tex = np.zeros((64, 64, 3), np.uint8)
-    tex[..., 0] = np.linspace(90, 200, 64, dtype=np.uint8)[None, :]
-    tex[..., 1] = 120
-    tex[::8] = (40, 30, 20)  # wood grain stripes
-    write_png(folder / "images" / "texture_0.png", tex)
-    (folder / "textured_objs" / "door.mtl").write_text(
-        "newmtl door\nKa 1 1 1\nKd 1 1 1\nmap_Kd ../images/texture_0.png\n")
-    add("link_door", v, f, vol, uv=uv, material="door.mtl")
-    # Knob: a small closed cylinder on the door's front, turning about the door's normal.
-    knob_c = np.array([x1 - t - 0.06, y0 - t, 0.5 * (dz0 + dz1)])
-    ang = np.linspace(0, 2 * np.pi, 13)[:-1]
-    r, L = 0.015, 0.025
-    ring = np.column_stack([r * np.cos(ang), np.zeros_like(ang), r * np.sin(ang)])
-    kv = np.vstack([ring + knob_c, ring + knob_c - [0, L, 0], [knob_c, knob_c - [0, L, 0]]])
-    n = len(ang)
-    kf = []
-    for i in range(n):
-        j = (i + 1) % n
-        kf += [[i, j, n + j], [i, n + j, n + i], [2 * n, j, i], [2 * n + 1, n + i, n + j]]
-    add("link_knob", kv, np.array(kf), 0.5 * n * r * r * np.sin(2 * np.pi / n) * L)  # a 12-gon prism
+    knob_c = _door_and_knob(add, folder, (x0, x1, y0), t, W, (dz0, dz1))
 
     # Drawer: an open box of five boards (front, back, sides, bottom) in the lower opening.
     gx, gz = 0.004, 0.004
@@ -174,38 +221,8 @@ def write_cabinet(folder: str | Path, size=(0.9, 0.5, 1.2), wall: float = 0.018,
         v, f, vol = _board(lo, hi)
         add("link_drawer", v, f, vol)
 
-    def visual_xml(link, offset):
-        o = " ".join(f"{-c / norm:.7f}" for c in offset)
-        return "".join(f'    <visual name="{link}-{k}"><origin xyz="{o}"/><geometry><mesh filename="{fn}"/></geometry></visual>\n'
-                       f'    <collision><origin xyz="{o}"/><geometry><mesh filename="{fn}"/></geometry></collision>\n'
-                       for k, fn in enumerate(visuals[link]))
-
     hinge = np.array([x0 + t, y0 - t, dz0])
     slide = np.array([0.0, ay0, az0])
-    s = lambda p: " ".join(f"{c / norm:.7f}" for c in p)  # noqa: E731
     urdf = folder / "mobility.urdf"
-    urdf.write_text(f"""<?xml version="1.0" ?>
-<robot name="partnet_style_cabinet">
-  <link name="base"/>
-  <link name="link_body">
-{visual_xml("link_body", np.zeros(3))}  </link>
-  <joint name="joint_body" type="fixed"><origin rpy="0 0 1.570796326794897" xyz="0 0 0"/>
-    <child link="link_body_frame"/><parent link="base"/></joint>
-  <link name="link_body_frame"/>
-  <joint name="joint_body_mesh" type="fixed"><origin rpy="0 0 -1.570796326794897" xyz="0 0 0"/>
-    <child link="link_body"/><parent link="link_body_frame"/></joint>
-  <link name="link_door">
-{visual_xml("link_door", hinge)}  </link>
-  <joint name="joint_door" type="revolute"><origin xyz="{s(hinge)}"/><axis xyz="0 0 -1"/>
-    <child link="link_door"/><parent link="link_body"/><limit lower="0" upper="1.5707963"/></joint>
-  <link name="link_knob">
-{visual_xml("link_knob", knob_c)}  </link>
-  <joint name="joint_knob" type="continuous"><origin xyz="{s(knob_c - hinge)}"/><axis xyz="0 1 0"/>
-    <child link="link_knob"/><parent link="link_door"/></joint>
-  <link name="link_drawer">
-{visual_xml("link_drawer", slide)}  </link>
-  <joint name="joint_drawer" type="prismatic"><origin xyz="{s(slide)}"/><axis xyz="0 -1 0"/>
-    <child link="link_drawer"/><parent link="link_body"/><limit lower="0" upper="{0.8 * D / norm:.7f}"/></joint>
-</robot>
-""")
+    urdf.write_text(_cabinet_urdf(visuals, hinge, knob_c, slide, 0.8 * D, norm))
     return PartnetStyleModel(urdf=urdf, scale=norm, solid_volume=volume, size=(W, D, H), wall=t)
