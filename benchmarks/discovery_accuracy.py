@@ -42,12 +42,8 @@ def end_to_end(objects: list[tuple[str, int]], work: Path) -> list[str]:
     inconsistent per-view masks, and with labels found from motion without masks; return the
     markdown rows comparing their metrics, and the time of each discovery beside the time of the
     reconstruction that follows it (same process, same machine load)."""
-    from recon.config import ReconConfig
-    from recon.discovery import part_labels_for
     from recon.evaluate import evaluate
-    from recon.labels import labels_from_capture
-    from recon.pipeline import reconstruct
-    from twin.capture import load_capture
+    from twin.app import pipeline
 
     keys = ("axis_ang", "axis_pos", "part_motion", "cd_s", "cd_m")
     md = ["## End to end: reconstruction with discovered vs ground-truth labels\n",
@@ -62,11 +58,11 @@ def end_to_end(objects: list[tuple[str, int]], work: Path) -> list[str]:
         res, found = {}, {}
         for mode in ("consistent", "inconsistent", "none"):
             d = common.ensure_capture(cat, n, 0, work / f"{cat}{n}_{mode}", masks=mode)
-            cap = load_capture(d, splits=("train",))
+            cap = pipeline.load_capture(d)
             t0 = time.perf_counter()
-            labels = labels_from_capture(cap) if mode == "consistent" else part_labels_for(cap)
+            labels = pipeline.find_labels(cap, "capture" if mode == "consistent" else "auto")
             t1 = time.perf_counter()
-            rec = reconstruct(cap, labels, ReconConfig.named("cpu"), seed=0)
+            rec = pipeline.run_reconstruction(cap, labels, pipeline.recon_config("cpu"), seed=0)
             found[mode] = t1 - t0
             res[mode] = (evaluate(rec.twin, d)["mean"], time.perf_counter() - t1)
             print(mode, cat, n, f"parts {labels.n_parts}", f"discovery {t1 - t0:.1f} s", f"reconstruction {res[mode][1]:.0f} s",

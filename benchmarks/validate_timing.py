@@ -27,9 +27,9 @@ def main(argv=None) -> int:
     ap.add_argument("--out", type=Path, default=Path("bench_out/validate"))
     ap.add_argument("--repeats", type=int, default=2)
     args = ap.parse_args(argv)
-    from export import CollisionOptions, ExportOptions, export_twin
+    from export import CollisionOptions, ExportOptions
+    from twin.app import pipeline
     from twin.app.bench import machine
-    from sim_tests import validate
     from common import ensure_capture
 
     args.out.mkdir(parents=True, exist_ok=True)
@@ -39,12 +39,12 @@ def main(argv=None) -> int:
         cap = ensure_capture(category, parts, 0, args.out / f"{category}_{parts}p", views=8, test_views=0)
         exp = cap / "export"
         if not (exp / "export.json").exists():
-            export_twin(cap / "gt" / "twin", exp, options=ExportOptions(collision=CollisionOptions.fast(
+            pipeline.export(cap / "gt" / "twin", exp, options=ExportOptions(collision=CollisionOptions.fast(
                 cache_dir=args.out / "cache")))
         walls, report = [], None
         for _ in range(args.repeats):
             t0 = time.perf_counter()
-            report = validate(exp, twin=cap / "gt" / "twin", capture=cap)
+            report = pipeline.validate(exp, twin=cap / "gt" / "twin", capture=cap)
             walls.append(time.perf_counter() - t0)
         row = {"object": f"{category} {parts}p", "parts": parts, "ok": report.ok, "checks": len(report.checks),
                "failures": [f"{c.check} ({c.simulator})" for c in report.failures],
