@@ -69,3 +69,47 @@ def test_report_and_demo_refuse_bad_input(tmp_path, capsys):
     assert "nope" in capsys.readouterr().err
     assert main(["demo", "--capture", str(tmp_path / "nope")]) == 2
     assert main(["bench", "--suite", "huge"]) == 2
+
+
+def _fake_run(item, out, profile, threads):
+    """A stand-in for run_item (no reconstruction): a row that depends only on the item, and a file per call."""
+    (out / "calls").mkdir(exist_ok=True)
+    (out / "calls" / f"{item.name}_r{item.run_seed}_{len(list((out / 'calls').iterdir()))}").write_text("")
+    a = float(item.parts + item.seed)
+    return {"object": item.name, "category": item.category, "parts": item.parts, "group": group_of(item.parts),
+            "seed": item.seed, "run_seed": item.run_seed, "error": "boom" if item.category == "laptop" else None,
+            "metrics": {"axis_ang": a, "axis_pos": a / 10, "part_motion": a / 100, "cd_s": 1.0, "cd_m": a},
+            "types_correct": True, "validated": True, "validation_failures": [], "wall_s": 1.0}
+
+
+def test_bench_resumes_and_ray_gives_the_same_table_as_processes(tmp_path):
+    import sys
+
+    import ray.cloudpickle
+
+    from twin.app.bench import local_runner, ray_runner, run_bench
+
+    items = suite_items("small", 1, 0)[:4]  # microwave, laptop (its fake run fails), table, storage
+    res = run_bench("small", 1, 2, tmp_path / "p", "tiny", runner=local_runner(2, _fake_run), items=items)
+    assert len(list((tmp_path / "p" / "calls").iterdir())) == 4
+    again = run_bench("small", 1, 2, tmp_path / "p", "tiny", runner=local_runner(2, _fake_run), items=items)
+    assert again["meta"]["resumed"] == 3  # the three good objects are kept; the failed one runs again
+    assert len(list((tmp_path / "p" / "calls").iterdir())) == 5
+    ray.cloudpickle.register_pickle_by_value(sys.modules[__name__])  # Ray's workers cannot import tests/
+    on_ray = run_bench("small", 1, 1, tmp_path / "r", "tiny", runner=ray_runner(None, 1, _fake_run), items=items)
+    assert paper_table(on_ray["rows"]) == paper_table(res["rows"]) == paper_table(again["rows"])
+    assert [r["object"] for r in on_ray["rows"]] == [r["object"] for r in res["rows"]]
+    assert "Ray" in on_ray["meta"]["runner"]
+    # Another profile is another run: nothing is taken from the first.
+    other = run_bench("small", 1, 2, tmp_path / "p", "cpu", runner=local_runner(2, _fake_run), items=items)
+    assert other["meta"]["resumed"] == 0
+
+
+def test_bench_ray_option_parses_a_bare_flag_and_refuses_jobs(capsys):
+    from twin.app.cli import _bare_ray, main
+
+    assert _bare_ray(["bench", "--ray"]) == ["bench", "--ray", "local"]
+    assert _bare_ray(["bench", "--ray", "--seeds", "2"]) == ["bench", "--ray", "local", "--seeds", "2"]
+    assert _bare_ray(["bench", "--ray", "ray://head:10001"]) == ["bench", "--ray", "ray://head:10001"]
+    assert main(["bench", "--ray", "--jobs", "2"]) == 2
+    assert "--jobs is for one machine" in capsys.readouterr().err

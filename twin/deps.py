@@ -33,3 +33,8 @@ def require(module: str) -> ModuleType:
 
 def open3d() -> ModuleType:
     return require("open3d")
+
+
+def ray() -> ModuleType:
+    """Ray, for ``twin bench --ray`` (multi-machine benchmark runs)."""
+    return require("ray")

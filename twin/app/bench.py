@@ -16,10 +16,11 @@ import traceback
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
+from typing import Callable, Iterator
 
 import numpy as np
 
+from twin.atomic import atomic_write_text
 from twin.synth.categories import CATEGORIES
 
 GROUPS = (("2 Parts", 2, 2), ("3 Parts", 3, 3), ("4-5 Parts", 4, 5), ("6-20 Parts", 6, 20))
@@ -27,6 +28,7 @@ GROUPS = (("2 Parts", 2, 2), ("3 Parts", 3, 3), ("4-5 Parts", 4, 5), ("6-20 Part
 FULL_COUNTS = {"2 Parts": 34, "3 Parts": 21, "4-5 Parts": 24, "6-20 Parts": 11}
 SMALL = [("microwave", 2), ("laptop", 2), ("table", 2), ("storage", 3), ("fridge", 3),
          ("storage", 4), ("table", 5), ("storage", 7)]
+SMOKE = [("microwave", 2), ("table", 2)]  # two objects: to try a set-up (a Ray cluster) in minutes
 
 
 @dataclass(frozen=True)
@@ -60,7 +62,7 @@ def full_suite(seed: int) -> list[tuple[str, int]]:
 
 
 def suite_items(suite: str, seeds: int, seed: int) -> list[BenchItem]:
-    objs = SMALL if suite == "small" else full_suite(seed)
+    objs = {"small": SMALL, "smoke": SMOKE}.get(suite) or full_suite(seed)
     items = []
     for i, (c, n) in enumerate(objs):
         for r in range(seeds):
@@ -196,30 +198,97 @@ def machine() -> str:
     return f"{platform.node()} ({cpu}, {os.cpu_count()} cores)"
 
 
-def run_bench(suite: str, seeds: int, jobs: int, out: Path, profile: str = "cpu", seed: int = 0,
-              progress: Callable[[int, int, dict], None] | None = None) -> dict:
-    out.mkdir(parents=True, exist_ok=True)
-    items = suite_items(suite, seeds, seed)
+def done_rows(out: Path, items: list[BenchItem], profile: str) -> list[dict]:
+    """Rows of an earlier run in ``out/results.json`` that need no redoing: same profile, an item of this
+    suite, and no error (a failed object is run again)."""
+    path = out / "results.json"
+    if not path.exists():
+        return []
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError):
+        return []
+    if data.get("meta", {}).get("profile") != profile:
+        return []
+    wanted = {(it.name, it.run_seed) for it in items}
+    return [r for r in data.get("rows", []) if (r.get("object"), r.get("run_seed")) in wanted and not r.get("error")]
+
+
+def local_runner(jobs: int, work: Callable = None) -> Callable:
+    """Objects in ``jobs`` processes on this machine, the cores split between them. ``work(item, out,
+    profile, threads) -> row`` is :func:`run_item` unless given."""
     threads = max(1, (os.cpu_count() or 1) // max(1, jobs))
+    work = work or run_item
+
+    def run(todo: list[BenchItem], out: Path, profile: str) -> Iterator[dict]:
+        with ProcessPoolExecutor(max_workers=max(1, jobs)) as pool:
+            futures = [pool.submit(work, it, out, profile, threads) for it in todo]
+            for fut in as_completed(futures):
+                yield fut.result()
+
+    run.label = f"{jobs} local process(es), {threads} thread(s) each"
+    return run
+
+
+def ray_runner(address: str | None, cpus_per_task: int, work: Callable = None) -> Callable:
+    """Objects as Ray tasks of ``cpus_per_task`` cores each: on a local Ray started here (``address`` None)
+    or on the cluster at ``address`` (``ray://HEAD:10001``, or ``auto`` on a cluster node). Every node
+    needs this project installed (``make setup``) and writes its objects under ``out`` on its own disk,
+    unless ``out`` is a shared folder; the rows come back to this process, which writes the results."""
+    from twin.deps import ray
+
+    work = work or run_item
+
+    def run(todo: list[BenchItem], out: Path, profile: str) -> Iterator[dict]:
+        rt = ray()
+        started_here = not rt.is_initialized()
+        if started_here:
+            kw = {} if address else {"num_cpus": os.cpu_count() or 1}
+            rt.init(address=address, include_dashboard=False, log_to_driver=False, logging_level="ERROR",
+                    configure_logging=True, **kw)
+        try:
+            task = rt.remote(num_cpus=cpus_per_task, max_retries=0)(work)
+            pending = [task.remote(it, out.absolute(), profile, cpus_per_task) for it in todo]
+            while pending:
+                ready, pending = rt.wait(pending, num_returns=1)
+                yield rt.get(ready[0])
+        finally:
+            if started_here:
+                rt.shutdown()
+
+    run.label = f"Ray tasks at {address or 'a local Ray'}, {cpus_per_task} CPU(s) each"
+    return run
+
+
+def run_bench(suite: str, seeds: int, jobs: int, out: Path, profile: str = "cpu", seed: int = 0,
+              progress: Callable[[int, int, dict], None] | None = None, runner: Callable | None = None,
+              items: list[BenchItem] | None = None) -> dict:
+    """Run the suite (or ``items``) and write ``out/results.{json,md}`` and the plot; objects already done
+    in ``out`` with this profile are kept, not redone. ``runner``: :func:`local_runner` (default, ``jobs``
+    processes) or :func:`ray_runner`."""
+    out.mkdir(parents=True, exist_ok=True)
+    items = items if items is not None else suite_items(suite, seeds, seed)
+    runner = runner or local_runner(jobs)
     meta = {"suite": suite, "seeds": seeds, "seed": seed, "profile": profile, "jobs": jobs, "machine": machine(),
             "date": datetime.datetime.now().isoformat(timespec="minutes"), "objects": len(items) // max(1, seeds)}
-    rows: list[dict] = []
+    rows: list[dict] = done_rows(out, items, profile)
+    done = {(r["object"], r["run_seed"]) for r in rows}
+    todo = [it for it in items if (it.name, it.run_seed) not in done]
+    meta["resumed"] = len(rows)
+    meta["runner"] = getattr(runner, "label", "")
     t0 = time.perf_counter()
 
     def save():
         data = {"meta": {**meta, "total_s": round(time.perf_counter() - t0, 1)}, "table": paper_table(rows), "rows": rows}
-        (out / "results.json").write_text(json.dumps(data, indent=1, default=str))
-        (out / "results.md").write_text(markdown(rows, meta))
+        atomic_write_text(out / "results.json", json.dumps(data, indent=1, default=str))
+        atomic_write_text(out / "results.md", markdown(rows, meta))
 
-    with ProcessPoolExecutor(max_workers=max(1, jobs)) as pool:
-        futures = {pool.submit(run_item, it, out, profile, threads): it for it in items}
-        for fut in as_completed(futures):
-            row = fut.result()
-            rows.append(row)
-            rows.sort(key=lambda r: (r["parts"], r["object"], r["run_seed"]))
-            save()
-            if progress:
-                progress(len(rows), len(items), row)
+    for row in runner(todo, out, profile):
+        rows.append(row)
+        rows.sort(key=lambda r: (r["parts"], r["object"], r["run_seed"]))
+        save()
+        if progress:
+            progress(len(rows), len(items), row)
     plot(rows, out / "error_vs_parts.png")
     save()
     return {"meta": meta, "rows": rows, "out": str(out)}

@@ -439,30 +439,49 @@ def demo(
 # ----------------------------------------------------------------------------------------- bench
 @app.command()
 def bench(
-    suite: str = typer.Option("small", "--suite", help="small (8 objects, tens of minutes on 2 cores) or full (90 objects, the MPArt-90 protocol's composition)."),
+    suite: str = typer.Option("small", "--suite", help="smoke (2 objects, to try a set-up), small (8 objects, tens of minutes on 2 cores) or full (90 objects, the MPArt-90 protocol's composition)."),
     seeds: int = typer.Option(1, "--seeds", help="Reconstruction seeds per object (the paper averages 3)."),
-    jobs: int = typer.Option(1, "--jobs", help="Objects run in parallel processes (cores are split between them)."),
+    jobs: int = typer.Option(1, "--jobs", help="Objects run in parallel processes on this machine (cores are split between them)."),
+    ray: Optional[str] = typer.Option(None, "--ray", metavar="[ADDRESS]", help="Run the objects as Ray tasks: a local Ray when no ADDRESS is given, else the cluster at ADDRESS (ray://HEAD:10001, or auto on a cluster node); see docs/bench.md."),
+    ray_cpus: int = typer.Option(2, "--ray-cpus", help="Cores each Ray task (one object) asks for."),
     out: Path = typer.Option(Path("bench_out/bench"), "--out", help="Output folder (results.md, results.json, error_vs_parts.png)."),
     seed: int = typer.Option(0, "--seed", help="The suite's seed: the same seed gives the same objects."),
     profile: str = typer.Option("cpu", "--profile", help="Reconstruction profile."),
 ) -> None:
-    """Synthesize a suite, reconstruct, evaluate, export and validate every object; the paper's table."""
-    from twin.app.bench import run_bench
+    """Synthesize a suite, reconstruct, evaluate, export and validate every object; the paper's table.
+    Objects already done in --out (same profile) are kept, so an interrupted run resumes."""
+    from twin.app.bench import local_runner, ray_runner, run_bench
 
-    if suite not in ("small", "full"):
-        raise TwinError(f"--suite: got {suite!r}; expected small or full")
-    if seeds < 1 or jobs < 1:
-        raise TwinError("--seeds and --jobs must be at least 1")
+    if suite not in ("smoke", "small", "full"):
+        raise TwinError(f"--suite: got {suite!r}; expected smoke, small or full")
+    if seeds < 1 or jobs < 1 or ray_cpus < 1:
+        raise TwinError("--seeds, --jobs and --ray-cpus must be at least 1")
+    if ray is not None and jobs != 1:
+        raise TwinError("--jobs is for one machine; with --ray, Ray places the objects (--ray-cpus cores each)")
+    runner = local_runner(jobs) if ray is None else ray_runner(None if ray == LOCAL_RAY else ray, ray_cpus)
 
     def on_done(i, n, row):
         status = row["error"] or ("validated" if row.get("validated") else "NOT validated")
         print(f"[{i}/{n}] {row['object']} r{row['run_seed']}: {row['wall_s']} s, {status}", flush=True)
 
-    res = run_bench(suite, seeds, jobs, out, profile, seed, on_done)
+    res = run_bench(suite, seeds, jobs, out, profile, seed, on_done, runner)
     print((Path(res["out"]) / "results.md").read_text())
 
 
 # ----------------------------------------------------------------------------------------- entry
+LOCAL_RAY = "local"  # what a bare `--ray` stands for
+
+
+def _bare_ray(argv: list[str]) -> list[str]:
+    """``--ray`` with no ADDRESS after it (last, or before another option) means a local Ray."""
+    out = []
+    for k, a in enumerate(argv):
+        out.append(a)
+        if a == "--ray" and (k + 1 == len(argv) or argv[k + 1].startswith("-")):
+            out.append(LOCAL_RAY)
+    return out
+
+
 def _raise_interrupted(signum, frame):
     raise Interrupted(signum)
 
@@ -478,7 +497,7 @@ def main(argv: list[str] | None = None) -> int:
     warnings.filterwarnings("ignore", module=r"(?!(twin|recon|export|sim_tests)(\.|$))")
     handlers = {s: signal.signal(s, _raise_interrupted) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
-        app(args=argv, prog_name="twin")
+        app(args=_bare_ray(list(sys.argv[1:] if argv is None else argv)), prog_name="twin")
     except SystemExit as exc:  # click's own exits: --help (0), usage errors (2), typer.Exit(code)
         return exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
     except TwinError as exc:
