@@ -21,6 +21,7 @@ from typing import Callable, Iterator
 import numpy as np
 
 from twin.atomic import atomic_write_text
+from twin.errors import InputError
 from twin.synth.categories import CATEGORIES
 
 GROUPS = (("2 Parts", 2, 2), ("3 Parts", 3, 3), ("4-5 Parts", 4, 5), ("6-20 Parts", 6, 20))
@@ -244,8 +245,12 @@ def ray_runner(address: str | None, cpus_per_task: int, work: Callable = None) -
         started_here = not rt.is_initialized()
         if started_here:
             kw = {} if address else {"num_cpus": os.cpu_count() or 1}
-            rt.init(address=address, include_dashboard=False, log_to_driver=False, logging_level="ERROR",
-                    configure_logging=True, **kw)
+            try:
+                rt.init(address=address, include_dashboard=False, log_to_driver=False, logging_level="ERROR",
+                        configure_logging=True, **kw)
+            except Exception as exc:  # noqa: BLE001 - Ray raises ConnectionError, RuntimeError, ValueError
+                raise InputError(None, f"cannot start or reach Ray at {address or 'a local Ray'}: "
+                                 f"{' '.join(str(exc).split())[:200]}", "--ray") from None
         try:
             task = rt.remote(num_cpus=cpus_per_task, max_retries=0)(work)
             pending = [task.remote(it, out.absolute(), profile, cpus_per_task) for it in todo]
