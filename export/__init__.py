@@ -51,6 +51,7 @@ class ExportResult:
             "name": a.name,
             "files": {k: str(v) for k, v in self.files.items()},
             "seconds": round(self.seconds, 3),
+            "timings_s": {k: round(v, 3) for k, v in a.timings.items()},
             "parts": [{"name": lk.name, "mass_kg": lk.inertial.mass, "material_volume_m3": lk.inertial.volume,
                        "convex_pieces": len(lk.collision), "decomposition": lk.decomposition.method,
                        "decomposition_s": round(lk.decomposition.seconds, 3), "cached": lk.decomposition.cached}
@@ -169,7 +170,9 @@ def export_twin(source: Twin | str | Path, out_dir: str | Path, formats: Iterabl
     result = ExportResult(asset=asset, excluded_pairs=exclude)
     with atomic_directory(out_dir, command="twin export") as tmp:
         for fmt in formats:
+            t_fmt = time.perf_counter()
             f = _write_format_into(asset, fmt, tmp / fmt, exclude)
+            asset.timings[f"write_{fmt}"] = time.perf_counter() - t_fmt
             result.files[fmt] = out_dir / fmt / f.name
         result.seconds = time.perf_counter() - t0
         summary = result.summary()

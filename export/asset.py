@@ -9,6 +9,7 @@ Meshes and collision pieces are stored in their link's frame.
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field, replace
 from typing import Callable
 
@@ -74,6 +75,7 @@ class Asset:
     joints: list[JointSpec]
     states: dict[str, dict[str, float]] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
+    timings: dict[str, float] = field(default_factory=dict)  # s per export step (decompose, carve, mass, writers)
 
     def link(self, name: str) -> LinkSpec:
         return next(lk for lk in self.links if lk.name == name)
@@ -249,6 +251,34 @@ def _translation(t: np.ndarray) -> np.ndarray:
     return T
 
 
+def _inertials(twin: Twin, meshes: dict[str, trimesh.Trimesh], decomp: dict[str, Decomposition],
+               opts: ExportOptions) -> dict[str, MassProperties]:
+    """Each part's mass properties: its surface as walls (``mass_model`` shell) or its collision pieces as
+    solids, at its density; then the masses given per part and the total mass applied."""
+    densities = {p.name: opts.part_density.get(p.name, p.density or opts.density) for p in twin.parts}
+    inertials = {}
+    for p in twin.parts:
+        if opts.mass_model == "shell":
+            mp = from_surface(repaired(meshes[p.name]), densities[p.name], opts.wall_thickness, opts.max_wall)
+        else:
+            mp = from_pieces(decomp[p.name].hulls, densities[p.name])
+        target = opts.part_mass.get(p.name, p.mass)
+        if target is not None:
+            mp = mp.scaled(target / mp.mass)
+        inertials[p.name] = mp
+    if opts.total_mass is not None:
+        fixed = sum(inertials[n].mass for n in inertials if n in opts.part_mass or twin.part(n).mass is not None)
+        free = sum(inertials[n].mass for n in inertials) - fixed
+        if opts.total_mass <= fixed or free <= 0:
+            raise InputError(None, f"total mass {opts.total_mass:g} kg is not more than the parts given a mass "
+                                   f"({fixed:g} kg)", "--total-mass")
+        factor = (opts.total_mass - fixed) / free
+        for n in inertials:
+            if not (n in opts.part_mass or twin.part(n).mass is not None):
+                inertials[n] = inertials[n].scaled(factor)
+    return inertials
+
+
 def build_asset(twin: Twin, opts: ExportOptions | None = None,
                 progress: Callable[[str, Decomposition], None] | None = None) -> Asset:
     """Decompose, weigh and arrange every part of ``twin`` for the writers."""
@@ -272,31 +302,17 @@ def build_asset(twin: Twin, opts: ExportOptions | None = None,
     copts = opts.collision
     if (twin.provenance or {}).get("source") == "twin reconstruct" and not copts.scanned:
         copts = replace(copts, scanned=True)
+    t0 = time.perf_counter()
     decomp = decompose_all(meshes, copts, progress)
+    timings = {"decompose": time.perf_counter() - t0}
     notes = []
     if opts.carve_overlaps:
+        t0 = time.perf_counter()
         notes += _carve_overlaps(twin, decomp, origins)
-    densities = {p.name: opts.part_density.get(p.name, p.density or opts.density) for p in twin.parts}
-    inertials = {}
-    for p in twin.parts:
-        if opts.mass_model == "shell":
-            mp = from_surface(repaired(meshes[p.name]), densities[p.name], opts.wall_thickness, opts.max_wall)
-        else:
-            mp = from_pieces(decomp[p.name].hulls, densities[p.name])
-        target = opts.part_mass.get(p.name, p.mass)
-        if target is not None:
-            mp = mp.scaled(target / mp.mass)
-        inertials[p.name] = mp
-    if opts.total_mass is not None:
-        fixed = sum(inertials[n].mass for n in inertials if n in opts.part_mass or twin.part(n).mass is not None)
-        free = sum(inertials[n].mass for n in inertials) - fixed
-        if opts.total_mass <= fixed or free <= 0:
-            raise InputError(None, f"total mass {opts.total_mass:g} kg is not more than the parts given a mass "
-                                   f"({fixed:g} kg)", "--total-mass")
-        factor = (opts.total_mass - fixed) / free
-        for n in inertials:
-            if not (n in opts.part_mass or twin.part(n).mass is not None):
-                inertials[n] = inertials[n].scaled(factor)
+        timings["carve"] = time.perf_counter() - t0
+    t_mass = time.perf_counter()
+    inertials = _inertials(twin, meshes, decomp, opts)
+    timings["mass"] = time.perf_counter() - t_mass
     links = []
     order = [twin.root.name] + [j.child for j in twin.joints_in_tree_order()]
     for name in order:
@@ -320,4 +336,4 @@ def build_asset(twin: Twin, opts: ExportOptions | None = None,
                                 xyz=origins[j.child] - origins[j.parent], axis=axis,
                                 lower=j.lower, upper=j.upper, dynamics=dyn))
     states = {s: {j.name: float(j.states[s]) for j in twin.joints if s in j.states} for s in twin.observed_states}
-    return Asset(name=twin.name, links=links, joints=joints, states=states, notes=notes)
+    return Asset(name=twin.name, links=links, joints=joints, states=states, notes=notes, timings=timings)
