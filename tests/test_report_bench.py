@@ -113,3 +113,31 @@ def test_bench_ray_option_parses_a_bare_flag_and_refuses_jobs(capsys):
     assert _bare_ray(["bench", "--ray", "ray://head:10001"]) == ["bench", "--ray", "ray://head:10001"]
     assert main(["bench", "--ray", "--jobs", "2"]) == 2
     assert "--jobs is for one machine" in capsys.readouterr().err
+
+
+def test_a_ray_client_address_is_tried_three_times_then_named_in_the_error():
+    from twin.app.bench import RAY_CLIENT_ATTEMPTS, _connect
+    from twin.errors import InputError
+
+    class FlakyRay:
+        def __init__(self, failures):
+            self.failures, self.calls, self.shutdowns = failures, 0, 0
+
+        def init(self, **kw):
+            self.calls += 1
+            if self.calls <= self.failures:
+                raise ConnectionAbortedError("Initialization failure from server")
+
+        def shutdown(self):
+            self.shutdowns += 1
+
+    rt = FlakyRay(RAY_CLIENT_ATTEMPTS - 1)
+    _connect(rt, "ray://head:10001")
+    assert rt.calls == RAY_CLIENT_ATTEMPTS
+    rt = FlakyRay(RAY_CLIENT_ATTEMPTS)
+    with pytest.raises(InputError, match=r"--ray: cannot start or reach Ray at ray://head:10001"):
+        _connect(rt, "ray://head:10001")
+    rt = FlakyRay(1)  # a local Ray or a GCS address: no retry
+    with pytest.raises(InputError):
+        _connect(rt, None)
+    assert rt.calls == 1

@@ -231,6 +231,26 @@ def local_runner(jobs: int, work: Callable = None) -> Callable:
     return run
 
 
+RAY_CLIENT_ATTEMPTS = 3  # Ray Client's per-session server can die as it forks (ray-project/ray#63202); retry
+
+
+def _connect(rt, address: str | None) -> None:
+    """Start a local Ray (``address`` None) or join the cluster at ``address``; a ``ray://`` address is
+    tried ``RAY_CLIENT_ATTEMPTS`` times. Failure is a one-line error naming the address."""
+    kw = {} if address else {"num_cpus": os.cpu_count() or 1}
+    attempts = RAY_CLIENT_ATTEMPTS if (address or "").startswith("ray://") else 1
+    for attempt in range(attempts):
+        try:
+            rt.init(address=address, include_dashboard=False, log_to_driver=False, logging_level="ERROR",
+                    configure_logging=True, **kw)
+            return
+        except Exception as exc:  # noqa: BLE001 - Ray raises ConnectionError, RuntimeError, ValueError
+            if attempt + 1 == attempts:
+                raise InputError(None, f"cannot start or reach Ray at {address or 'a local Ray'}: "
+                                 f"{' '.join(str(exc).split())[:200]}", "--ray") from None
+            rt.shutdown()
+
+
 def ray_runner(address: str | None, cpus_per_task: int, work: Callable = None) -> Callable:
     """Objects as Ray tasks of ``cpus_per_task`` cores each: on a local Ray started here (``address`` None)
     or on the cluster at ``address`` (``ray://HEAD:10001``, or ``auto`` on a cluster node). Every node
@@ -244,13 +264,7 @@ def ray_runner(address: str | None, cpus_per_task: int, work: Callable = None) -
         rt = ray()
         started_here = not rt.is_initialized()
         if started_here:
-            kw = {} if address else {"num_cpus": os.cpu_count() or 1}
-            try:
-                rt.init(address=address, include_dashboard=False, log_to_driver=False, logging_level="ERROR",
-                        configure_logging=True, **kw)
-            except Exception as exc:  # noqa: BLE001 - Ray raises ConnectionError, RuntimeError, ValueError
-                raise InputError(None, f"cannot start or reach Ray at {address or 'a local Ray'}: "
-                                 f"{' '.join(str(exc).split())[:200]}", "--ray") from None
+            _connect(rt, address)
         try:
             task = rt.remote(num_cpus=cpus_per_task, max_retries=0)(work)
             pending = [task.remote(it, out.absolute(), profile, cpus_per_task) for it in todo]
