@@ -4,7 +4,7 @@ with their thresholds. Each adds one :class:`sim_tests.report.Check` per simulat
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -13,28 +13,70 @@ from sim_tests.simulator import Simulator
 from twin.geometry import geodesic_angle
 from twin.names import safe_name
 
-# Thresholds, SI units. Pose tolerances are those the exporter is held to (float32 simulators included).
-POSE_TOL_M = 1e-5
-POSE_TOL_RAD = 1e-4
-STRUCT_TOL = 1e-5  # axis components, limits
-LIMIT_SLACK = {"revolute": 0.05, "prismatic": 0.005}  # rad, m beyond a limit during the rollout
-MAX_SPEED = 5.0  # m/s: small random pushes never make a part of a cabinet move faster
-ENERGY_TOL = 0.05  # x the object's energy scale (m g h): passivity, with slack for soft constraints
-DRIFT_TOL = 1e-3  # m, bodies off their joints (maximal-coordinate solvers)
-PENETRATION_TOL = 0.01  # m: deeper than this between parts at an observed state is an error
-DEPTH_MEDIAN_TOL = 0.01  # m, captured depth to posed geometry
-DEPTH_P95_TOL = 0.05
-MIN_MASS = 1e-4  # kg for a moving body
-ROLLOUT_S = 2.0
-SWEEP_STEP = {"revolute": math.radians(5.0), "prismatic": 0.01}  # rad, m between samples of a range
-MAX_SWEEP_SAMPLES = 25  # per joint; the step grows for longer ranges
-# The push: 2 g of acceleration on the joint's effective inertia (a drawer resting on its cabinet
-# with friction 1 still gets 1 g) up to a hand's closing speed, for PUSH_S; reaching the far limit
-# within PUSH_TOL passes.
-PUSH_ACCEL = {"revolute": 20.0, "prismatic": 19.62}  # rad/s^2, m/s^2
-PUSH_SPEED = {"revolute": 1.5, "prismatic": 0.5}  # rad/s, m/s
-PUSH_S = 4.0  # s: a 1 m slide or a 180-degree swing at PUSH_SPEED, with time to spare
-PUSH_TOL = {"revolute": math.radians(3.0), "prismatic": 0.005}  # rad, m short of the limit
+# Every threshold and setting of the checks, SI units. Pose tolerances are those the exporter is held to
+# (float32 simulators included).
+@dataclass
+class Thresholds:
+    """What ``twin validate`` holds an asset to; ``validate(..., thresholds=Thresholds(...))`` changes any.
+
+    The push: ``push_accel`` on the joint's effective inertia (2 g: a drawer resting on its cabinet
+    with friction 1 still gets 1 g) up to a hand's closing speed ``push_speed``, for ``push_s``; reaching
+    the far limit within ``push_tol`` passes.
+    """
+
+    pose_m: float = 1e-5
+    pose_rad: float = 1e-4
+    structure: float = 1e-5  # axis components, limits
+    limit_slack: dict = field(default_factory=lambda: {"revolute": 0.05, "prismatic": 0.005})  # rad, m beyond a limit in the rollout
+    max_speed: float = 5.0  # m/s: small random pushes never make a part of a cabinet move faster
+    energy: float = 0.05  # x the object's energy scale (m g h): passivity, with slack for soft constraints
+    drift: float = 1e-3  # m, bodies off their joints (maximal-coordinate solvers)
+    penetration: float = 0.01  # m: deeper than this between parts at an observed state is an error
+    depth_median: float = 0.01  # m, captured depth to posed geometry
+    depth_p95: float = 0.05  # m
+    min_mass: float = 1e-4  # kg for a moving body
+    rollout_s: float = 2.0  # s
+    sweep_step: dict = field(default_factory=lambda: {"revolute": math.radians(5.0), "prismatic": 0.01})  # rad, m
+    max_sweep_samples: int = 25  # per joint; the step grows for longer ranges
+    push_accel: dict = field(default_factory=lambda: {"revolute": 20.0, "prismatic": 19.62})  # rad/s^2, m/s^2
+    push_speed: dict = field(default_factory=lambda: {"revolute": 1.5, "prismatic": 0.5})  # rad/s, m/s
+    push_s: float = 4.0  # s: a 1 m slide or a 180-degree swing at push_speed, with time to spare
+    push_tol: dict = field(default_factory=lambda: {"revolute": math.radians(3.0), "prismatic": 0.005})  # rad, m short
+    scene_contact: float = 0.002  # m: deeper than this between two items of a scene at rest
+
+    @classmethod
+    def from_file(cls, path) -> "Thresholds":
+        """Thresholds from a JSON object of fields (``twin validate --thresholds FILE``); the rest keep
+        their defaults. A per-joint-type field takes an object with ``revolute`` and/or ``prismatic``."""
+        import json
+        from dataclasses import fields
+        from pathlib import Path
+
+        from twin.errors import InputError, is_number
+
+        path = Path(path)
+        try:
+            data = json.loads(path.read_text())
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+            raise InputError(path, f"cannot read the thresholds: {exc}") from None
+        if not isinstance(data, dict):
+            raise InputError(path, "expected a JSON object of threshold fields")
+        out, known = cls(), {f.name for f in fields(cls)}
+        for key, value in data.items():
+            if key not in known:
+                raise InputError(path, f"unknown threshold {key!r}; known: {sorted(known)}")
+            default = getattr(out, key)
+            if isinstance(default, dict):
+                if not isinstance(value, dict) or set(value) - set(default) or not all(map(is_number, value.values())):
+                    raise InputError(path, f"expected an object of {sorted(default)} -> number", key)
+                value = {**default, **{k: float(v) for k, v in value.items()}}
+            elif not is_number(value) or value < 0:
+                raise InputError(path, f"expected a number >= 0, got {value!r}", key)
+            setattr(out, key, value if isinstance(value, dict) else type(default)(value))
+        return out
+
+
+DEFAULT = Thresholds()
 
 
 @dataclass
@@ -55,7 +97,8 @@ def _movable(joints):
     return [j for j in joints if j.type in ("revolute", "prismatic")]
 
 
-def check_structure(sim: Simulator, ref: Reference, other: Simulator | None, report: Report) -> None:
+def check_structure(sim: Simulator, ref: Reference, other: Simulator | None, report: Report,
+                    tol: Thresholds = DEFAULT) -> None:
     problems = []
     worst = 0.0
     joints = {norm(j.name): j for j in _movable(sim.joints())}
@@ -77,9 +120,9 @@ def check_structure(sim: Simulator, ref: Reference, other: Simulator | None, rep
             e_axis = float(np.abs(np.asarray(sj.axis) - tj.axis).max())
             e_lim = max(abs(sj.lower - tj.lower), abs(sj.upper - tj.upper))
             worst = max(worst, e_axis, e_lim)
-            if e_axis > STRUCT_TOL:
+            if e_axis > tol.structure:
                 problems.append(f"{tj.name}: axis {np.round(sj.axis, 4).tolist()} != twin {np.round(tj.axis, 4).tolist()}")
-            if e_lim > STRUCT_TOL:
+            if e_lim > tol.structure:
                 problems.append(f"{tj.name}: limits [{sj.lower:.4g}, {sj.upper:.4g}] != twin [{tj.lower:.4g}, {tj.upper:.4g}]")
         extra = set(joints) - {norm(j.name) for j in tw.movable_joints}
         if extra:
@@ -92,14 +135,14 @@ def check_structure(sim: Simulator, ref: Reference, other: Simulator | None, rep
             a, b = joints[n], oj[n]
             e = max(float(np.abs(np.asarray(a.axis) - b.axis).max()), abs(a.lower - b.lower), abs(a.upper - b.upper))
             worst = max(worst, e)
-            if a.type != b.type or e > STRUCT_TOL or (norm(a.parent), norm(a.child)) != (norm(b.parent), norm(b.child)):
+            if a.type != b.type or e > tol.structure or (norm(a.parent), norm(a.child)) != (norm(b.parent), norm(b.child)):
                 problems.append(f"{n}: disagrees with {other.name}")
     against = "the twin" if ref.twin is not None else (other.name if other else "itself")
-    report.add(Check("structure", sim.name, "fail" if problems else "pass", worst, STRUCT_TOL, "max |diff|",
+    report.add(Check("structure", sim.name, "fail" if problems else "pass", worst, tol.structure, "max |diff|",
                      "; ".join(problems)[:400] if problems else f"{len(bodies)} bodies, {len(joints)} joints match {against}"))
 
 
-def check_ranges(sim: Simulator, ref: Reference, report: Report) -> None:
+def check_ranges(sim: Simulator, ref: Reference, report: Report, tol: Thresholds = DEFAULT) -> None:
     problems = []
     worst = 0.0
     for j in _movable(sim.joints()):
@@ -133,7 +176,8 @@ def _expected_poses(ref: Reference, cfg: dict[str, float], link_origins: dict[st
     return out
 
 
-def check_replay(sim: Simulator, ref: Reference, other: Simulator | None, link_origins, report: Report) -> None:
+def check_replay(sim: Simulator, ref: Reference, other: Simulator | None, link_origins, report: Report,
+                 tol: Thresholds = DEFAULT) -> None:
     if not ref.states:
         report.add(Check("replay", sim.name, "skip", detail="no observed states (no --twin, no manifest, no keyframes)"))
         return
@@ -159,12 +203,12 @@ def check_replay(sim: Simulator, ref: Reference, other: Simulator | None, link_o
                 where = f"{b} at {s}"
             worst_p, worst_r = max(worst_p, ep), max(worst_r, er)
     against = "the twin" if ref.twin is not None else other.name
-    report.add(measured("replay", sim.name, worst_p, POSE_TOL_M, "m", f"link frames vs {against} at "
+    report.add(measured("replay", sim.name, worst_p, tol.pose_m, "m", f"link frames vs {against} at "
                         f"{', '.join(ref.states)}; worst {where}"))
-    report.add(measured("replay_rotation", sim.name, worst_r, POSE_TOL_RAD, "rad", f"vs {against}"))
+    report.add(measured("replay_rotation", sim.name, worst_r, tol.pose_rad, "rad", f"vs {against}"))
 
 
-def check_geometry(sim: Simulator, ref: Reference, report: Report) -> None:
+def check_geometry(sim: Simulator, ref: Reference, report: Report, tol: Thresholds = DEFAULT) -> None:
     """Visual geometry where the twin's part meshes are, at each observed state (catches misplaced meshes)."""
     if ref.twin is None or not ref.states:
         return
@@ -184,11 +228,11 @@ def check_geometry(sim: Simulator, ref: Reference, report: Report) -> None:
             e = max(e, float(np.abs(got.min(0) - mesh.bounds[0]).max()), float(np.abs(got.max(0) - mesh.bounds[1]).max()))
             if e > worst:
                 worst, where = e, f"{name} at {s}"
-    report.add(measured("geometry", sim.name, worst, POSE_TOL_M, "m",
+    report.add(measured("geometry", sim.name, worst, tol.pose_m, "m",
                         f"visual mesh centroid and bounds vs the twin's posed meshes; worst {where}"))
 
 
-def check_depth(sim, capture, report: Report) -> None:
+def check_depth(sim, capture, report: Report, tol: Thresholds = DEFAULT) -> None:
     """Posed visual geometry against the captured depth (back-projected points to surface)."""
     from twin.deps import open3d
 
@@ -205,42 +249,42 @@ def check_depth(sim, capture, report: Report) -> None:
         pts = capture["points"][state]
         d = scene.compute_distance(o3d.core.Tensor(pts.astype(np.float32))).numpy()
         med, p95 = float(np.median(d)), float(np.percentile(d, 95))
-        report.add(measured("depth_median", sim.name, med, DEPTH_MEDIAN_TOL, "m",
+        report.add(measured("depth_median", sim.name, med, tol.depth_median, "m",
                             f"{state}: {len(pts)} captured depth points to the posed visual meshes"))
-        report.add(measured("depth_p95", sim.name, p95, DEPTH_P95_TOL, "m", f"{state}: 95th percentile"))
+        report.add(measured("depth_p95", sim.name, p95, tol.depth_p95, "m", f"{state}: 95th percentile"))
 
 
-def check_stability(sim: Simulator, ref: Reference, seed: int, report: Report) -> None:
+def check_stability(sim: Simulator, ref: Reference, seed: int, report: Report, tol: Thresholds = DEFAULT) -> None:
     joints = _movable(sim.joints())
     start = dict(ref.states.get("start", {})) or {j.name: 0.5 * (j.lower + j.upper) for j in joints
                                                   if math.isfinite(j.lower) and math.isfinite(j.upper)}
     try:
-        r = sim.rollout(start, ROLLOUT_S, seed)
+        r = sim.rollout(start, tol.rollout_s, seed)
     except Exception as exc:  # noqa: BLE001 - a simulator that cannot step the asset fails the check
         report.add(Check("stability:nan", sim.name, "fail", detail=f"rollout raised: {exc}"[:300]))
         return
     if r is None:
         return
-    report.add(Check("stability:nan", sim.name, "pass" if r.finite else "fail", detail=f"{ROLLOUT_S:g} s passive "
+    report.add(Check("stability:nan", sim.name, "pass" if r.finite else "fail", detail=f"{tol.rollout_s:g} s passive "
                      f"rollout with random joint pushes ({r.seconds:.2f} s wall)" if r.finite else "NaN/inf in the state"))
     if r.warnings or sim.name.startswith("mujoco"):
         n = float(sum(r.warnings.values()))
         report.add(Check("stability:warnings", sim.name, "fail" if n else "pass", n, 0.0, "warnings",
                          ", ".join(f"{k} x{v}" for k, v in r.warnings.items()) or "no simulator warnings"))
     jt = {j.name: j.type for j in joints}
-    slack = LIMIT_SLACK.get(jt.get(r.limit_violation[1], "revolute"), LIMIT_SLACK["revolute"])
+    slack = tol.limit_slack.get(jt.get(r.limit_violation[1], "revolute"), tol.limit_slack["revolute"])
     report.add(measured("stability:limits", sim.name, r.limit_violation[0], slack,
                         "m" if jt.get(r.limit_violation[1]) == "prismatic" else "rad",
                         f"worst beyond a limit: {r.limit_violation[1] or 'none'}"))
-    report.add(measured("stability:speed", sim.name, r.max_speed, MAX_SPEED, "m/s", "fastest body"))
+    report.add(measured("stability:speed", sim.name, r.max_speed, tol.max_speed, "m/s", "fastest body"))
     if sim.name.startswith(("mujoco", "pybullet")):
-        report.add(measured("stability:energy", sim.name, r.energy_gain / r.energy_scale, ENERGY_TOL, "x m g h",
+        report.add(measured("stability:energy", sim.name, r.energy_gain / r.energy_scale, tol.energy, "x m g h",
                             f"energy rise beyond the work put in ({r.energy_gain:.3g} J; scale {r.energy_scale:.3g} J)"))
     if sim.name.startswith("newton"):
-        report.add(measured("stability:drift", sim.name, r.drift, DRIFT_TOL, "m", "bodies off their joints"))
+        report.add(measured("stability:drift", sim.name, r.drift, tol.drift, "m", "bodies off their joints"))
 
 
-def check_contacts(sim: Simulator, ref: Reference, report: Report) -> None:
+def check_contacts(sim: Simulator, ref: Reference, report: Report, tol: Thresholds = DEFAULT) -> None:
     """Deepest overlap between parts that collide in simulation, at the observed states.
 
     Pairs the simulator does not collide (MJCF exclusions and MuJoCo's parent filter, PyBullet's
@@ -261,7 +305,7 @@ def check_contacts(sim: Simulator, ref: Reference, report: Report) -> None:
     detail = f"deepest overlap between colliding parts: {where}" if where else "no overlap between colliding parts"
     if where_j:
         detail += f"; parts this simulator does not collide overlap up to {worst_j * 1000:.1f} mm ({where_j})"
-    report.add(measured("contacts", sim.name, worst, PENETRATION_TOL, "m", detail))
+    report.add(measured("contacts", sim.name, worst, tol.penetration, "m", detail))
 
 
 def _subtree(joints, body: str) -> set[str]:
@@ -274,9 +318,9 @@ def _subtree(joints, body: str) -> set[str]:
     return out
 
 
-def _sweep_values(j) -> np.ndarray:
+def _sweep_values(j, tol: Thresholds = DEFAULT) -> np.ndarray:
     """(n,) joint values from ``j.lower`` to ``j.upper``, both included."""
-    n = int(min(MAX_SWEEP_SAMPLES, max(2, math.ceil((j.upper - j.lower) / SWEEP_STEP[j.type]) + 1)))
+    n = int(min(tol.max_sweep_samples, max(2, math.ceil((j.upper - j.lower) / tol.sweep_step[j.type]) + 1)))
     return np.linspace(j.lower, j.upper, n)
 
 
@@ -284,7 +328,7 @@ def _bounded(joints):
     return [j for j in _movable(joints) if math.isfinite(j.lower) and math.isfinite(j.upper) and j.upper > j.lower]
 
 
-def check_sweep(sim: Simulator, report: Report, only: set[str] | None = None) -> None:
+def check_sweep(sim: Simulator, report: Report, only: set[str] | None = None, tol: Thresholds = DEFAULT) -> None:
     """Deepest overlap between colliding parts while each joint (of ``only``, when given) runs through its range."""
     joints = sim.joints()
     worst, where, samples = 0.0, "", 0
@@ -292,7 +336,7 @@ def check_sweep(sim: Simulator, report: Report, only: set[str] | None = None) ->
         if only is not None and j.name not in only:
             continue
         moving = _subtree(joints, j.child)
-        for q in _sweep_values(j):
+        for q in _sweep_values(j, tol):
             res = sim.contact_depths({j.name: float(q)}, moving)
             if res is None:
                 return
@@ -304,7 +348,7 @@ def check_sweep(sim: Simulator, report: Report, only: set[str] | None = None) ->
                     worst, where = depth, f"{pair[0]} / {pair[1]} with {j.name} at {val:.3g} {unit}"
     if not samples:
         return
-    report.add(measured("sweep", sim.name, worst, PENETRATION_TOL, "m",
+    report.add(measured("sweep", sim.name, worst, tol.penetration, "m",
                         f"deepest overlap over {samples} poses along the joint ranges: {where}" if where
                         else f"no overlap between colliding parts over {samples} poses along the joint ranges"))
 
@@ -317,26 +361,26 @@ def report_collision_pieces(sim: Simulator, report: Report) -> None:
                          f"most on {worst}; " + ", ".join(f"{b} {n}" for b, n in counts.items())))
 
 
-def check_push(sim: Simulator, report: Report, only: set[str] | None = None) -> None:
+def check_push(sim: Simulator, report: Report, only: set[str] | None = None, tol: Thresholds = DEFAULT) -> None:
     """Each bounded joint (of ``only``, when given) pushed from its upper limit to its lower one (a drawer
     closed, a door swung through its whole range); the worst shortfall, per joint type."""
     worst: dict[str, tuple[float, str]] = {}
     for j in _bounded(sim.joints()):
         if only is not None and j.name not in only:
             continue
-        short = sim.push({j.name: j.upper}, j.name, j.lower, PUSH_ACCEL[j.type], PUSH_SPEED[j.type], PUSH_S)
+        short = sim.push({j.name: j.upper}, j.name, j.lower, tol.push_accel[j.type], tol.push_speed[j.type], tol.push_s)
         if short is None:
             return
         if short >= worst.get(j.type, (-1.0, ""))[0]:
             worst[j.type] = (short, f"{j.name} to its lower limit")
     for kind, (short, what) in sorted(worst.items()):
         unit = "rad" if kind == "revolute" else "m"
-        report.add(measured(f"push:{kind}", sim.name, short, PUSH_TOL[kind], unit,
-                            f"worst: {what} falls short by {short:.3g} {unit} after a {PUSH_S:g} s push"
-                            if short > PUSH_TOL[kind] else f"every {kind} joint reaches its lower limit (worst {what})"))
+        report.add(measured(f"push:{kind}", sim.name, short, tol.push_tol[kind], unit,
+                            f"worst: {what} falls short by {short:.3g} {unit} after a {tol.push_s:g} s push"
+                            if short > tol.push_tol[kind] else f"every {kind} joint reaches its lower limit (worst {what})"))
 
 
-def check_mass(sim: Simulator, report: Report) -> None:
+def check_mass(sim: Simulator, report: Report, tol: Thresholds = DEFAULT) -> None:
     props = sim.mass_properties()
     if props is None:
         return
@@ -347,7 +391,7 @@ def check_mass(sim: Simulator, report: Report) -> None:
         I = np.sort(np.asarray(I, float))
         if b in moving:
             lightest = min(lightest, m)
-            if not (m >= MIN_MASS):
+            if not (m >= tol.min_mass):
                 problems.append(f"{b}: mass {m:.3g} kg")
         if b in moving or m > 0:
             if not np.all(np.isfinite(I)) or I[0] <= 0:
@@ -355,4 +399,4 @@ def check_mass(sim: Simulator, report: Report) -> None:
             elif I[0] + I[1] < I[2] * (1 - 1e-6):
                 problems.append(f"{b}: inertia {I} violates A + B >= C")
     report.add(Check("mass", sim.name, "fail" if problems else "pass", None if lightest == math.inf else lightest,
-                     MIN_MASS, "kg (lightest moving)", "; ".join(problems)[:400] or "masses positive, inertias valid"))
+                     tol.min_mass, "kg (lightest moving)", "; ".join(problems)[:400] or "masses positive, inertias valid"))

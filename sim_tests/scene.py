@@ -5,7 +5,7 @@ Checks, each with its figure and threshold in the report:
 1. ``load`` / ``names``: the MJCF compiles without warnings; no two elements of one kind share a
    name and every body, joint and actuator sits under its item's prefix (``NAME/``).
 2. ``scene_contacts``: at the scene's rest pose nothing of one item overlaps another item, a table
-   or the floor by more than ``SCENE_CONTACT_TOL`` (MuJoCo's own contact pass).
+   or the floor by more than ``Thresholds.scene_contact`` (2 mm) (MuJoCo's own contact pass).
 3. ``sweep`` / ``push:*``: each twin's joints still run through their whole range in the scene
    (a door that now swings into a table fails), as for a single export.
 4. ``stability:*``: a 2 s passive rollout with small random joint pushes stays calm.
@@ -26,7 +26,6 @@ from sim_tests.report import Check, Report, measured
 from twin.errors import InputError
 
 MANIFEST = "twin_scene.json"
-SCENE_CONTACT_TOL = 0.002  # m: deeper than this between two items at rest is a scene built in collision
 # Element kind -> MjModel's count of it (names must be unique within a kind).
 NAMED = {"body": "nbody", "joint": "njnt", "geom": "ngeom", "site": "nsite", "mesh": "nmesh", "material": "nmat",
          "texture": "ntex", "actuator": "nu", "sensor": "nsensor", "tendon": "ntendon", "camera": "ncam",
@@ -60,7 +59,7 @@ def check_names(model, items: list[str], report: Report) -> None:
                      "; ".join(problems)[:400] or f"every name unique; bodies, joints, actuators under {', '.join(items)}"))
 
 
-def check_scene_contacts(sim, report: Report) -> None:
+def check_scene_contacts(sim, report: Report, tol: float) -> None:
     """Deepest contact at rest between bodies of different items (the world's floor and tables included)."""
     owner = {b: b.split("/", 1)[0] for b in sim.bodies()}
     res = sim.contact_depths({}, set(owner))
@@ -68,7 +67,7 @@ def check_scene_contacts(sim, report: Report) -> None:
     for (a, b), depth in res.items():
         if owner.get(a, a) != owner.get(b, b) and depth > worst:
             worst, where = depth, f"{a} / {b}"
-    report.add(measured("scene_contacts", sim.name, worst, SCENE_CONTACT_TOL, "m",
+    report.add(measured("scene_contacts", sim.name, worst, tol, "m",
                         f"deepest overlap between items at rest: {where}" if where else "no item touches another at rest"))
 
 
@@ -114,9 +113,11 @@ def check_usd_scene(path: Path, manifest: dict, report: Report) -> None:
                      f"{len(arts)} articulations, one physics scene"))
 
 
-def validate_scene(path: str | Path, seed: int = 0) -> Report:
-    """Validate a ``twin scene`` folder (see the module doc)."""
-    from sim_tests.validate import Reference, check_push, check_stability, check_sweep
+def validate_scene(path: str | Path, seed: int = 0, tol=None) -> Report:
+    """Validate a ``twin scene`` folder (see the module doc); ``tol``: :class:`sim_tests.checks.Thresholds`."""
+    from sim_tests.checks import DEFAULT, Reference, check_push, check_stability, check_sweep
+
+    tol = tol or DEFAULT
     from sim_tests.mujoco_sim import MujocoSim
 
     t0 = time.perf_counter()
@@ -138,13 +139,13 @@ def validate_scene(path: str | Path, seed: int = 0) -> Report:
         report.add(Check("load", sim.name, "fail" if warns else "pass", float(len(warns)), 0.0, "warnings",
                          "; ".join(warns)[:300] or xml.name))
         check_names(sim.model, items, report)
-        check_scene_contacts(sim, report)
+        check_scene_contacts(sim, report, tol.scene_contact)
         twin_joints = {j.name for j in sim.joints()
                        if j.name.split("/", 1)[0] in {i["name"] for i in manifest["items"] if i["kind"] == "twin"}}
-        check_sweep(sim, report, only=twin_joints)
-        check_push(sim, report, only=twin_joints)
+        check_sweep(sim, report, only=twin_joints, tol=tol)
+        check_push(sim, report, only=twin_joints, tol=tol)
         ref = Reference(twin=None, states={}, size=float(np.inf))
-        check_stability(sim, ref, seed, report)
+        check_stability(sim, ref, seed, report, tol)
     if usd.exists():
         check_usd_scene(usd, manifest, report)
     report.seconds = time.perf_counter() - t0

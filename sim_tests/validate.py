@@ -32,7 +32,7 @@ from typing import Callable
 
 import numpy as np
 
-from sim_tests.checks import (POSE_TOL_M, Reference, check_contacts, check_depth, check_geometry, check_mass,
+from sim_tests.checks import (DEFAULT, Reference, Thresholds, check_contacts, check_depth, check_geometry, check_mass,
                               check_push, check_ranges, check_replay, check_stability, check_structure, check_sweep,
                               norm, report_collision_pieces)
 from sim_tests.report import Check, Report, measured
@@ -115,7 +115,7 @@ def _yourdfpy(path: Path) -> Simulator:
     return sim
 
 
-def _newton(path: Path, report: Report) -> Callable[[Path], Simulator] | None:
+def _newton(path: Path, report: Report, tol: Thresholds = DEFAULT) -> Callable[[Path], Simulator] | None:
     """usd-core's static checks (validators, UsdPhysics parse) first; then newton loads the parsed stage."""
     from sim_tests.usd_sim import NewtonSim, usd_static_report
 
@@ -135,7 +135,7 @@ def _newton(path: Path, report: Report) -> Callable[[Path], Simulator] | None:
 
     def make(p: Path) -> Simulator:
         sim = NewtonSim(p, static["stage"])
-        sim.after_load = lambda: _fk_vs_authored(sim, static["stage"], report)
+        sim.after_load = lambda: _fk_vs_authored(sim, static["stage"], report, tol)
         return sim
 
     return make
@@ -167,10 +167,10 @@ def _attempt(name: str, path: Path, make, report: Report) -> Simulator | None:
     return sim
 
 
-def _load(kind: str, path: Path, report: Report) -> list[Simulator]:
+def _load(kind: str, path: Path, report: Report, tol: Thresholds = DEFAULT) -> list[Simulator]:
     sims = []
     for name, make in SIMULATORS[kind]:
-        make = make or _newton(path, report)
+        make = make or _newton(path, report, tol)
         sim = None if make is None else _attempt(name, path, make, report)
         if sim is not None:
             sims.append(sim)
@@ -178,7 +178,7 @@ def _load(kind: str, path: Path, report: Report) -> list[Simulator]:
     return sims
 
 
-def _fk_vs_authored(sim, stage, report: Report) -> None:
+def _fk_vs_authored(sim, stage, report: Report, tol: Thresholds = DEFAULT) -> None:
     from sim_tests.usd_sim import authored_poses
 
     authored = authored_poses(stage)
@@ -189,7 +189,7 @@ def _fk_vs_authored(sim, stage, report: Report) -> None:
             e = float(np.linalg.norm(fk[b][:3, 3] - T[:3, 3])) + geodesic_angle(fk[b][:3, :3], T[:3, :3])
             if e > worst:
                 worst, where = e, b
-    report.add(measured("fk_vs_authored", sim.name, worst, POSE_TOL_M, "m+rad",
+    report.add(measured("fk_vs_authored", sim.name, worst, tol.pose_m, "m+rad",
                         f"newton FK at q=0 against the authored body transforms; worst {where}" if where else
                         "newton FK at q=0 against the authored body transforms"))
 
@@ -222,7 +222,7 @@ def _capture_points(capture_dir: Path, per_state: int = 20000, seed: int = 0) ->
 
 def validate(path: str | Path, twin: str | Path | object | None = None, capture: str | Path | None = None,
              seed: int = 0, checks: tuple[str, ...] = ("structure", "ranges", "replay", "stability", "contacts", "mass",
-                                                       "sweep", "push")) -> Report:
+                                                       "sweep", "push"), thresholds: Thresholds | None = None) -> Report:
     """Validate every export at ``path`` (a file or a folder of exports); see the module doc.
 
     Args:
@@ -232,12 +232,14 @@ def validate(path: str | Path, twin: str | Path | object | None = None, capture:
             checked against it. Without it, the formats are checked against each other and the
             states come from ``twin_export.json`` or the MJCF keyframes.
         capture: the capture folder: posed geometry is compared with its depth.
+        thresholds: what the checks hold the assets to (:class:`sim_tests.checks.Thresholds`).
     """
     from sim_tests.scene import scene_manifest, validate_scene
     from twin.model import Twin
 
+    tol = thresholds or DEFAULT
     if scene_manifest(path) is not None:
-        return validate_scene(path, seed)
+        return validate_scene(path, seed, tol)
     t0 = time.perf_counter()
     path = Path(path)
     report = Report(target=str(path))
@@ -261,7 +263,7 @@ def validate(path: str | Path, twin: str | Path | object | None = None, capture:
                     break
     loaded: list[tuple[Path, Simulator]] = []
     for kind, p in assets:
-        for sim in _load(kind, p, report):
+        for sim in _load(kind, p, report, tol):
             loaded.append((p, sim))
     ref = Reference(twin=tw, states=states, size=_object_size(tw, [s for _, s in loaded]))
     reference_sim = next((s for _, s in loaded if s.name == "mujoco/mjcf"), loaded[0][1] if loaded else None)
@@ -274,25 +276,25 @@ def validate(path: str | Path, twin: str | Path | object | None = None, capture:
         if manifests.get(p) and manifests[p].get("link_frames_at_zero"):
             origins = {norm(k): np.asarray(v) for k, v in manifests[p]["link_frames_at_zero"].items()}
         if "structure" in checks:
-            check_structure(sim, ref, other if tw is None else None, report)
+            check_structure(sim, ref, other if tw is None else None, report, tol)
         if "ranges" in checks:
-            check_ranges(sim, ref, report)
+            check_ranges(sim, ref, report, tol)
         if "replay" in checks:
-            check_replay(sim, ref, other, origins, report)
-            check_geometry(sim, ref, report)
+            check_replay(sim, ref, other, origins, report, tol)
+            check_geometry(sim, ref, report, tol)
             if cap_pts is not None and sim.name == "mujoco/mjcf":
-                check_depth(sim, cap_pts, report)
+                check_depth(sim, cap_pts, report, tol)
         if "mass" in checks:
-            check_mass(sim, report)
+            check_mass(sim, report, tol)
         if "contacts" in checks:
-            check_contacts(sim, ref, report)
+            check_contacts(sim, ref, report, tol)
         if "sweep" in checks:
             report_collision_pieces(sim, report)
-            check_sweep(sim, report)
+            check_sweep(sim, report, tol=tol)
         if "push" in checks:
-            check_push(sim, report)
+            check_push(sim, report, tol=tol)
         if "stability" in checks:
-            check_stability(sim, ref, seed, report)
+            check_stability(sim, ref, seed, report, tol)
     report.seconds = time.perf_counter() - t0
     return report
 

@@ -161,3 +161,23 @@ def test_twin_scene_reads_a_spec_and_refuses_a_bad_one(exports, tmp_path, capsys
         err = capsys.readouterr().err
         assert "bad.json" in err and field in err, err
         assert not (tmp_path / "b").exists()
+
+
+def test_validate_thresholds_are_a_config_a_caller_and_the_cli_can_set(exports, tmp_path, capsys):
+    from sim_tests import validate
+    from sim_tests.checks import Thresholds
+
+    assert validate(exports["cabinet"], checks=("mass",)).ok
+    strict = validate(exports["cabinet"], checks=("mass",), thresholds=Thresholds(min_mass=1e6))
+    assert {c.check for c in strict.failures} == {"mass"}, strict.table()
+    (tmp_path / "t.json").write_text(json.dumps({"min_mass": 1e6, "push_tol": {"prismatic": 0.001}}))
+    tol = Thresholds.from_file(tmp_path / "t.json")
+    assert tol.min_mass == 1e6 and tol.push_tol["prismatic"] == 0.001 and tol.push_tol["revolute"] > 0.05
+    assert main(["validate", str(exports["cabinet"]), "--thresholds", str(tmp_path / "t.json")]) == 1
+    assert "mass" in capsys.readouterr().out
+    for bad, words in (({"penetraton": 0.1}, "unknown threshold"), ({"max_speed": -1}, "max_speed"),
+                       ({"push_tol": {"hinge": 1}}, "push_tol"), ([1, 2], "JSON object")):
+        (tmp_path / "bad.json").write_text(json.dumps(bad))
+        assert main(["validate", str(exports["cabinet"]), "--thresholds", str(tmp_path / "bad.json")]) == 2
+        err = capsys.readouterr().err
+        assert "bad.json" in err and words in err, err

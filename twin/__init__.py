@@ -25,7 +25,7 @@ _API = {
     "export": "twin.app.pipeline", "validate": "twin.app.pipeline", "Scene": "twin.app.pipeline",
     "Twin": "twin.model", "Capture": "twin.capture", "TwinError": "twin.errors",
     "ReconConfig": "recon.config", "ExportOptions": "export.options", "CollisionOptions": "export.options",
-    "JointDynamics": "export.options",
+    "JointDynamics": "export.options", "Thresholds": "sim_tests.checks",
 }
 __all__ = sorted(_API)
 

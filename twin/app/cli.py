@@ -298,11 +298,14 @@ def validate(
     capture: Optional[Path] = typer.Option(None, "--capture", help="The capture: posed geometry is compared with its depth."),
     json_out: Optional[Path] = typer.Option(None, "--json", help="Also write the report as JSON to this file ('-' for stdout)."),
     seed: int = typer.Option(0, "--seed", help="Seeds the random joint pushes of the stability rollout."),
+    thresholds: Optional[Path] = typer.Option(None, "--thresholds", help="JSON object of thresholds to change (fields of sim_tests.checks.Thresholds, e.g. {\"penetration\": 0.005})."),
 ) -> None:
     """Load every export in MuJoCo, PyBullet, yourdfpy, usd-core and newton and check it (exit 1 on a failed check)."""
+    from sim_tests.checks import Thresholds
     from twin.app import pipeline
 
-    report = pipeline.validate(path, twin=twin, capture=capture, seed=seed)
+    tol = None if thresholds is None else Thresholds.from_file(thresholds)
+    report = pipeline.validate(path, twin=twin, capture=capture, seed=seed, thresholds=tol)
     if json_out is not None and str(json_out) == "-":
         print(report.dumps())
     else:

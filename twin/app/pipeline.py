@@ -189,9 +189,10 @@ def export(twin: Twin | str | Path, out: str | Path | None = None, formats: str 
 
 # ------------------------------------------------------------------------------------------ validate
 def validate(path: str | Path, twin: Twin | str | Path | None = None, capture: str | Path | None = None,
-             seed: int = 0):
+             seed: int = 0, thresholds=None):
     """Load every export (or scene) at ``path`` in the simulators and check it, as ``twin validate``;
-    returns :class:`sim_tests.Report` (``.ok``, ``.failures``, ``.table()``)."""
+    returns :class:`sim_tests.Report` (``.ok``, ``.failures``, ``.table()``). ``thresholds``:
+    :class:`sim_tests.checks.Thresholds` (default: the documented ones)."""
     from sim_tests import validate as run
 
-    return run(path, twin=twin, capture=capture, seed=seed)
+    return run(path, twin=twin, capture=capture, seed=seed, thresholds=thresholds)
