@@ -73,7 +73,7 @@ def test_report_and_demo_refuse_bad_input(tmp_path, capsys):
 
 def _fake_run(item, out, profile, threads):
     """A stand-in for run_item (no reconstruction): a row that depends only on the item, and a file per call."""
-    (out / "calls").mkdir(exist_ok=True)
+    (out / "calls").mkdir(parents=True, exist_ok=True)
     (out / "calls" / f"{item.name}_r{item.run_seed}_{len(list((out / 'calls').iterdir()))}").write_text("")
     a = float(item.parts + item.seed)
     return {"object": item.name, "category": item.category, "parts": item.parts, "group": group_of(item.parts),
@@ -113,6 +113,19 @@ def test_bench_ray_option_parses_a_bare_flag_and_refuses_jobs(capsys):
     assert _bare_ray(["bench", "--ray", "ray://head:10001"]) == ["bench", "--ray", "ray://head:10001"]
     assert main(["bench", "--ray", "--jobs", "2"]) == 2
     assert "--jobs is for one machine" in capsys.readouterr().err
+
+
+def test_a_bench_whose_ray_cannot_be_reached_leaves_no_folder(tmp_path):
+    from twin.app.bench import run_bench
+    from twin.errors import InputError
+
+    def unreachable(todo, out, profile):
+        raise InputError(None, "cannot start or reach Ray at ray://nowhere:10001", "--ray")
+        yield  # a generator, as the runners are
+
+    with pytest.raises(InputError):
+        run_bench("smoke", 1, 1, tmp_path / "b", "tiny", runner=unreachable)
+    assert not (tmp_path / "b").exists()
 
 
 def test_a_ray_client_address_is_tried_three_times_then_named_in_the_error():

@@ -285,7 +285,6 @@ def run_bench(suite: str, seeds: int, jobs: int, out: Path, profile: str = "cpu"
     """Run the suite (or ``items``) and write ``out/results.{json,md}`` and the plot; objects already done
     in ``out`` with this profile are kept, not redone. ``runner``: :func:`local_runner` (default, ``jobs``
     processes) or :func:`ray_runner`."""
-    out.mkdir(parents=True, exist_ok=True)
     items = items if items is not None else suite_items(suite, seeds, seed)
     runner = runner or local_runner(jobs)
     meta = {"suite": suite, "seeds": seeds, "seed": seed, "profile": profile, "jobs": jobs, "machine": machine(),
@@ -297,7 +296,8 @@ def run_bench(suite: str, seeds: int, jobs: int, out: Path, profile: str = "cpu"
     meta["runner"] = getattr(runner, "label", "")
     t0 = time.perf_counter()
 
-    def save():
+    def save():  # the folder appears with the first result (a Ray that cannot be reached leaves nothing)
+        out.mkdir(parents=True, exist_ok=True)
         data = {"meta": {**meta, "total_s": round(time.perf_counter() - t0, 1)}, "table": paper_table(rows), "rows": rows}
         atomic_write_text(out / "results.json", json.dumps(data, indent=1, default=str))
         atomic_write_text(out / "results.md", markdown(rows, meta))
@@ -308,6 +308,6 @@ def run_bench(suite: str, seeds: int, jobs: int, out: Path, profile: str = "cpu"
         save()
         if progress:
             progress(len(rows), len(items), row)
-    plot(rows, out / "error_vs_parts.png")
     save()
+    plot(rows, out / "error_vs_parts.png")
     return {"meta": meta, "rows": rows, "out": str(out)}
