@@ -18,7 +18,6 @@ Poses: position in metres, orientation as a (w, x, y, z) quaternion or a yaw abo
 from __future__ import annotations
 
 import json
-import math
 import os
 import re
 from dataclasses import dataclass, field
@@ -27,6 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from twin.errors import InputError
+from twin.geometry import quat_from_matrix, rotation_about_axis
 
 MANIFEST = "twin_scene.json"
 NAME_RE = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")  # a USD prim name and a clean MJCF prefix
@@ -61,8 +61,7 @@ def _quat(quat, yaw: float | None) -> np.ndarray:
     if quat is not None and yaw is not None:
         raise InputError(None, "give a quaternion or a yaw, not both", "quat")
     if quat is None:
-        yaw = 0.0 if yaw is None else float(yaw)
-        return np.array([math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)])
+        return quat_from_matrix(rotation_about_axis([0.0, 0.0, 1.0], 0.0 if yaw is None else float(yaw)))
     q = np.asarray(quat, float)
     if q.shape != (4,) or not np.all(np.isfinite(q)) or np.linalg.norm(q) < 1e-9:
         raise InputError(None, f"expected 4 finite numbers (w, x, y, z), got {quat!r}", "quat")

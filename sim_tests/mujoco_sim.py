@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sim_tests.simulator import SHAKE_ANGULAR, SHAKE_LINEAR, JointInfo, Rollout, Simulator, random_forces
+from sim_tests.simulator import SHAKE_ANGULAR, SHAKE_LINEAR, JointInfo, Rollout, Simulator, random_forces, shortfall
 from twin.stdio import captured_stderr
 
 
@@ -237,16 +237,12 @@ class MujocoSim(Simulator):
         mj.mj_fullM(m, d, full)
         # Effective inertia includes the armature; the joint's dry friction is added so it does not eat the push.
         drive = sign * (accel * full[dof, dof] + m.dof_frictionloss[dof])
-        best = abs(target - d.qpos[adr])
-        for _ in range(max(1, int(round(seconds / m.opt.timestep)))):
+
+        def step() -> float:
             d.qfrc_applied[:] = 0.0
             # qfrc_bias: gravity (and Coriolis) along the dof
             d.qfrc_applied[dof] = (drive if sign * d.qvel[dof] < speed else 0.0) + d.qfrc_bias[dof]
             mj.mj_step(m, d)
-            q = d.qpos[adr]
-            if not np.isfinite(q):
-                return float("inf")
-            best = min(best, max(0.0, sign * (target - q)))
-            if best == 0.0:
-                break
-        return float(best)
+            return float(d.qpos[adr])
+
+        return shortfall(float(d.qpos[adr]), target, max(1, int(round(seconds / m.opt.timestep))), step)

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from sim_tests.simulator import SHAKE_ANGULAR, SHAKE_LINEAR, JointInfo, Rollout, Simulator, random_forces
+from sim_tests.simulator import SHAKE_ANGULAR, SHAKE_LINEAR, JointInfo, Rollout, Simulator, random_forces, shortfall
 from twin.stdio import captured_fd
 
 TIMESTEP = 1.0 / 500.0
@@ -199,8 +199,8 @@ class PybulletSim(Simulator):
         zeros = [0.0] * len(movable)
         inertia = np.asarray(p.calculateMassMatrix(self.body, q0, physicsClientId=cid))[k, k]
         drive = sign * (accel * inertia + float(self.info[i][7]))  # + the joint's dry friction
-        best = abs(target - q0[k])
-        for _ in range(max(1, int(round(seconds / TIMESTEP)))):
+
+        def step() -> float:
             states = p.getJointStates(self.body, movable, physicsClientId=cid)
             q = [s[0] for s in states]
             gravity = p.calculateInverseDynamics(self.body, q, zeros, zeros, physicsClientId=cid)
@@ -208,10 +208,6 @@ class PybulletSim(Simulator):
             f[k] = (drive if sign * states[k][1] < speed else 0.0) + gravity[k]
             p.setJointMotorControlArray(self.body, movable, p.TORQUE_CONTROL, forces=f, physicsClientId=cid)
             p.stepSimulation(physicsClientId=cid)
-            qk = p.getJointState(self.body, i, physicsClientId=cid)[0]
-            if not np.isfinite(qk):
-                return float("inf")
-            best = min(best, max(0.0, sign * (target - qk)))
-            if best == 0.0:
-                break
-        return float(best)
+            return float(p.getJointState(self.body, i, physicsClientId=cid)[0])
+
+        return shortfall(q0[k], target, max(1, int(round(seconds / TIMESTEP))), step)

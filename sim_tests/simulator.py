@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import abc
 from dataclasses import dataclass, field
+from typing import Callable
 
 import numpy as np
 
@@ -113,6 +114,22 @@ class Simulator(abc.ABC):
     def collides(self, a: str, b: str) -> bool:
         """Whether this simulator makes bodies ``a`` and ``b`` collide (its contact filters applied)."""
         return True
+
+
+def shortfall(q0: float, target: float, steps: int, step: Callable[[], float]) -> float:
+    """How far short of ``target`` (rad or m, >= 0) a joint that starts at ``q0`` stays at its closest over
+    ``steps`` calls of ``step`` (which advances the simulation one time step and returns the joint's value);
+    0 as soon as it gets there, inf if its value turns non-finite. What :meth:`Simulator.push` returns."""
+    sign = 1.0 if target >= q0 else -1.0
+    best = abs(target - q0)
+    for _ in range(steps):
+        q = step()
+        if not np.isfinite(q):
+            return float("inf")
+        best = min(best, max(0.0, sign * (target - q)))
+        if best == 0.0:
+            break
+    return float(best)
 
 
 def random_forces(rng: np.random.Generator, steps: int, n: int, smooth: int = 25) -> np.ndarray:
