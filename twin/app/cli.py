@@ -244,9 +244,7 @@ def export_cmd(
     from export.options import CollisionOptions, ExportOptions, read_options_file
     from twin.app import pipeline
 
-    source = source or DEFAULT_TWIN_DIR
-    if not source.exists():
-        raise TwinError(f"{source}: no such twin folder or URDF (run `twin reconstruct` first, or give a path)")
+    source = source or DEFAULT_TWIN_DIR  # a missing one is refused by pipeline.export, before any work
     formats = pipeline.formats_from(fmt)
     out = out or pipeline.default_export_dir(source)
     if collision not in ("coacd", "hull") or preprocess not in ("auto", "on", "off"):
