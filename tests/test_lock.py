@@ -7,6 +7,7 @@ import ast
 import importlib.metadata as md
 import re
 import sys
+import sysconfig
 import tomllib
 from pathlib import Path
 
@@ -119,11 +120,30 @@ def test_torch_is_the_cpu_build():
 in_project_venv = Path(sys.prefix).resolve() == (ROOT / ".venv").resolve()
 
 
+def installed_distributions() -> dict[str, str]:
+    """Canonical name -> version of what is installed in this interpreter's site-packages, as `pip freeze`
+    sees it. Only site-packages is read, not all of sys.path: importing ray puts its vendored copies
+    (ray/thirdparty_files, colorama among them) on sys.path, and those are not installed distributions."""
+    site = sorted({sysconfig.get_path("purelib"), sysconfig.get_path("platlib")})
+    return {canonicalize_name(d.metadata["Name"]): d.version for d in md.distributions(path=site)}
+
+
+def test_a_vendored_copy_on_sys_path_is_not_an_installed_distribution(tmp_path, monkeypatch):
+    """The CI failure of 2026-12-17: a worker that had imported ray saw ray's vendored colorama."""
+    info = tmp_path / "vendored_only-1.0.dist-info"
+    info.mkdir()
+    (info / "METADATA").write_text("Metadata-Version: 2.1\nName: vendored-only\nVersion: 1.0\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    assert "vendored-only" in {canonicalize_name(d.metadata["Name"]) for d in md.distributions()}
+    assert "vendored-only" not in installed_distributions()
+    assert "numpy" in installed_distributions()
+
+
 @pytest.mark.skipif(not in_project_venv, reason="not running in the project's .venv (made by `make setup`)")
 def test_the_environment_is_exactly_the_lock():
     """`pip freeze` of .venv is requirements.lock: same distributions, same versions (the build tools pip,
     setuptools and wheel come from requirements-build.lock; the project itself is the editable install)."""
-    installed = {canonicalize_name(d.metadata["Name"]): d.version for d in md.distributions()}
+    installed = installed_distributions()
     installed.pop("twin", None)
     expected = {**LOCK, **BUILD_LOCK}
     assert installed == expected
