@@ -2,8 +2,12 @@
 of PartNet-Mobility-style models (one sub-folder per model, each with its ``mobility.urdf``).
 
     python benchmarks/real_models.py DIR [--scale S] [--out bench_out/real_models]
+    python benchmarks/real_models.py DIR --reconstruct [--views 40 --resolution 128 --labels capture]
 
-One table row per model, failures listed with their one-line error, never dropped. The models
+The first form checks intake: synth (8 views, 64 px), export, validate. ``--reconstruct`` renders each
+model at the given resolution and views per state, runs `twin reconstruct` (capture labels by
+default: `twin synth`'s labels are perfect ones) and scores the twin with `twin eval` against the
+model's own ground truth. One table row per model, failures listed with their one-line error, never dropped. The models
 themselves are not in the repository (their terms forbid redistribution); say where they came
 from when you publish the table.
 """
@@ -64,17 +68,67 @@ def run_model(urdf: Path, out: Path, scale: float) -> dict:
     return row
 
 
+def reconstruct_model(urdf: Path, out: Path, scale: float, views: int, resolution: int, labels: str,
+                      seed: int) -> dict:
+    """Render, reconstruct and score one model; ``row['metrics']`` is `twin eval`'s mean over joints."""
+    row: dict = {"model": urdf.parent.name}
+    meta = urdf.parent / "meta.json"
+    if meta.exists():
+        row["category"] = json.loads(meta.read_text()).get("model_cat", "")
+    cap = out / "capture"
+    code, so, se, dt = _twin("synth", "--urdf", str(urdf), "--scale", str(scale), "--out", str(cap), "--seed", str(seed),
+                             "--views", str(views), "--test-views", "4", "--resolution", str(resolution), "--json")
+    row["synth"] = "ok" if code == 0 else f"exit {code}: {_last_line(se)}"
+    if code != 0:
+        return row
+    row["parts"] = json.loads(so)["parts"]
+    code, so, se, dt = _twin("reconstruct", str(cap), "--labels", labels, "--seed", str(seed), "--out", str(out / "twin"),
+                             "--json")
+    row["reconstruct"] = "ok" if code == 0 else f"exit {code}: {_last_line(se)}"
+    row["reconstruct_s"] = round(dt, 1)
+    if code != 0:
+        return row
+    code, so, se, dt = _twin("eval", str(out / "twin"), "--gt", str(cap), "--json", "-")
+    row["eval"] = "ok" if code == 0 else f"exit {code}: {_last_line(se)}"
+    if code == 0:
+        res = json.loads(so)
+        row.update(metrics=res["mean"], types_correct=res["types_correct"], part_count=res["part_count"],
+                   joints=res["joints"])
+    return row
+
+
+def _recon_table(rows: list[dict]) -> list[str]:
+    keys = ("axis_ang", "axis_pos", "part_motion", "cd_s", "cd_m", "cd_w")
+    lines = ["| model | category | parts | reconstruct (s) | joint types right | " + " | ".join(keys) + " |",
+             "|---|---|---|---|---|" + "---|" * len(keys)]
+    for r in rows:
+        m = r.get("metrics", {})
+        cells = [f"{m[k]:.3f}" if isinstance(m.get(k), (int, float)) else "-" for k in keys]
+        status = r.get("reconstruct_s", "-") if r.get("reconstruct") == "ok" else r.get("reconstruct", r["synth"])
+        lines.append(f"| {r['model']} | {r.get('category', '')} | {r.get('parts', '-')} | {status} | "
+                     f"{r.get('types_correct', '-')} | " + " | ".join(cells) + " |")
+    return lines
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("models", type=Path, help="folder of model folders, each with a mobility.urdf")
     ap.add_argument("--scale", type=float, default=1.0, help="lengths times this, to metres")
     ap.add_argument("--out", type=Path, default=ROOT / "bench_out" / "real_models")
+    ap.add_argument("--reconstruct", action="store_true", help="render, reconstruct and score each model")
+    ap.add_argument("--views", type=int, default=40, help="training views per state (with --reconstruct)")
+    ap.add_argument("--resolution", type=int, default=128, help="image size in pixels (with --reconstruct)")
+    ap.add_argument("--labels", default="capture", help="`twin reconstruct --labels` (with --reconstruct)")
+    ap.add_argument("--seed", type=int, default=0, help="seeds the rendering and the reconstruction")
     args = ap.parse_args()
     urdfs = sorted(args.models.glob("*/mobility.urdf"))
     if not urdfs:
         print(f"{args.models}: no */mobility.urdf", file=sys.stderr)
         return 2
     started = datetime.now(timezone.utc).isoformat(timespec="minutes")
+    cpu = platform.processor() or platform.machine()
+    if args.reconstruct:
+        return _main_reconstruct(args, urdfs, started, cpu)
     rows = []
     for k, urdf in enumerate(urdfs):
         print(f"[{k + 1}/{len(urdfs)}] {urdf.parent.name}", flush=True)
@@ -82,7 +136,6 @@ def main() -> int:
         print("   ", json.dumps(rows[-1]), flush=True)
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "results.json").write_text(json.dumps(rows, indent=2) + "\n")
-    cpu = platform.processor() or platform.machine()
     print(f"\nMachine: {platform.node()} ({cpu}), started {started}. "
           f"`python benchmarks/real_models.py {args.models} --scale {args.scale:g}`\n")
     print("| model | category | parts | synth | export | total mass (kg) | per part (kg) | convex pieces | validate |")
@@ -95,6 +148,24 @@ def main() -> int:
         print(f"| {r['model']} | {r.get('category', '')} | {r.get('parts', '-')} | {r['synth']} ({r['synth_s']} s) | "
               f"{r['export']} ({r['export_s']} s) | {r.get('total_kg', '-')} | {per} | {r.get('pieces', '-')} | {val} |")
     failed = [r["model"] for r in rows if r["synth"] != "ok" or r["export"] != "ok" or r.get("validate") != "pass"]
+    print(f"\nfailed: {failed or 'none'}")
+    return 1 if failed else 0
+
+
+def _main_reconstruct(args, urdfs: list[Path], started: str, cpu: str) -> int:
+    rows = []
+    for k, urdf in enumerate(urdfs):
+        print(f"[{k + 1}/{len(urdfs)}] {urdf.parent.name}: synth, reconstruct, eval", flush=True)
+        rows.append(reconstruct_model(urdf, args.out / urdf.parent.name, args.scale, args.views, args.resolution,
+                                      args.labels, args.seed))
+        print("   ", json.dumps({k: v for k, v in rows[-1].items() if k != "joints"}), flush=True)
+        args.out.mkdir(parents=True, exist_ok=True)
+        (args.out / "results_reconstruct.json").write_text(json.dumps(rows, indent=2) + "\n")
+    print(f"\nMachine: {platform.node()} ({cpu}), started {started}. `python benchmarks/real_models.py {args.models} "
+          f"--scale {args.scale:g} --reconstruct --views {args.views} --resolution {args.resolution} "
+          f"--labels {args.labels} --seed {args.seed}`\n")
+    print("\n".join(_recon_table(rows)))
+    failed = [r["model"] for r in rows if r.get("eval") != "ok"]
     print(f"\nfailed: {failed or 'none'}")
     return 1 if failed else 0
 

@@ -17,6 +17,7 @@ import numpy as np
 import trimesh
 
 from export.collision import Decomposition, carve_pieces, decompose_all
+from export.texture import Atlas, has_vertex_colors, vertex_color_atlas
 from export.mass import MassProperties, check, from_pieces, from_surface, regularised
 from export.options import ExportOptions, JointDynamics, resolve_dynamics
 from twin.errors import InputError
@@ -32,6 +33,7 @@ class LinkSpec:
         origin: (3,) the link frame's origin in the world at the canonical configuration (m).
         visual: the part's visual mesh in the link frame (vertex colours kept where present).
         color: (3,) RGB in [0, 1] for formats that take one colour.
+        texture: the visual mesh's vertex colours baked into an image (None: no vertex colours).
         collision: convex pieces in the link frame.
         inertial: mass properties in the link frame.
     """
@@ -43,6 +45,7 @@ class LinkSpec:
     collision: list[trimesh.Trimesh]
     inertial: MassProperties
     decomposition: Decomposition
+    texture: Atlas | None = None
 
 
 @dataclass
@@ -313,6 +316,12 @@ def build_asset(twin: Twin, opts: ExportOptions | None = None,
     t_mass = time.perf_counter()
     inertials = _inertials(twin, meshes, decomp, opts)
     timings["mass"] = time.perf_counter() - t_mass
+    t_tex = time.perf_counter()
+    visuals = {}
+    for p in twin.parts:
+        v = twin.visual_mesh(p).copy()
+        v.apply_translation(-origins[p.name])
+        visuals[p.name] = v
     links = []
     order = [twin.root.name] + [j.child for j in twin.joints_in_tree_order()]
     for name in order:
@@ -322,8 +331,11 @@ def build_asset(twin: Twin, opts: ExportOptions | None = None,
         d = decomp[name]
         if d.method == "hull-fallback":
             notes.append(f"part {name!r}: {d.note}; used its convex hull instead")
-        links.append(LinkSpec(name=name, origin=origins[name], visual=meshes[name], color=p.color,
-                              collision=d.hulls, inertial=mp, decomposition=d))
+        visual = visuals[name]
+        links.append(LinkSpec(name=name, origin=origins[name], visual=visual, color=p.color,
+                              collision=d.hulls, inertial=mp, decomposition=d,
+                              texture=vertex_color_atlas(visual) if has_vertex_colors(visual) else None))
+    timings["texture"] = time.perf_counter() - t_tex
     joints = []
     by_name = {lk.name: lk for lk in links}
     for j in twin.joints_in_tree_order():

@@ -8,21 +8,42 @@ import numpy as np
 import trimesh
 
 from export.asset import Asset, LinkSpec
+from export.texture import Atlas
+from twin.imageio import write_png
 from twin.names import safe_name
 
 
-def write_obj(mesh: trimesh.Trimesh, path: Path) -> None:
-    """Plain Wavefront OBJ (positions and triangles only), full float precision, one object."""
+def write_obj(mesh: trimesh.Trimesh, path: Path, atlas: Atlas | None = None) -> None:
+    """Wavefront OBJ, full float precision, one object: positions and triangles, and with ``atlas``
+    a texture coordinate per face corner, its image beside it (``NAME.png``) and a material file
+    (``NAME.mtl``) that names the image, for the readers that take a texture from the MTL."""
     v = np.asarray(mesh.vertices, np.float64)
     f = np.asarray(mesh.faces, np.int64) + 1
-    lines = [f"# {len(v)} vertices, {len(f)} triangles; metres\n", f"o {path.stem}\n"]
+    lines = [f"# {len(v)} vertices, {len(f)} triangles; metres\n"]
+    if atlas is not None:
+        lines.append(f"mtllib {path.stem}.mtl\n")
+    lines += [f"o {path.stem}\n"]
     lines += [f"v {x:.9g} {y:.9g} {z:.9g}\n" for x, y, z in v]
-    lines += [f"f {a} {b} {c}\n" for a, b, c in f]
+    if atlas is None:
+        lines += [f"f {a} {b} {c}\n" for a, b, c in f]
+    else:
+        lines += [f"vt {s:.7g} {t:.7g}\n" for s, t in atlas.uv.reshape(-1, 2)]
+        lines.append(f"usemtl {path.stem}\n")
+        t = np.arange(1, 3 * len(f) + 1).reshape(-1, 3)
+        lines += [f"f {a}/{ta} {b}/{tb} {c}/{tc}\n" for (a, b, c), (ta, tb, tc) in zip(f, t)]
+        write_png(path.with_suffix(".png"), atlas.image)
+        path.with_suffix(".mtl").write_text(f"newmtl {path.stem}\nKa 1 1 1\nKd 1 1 1\nKs 0 0 0\nd 1\nillum 1\n"
+                                            f"map_Kd {path.stem}.png\n")
     path.write_text("".join(lines))
 
 
 def visual_file(link: LinkSpec) -> str:
     return f"{safe_name(link.name)}_visual.obj"
+
+
+def texture_file(link: LinkSpec) -> str | None:
+    """The visual mesh's texture image beside it, or None for a link without one."""
+    return None if link.texture is None else f"{safe_name(link.name)}_visual.png"
 
 
 def collision_files(link: LinkSpec) -> list[str]:
@@ -33,6 +54,6 @@ def write_meshes(asset: Asset, folder: Path) -> None:
     """Every link's visual mesh and convex pieces as OBJ files in ``folder``."""
     folder.mkdir(parents=True, exist_ok=True)
     for link in asset.links:
-        write_obj(link.visual, folder / visual_file(link))
+        write_obj(link.visual, folder / visual_file(link), link.texture)
         for piece, fname in zip(link.collision, collision_files(link)):
             write_obj(piece, folder / fname)

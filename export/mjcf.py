@@ -13,7 +13,7 @@ from xml.etree import ElementTree as ET
 import numpy as np
 
 from export.asset import Asset, LinkSpec
-from export.meshfiles import collision_files, visual_file, write_meshes
+from export.meshfiles import collision_files, texture_file, visual_file, write_meshes
 from twin.names import safe_name
 
 MESH_DIR = "meshes"
@@ -22,6 +22,11 @@ TIMESTEP = 0.002  # s; with implicitfast integration and the default damping thi
 # its stop (a telescopic handle, an oven door) does not sink centimetres past it; 2 x timestep is
 # the stiffest MuJoCo recommends.
 LIMIT_TIMECONST = 2 * TIMESTEP
+# A captured texture is the object as lit when it was captured, shading included. Its material
+# emits this share of it and takes the rest from the viewer's lights: under MuJoCo's default
+# headlight (ambient 0.1, diffuse 0.4) a face turned to the camera renders as captured, instead of
+# at half its brightness, and faces turned away still darken. No specular: the capture has it.
+CAPTURED_EMISSION = 0.5
 
 
 def _vec(v) -> str:
@@ -35,7 +40,7 @@ def _joint_type(kind: str) -> str:
 def mjcf_tree(asset: Asset, exclude_pairs: list[tuple[str, str]] = ()) -> tuple[ET.Element, list[str]]:
     """The MJCF document, and the names of its joints in qpos order."""
     root = ET.Element("mujoco", model=asset.name)
-    ET.SubElement(root, "compiler", angle="radian", meshdir=MESH_DIR, autolimits="true")
+    ET.SubElement(root, "compiler", angle="radian", meshdir=MESH_DIR, texturedir=MESH_DIR, autolimits="true")
     ET.SubElement(root, "option", timestep=f"{TIMESTEP:g}", integrator="implicitfast")
     default = ET.SubElement(ET.SubElement(root, "default"), "default", {"class": safe_name(asset.name)})
     vis = ET.SubElement(default, "default", {"class": "visual"})
@@ -44,7 +49,13 @@ def mjcf_tree(asset: Asset, exclude_pairs: list[tuple[str, str]] = ()) -> tuple[
     ET.SubElement(col, "geom", type="mesh", group="3", rgba="0.5 0.5 0.6 0.4", density="0", mass="0")
     assets = ET.SubElement(root, "asset")
     for link in asset.links:
-        ET.SubElement(assets, "material", name=f"{safe_name(link.name)}_material", rgba=_vec([*link.color, 1.0]))
+        if texture_file(link) is None:
+            ET.SubElement(assets, "material", name=f"{safe_name(link.name)}_material", rgba=_vec([*link.color, 1.0]))
+        else:  # the texture carries the colour (a material's rgba multiplies it)
+            ET.SubElement(assets, "texture", name=f"{safe_name(link.name)}_texture", type="2d", file=texture_file(link))
+            ET.SubElement(assets, "material", name=f"{safe_name(link.name)}_material",
+                          texture=f"{safe_name(link.name)}_texture", rgba="1 1 1 1",
+                          emission=f"{CAPTURED_EMISSION:g}", specular="0")
         # Shell inertia: visual meshes need not be closed volumes (a fused scan rarely is).
         ET.SubElement(assets, "mesh", name=f"{safe_name(link.name)}_visual", file=visual_file(link), inertia="shell")
         for fname in collision_files(link):

@@ -1,7 +1,10 @@
 """USD writer (usd-core): a UsdPhysics articulation that PhysX, Isaac Sim and newton read.
 
 Layout: ``/NAME`` (Xform, ArticulationRootAPI, the default prim) holds one Xform per part with
-RigidBodyAPI and MassAPI, each with a visual Mesh (``primvars:displayColor``) and one collision
+RigidBodyAPI and MassAPI, each with a visual Mesh (``primvars:displayColor``; where the part has a
+captured texture also ``primvars:st`` and a bound ``UsdPreviewSurface`` material under
+``/NAME/Looks`` whose ``UsdUVTexture`` reads ``textures/PART_visual.png``, a path relative to the
+stage) and one collision
 Mesh per convex piece (CollisionAPI + MeshCollisionAPI ``convexHull``, purpose ``guide``). Bodies
 are siblings (never nested: nested rigid bodies are ill-defined in UsdPhysics) placed by their
 world transforms. UsdPhysics joints take an axis token X/Y/Z only, so every joint uses ``X`` and
@@ -105,8 +108,42 @@ def _joint_prim(stage, jp: str, j: JointSpec, body_path: dict[str, str], states:
                                         float(np.degrees(val)) if j.type == "revolute" else float(val))
 
 
+TEXTURE_DIR = "textures"
+
+
+def _textured(stage, mesh_prim, link: LinkSpec, looks: str, folder: Path) -> None:
+    """Bind a UsdPreviewSurface that reads the link's texture through ``primvars:st`` (face-varying)."""
+    from pxr import Sdf, UsdGeom, UsdShade, Vt
+
+    from twin.imageio import write_png
+
+    name = safe_name(link.name)
+    rel = f"{TEXTURE_DIR}/{name}_visual.png"
+    write_png(folder / rel, link.texture.image)
+    st = UsdGeom.PrimvarsAPI(mesh_prim).CreatePrimvar("st", Sdf.ValueTypeNames.TexCoord2fArray,
+                                                      UsdGeom.Tokens.faceVarying)
+    st.Set(Vt.Vec2fArray.FromNumpy(np.asarray(link.texture.uv, np.float32).reshape(-1, 2)))
+    mat = UsdShade.Material.Define(stage, f"{looks}/{name}")
+    surf = UsdShade.Shader.Define(stage, f"{looks}/{name}/surface")
+    surf.CreateIdAttr("UsdPreviewSurface")
+    surf.CreateInput("roughness", Sdf.ValueTypeNames.Float).Set(1.0)
+    surf.CreateInput("metallic", Sdf.ValueTypeNames.Float).Set(0.0)
+    reader = UsdShade.Shader.Define(stage, f"{looks}/{name}/st_reader")
+    reader.CreateIdAttr("UsdPrimvarReader_float2")
+    reader.CreateInput("varname", Sdf.ValueTypeNames.Token).Set("st")
+    tex = UsdShade.Shader.Define(stage, f"{looks}/{name}/texture")
+    tex.CreateIdAttr("UsdUVTexture")
+    tex.CreateInput("file", Sdf.ValueTypeNames.Asset).Set(f"./{rel}")
+    tex.CreateInput("sourceColorSpace", Sdf.ValueTypeNames.Token).Set("sRGB")
+    tex.CreateInput("st", Sdf.ValueTypeNames.Float2).ConnectToSource(reader.ConnectableAPI(), "result")
+    rgb = tex.CreateOutput("rgb", Sdf.ValueTypeNames.Float3)
+    surf.CreateInput("diffuseColor", Sdf.ValueTypeNames.Color3f).ConnectToSource(rgb)
+    mat.CreateSurfaceOutput().ConnectToSource(surf.ConnectableAPI(), "surface")
+    UsdShade.MaterialBindingAPI.Apply(mesh_prim.GetPrim()).Bind(mat)
+
+
 def write_usd(asset: Asset, folder: Path, ascii_file: bool = True) -> Path:
-    """Write ``folder/NAME.usda`` (everything inline: no side files to lose)."""
+    """Write ``folder/NAME.usda``: everything inline but the captured textures (``textures/``)."""
     from pxr import Gf, Sdf, Usd, UsdGeom, UsdPhysics
 
     path = folder / f"{asset.name}.{'usda' if ascii_file else 'usdc'}"
@@ -136,7 +173,9 @@ def write_usd(asset: Asset, folder: Path, ascii_file: bool = True) -> Path:
         w, V = link.inertial.principal()
         mass.CreateDiagonalInertiaAttr(Gf.Vec3f(*[float(v) for v in w]))
         mass.CreatePrincipalAxesAttr(_quatf(quat_from_matrix(V)))
-        _mesh_prim(stage, f"{bp}/visual", link.visual, color=link.color, vertex_colors=_vertex_colors(link))
+        vis = _mesh_prim(stage, f"{bp}/visual", link.visual, color=link.color, vertex_colors=_vertex_colors(link))
+        if link.texture is not None:
+            _textured(stage, vis, link, f"{root_path}/Looks", folder)
         UsdGeom.Scope.Define(stage, f"{bp}/collisions")
         for k, piece in enumerate(link.collision):
             cm = _mesh_prim(stage, f"{bp}/collisions/piece_{k}", piece)

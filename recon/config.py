@@ -81,6 +81,7 @@ class ReconConfig:
     mesh_upsample: int = 4  # depth maps are upsampled this many times before back-projection
     mesh_views_other_state: bool = True  # also fuse part depth rendered at the other state's cameras
     mesh_max_faces: int = 40000  # per part, after quadric decimation (simulators choke on 200k-face meshes)
+    mesh_visual: bool = True  # also write each part's observed surface (the shell moved mesh_shell inward) as its visual mesh
     # ------------------------------------------------------------------ joint limits
     limit_margin_deg: float = 5.0
     limit_margin_m: float = 0.01

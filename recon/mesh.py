@@ -179,6 +179,20 @@ def shell_mesh(points: np.ndarray, colors: np.ndarray, voxel: float, radius: flo
     return filter_small_components(mesh, min_component)
 
 
+def observed_surface(shell: trimesh.Trimesh, radius: float) -> trimesh.Trimesh:
+    """The visual surface of a part: its shell (:func:`shell_mesh`) moved ``radius`` (m) inward.
+
+    The shell's zero set is at distance ``radius`` from the nearest observed point and its normal is
+    the distance field's gradient, so each vertex moved ``radius`` against its normal lands on the
+    observed surface (the captured depth), where the camera saw it; a wall seen from both sides
+    becomes its two faces. Same vertices (and colours) and triangles; it may self-intersect where
+    the shell is curved tighter than ``radius``, harmless for rendering, which is all it is for
+    (collision and mass keep the closed shell).
+    """
+    v = np.asarray(shell.vertices) - radius * np.asarray(shell.vertex_normals)
+    return trimesh.Trimesh(v, np.asarray(shell.faces), vertex_colors=shell.visual.vertex_colors, process=False)
+
+
 class LabelSupport:
     """Which labelled pixels the trained model backs: a pixel labelled part p is kept when a
     Gaussian of p (hard labels, posed at the pixel's state) lies within ``radius`` (m) of its

@@ -22,7 +22,7 @@ from recon.data import TrainView, backproject, training_views
 from recon.gaussians import ArticulatedGaussians
 from recon.joints import extract_joint, observed_limits
 from recon.labels import PartLabels, labels_from_capture
-from recon.mesh import fuse_part_meshes
+from recon.mesh import fuse_part_meshes, observed_surface
 from recon.motion_init import PartMotion, choose_static, estimate_part_motion, part_clouds
 from recon.refine import refine_motions
 from recon.train import Trainer
@@ -192,7 +192,9 @@ def twin_from_model(model: ArticulatedGaussians, views: dict[str, list[TrainView
             raise InputError(source, f"part {k} ended with no surface (too few pixels of it in the capture?)")
         mesh = simplify(fused[k], cfg.mesh_max_faces)
         color = tuple(float(c) for c in np.asarray(mesh.visual.vertex_colors)[:, :3].mean(0) / 255.0)
-        parts.append(Part(name=names[k], mesh=f"meshes/{names[k]}.ply", color=color, label=k, trimesh=mesh))
+        visual = observed_surface(mesh, cfg.mesh_shell) if cfg.mesh_visual else None
+        parts.append(Part(name=names[k], mesh=f"meshes/{names[k]}.ply", color=color, label=k, trimesh=mesh,
+                          visual=None if visual is None else f"meshes/{names[k]}_visual.ply", visual_trimesh=visual))
         if k == static:
             continue
         kind = "prismatic" if bool(model.prismatic[k]) else "revolute"

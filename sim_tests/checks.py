@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from sim_tests.report import Check, Report, measured
+from sim_tests.report import Check, Report, at_least, measured
 from sim_tests.simulator import Simulator
 from twin.geometry import geodesic_angle
 from twin.names import safe_name
@@ -34,6 +34,9 @@ class Thresholds:
     penetration: float = 0.01  # m: deeper than this between parts at an observed state is an error
     depth_median: float = 0.01  # m, captured depth to posed geometry
     depth_p95: float = 0.05  # m
+    render_depth: float = 0.003  # m, median rendered vs captured depth (the visual surface where the sensor saw it)
+    render_iou: float = 0.97  # silhouette IoU, rendered vs captured (at least)
+    render_psnr: float = 20.0  # dB, colour inside the captured mask (at least)
     min_mass: float = 1e-4  # kg for a moving body
     rollout_s: float = 2.0  # s
     sweep_step: dict = field(default_factory=lambda: {"revolute": math.radians(5.0), "prismatic": 0.01})  # rad, m
@@ -252,6 +255,25 @@ def check_depth(sim, capture, report: Report, tol: Thresholds = DEFAULT) -> None
         report.add(measured("depth_median", sim.name, med, tol.depth_median, "m",
                             f"{state}: {len(pts)} captured depth points to the posed visual meshes"))
         report.add(measured("depth_p95", sim.name, p95, tol.depth_p95, "m", f"{state}: 95th percentile"))
+
+
+def check_render(sim, capture_dir, states: dict[str, dict[str, float]], report: Report,
+                 tol: Thresholds = DEFAULT) -> None:
+    """The MJCF rendered at the capture's cameras against the captured views (:mod:`sim_tests.render`)."""
+    from sim_tests.render import replay
+
+    try:
+        results = replay(sim.path, capture_dir, states)
+    except Exception as exc:  # noqa: BLE001 - no offscreen OpenGL here: said, not silent
+        report.add(Check("render", sim.name, "skip", detail=f"cannot render: {' '.join(str(exc).split())[:200]}"))
+        return
+    for r in results:
+        where = f"{r.state}: {r.views} capture views"
+        report.add(measured("render_depth", sim.name, r.depth_median, tol.render_depth, "m",
+                            f"{where}, median |rendered - captured| depth"))
+        report.add(at_least("render_iou", sim.name, r.iou, tol.render_iou, "", f"{where}, silhouette IoU"))
+        report.add(at_least("render_psnr", sim.name, r.psnr, tol.render_psnr, "dB",
+                            f"{where}, colour PSNR inside the captured mask"))
 
 
 def check_stability(sim: Simulator, ref: Reference, seed: int, report: Report, tol: Thresholds = DEFAULT) -> None:

@@ -42,6 +42,13 @@ def measured(check: str, simulator: str, value: float, threshold: float, unit: s
     return Check(check, simulator, "pass" if ok else "fail", float(value), float(threshold), unit, detail)
 
 
+def at_least(check: str, simulator: str, value: float, threshold: float, unit: str, detail: str = "") -> Check:
+    """A check that passes when ``value >= threshold`` (NaN fails); its detail says so."""
+    ok = value is not None and math.isfinite(value) and value >= threshold
+    return Check(check, simulator, "pass" if ok else "fail", float(value), float(threshold), unit,
+                 f"at least the threshold; {detail}" if detail else "at least the threshold")
+
+
 @dataclass
 class Report:
     target: str

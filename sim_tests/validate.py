@@ -8,7 +8,8 @@ Checks (each with its measured figure and threshold in the report):
    2 pi, prismatic longer than the object).
 3. ``replay`` / ``geometry`` / ``depth``: joints set to each observed state put every link frame
    and its visual geometry where the twin says; with a capture, the posed geometry is compared
-   with the captured depth.
+   with the captured depth, and the MJCF is rendered at the capture's cameras: depth, silhouette
+   IoU and colour PSNR against the captured views (``render_*``, :mod:`sim_tests.render`).
 4. ``stability:*``: a passive 2 s rollout with small random joint forces: no NaN, no simulator
    warnings, limits held, no part flying away, energy bounded by what was put in.
 5. ``contacts``: the deepest interpenetration between parts at the observed states.
@@ -33,8 +34,8 @@ from typing import Callable
 import numpy as np
 
 from sim_tests.checks import (DEFAULT, Reference, Thresholds, check_contacts, check_depth, check_geometry, check_mass,
-                              check_push, check_ranges, check_replay, check_stability, check_structure, check_sweep,
-                              norm, report_collision_pieces)
+                              check_push, check_ranges, check_render, check_replay, check_stability, check_structure,
+                              check_sweep, norm, report_collision_pieces)
 from sim_tests.report import Check, Report, measured
 from sim_tests.simulator import Simulator
 from twin.errors import InputError
@@ -284,6 +285,7 @@ def validate(path: str | Path, twin: str | Path | object | None = None, capture:
             check_geometry(sim, ref, report, tol)
             if cap_pts is not None and sim.name == "mujoco/mjcf":
                 check_depth(sim, cap_pts, report, tol)
+                check_render(sim, capture, states, report, tol)
         if "mass" in checks:
             check_mass(sim, report, tol)
         if "contacts" in checks:

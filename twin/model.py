@@ -1,6 +1,8 @@
 """The twin: typed data model of an articulated object, and its on-disk format (``twin.json``).
 
-A twin directory holds ``twin.json`` and one coloured PLY mesh per part (``meshes/``). Everything is
+A twin directory holds ``twin.json`` and one coloured PLY mesh per part (``meshes/``), plus, where a
+part has one, a separate visual surface (a reconstruction's: the observed surface itself, while the
+part mesh, which collision and mass use, is a closed shell around it). Everything is
 in the capture's world frame, metres and radians. Part meshes are stored in the twin's *canonical
 configuration*: all joints at 0. A joint's ``origin`` and ``axis`` are given in the world frame at
 that configuration; the pose of a part at joint values ``q`` is the product of the joint motions on
@@ -37,7 +39,10 @@ class Part:
 
     Attributes:
         name: unique part name (also the link/body name in every export).
-        mesh: path of the part's PLY mesh relative to the twin directory.
+        mesh: path of the part's PLY mesh relative to the twin directory: the closed surface that
+            collision geometry and mass come from.
+        visual: path of the part's visual PLY mesh (vertex colours; may be open), or None: the
+            visual surface is ``mesh``.
         color: (3,) mean RGB in [0, 1], for formats that take one colour per part.
         density: kg/m^3 override for this part's mass properties (None: the exporter's default).
         mass: kg override for this part (None: density x collision volume).
@@ -50,7 +55,9 @@ class Part:
     density: float | None = None
     mass: float | None = None
     label: int | None = None
+    visual: str | None = None
     trimesh: Any = field(default=None, repr=False, compare=False)
+    visual_trimesh: Any = field(default=None, repr=False, compare=False)
 
 
 @dataclass
@@ -161,21 +168,33 @@ class Twin:
     # ---------------------------------------------------------------- meshes
     def mesh(self, part: Part | str):
         """The part's canonical mesh as a ``trimesh.Trimesh`` (loaded once, then cached)."""
-        import trimesh
-
         part = self.part(part) if isinstance(part, str) else part
         if part.trimesh is None:
-            if self.root_dir is None:
-                raise TwinFormatError(None, f"part {part.name!r} has no mesh in memory and the twin has no directory")
-            path = self.root_dir / part.mesh
-            try:
-                m = trimesh.load(path, force="mesh", process=False)
-            except Exception as exc:  # noqa: BLE001 - trimesh raises many types for bad files
-                raise TwinFormatError(path, f"cannot read mesh of part {part.name!r}: {exc}") from None
-            if not isinstance(m, trimesh.Trimesh) or len(m.faces) == 0:
-                raise TwinFormatError(path, f"mesh of part {part.name!r} has no triangles")
-            part.trimesh = m
+            part.trimesh = self._read_mesh(part, part.mesh, "mesh")
         return part.trimesh
+
+    def visual_mesh(self, part: Part | str):
+        """The part's canonical visual surface (``trimesh.Trimesh``): its ``visual`` mesh, else its mesh."""
+        part = self.part(part) if isinstance(part, str) else part
+        if part.visual is None and part.visual_trimesh is None:
+            return self.mesh(part)
+        if part.visual_trimesh is None:
+            part.visual_trimesh = self._read_mesh(part, part.visual, "visual mesh")
+        return part.visual_trimesh
+
+    def _read_mesh(self, part: Part, rel: str, what: str):
+        import trimesh
+
+        if self.root_dir is None:
+            raise TwinFormatError(None, f"part {part.name!r} has no {what} in memory and the twin has no directory")
+        path = self.root_dir / rel
+        try:
+            m = trimesh.load(path, force="mesh", process=False)
+        except Exception as exc:  # noqa: BLE001 - trimesh raises many types for bad files
+            raise TwinFormatError(path, f"cannot read {what} of part {part.name!r}: {exc}") from None
+        if not isinstance(m, trimesh.Trimesh) or len(m.faces) == 0:
+            raise TwinFormatError(path, f"{what} of part {part.name!r} has no triangles")
+        return m
 
     def posed_meshes(self, config: dict[str, float] | None = None) -> dict[str, Any]:
         """Copies of every part mesh moved to ``config``."""
@@ -200,6 +219,7 @@ class Twin:
                 _drop_none({
                     "name": p.name,
                     "mesh": p.mesh,
+                    "visual": p.visual,
                     "color": [round(float(c), 6) for c in p.color],
                     "density": p.density,
                     "mass": p.mass,
@@ -236,10 +256,13 @@ class Twin:
         """Write ``twin.json`` and the meshes into an existing folder (no atomicity: see :meth:`save`)."""
         self.validate(folder)
         meshes = {p.name: self.mesh(p) for p in self.parts}
+        visuals = {p.name: self.visual_mesh(p) for p in self.parts if p.visual is not None}
         for p in self.parts:
-            target = Path(folder) / p.mesh
-            target.parent.mkdir(parents=True, exist_ok=True)
-            meshes[p.name].export(target)
+            for rel, m in ((p.mesh, meshes[p.name]), (p.visual, visuals.get(p.name))):
+                if rel is not None:
+                    target = Path(folder) / rel
+                    target.parent.mkdir(parents=True, exist_ok=True)
+                    m.export(target)
         (Path(folder) / TWIN_FILE).write_text(json.dumps(self.to_json(), indent=2) + "\n")
 
     @classmethod
@@ -262,12 +285,15 @@ class Twin:
         twin = cls.from_json(data, path)
         twin.root_dir = path.parent
         for p in twin.parts:
-            mesh_path = twin.root_dir / p.mesh
-            if confined(twin.root_dir, p.mesh) is None:
-                raise TwinFormatError(path, f"mesh file {p.mesh} leads outside the twin directory (a symlink?)",
-                                      f"parts[{p.name}].mesh")
-            if not mesh_path.is_file():
-                raise TwinFormatError(path, f"mesh file {mesh_path} does not exist", f"parts[{p.name}].mesh")
+            for key, rel in (("mesh", p.mesh), ("visual", p.visual)):
+                if rel is None:
+                    continue
+                if confined(twin.root_dir, rel) is None:
+                    raise TwinFormatError(path, f"mesh file {rel} leads outside the twin directory (a symlink?)",
+                                          f"parts[{p.name}].{key}")
+                if not (twin.root_dir / rel).is_file():
+                    raise TwinFormatError(path, f"mesh file {twin.root_dir / rel} does not exist",
+                                          f"parts[{p.name}].{key}")
         return twin
 
     @classmethod
@@ -293,10 +319,12 @@ class Twin:
                 r.check(val is None or (math.isfinite(val) and val > 0), f"{f}.{key}", "expected a positive number")
             label = r.get(pr, "label", int, f, default=None)
             mesh = r.get(pr, "mesh", str, f)
-            r.check(not Path(mesh).is_absolute() and ".." not in Path(mesh).parts, f + ".mesh",
-                    "expected a path inside the twin directory (relative, no '..')")
+            visual = r.get(pr, "visual", str, f, default=None)
+            for key, rel in (("mesh", mesh), ("visual", visual)):
+                r.check(rel is None or (not Path(rel).is_absolute() and ".." not in Path(rel).parts), f"{f}.{key}",
+                        "expected a path inside the twin directory (relative, no '..')")
             parts.append(Part(name=r.get(pr, "name", str, f), mesh=mesh, color=tuple(float(c) for c in color),
-                              density=density, mass=mass, label=label))
+                              density=density, mass=mass, label=label, visual=visual))
         joints = []
         for i, jr in enumerate(r.get(data, "joints", list)):
             f = f"joints[{i}]"

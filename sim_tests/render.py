@@ -1,0 +1,128 @@
+"""The capture replayed through an export: render the MJCF at the capture's cameras and compare.
+
+For each observed state the MJCF is posed at that state and rendered offscreen by MuJoCo (its own
+materials and textures, MuJoCo's default headlight, visual geoms only) from every camera of the
+capture's test split (the training split where there is none), at the capture's resolution and
+intrinsics. Against the captured views:
+
+* ``render_depth``: median |rendered - captured| depth (m) over pixels that both call object and
+  where the capture has depth: where the visual surface sits relative to what the sensor saw.
+* ``render_iou``: silhouette IoU, the rendered object against the capture's alpha mask, pooled over
+  the views of the state.
+* ``render_psnr``: colour PSNR (dB, RGB in [0, 1]) inside the capture's mask: how the twin looks
+  against how the object looked.
+
+MuJoCo's camera takes a vertical field of view and a centred principal point, as every capture
+``twin`` reads has (``twin.camera``); square pixels are assumed (fx = fy, checked).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+MAX_VIEWS = 8  # per state: enough views to average over, few enough for a validation step
+
+
+@dataclass
+class Replayed:
+    """One state's renders against the capture. Figures as in the module docstring."""
+
+    state: str
+    views: int
+    depth_median: float
+    iou: float
+    psnr: float
+
+
+def _cameras_added(mjcf: Path, cams) -> "object":
+    import mujoco
+
+    from twin.camera import opengl_from_opencv
+    from twin.geometry import quat_from_matrix
+
+    spec = mujoco.MjSpec.from_file(str(mjcf))
+    for i, c in enumerate(cams):
+        fx, fy = float(c.K[0, 0]), float(c.K[1, 1])
+        if abs(fx - fy) > 1e-3 * fy:
+            raise ValueError(f"camera {i}: fx {fx:g} != fy {fy:g} (MuJoCo renders square pixels)")
+        gl = opengl_from_opencv(c.c2w)  # MuJoCo cameras look down -Z with +Y up, as OpenGL's
+        spec.worldbody.add_camera(name=f"twin_replay_{i}", pos=gl[:3, 3], quat=quat_from_matrix(gl[:3, :3]),
+                                  fovy=math.degrees(2 * math.atan(c.height / 2 / fy)))
+    return spec.compile()
+
+
+def render_state(mjcf: Path, config: dict[str, float], cams) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """The MJCF at joint values ``config`` rendered at each camera of ``cams`` (one image size).
+
+    Returns, per camera: rgb [H, W, 3] in [0, 1], depth [H, W] (m, along the optical axis, as a
+    capture's), silhouette [H, W] bool (a visual geom drawn there).
+    """
+    import mujoco
+
+    model = _cameras_added(mjcf, cams)
+    data = mujoco.MjData(model)
+    for name, q in config.items():
+        jid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, name)
+        if jid >= 0:
+            data.qpos[model.jnt_qposadr[jid]] = q
+    mujoco.mj_forward(model, data)
+    opt = mujoco.MjvOption()
+    opt.geomgroup[:] = 0
+    opt.geomgroup[2] = 1  # visual geoms only
+    renderer = mujoco.Renderer(model, cams[0].height, cams[0].width)
+    out = []
+    try:
+        for i in range(len(cams)):
+            cid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, f"twin_replay_{i}")
+            renderer.update_scene(data, cid, opt)
+            rgb = renderer.render().astype(np.float64) / 255.0
+            renderer.enable_depth_rendering()
+            renderer.update_scene(data, cid, opt)
+            depth = renderer.render().astype(np.float64)
+            renderer.disable_depth_rendering()
+            renderer.enable_segmentation_rendering()
+            renderer.update_scene(data, cid, opt)
+            seg = renderer.render()[..., 0]
+            renderer.disable_segmentation_rendering()
+            out.append((rgb, depth, seg >= 0))
+    finally:
+        renderer.close()
+    return out
+
+
+def compare(views, renders) -> tuple[float, float, float]:
+    """(depth median m, IoU, PSNR dB) of renders against captured views (``twin.capture.View``)."""
+    errs, inter, union, se, n = [], 0, 0, 0.0, 0
+    for v, (rgb, depth, sil) in zip(views, renders):
+        mask = v.mask
+        inter += int((mask & sil).sum())
+        union += int((mask | sil).sum())
+        ok = mask & sil & (v.depth > 0)
+        errs.append(np.abs(depth[ok] - v.depth[ok]))
+        se += float(((rgb[mask] - np.asarray(v.rgb, np.float64)[mask]) ** 2).sum())
+        n += int(mask.sum()) * 3
+    e = np.concatenate(errs) if errs else np.zeros(0)
+    depth_median = float(np.median(e)) if len(e) else math.inf
+    iou = inter / union if union else 0.0
+    psnr = 10 * math.log10(1.0 / max(se / n, 1e-12)) if n else 0.0
+    return depth_median, iou, psnr
+
+
+def replay(mjcf: str | Path, capture_dir: str | Path, states: dict[str, dict[str, float]],
+           max_views: int = MAX_VIEWS) -> list[Replayed]:
+    """Render ``mjcf`` at the capture's cameras in each state of ``states`` and compare (module docstring)."""
+    from twin.capture import load_capture
+
+    cap = load_capture(capture_dir, labels=False)
+    out = []
+    for state, config in states.items():
+        views = (cap.test(state) or cap.train(state))[:max_views] if state in cap.views else []
+        if not views:
+            continue
+        renders = render_state(Path(mjcf), config, [v.camera for v in views])
+        out.append(Replayed(state, len(views), *compare(views, renders)))
+    return out

@@ -1,0 +1,187 @@
+"""Appearance: visual surfaces, vertex colours baked into textures for every format, and the replay
+of a capture through an export (render_depth / render_iou / render_psnr)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import trimesh
+
+from export import CollisionOptions, ExportOptions, export_twin
+from export.texture import vertex_color_atlas
+from twin.errors import TwinFormatError
+from twin.model import Part, Twin
+
+
+def _bilinear(image: np.ndarray, uv: np.ndarray) -> np.ndarray:
+    """Sample [H, W, 3] at texture coordinates [N, 2] (v up), texel centres at (i + 0.5) / size."""
+    H, W = image.shape[:2]
+    x, y = uv[:, 0] * W - 0.5, (1.0 - uv[:, 1]) * H - 0.5
+    x0, y0 = np.floor(x).astype(int), np.floor(y).astype(int)
+    fx, fy = (x - x0)[:, None], (y - y0)[:, None]
+    img = image.astype(np.float64)
+
+    def at(yy, xx):
+        return img[np.clip(yy, 0, H - 1), np.clip(xx, 0, W - 1)]
+
+    return ((1 - fx) * (1 - fy) * at(y0, x0) + fx * (1 - fy) * at(y0, x0 + 1)
+            + (1 - fx) * fy * at(y0 + 1, x0) + fx * fy * at(y0 + 1, x0 + 1))
+
+
+def _coloured_sphere(seed: int = 0) -> trimesh.Trimesh:
+    m = trimesh.creation.icosphere(subdivisions=3, radius=0.1)
+    rng = np.random.default_rng(seed)
+    m.visual.vertex_colors = np.column_stack([rng.integers(0, 256, (len(m.vertices), 3)),
+                                              np.full(len(m.vertices), 255)]).astype(np.uint8)
+    return m
+
+
+def test_the_atlas_gives_every_corner_its_vertex_colour_and_interpolates_inside():
+    m = _coloured_sphere()
+    atlas = vertex_color_atlas(m)
+    assert atlas.uv.shape == (len(m.faces), 3, 2) and atlas.image.dtype == np.uint8
+    assert atlas.uv.min() >= 0 and atlas.uv.max() <= 1
+    colours = np.asarray(m.visual.vertex_colors, np.float64)[:, :3]
+    got = _bilinear(atlas.image, atlas.uv.reshape(-1, 2)).reshape(-1, 3, 3)
+    assert np.abs(got - colours[m.faces]).max() <= 1.0
+    centre = _bilinear(atlas.image, atlas.uv.mean(1))
+    assert np.abs(centre - colours[m.faces].mean(1)).max() <= 1.5
+    # no two faces share a cell: every face's corners are inside its own square
+    cells = np.floor(atlas.uv.mean(1) * atlas.image.shape[0] / 4).astype(int)
+    assert len(np.unique(cells, axis=0)) == len(m.faces)
+
+
+PATCH = 0.05  # m: the slab's colour patches
+
+
+def _patch_colours(seed: int = 3) -> np.ndarray:
+    return np.random.default_rng(seed).integers(30, 226, (8, 8, 3))
+
+
+def _plane_twin(tmp_path) -> Twin:
+    """One 40 x 40 x 1 cm slab at z = 0, its top in 8 x 8 patches of 5 cm, each its own random colour
+    (vertex colours, faces split at the patch borders), over a flat grey collision mesh."""
+    slab = trimesh.creation.box(extents=(0.4, 0.4, 0.01)).subdivide_to_size(0.01)
+    centres = np.asarray(slab.triangles_center)
+    ij = np.clip(np.floor((centres[:, :2] + 0.2) / PATCH).astype(int), 0, 7)
+    key = ij[:, 0] * 8 + ij[:, 1]
+    colours = _patch_colours()
+    pieces = []
+    for k in np.unique(key):
+        sm = slab.submesh([np.flatnonzero(key == k)], append=True)
+        sm.visual.vertex_colors = np.tile([*colours[k // 8, k % 8], 255], (len(sm.vertices), 1)).astype(np.uint8)
+        pieces.append(sm)
+    visual = trimesh.util.concatenate(pieces)
+    part = Part(name="slab", mesh="meshes/slab.ply", visual="meshes/slab_visual.ply", color=(0.5, 0.5, 0.5),
+                trimesh=trimesh.Trimesh(slab.vertices, slab.faces), visual_trimesh=visual)
+    tw = Twin(name="slab", parts=[part], joints=[])
+    tw.save(tmp_path / "slab_twin")
+    return Twin.load(tmp_path / "slab_twin")
+
+
+def test_a_textured_export_renders_its_colours_where_they_are(tmp_path):
+    from sim_tests.render import render_state
+    from twin.camera import Camera
+
+    tw = _plane_twin(tmp_path)
+    assert tw.parts[0].visual == "meshes/slab_visual.ply"
+    res = export_twin(tw, tmp_path / "out", options=ExportOptions(collision=CollisionOptions(method="hull", cache_dir=None)))
+    xml = res.files["mjcf"]
+    text = xml.read_text()
+    assert 'type="2d"' in text and "slab_visual.png" in text
+    # A camera 1 m above the slab looking down: image right = world +x, image down = world -y.
+    c2w = np.eye(4)
+    c2w[:3, :3] = np.array([[1, 0, 0], [0, -1, 0], [0, 0, -1]], float)
+    c2w[:3, 3] = [0, 0, 1.0]
+    f, z = 320.0, 1.0 - 0.005
+    K = np.array([[f, 0, 96], [0, f, 96], [0, 0, 1]])
+    (rgb, depth, sil), = render_state(xml, {}, [Camera(K=K, c2w=c2w, width=192, height=192)])
+    assert sil[96, 96] and not sil[2, 2]
+    assert abs(depth[96, 96] - z) < 1e-3  # the slab's top face, along the optical axis
+    x = -0.2 + PATCH * (np.arange(8) + 0.5)
+    cols, rows = np.rint(96 + f * x / z - 0.5).astype(int), np.rint(96 - f * x / z - 0.5).astype(int)
+    got = rgb[rows[None, :], cols[:, None]]  # [i (x), j (y), 3]
+    want = _patch_colours() / 255.0
+    # Lit by the headlight straight on, the captured-texture material renders its colour (emission
+    # 0.5 + ambient 0.1 + diffuse 0.4): every patch where it is, in its colour.
+    assert np.abs(got - want).max() < 0.08, np.abs(got - want).max()
+
+
+def test_urdf_and_usd_carry_the_texture_by_relative_paths(tmp_path):
+    from pxr import Usd, UsdShade
+
+    tw = _plane_twin(tmp_path)
+    res = export_twin(tw, tmp_path / "out", options=ExportOptions(collision=CollisionOptions(method="hull", cache_dir=None)))
+    urdf_dir = res.files["urdf"].parent
+    obj = trimesh.load(urdf_dir / "meshes" / "slab_visual.obj", force="mesh")
+    assert obj.visual.kind == "texture" and obj.visual.material.image is not None
+    stage = Usd.Stage.Open(str(res.files["usd"]))
+    vis = stage.GetPrimAtPath("/slab/slab/visual")
+    mat = UsdShade.MaterialBindingAPI(vis).ComputeBoundMaterial()[0]
+    assert mat, "no material bound to the visual mesh"
+    f = stage.GetPrimAtPath(f"{mat.GetPath()}/texture").GetAttribute("inputs:file").Get()
+    assert not f.path.startswith("/") and f.resolvedPath and (res.files["usd"].parent / f.path).is_file()
+    st = vis.GetAttribute("primvars:st").Get()
+    assert len(st) == 3 * len(tw.visual_mesh("slab").faces)
+
+
+def test_a_twin_without_vertex_colours_keeps_flat_materials(tmp_path):
+    from twin.synth.objects import make_object
+
+    tw = make_object("box", 2, seed=0)
+    res = export_twin(tw, tmp_path / "out", options=ExportOptions(collision=CollisionOptions(method="hull", cache_dir=None)))
+    text = res.files["mjcf"].read_text()
+    assert "<texture" not in text and 'rgba="1 1 1 1"' not in text
+    assert not list((res.files["mjcf"].parent / "meshes").glob("*.png"))
+
+
+def test_the_visual_mesh_round_trips_and_bad_paths_are_refused(tmp_path):
+    tw = _plane_twin(tmp_path)
+    v = tw.visual_mesh("slab")
+    assert v.visual.kind == "vertex" and len(v.vertices) != len(tw.mesh("slab").vertices)  # split at the patches
+    assert set(map(tuple, np.asarray(v.visual.vertex_colors)[:, :3])) == set(map(tuple, _patch_colours().reshape(-1, 3)))
+    data = json.loads((tmp_path / "slab_twin" / "twin.json").read_text())
+    data["parts"][0]["visual"] = "../elsewhere.ply"
+    with pytest.raises(TwinFormatError, match=r"parts\[0\].visual"):
+        Twin.from_json(data)
+    (tmp_path / "slab_twin" / "meshes" / "slab_visual.ply").unlink()
+    with pytest.raises(TwinFormatError, match="does not exist"):
+        Twin.load(tmp_path / "slab_twin")
+
+
+@pytest.fixture(scope="module")
+def gt_export(make_capture, tmp_path_factory):
+    cap = make_capture("storage3_replay", "storage", 3, seed=2)
+    out = tmp_path_factory.mktemp("replay") / "gt_export"
+    export_twin(cap / "gt" / "twin", out, formats=["mjcf"],
+                options=ExportOptions(collision=CollisionOptions(method="hull", cache_dir=None)))
+    return cap, out
+
+
+def test_replaying_the_capture_through_a_ground_truth_export_matches_its_geometry(gt_export):
+    from sim_tests.render import replay
+
+    cap, out = gt_export
+    tw = Twin.load(cap / "gt" / "twin")
+    xml = next((out / "mjcf").glob("*.xml"))
+    states = {s: tw.state_config(s) for s in ("start", "end")}
+    right = {r.state: r for r in replay(xml, cap, states)}
+    assert set(right) == {"start", "end"}
+    for r in right.values():
+        assert r.depth_median < 1e-3 and r.iou > 0.99, r
+    swapped = {r.state: r for r in replay(xml, cap, {"start": states["end"], "end": states["start"]})}
+    for s in states:  # the drawer where the other state has it: its silhouette and depth disagree
+        assert swapped[s].iou < right[s].iou - 0.005 and swapped[s].depth_median >= right[s].depth_median
+
+
+def test_validate_with_a_capture_reports_the_render_checks(gt_export):
+    from sim_tests import validate
+
+    cap, out = gt_export
+    report = validate(out, twin=cap / "gt" / "twin", capture=cap, checks=("replay",))
+    got = {(c.check, c.detail.split(":")[0].split("; ")[-1]): c for c in report.checks if c.check.startswith("render")}
+    assert {k[0] for k in got} == {"render_depth", "render_iou", "render_psnr"}, report.table()
+    assert all(c.status in ("pass", "fail") and c.simulator == "mujoco/mjcf" for c in got.values())
+    assert all(c.status == "pass" for (name, _), c in got.items() if name in ("render_depth", "render_iou"))
