@@ -332,9 +332,9 @@ def build_asset(twin: Twin, opts: ExportOptions | None = None,
         if d.method == "hull-fallback":
             notes.append(f"part {name!r}: {d.note}; used its convex hull instead")
         visual = visuals[name]
+        texture = vertex_color_atlas(visual) if opts.textures and has_vertex_colors(visual) else None
         links.append(LinkSpec(name=name, origin=origins[name], visual=visual, color=p.color,
-                              collision=d.hulls, inertial=mp, decomposition=d,
-                              texture=vertex_color_atlas(visual) if has_vertex_colors(visual) else None))
+                              collision=d.hulls, inertial=mp, decomposition=d, texture=texture))
     timings["texture"] = time.perf_counter() - t_tex
     joints = []
     by_name = {lk.name: lk for lk in links}

@@ -149,6 +149,8 @@ class ExportOptions:
         carve_overlaps: cut collision pieces where another part's pieces sit (at rest and at the
             observed states): a parent where its children are, the larger of two other parts where
             the smaller is, so no part starts inside another.
+        textures: bake varying vertex colours of visual meshes into textures (docs/export.md,
+            "Appearance"); off, every visual mesh gets its part's flat colour.
     """
 
     density: float = DEFAULT_DENSITY
@@ -162,6 +164,7 @@ class ExportOptions:
     min_inertia: float = 1e-8
     min_mass: float = 1e-4
     carve_overlaps: bool = True
+    textures: bool = True
     mass_model: Literal["shell", "collision"] = "shell"
     wall_thickness: float = 0.018
     max_wall: float = 0.06
@@ -187,7 +190,8 @@ def read_options_file(path: str | Path, opts: "ExportOptions") -> "ExportOptions
     if not isinstance(data, dict):
         raise InputError(path, "expected a JSON object of export options")
     known = {"density", "total_mass", "part_density", "part_mass", "revolute", "prismatic", "joint_dynamics",
-             "min_inertia", "min_mass", "carve_overlaps", "mass_model", "wall_thickness", "max_wall"}
+             "min_inertia", "min_mass", "carve_overlaps", "textures", "mass_model", "wall_thickness",
+             "max_wall"}
     unknown = set(data) - known
     if unknown:
         raise InputError(path, f"unknown option(s) {sorted(unknown)}; known: {sorted(known)}")
@@ -220,8 +224,9 @@ def read_options_file(path: str | Path, opts: "ExportOptions") -> "ExportOptions
     for key in ("part_density", "part_mass"):
         if key in data:
             data[key] = per_part(data[key], key)
-    if "carve_overlaps" in data and not isinstance(data["carve_overlaps"], bool):
-        raise InputError(path, "field 'carve_overlaps': expected true or false")
+    for key in ("carve_overlaps", "textures"):
+        if key in data and not isinstance(data[key], bool):
+            raise InputError(path, f"field '{key}': expected true or false")
     if "mass_model" in data and data["mass_model"] not in ("shell", "collision"):
         raise InputError(path, f"field 'mass_model': expected \"shell\" or \"collision\", got {data['mass_model']!r}")
 

@@ -8,7 +8,7 @@ from pathlib import Path
 
 from export.scene import FLOOR_RGBA, FLOOR_SIZE, TABLE_RGBA
 from twin.errors import InputError
-from twin.stdio import captured_stderr
+from twin.stdio import captured_stderr, no_mujoco_log
 
 
 def _resolve(folder: Path, name: str) -> Path:
@@ -62,6 +62,7 @@ def scene_mjcf(scene, out: Path, here: Path) -> tuple[str, list[str]]:
         lx, ly, h = t.size
         world.add_geom(name=t.name, type=mujoco.mjtGeom.mjGEOM_BOX, size=[lx / 2, ly / 2, h / 2],
                        pos=[t.pos[0], t.pos[1], h / 2], rgba=list(TABLE_RGBA))
+    no_mujoco_log()
     with warnings.catch_warnings(record=True) as caught, captured_stderr():
         warnings.simplefilter("always")
         for item in scene.items:

@@ -123,17 +123,27 @@ def icp(src: np.ndarray, dst: np.ndarray, init: np.ndarray, max_dist: float, vox
     return np.asarray(result), float(final.fitness), float(final.inlier_rmse)
 
 
+# Two ICP results fit the geometry equally well -- a symmetric slab's true turn and its mirror --
+# when their fitness is within TIE_FITNESS and the inlier RMSE within TIE_RMSE (relative) of the
+# best's: sampling moves those figures by far less. Only then do colours decide.
+TIE_FITNESS = 0.02
+TIE_RMSE = 0.25
+
+
 def estimate_part_motion(clouds: dict[str, np.ndarray], canonical: str, other: str, matches: Matches | None,
                          extent: float, rng: np.random.Generator | None = None,
-                         colours: dict[str, np.ndarray] | None = None) -> PartMotion:
+                         colours: dict[str, np.ndarray] | None = None, tie_fitness: float = TIE_FITNESS,
+                         tie_rmse: float = TIE_RMSE) -> PartMotion:
     """Rigid motion of one part from the canonical to the other state.
 
     Args:
         clouds: the part's points per state; matches: lifted matches canonical -> other that fall
             on this part in both states (may be empty); extent: object size (m) for thresholds.
-        colours: the points' colours per state. When several starts fit the geometry about as well
-            (a flat door flipped by 180 degrees fits its own outline), the one whose texture lines
-            up wins, then the smallest motion.
+        colours: the points' colours per state. When several starts fit the geometry equally well
+            (``tie_fitness``, ``tie_rmse``: a flat door flipped by 180 degrees fits its own outline),
+            the one whose texture lines up wins, then the smallest motion. A start that fits the
+            geometry better wins whatever the colours say: shading changes with the part's
+            orientation between the states, so colour is the weaker evidence.
     """
     rng = rng or np.random.default_rng(0)
     src, dst = clouds[canonical], clouds[other]
@@ -173,16 +183,18 @@ def estimate_part_motion(clouds: dict[str, np.ndarray], canonical: str, other: s
         coarse.sort(key=lambda r: -r[0][1])
         inits = [r[0][0] for r in coarse[:4]]
     results = [icp(src, dst, T0, max_dist, voxel) for T0 in inits]
-    T, fit, rmse = _pick(results, src, dst, colours, canonical, other, max_dist)
+    T, fit, rmse = _pick(results, src, dst, colours, canonical, other, max_dist, tie_fitness, tie_rmse)
     t_fit, t_rmse, t_best = translation_fit(src, dst, T[:3, 3] + T[:3, :3] @ src.mean(0) - src.mean(0),
                                              max_dist, voxel)
     return PartMotion(T[:3, :3].copy(), T[:3, 3].copy(), fit, rmse, n_m, t_fit, t_rmse, t_best)
 
 
-def _pick(results, src, dst, colours, canonical, other, max_dist):
-    """Best ICP result: the highest fitness, unless others about as good line up the texture better."""
-    best_fit = max(r[1] for r in results)
-    near = [r for r in results if r[1] >= best_fit - 0.05]
+def _pick(results, src, dst, colours, canonical, other, max_dist, tie_fitness: float = TIE_FITNESS,
+          tie_rmse: float = TIE_RMSE):
+    """Best ICP result ``(T, fitness, rmse)``: the best fit to the geometry (highest fitness, then lowest
+    RMSE); among results that tie with it, the one whose texture lines up best, then the smallest motion."""
+    best = max(results, key=lambda r: (r[1], -r[2]))
+    near = [r for r in results if r[1] >= best[1] - tie_fitness and r[2] <= best[2] * (1 + tie_rmse) + 1e-9]
     if len(near) == 1:
         return near[0]
     if colours is not None and len(colours.get(canonical, [])) == len(src):

@@ -221,13 +221,15 @@ def check_geometry(sim: Simulator, ref: Reference, report: Report, tol: Threshol
         if pts is None:
             return
         pts = {norm(k): v for k, v in pts.items()}
-        posed = ref.twin.posed_meshes({j.name: cfg.get(j.name, 0.0) for j in ref.twin.joints})
+        posed = ref.twin.posed_meshes({j.name: cfg.get(j.name, 0.0) for j in ref.twin.joints}, visual=True)
         for name, mesh in posed.items():
             got = pts.get(norm(name))
             if got is None:
                 worst, where = math.inf, f"{name}: no visual geometry"
                 continue
-            e = float(np.linalg.norm(got.mean(0) - np.asarray(mesh.vertices).mean(0)))
+            # Unique points: a loader splits a textured mesh's vertices per texture coordinate.
+            got = np.unique(got, axis=0)
+            e = float(np.linalg.norm(got.mean(0) - np.unique(np.asarray(mesh.vertices), axis=0).mean(0)))
             e = max(e, float(np.abs(got.min(0) - mesh.bounds[0]).max()), float(np.abs(got.max(0) - mesh.bounds[1]).max()))
             if e > worst:
                 worst, where = e, f"{name} at {s}"

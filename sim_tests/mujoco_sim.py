@@ -8,13 +8,14 @@ from pathlib import Path
 import numpy as np
 
 from sim_tests.simulator import SHAKE_ANGULAR, SHAKE_LINEAR, JointInfo, Rollout, Simulator, random_forces, shortfall
-from twin.stdio import captured_stderr
+from twin.stdio import captured_stderr, no_mujoco_log
 
 
 class MujocoSim(Simulator):
     def __init__(self, path: Path, kind: str):
         import mujoco
 
+        no_mujoco_log()
         self.mj = mujoco
         self.path = Path(path)
         self.name = f"mujoco/{kind}"

@@ -43,7 +43,9 @@ def _cameras_added(mjcf: Path, cams) -> "object":
 
     from twin.camera import opengl_from_opencv
     from twin.geometry import quat_from_matrix
+    from twin.stdio import no_mujoco_log
 
+    no_mujoco_log()
     spec = mujoco.MjSpec.from_file(str(mjcf))
     for i, c in enumerate(cams):
         fx, fy = float(c.K[0, 0]), float(c.K[1, 1])

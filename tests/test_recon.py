@@ -203,3 +203,33 @@ def test_reconstruct_cli_rejects_bad_options(capsys, tmp_path):
     assert main(["reconstruct", str(tmp_path / "nope")]) == 2
     assert "no such capture" in capsys.readouterr().err
     assert main(["reconstruct", "--device", "tpu"]) == 2
+
+
+def test_a_door_whose_mirror_motion_matches_the_colours_better_still_gets_its_true_turn():
+    """PartNet-Mobility 41083's door (real model, capture labels): ICP from the multi-start gave its
+    true 27.3-degree turn (fitness 1.000, RMSE 4.9 mm) and the mirror turn, 152.6 degrees about a line
+    on the slab's far side (fitness 0.987, RMSE 7.7 mm); the colours, shaded differently in the two
+    states, lined up better under the mirror, and the colour tie-break took it. Colours only decide
+    between results that fit the geometry equally well."""
+    from scipy.spatial.transform import Rotation
+
+    from recon.motion_init import _pick
+
+    rng = np.random.default_rng(0)
+    slab = np.c_[rng.uniform(0, 0.4, 4000), rng.choice([-0.01, 0.01], 4000), rng.uniform(0, 0.6, 4000)]
+    turn = np.eye(4)
+    turn[:3, :3] = Rotation.from_rotvec([0, 0, np.radians(27.3)]).as_matrix()
+    flip = np.eye(4)  # the slab onto itself: half a turn about its own vertical centre line
+    flip[:3, :3] = Rotation.from_rotvec([0, 0, np.pi]).as_matrix()
+    flip[:3, 3] = [0.4, 0.0, 0.0]
+    mirror = turn @ flip
+    dst = slab @ turn[:3, :3].T + turn[:3, 3]
+    front = slab[:, 1] > 0
+    colours = {"a": np.where(front[:, None], [0.9, 0.2, 0.2], [0.2, 0.2, 0.9]),
+               "b": np.where(front[:, None], [0.2, 0.2, 0.9], [0.9, 0.2, 0.2])}  # the faces' shading swapped
+    results = [(mirror, 0.987, 0.0077), (turn, 1.0, 0.0049)]
+    T, _, _ = _pick(results, slab, dst, colours, "a", "b", 0.01)
+    assert np.allclose(T, turn)
+    # Where the geometry cannot tell them apart, the colours do.
+    T, _, _ = _pick([(mirror, 0.999, 0.0049), (turn, 1.0, 0.0049)], slab, dst, colours, "a", "b", 0.01)
+    assert np.allclose(T, mirror)

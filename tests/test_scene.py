@@ -68,12 +68,16 @@ def _kitchen(exports):
     return scene
 
 
-def test_two_twins_and_an_arm_compose_into_one_mjcf_and_one_usd_that_validate(exports, tmp_path):
+def test_two_twins_and_an_arm_compose_into_one_mjcf_and_one_usd_that_validate(exports, tmp_path, monkeypatch):
     import mujoco
     from pxr import Usd, UsdPhysics
 
     before = {k: _digest(exports[k]) for k in ("cabinet", "fridge")}
+    monkeypatch.chdir(tmp_path)
     files = _kitchen(exports).write(tmp_path / "kitchen")
+    # The arm's own timestep gives way to the scene's (an attach conflict MuJoCo warns about): the
+    # warning is a manifest note, and MuJoCo writes no MUJOCO_LOG.TXT into the working directory.
+    assert not (tmp_path / "MUJOCO_LOG.TXT").exists()
     m = mujoco.MjModel.from_xml_path(str(files["mjcf"]))
     for kind, count in (("body", "nbody"), ("joint", "njnt"), ("geom", "ngeom"), ("mesh", "nmesh"),
                         ("material", "nmat"), ("actuator", "nu"), ("key", "nkey")):

@@ -196,12 +196,12 @@ class Twin:
             raise TwinFormatError(path, f"{what} of part {part.name!r} has no triangles")
         return m
 
-    def posed_meshes(self, config: dict[str, float] | None = None) -> dict[str, Any]:
-        """Copies of every part mesh moved to ``config``."""
+    def posed_meshes(self, config: dict[str, float] | None = None, visual: bool = False) -> dict[str, Any]:
+        """Copies of every part mesh (``visual``: every visual mesh) moved to ``config``."""
         poses = self.part_poses(config)
         out = {}
         for p in self.parts:
-            m = self.mesh(p).copy()
+            m = (self.visual_mesh(p) if visual else self.mesh(p)).copy()
             m.apply_transform(poses[p.name])
             out[p.name] = m
         return out

@@ -29,3 +29,18 @@ def captured_fd(fd: int):
 
 def captured_stderr():
     return captured_fd(2)
+
+
+def _drop(message: str) -> None:
+    """MuJoCo warning handler: the text is dropped (what matters reaches Python as a warning or a counter)."""
+
+
+def no_mujoco_log() -> None:
+    """Keep MuJoCo from writing ``MUJOCO_LOG.TXT`` into the working directory, as its default warning
+    handler does, and from printing the warning: a handler that drops the text. Attach conflicts
+    still reach Python as ``warnings`` (a scene's notes); simulation warnings stay in ``data.warning``
+    (the stability checks read those counts)."""
+    import mujoco
+
+    if mujoco.get_mju_user_warning() is None:
+        mujoco.set_mju_user_warning(_drop)
