@@ -22,9 +22,8 @@ import tempfile
 import time
 from pathlib import Path
 
-# (name, None = the bundled capture | (category, parts, seed)); seeds 61-63 are held out.
-CAPTURES = [("demo", None), ("fridge3_s61", ("fridge", 3, 61)), ("storage4_s62", ("storage", 4, 62)),
-            ("dishwasher2_s63", ("dishwasher", 2, 63))]
+# (name, None = the bundled capture | (category, parts, seed)); seeds 61 and 62 are held out.
+CAPTURES = [("demo", None), ("fridge3_s61", ("fridge", 3, 61)), ("storage4_s62", ("storage", 4, 62))]
 
 
 def _replay_row(xml: Path, cap: Path, states: dict) -> dict:

@@ -130,7 +130,7 @@ def _textured(stage, mesh_prim, link: LinkSpec, looks: str, folder: Path) -> Non
     surf.CreateInput("metallic", Sdf.ValueTypeNames.Float).Set(0.0)
     reader = UsdShade.Shader.Define(stage, f"{looks}/{name}/st_reader")
     reader.CreateIdAttr("UsdPrimvarReader_float2")
-    reader.CreateInput("varname", Sdf.ValueTypeNames.Token).Set("st")
+    reader.CreateInput("varname", Sdf.ValueTypeNames.String).Set("st")
     tex = UsdShade.Shader.Define(stage, f"{looks}/{name}/texture")
     tex.CreateIdAttr("UsdUVTexture")
     tex.CreateInput("file", Sdf.ValueTypeNames.Asset).Set(f"./{rel}")

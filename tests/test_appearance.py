@@ -125,6 +125,9 @@ def test_urdf_and_usd_carry_the_texture_by_relative_paths(tmp_path):
     assert not f.path.startswith("/") and f.resolvedPath and (res.files["usd"].parent / f.path).is_file()
     st = vis.GetAttribute("primvars:st").Get()
     assert len(st) == 3 * len(tw.visual_mesh("slab").faces)
+    from sim_tests.usd_sim import usd_static_report
+
+    assert usd_static_report(res.files["usd"])["errors"] == []  # every pxr.UsdValidation validator
 
 
 def test_a_twin_without_vertex_colours_keeps_flat_materials(tmp_path):

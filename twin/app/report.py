@@ -13,8 +13,6 @@ from twin.atomic import add_to_manifest
 from twin.camera import Camera, look_at
 from twin.model import Twin
 
-os.environ.setdefault("MUJOCO_GL", "egl")
-
 PALETTE = np.array([[0.85, 0.85, 0.85], [0.90, 0.30, 0.25], [0.25, 0.55, 0.90], [0.30, 0.75, 0.35],
                     [0.95, 0.70, 0.20], [0.65, 0.40, 0.80], [0.20, 0.75, 0.75], [0.90, 0.45, 0.70],
                     [0.55, 0.55, 0.25], [0.45, 0.30, 0.20]])
@@ -108,35 +106,12 @@ def draw_axes(ax, twin: Twin, state: str, cam: Camera) -> None:
 
 
 def render_mujoco(mjcf: Path, twin: Twin, cam: Camera) -> dict[str, np.ndarray]:
-    """The exported MJCF rendered offscreen by MuJoCo at each observed state (keyframes start/end)."""
-    import mujoco
+    """The exported MJCF rendered offscreen by MuJoCo at each observed state, as `twin validate
+    --capture` renders it (:func:`sim_tests.render.render_state`: its own materials and textures,
+    MuJoCo's default headlight)."""
+    from sim_tests.render import render_state
 
-    model = mujoco.MjModel.from_xml_path(str(mjcf))
-    model.vis.headlight.ambient[:] = 0.45
-    model.vis.headlight.diffuse[:] = 0.55
-    model.vis.headlight.specular[:] = 0.1
-    data = mujoco.MjData(model)
-    renderer = mujoco.Renderer(model, cam.height, cam.width)
-    mcam = mujoco.MjvCamera()
-    eye, target = cam.center, cam.center + cam.c2w[:3, 2]
-    fwd = target - eye
-    mcam.lookat[:] = target
-    mcam.distance = float(np.linalg.norm(fwd)) or 1.0
-    mcam.azimuth = float(np.degrees(np.arctan2(fwd[1], fwd[0])))
-    mcam.elevation = float(np.degrees(np.arcsin(np.clip(fwd[2] / mcam.distance, -1, 1))))
-    out = {}
-    opt = mujoco.MjvOption()
-    opt.geomgroup[:] = 0
-    opt.geomgroup[2] = 1  # visual geoms only
-    for state in ("start", "end"):
-        key = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_KEY, state)
-        if key >= 0:
-            mujoco.mj_resetDataKeyframe(model, data, key)
-        mujoco.mj_forward(model, data)
-        renderer.update_scene(data, mcam, opt)
-        out[state] = renderer.render() / 255.0
-    renderer.close()
-    return out
+    return {state: render_state(Path(mjcf), twin.state_config(state), [cam])[0][0] for state in ("start", "end")}
 
 
 def _input_rows(cap, labels) -> list[tuple[str, list]]:
