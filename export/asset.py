@@ -152,7 +152,8 @@ def carving_poses(twin: Twin) -> list[list[dict[str, float]]]:
     return groups
 
 
-def _carve_overlaps(twin: Twin, decomp: dict[str, Decomposition], origins: dict[str, np.ndarray]) -> list[str]:
+def _carve_overlaps(twin: Twin, decomp: dict[str, Decomposition], origins: dict[str, np.ndarray],
+                    cache_dir=None) -> list[str]:
     """Cut convex pieces where they overlap another part's pieces, at rest and at the observed states.
 
     A per-part decomposition fills concavities a little: the hulls of a cabinet fill part of the
@@ -160,15 +161,28 @@ def _carve_overlaps(twin: Twin, decomp: dict[str, Decomposition], origins: dict[
     Simulators that collide such pairs (MuJoCo loading a URDF collides parts on the fixed base with
     it; PyBullet with self-collision collides siblings) would start with parts jammed together. A
     parent is cut by its child; of two other parts, the larger is cut by the smaller. The cuts are
-    made with each piece's hull over every group of :func:`carving_poses`.
+    made with each piece's hull over every group of :func:`carving_poses`. The result is cached in
+    ``cache_dir`` (:mod:`export.carve_cache`).
     """
     import itertools
+
+    from export import carve_cache
+    from export.collision import MAX_CUTTER_PLANES
 
     notes = []
     groups = [[{n: T @ _translation(origins[n]) for n, T in twin.part_poses(cfg).items()} for cfg in g]
               for g in carving_poses(twin)]
     parent_of = {j.child: j.parent for j in twin.joints}
     names = [p.name for p in twin.parts]
+    key = carve_cache.carve_key({n: decomp[n].hulls for n in names}, parent_of,
+                                [[F[n] for n in names] for frames in groups for F in frames],
+                                {"sibling": SIBLING_CLEARANCE, "parent": PARENT_CLEARANCE, "planes": MAX_CUTTER_PLANES})
+    entry = carve_cache.path_for(cache_dir, key)
+    hit = carve_cache.load(entry)
+    if hit is not None:
+        for n, pieces in hit[0].items():
+            decomp[n].hulls = pieces
+        return hit[1]
     for a, b in itertools.combinations(names, 2):
         if parent_of.get(b) == a:
             target, tool = a, b
@@ -198,6 +212,7 @@ def _carve_overlaps(twin: Twin, decomp: dict[str, Decomposition], origins: dict[
             decomp[target].hulls = pieces
             notes.append(f"part {target!r}: carved {n} collision overlaps with {tool!r} "
                          f"({(before - decomp[target].volume) * 1e6:.0f} cm^3 removed)")
+    carve_cache.store(entry, {n: decomp[n].hulls for n in names}, notes)
     return notes
 
 
@@ -311,7 +326,7 @@ def build_asset(twin: Twin, opts: ExportOptions | None = None,
     notes = []
     if opts.carve_overlaps:
         t0 = time.perf_counter()
-        notes += _carve_overlaps(twin, decomp, origins)
+        notes += _carve_overlaps(twin, decomp, origins, copts.cache_dir)
         timings["carve"] = time.perf_counter() - t0
     t_mass = time.perf_counter()
     inertials = _inertials(twin, meshes, decomp, opts)

@@ -166,6 +166,29 @@ def test_decomposition_cache_is_used(tmp_path):
     assert len(first.hulls) == len(second.hulls) > 1
 
 
+def test_carving_is_cached_and_recomputed_when_a_joint_range_changes(tmp_path, monkeypatch):
+    """An unchanged twin reads its carving back (the same pieces, no cut made); a wider joint range
+    sweeps other poses, so it is carved anew."""
+    import export.asset as asset_mod
+
+    tw = make_object("storage", 3, seed=0)
+    opts = ExportOptions(collision=CollisionOptions(method="hull", cache_dir=tmp_path / "cache"))
+    first = asset_mod.build_asset(tw, opts)
+    assert list((tmp_path / "cache").glob("carve-*.npz"))
+    cuts = []
+    real = asset_mod.carve_pieces
+    monkeypatch.setattr(asset_mod, "carve_pieces", lambda *a, **k: cuts.append(1) or real(*a, **k))
+    second = asset_mod.build_asset(tw, opts)
+    assert not cuts and second.notes == first.notes
+    for a, b in zip(first.links, second.links):
+        assert len(a.collision) == len(b.collision)
+        for p, q in zip(a.collision, b.collision):
+            assert np.array_equal(p.vertices, q.vertices) and np.array_equal(p.faces, q.faces)
+    tw.movable_joints[0].upper *= 1.2
+    asset_mod.build_asset(tw, opts)
+    assert cuts and len(list((tmp_path / "cache").glob("carve-*.npz"))) == 2
+
+
 def test_carving_removes_parent_collision_inside_children():
     from export.collision import _overlap_volume, carve_pieces
 
