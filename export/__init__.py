@@ -104,17 +104,20 @@ def _write_format_into(asset: Asset, fmt: str, folder: Path, exclude: list[tuple
     return f
 
 
-def contact_exclusions(asset: Asset, depth: float = OVERLAP_EXCLUDE_DEPTH) -> list[tuple[str, str]]:
+def contact_exclusions(asset: Asset, depth: float = OVERLAP_EXCLUDE_DEPTH,
+                       overlapping: list[tuple[str, str]] | None = None) -> list[tuple[str, str]]:
     """MJCF contact exclusions: the static root with each of its children, and overlapping pairs.
 
     MuJoCo filters parent-child contacts except when the parent is welded to the world, which the
     static root is; URDF loaders and UsdPhysics joints disable them by default, so the MJCF says so
     explicitly. Other pairs whose collision pieces overlap deeper than ``depth`` at rest or at an
     observed state are excluded too (and reported), or the simulation would start by pushing them
-    apart.
+    apart. ``overlapping``: those pairs when already known (:func:`_overlapping_pairs`).
     """
     root_pairs = {tuple(sorted((j.parent, j.child))) for j in asset.joints if j.parent == asset.root.name}
-    return sorted(root_pairs | set(_overlapping_pairs(asset, depth)))
+    if overlapping is None:
+        overlapping = _overlapping_pairs(asset, depth)
+    return sorted(root_pairs | set(overlapping))
 
 
 def _overlapping_pairs(asset: Asset, depth: float) -> list[tuple[str, str]]:
@@ -126,7 +129,7 @@ def _overlapping_pairs(asset: Asset, depth: float) -> list[tuple[str, str]]:
     from export import mjcf
 
     with tempfile.TemporaryDirectory(prefix="twin-mjcf-") as tmp:
-        path = mjcf.write_mjcf(asset, Path(tmp))
+        path = mjcf.write_mjcf(asset, Path(tmp), visual=False)
         model = mujoco.MjModel.from_xml_path(str(path))
     data = mujoco.MjData(model)
     pairs: set[tuple[str, str]] = set()
@@ -161,9 +164,9 @@ def export_twin(source: Twin | str | Path, out_dir: str | Path, formats: Iterabl
     check_replaceable(out_dir)  # before the decomposition's minutes, not after
     twin = load_source(source)
     asset = build_asset(twin, options, progress)
-    exclude = contact_exclusions(asset)
-    overlaps = [p for p in _overlapping_pairs(asset, OVERLAP_EXCLUDE_DEPTH)
-                if p not in {tuple(sorted((j.parent, j.child))) for j in asset.joints}]
+    overlapping = _overlapping_pairs(asset, OVERLAP_EXCLUDE_DEPTH)
+    exclude = contact_exclusions(asset, overlapping=overlapping)
+    overlaps = [p for p in overlapping if p not in {tuple(sorted((j.parent, j.child))) for j in asset.joints}]
     if overlaps:
         asset.notes.append(f"collision pieces of these part pairs overlap (contacts excluded in MJCF): {overlaps}")
     out_dir = Path(out_dir)

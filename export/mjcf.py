@@ -37,8 +37,10 @@ def _joint_type(kind: str) -> str:
     return {"revolute": "hinge", "prismatic": "slide"}[kind]
 
 
-def mjcf_tree(asset: Asset, exclude_pairs: list[tuple[str, str]] = ()) -> tuple[ET.Element, list[str]]:
-    """The MJCF document, and the names of its joints in qpos order."""
+def mjcf_tree(asset: Asset, exclude_pairs: list[tuple[str, str]] = (), visual: bool = True
+              ) -> tuple[ET.Element, list[str]]:
+    """The MJCF document (without visual geoms, materials and textures unless ``visual``), and the
+    names of its joints in qpos order."""
     root = ET.Element("mujoco", model=asset.name)
     ET.SubElement(root, "compiler", angle="radian", meshdir=MESH_DIR, texturedir=MESH_DIR, autolimits="true")
     ET.SubElement(root, "option", timestep=f"{TIMESTEP:g}", integrator="implicitfast")
@@ -48,7 +50,7 @@ def mjcf_tree(asset: Asset, exclude_pairs: list[tuple[str, str]] = ()) -> tuple[
     col = ET.SubElement(default, "default", {"class": "collision"})
     ET.SubElement(col, "geom", type="mesh", group="3", rgba="0.5 0.5 0.6 0.4", density="0", mass="0")
     assets = ET.SubElement(root, "asset")
-    for link in asset.links:
+    for link in asset.links if visual else []:
         if texture_file(link) is None:
             ET.SubElement(assets, "material", name=f"{safe_name(link.name)}_material", rgba=_vec([*link.color, 1.0]))
         else:  # the texture carries the colour (a material's rgba multiplies it)
@@ -58,6 +60,7 @@ def mjcf_tree(asset: Asset, exclude_pairs: list[tuple[str, str]] = ()) -> tuple[
                           emission=f"{CAPTURED_EMISSION:g}", specular="0")
         # Shell inertia: visual meshes need not be closed volumes (a fused scan rarely is).
         ET.SubElement(assets, "mesh", name=f"{safe_name(link.name)}_visual", file=visual_file(link), inertia="shell")
+    for link in asset.links:
         for fname in collision_files(link):
             ET.SubElement(assets, "mesh", name=Path(fname).stem, file=fname, inertia="convex")
     world = ET.SubElement(root, "worldbody")
@@ -82,9 +85,10 @@ def mjcf_tree(asset: Asset, exclude_pairs: list[tuple[str, str]] = ()) -> tuple[
                           solreflimit=f"{LIMIT_TIMECONST:g} 1",
                           actuatorfrcrange=_vec([-d.effort, d.effort]))
             qpos_order.append(joint.name)
-        ET.SubElement(body, "geom", {"class": "visual", "name": f"{link.name}_visual",
-                                     "mesh": f"{safe_name(link.name)}_visual",
-                                     "material": f"{safe_name(link.name)}_material"})
+        if visual:
+            ET.SubElement(body, "geom", {"class": "visual", "name": f"{link.name}_visual",
+                                         "mesh": f"{safe_name(link.name)}_visual",
+                                         "material": f"{safe_name(link.name)}_material"})
         for k, fname in enumerate(collision_files(link)):
             ET.SubElement(body, "geom", {"class": "collision", "name": f"{link.name}_collision_{k}",
                                          "mesh": Path(fname).stem})
@@ -104,10 +108,10 @@ def mjcf_tree(asset: Asset, exclude_pairs: list[tuple[str, str]] = ()) -> tuple[
     return root, qpos_order
 
 
-def write_mjcf(asset: Asset, folder: Path, exclude_pairs: list[tuple[str, str]] = ()) -> Path:
-    """Write ``folder/NAME.xml`` and ``folder/meshes/``."""
-    write_meshes(asset, folder / MESH_DIR)
-    tree, _ = mjcf_tree(asset, exclude_pairs)
+def write_mjcf(asset: Asset, folder: Path, exclude_pairs: list[tuple[str, str]] = (), visual: bool = True) -> Path:
+    """Write ``folder/NAME.xml`` and ``folder/meshes/`` (``visual``: see :func:`mjcf_tree`)."""
+    write_meshes(asset, folder / MESH_DIR, visual)
+    tree, _ = mjcf_tree(asset, exclude_pairs, visual)
     path = folder / f"{asset.name}.xml"
     path.write_text(ET.tostring(tree, encoding="unicode") + "\n")
     return path
