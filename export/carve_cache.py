@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 from pathlib import Path
 
 import numpy as np
@@ -41,30 +40,26 @@ def path_for(cache_dir: Path | None, key: str) -> Path | None:
 
 def load(path: Path | None) -> tuple[dict[str, list[trimesh.Trimesh]], list[str]] | None:
     """The cached pieces per part and the carving notes, or None (absent or unreadable: recomputed)."""
+    from export.collision import load_pieces
+
     if path is None or not path.exists():
         return None
     try:
-        data = np.load(path)
-        index = json.loads(str(data["index"]))
-        pieces = {name: [trimesh.Trimesh(data[f"v{k}"], data[f"f{k}"], process=False) for k in ks]
-                  for name, ks in index["pieces"].items()}
-        return pieces, list(index["notes"])
+        flat, extra = load_pieces(path)
+        index = json.loads(str(extra["index"]))
+        return {name: [flat[k] for k in ks] for name, ks in index["pieces"].items()}, list(index["notes"])
     except Exception:  # noqa: BLE001 - a corrupt entry is recomputed
         return None
 
 
 def store(path: Path | None, pieces: dict[str, list[trimesh.Trimesh]], notes: list[str]) -> None:
-    """Write atomically (a temporary file renamed), so a reader never sees half an entry."""
+    """Write the entry (atomically, :func:`export.collision.save_pieces`)."""
+    from export.collision import save_pieces
+
     if path is None:
         return
-    arrays, index, k = {}, {"pieces": {}, "notes": notes}, 0
+    flat, index = [], {"pieces": {}, "notes": notes}
     for name, hulls in pieces.items():
-        index["pieces"][name] = []
-        for p in hulls:
-            arrays[f"v{k}"], arrays[f"f{k}"] = np.asarray(p.vertices), np.asarray(p.faces)
-            index["pieces"][name].append(k)
-            k += 1
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(f".{os.getpid()}.tmp.npz")
-    np.savez(tmp, index=json.dumps(index), **arrays)
-    os.replace(tmp, path)
+        index["pieces"][name] = list(range(len(flat), len(flat) + len(hulls)))
+        flat += hulls
+    save_pieces(path, flat, index=json.dumps(index))

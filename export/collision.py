@@ -16,7 +16,7 @@ import tempfile
 import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Callable
 
@@ -95,6 +95,24 @@ def _load_npz(path: Path) -> list[tuple[np.ndarray, np.ndarray]]:
     return [(data[f"v{k}"], data[f"f{k}"]) for k in range(int(data["count"]))]
 
 
+def save_pieces(path: Path, pieces: list[trimesh.Trimesh], **extra) -> None:
+    """Convex pieces (and ``extra`` arrays) as one .npz, atomically: a reader never sees half an entry."""
+    arrays = dict(extra)
+    for k, p in enumerate(pieces):
+        arrays[f"v{k}"], arrays[f"f{k}"] = np.asarray(p.vertices), np.asarray(p.faces)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(f".{os.getpid()}.tmp.npz")
+    np.savez(tmp, count=len(pieces), **arrays)
+    os.replace(tmp, path)
+
+
+def load_pieces(path: Path) -> tuple[list[trimesh.Trimesh], dict]:
+    """What :func:`save_pieces` wrote: the pieces as they were (not re-hulled) and the other arrays."""
+    with np.load(path) as data:
+        pieces = [trimesh.Trimesh(data[f"v{k}"], data[f"f{k}"], process=False) for k in range(int(data["count"]))]
+        return pieces, {k: data[k] for k in data.files if not (k[0] in "vf" and k[1:].isdigit()) and k != "count"}
+
+
 WORKER = ["-m", "export.coacd_worker"]  # python arguments that run one decomposition: IN.npz OUT.npz follow
 _WORKERS: set[subprocess.Popen] = set()
 _WORKERS_LOCK = threading.Lock()
@@ -144,20 +162,23 @@ def decompose(mesh: trimesh.Trimesh, name: str, opts: CollisionOptions) -> Decom
         return Decomposition([hull], "hull")
     if opts.method == "mesh":
         return Decomposition([mesh], "mesh")
+    # The key is the part's own mesh and every setting the result depends on, so a hit skips the
+    # decimation too; an entry holds the final convex pieces, read back as they are.
+    settings = {k: v for k, v in asdict(opts).items() if k not in ("method", "timeout_s", "jobs", "cache_dir")}
+    key = cache_key(mesh, {"settings": settings, "entry": "convex pieces"})
+    cached = opts.cache_dir / f"{key}.npz" if opts.cache_dir else None
+    if cached is not None and cached.exists():
+        try:
+            pieces = load_pieces(cached)[0]
+            if pieces:
+                return Decomposition(pieces, "coacd", cached=True)
+        except Exception:  # noqa: BLE001 - a corrupt cache entry is recomputed
+            pass
     if len(mesh.faces) > opts.max_input_faces:
         from twin.meshes import simplify
 
         mesh = simplify(mesh, opts.max_input_faces)
     kwargs = opts.coacd_kwargs(closed=bool(mesh.is_watertight and mesh.is_winding_consistent))
-    key = cache_key(mesh, kwargs)
-    cached = opts.cache_dir / f"{key}.npz" if opts.cache_dir else None
-    if cached is not None and cached.exists():
-        try:
-            pieces = convex_pieces(_load_npz(cached))
-            if pieces:
-                return Decomposition(pieces, "coacd", cached=True)
-        except Exception:  # noqa: BLE001 - a corrupt cache entry is recomputed
-            pass
     t0 = time.perf_counter()
     notes = []
     # A crash (CoACD segfaults on some thin-walled closed meshes) is retried once with CoACD's
@@ -184,10 +205,7 @@ def decompose(mesh: trimesh.Trimesh, name: str, opts: CollisionOptions) -> Decom
                 notes.append("CoACD returned no usable convex piece")
                 continue
             if cached is not None:
-                cached.parent.mkdir(parents=True, exist_ok=True)
-                tmp_cache = cached.with_suffix(f".{os.getpid()}.tmp.npz")
-                os.replace(dst, tmp_cache)
-                os.replace(tmp_cache, cached)
+                save_pieces(cached, pieces)
             note = f"{notes[0]}; retried with pre-processing on" if notes else None
             return Decomposition(pieces, "coacd", note=note, seconds=time.perf_counter() - t0)
     return Decomposition([hull], "hull-fallback", note="; ".join(notes), seconds=time.perf_counter() - t0)
