@@ -53,7 +53,23 @@ def test_tiny_reconstruction_recovers_a_revolute_joint(revolute_capture, tmp_pat
     # The written twin loads and exports.
     from twin.model import Twin
 
-    assert Twin.load(out).to_json()["joints"][0]["type"] == "revolute"
+    back = Twin.load(out)
+    assert back.to_json()["joints"][0]["type"] == "revolute"
+    # The visual surfaces sit on the captured depth; the part meshes (collision, mass) a shell outside it.
+    from twin.deps import open3d
+
+    o3d = open3d()
+    state = rec.twin.canonical_state
+    pts = np.vstack([v.points()[0] for v in cap.train(state)])[::7].astype(np.float32)
+    med = {}
+    for visual in (False, True):
+        scene = o3d.t.geometry.RaycastingScene()
+        for m in back.posed_meshes(back.state_config(state), visual=visual).values():
+            scene.add_triangles(o3d.core.Tensor(np.asarray(m.vertices, np.float32)),
+                                o3d.core.Tensor(np.asarray(m.faces, np.uint32)))
+        med[visual] = float(np.median(scene.compute_distance(o3d.core.Tensor(pts)).numpy()))
+    assert all(p.visual for p in back.parts)
+    assert med[True] < 0.5 * med[False] and med[False] > 0.6 * ReconConfig.tiny().mesh_shell, med
 
 
 @pytest.mark.slow
