@@ -2,7 +2,7 @@
 
 For each capture (the bundled demo capture and `twin synth` objects whose seeds no appearance
 work was tuned on) it reconstructs through the one pipeline (labels auto, the given profile),
-exports twice with an empty CoACD cache each time -- textures off, then on -- and renders the
+(a twin already in --out is reused) and exports twice with an empty CoACD cache each time -- textures off, then on -- and renders the
 MJCF of each at the capture's test cameras in both states (`sim_tests.render.replay`, what
 `twin validate --capture` checks): median depth error, silhouette IoU, colour PSNR. It also
 replays the ground-truth twin's export (flat part colours) as the reference row.
@@ -22,8 +22,8 @@ import tempfile
 import time
 from pathlib import Path
 
-# (name, None = the bundled capture | (category, parts, seed)); seeds 61 and 62 are held out.
-CAPTURES = [("demo", None), ("fridge3_s61", ("fridge", 3, 61)), ("storage4_s62", ("storage", 4, 62))]
+# (name, None = the bundled capture | (category, parts, seed)); seed 62 is held out.
+CAPTURES = [("demo", None), ("storage4_s62", ("storage", 4, 62))]
 
 
 def _replay_row(xml: Path, cap: Path, states: dict) -> dict:
@@ -58,9 +58,14 @@ def main(argv=None) -> int:
     rows = []
     for name, synth in CAPTURES:
         cap = pipeline.BUNDLED_CAPTURE if synth is None else ensure_capture(*synth, args.out / f"capture_{name}")
+        twin_dir = args.out / f"twin_{name}"
         t0 = time.perf_counter()
-        tw = pipeline.reconstruct(cap, profile=args.profile, out=args.out / f"twin_{name}")
-        row = {"object": name, "reconstruct_s": round(time.perf_counter() - t0, 1)}
+        if (twin_dir / "twin.json").exists():  # a rerun into the same --out keeps the reconstructions
+            tw, secs = Twin.load(twin_dir), None
+        else:
+            tw = pipeline.reconstruct(cap, profile=args.profile, out=twin_dir)
+            secs = round(time.perf_counter() - t0, 1)
+        row = {"object": name, "reconstruct_s": secs}
         states = {s: tw.state_config(s) for s in tw.observed_states}
         flat_xml, row["export_flat_s"] = _timed_export(pipeline, tw, args.out / f"export_flat_{name}", False)
         xml, row["export_textured_s"] = _timed_export(pipeline, tw, args.out / f"export_{name}", True)

@@ -8,13 +8,8 @@ Use from a pytest suite::
         assert_valid("exports/", twin="twin_out")   # raises AssertionError naming every failed check
 """
 
-import os
-
-# Offscreen OpenGL without a display for MuJoCo's renderer (the render_* checks); read when mujoco
-# is first imported, so before any simulator module is.
-os.environ.setdefault("MUJOCO_GL", "egl")
-
-from sim_tests.report import Check, Report  # noqa: E402
-from sim_tests.validate import assert_valid, validate  # noqa: E402
+import twin  # noqa: F401 - sets MuJoCo's offscreen backend before any simulator module imports mujoco
+from sim_tests.report import Check, Report
+from sim_tests.validate import assert_valid, validate
 
 __all__ = ["validate", "assert_valid", "Report", "Check"]

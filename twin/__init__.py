@@ -19,6 +19,11 @@ The names resolve on first use, so ``import twin.model`` stays light (no torch, 
 from __future__ import annotations
 
 import importlib
+import os
+
+# MuJoCo's offscreen renderer (twin validate --capture, twin report) without a display: MuJoCo reads
+# this when it is first imported, and every part of twin imports this package before it does.
+os.environ.setdefault("MUJOCO_GL", "egl")
 
 _API = {
     "load_capture": "twin.app.pipeline", "reconstruct": "twin.app.pipeline", "load": "twin.app.pipeline",

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import contextlib
 import json
-import os
 import sys
 import time
 from pathlib import Path
@@ -18,8 +17,6 @@ import numpy as np
 import typer
 
 from twin.errors import Interrupted, TwinError
-
-os.environ.setdefault("MUJOCO_GL", "egl")  # offscreen MuJoCo rendering without a display (twin report)
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
                   help="Simulation-ready digital twins of articulated objects from two-state RGB-D captures.")
