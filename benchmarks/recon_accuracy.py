@@ -60,10 +60,10 @@ def run_one(category: str, parts: int, seed: int, profile: str, work: Path, over
     from twin.app import pipeline
 
     cap_dir = ensure_capture(category, parts, seed, work)
-    cap = pipeline.load_capture(cap_dir)
+    cfg = pipeline.recon_config(profile, **overrides)
+    cap = pipeline.register_poses(pipeline.load_capture(cap_dir), cfg, seed)
     out_dir = work / "twins" / f"{cap_dir.name}_{'_'.join(f'{k}{v}' for k, v in overrides.items()) or 'full'}"
-    rec = pipeline.run_reconstruction(cap, pipeline.find_labels(cap, "capture"),
-                                      pipeline.recon_config(profile, **overrides), seed=seed, out=out_dir)
+    rec = pipeline.run_reconstruction(cap, pipeline.find_labels(cap, "capture"), cfg, seed=seed, out=out_dir)
     wall = rec.seconds
     res = evaluate(rec.twin, cap_dir)
     return {"category": category, "parts": parts, "seed": seed, "wall_s": round(wall, 1), "twin": str(out_dir),

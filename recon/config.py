@@ -24,6 +24,28 @@ class ReconConfig:
     canonical: Literal["auto", "start", "end"] = "auto"  # "auto": the state with better visibility
     motion_init: bool = True  # register each part's points between the states before training
     refine_motion: bool = True  # after training, register each part's depth between the states from the learned motion
+    # ------------------------------------------------------------------ camera poses (recon/poses.py)
+    register_views: bool = True  # register each view's depth to the other views' before anything else
+    register_between_states: bool = True  # then the end state's depth to the start state's
+    register_rounds: int = 20  # Gauss-Newton rounds, all views together (stops early when no view moves)
+    register_converged_deg: float = 0.002  # a round in which no view turns more than this ends the registration
+    register_points: int = 3000  # depth points per view
+    register_neighbours: int = 8  # each view is registered to this many views seen from the nearest directions
+    register_max_dist: float = 0.01  # x object extent: final pairing gate (the first rounds allow 4x this)
+    register_min_cos: float = 0.7  # paired points' normals agree at least this much
+    register_flat_cos: float = 0.95  # a pixel is registered only where its normal agrees with its neighbours' (no creases)
+    # Each depth pair counts as this many independent observations against the prior: neighbouring
+    # pixels share their errors (quantisation steps, smoothed normals), so the pairs are far from independent.
+    register_data_weight: float = 0.003
+    pose_sigma_deg: float = 0.5  # how far the given camera poses are believed off (std): the prior towards them
+    pose_sigma_mm: float = 5.0
+    register_max_deg: float = 5.0  # a view's correction beyond this is refused (kept as given)
+    register_max_mm: float = 100.0  # ... or one moving the object's centre further than this
+    refine_poses: bool = True  # learn a pose correction per view with the Gaussians (recon/camera_pose.py)
+    pose_refine_from: int = 100  # warm-up steps before the poses move (the Gaussians need a surface first)
+    lr_pose_rotation: float = 5e-4  # rad per Adam step
+    lr_pose_translation: float = 5e-4  # x scene extent per Adam step
+    lambda_pose_prior: float = 0.01  # weight of the prior towards the given poses (stds pose_sigma_deg / _mm)
     # ------------------------------------------------------------------ schedule (iterations)
     warmup_steps: int = 600
     soft_steps: int = 700

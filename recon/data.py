@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import cv2
 import numpy as np
@@ -40,6 +40,13 @@ class TrainView:
     @property
     def width(self) -> int:
         return self.camera.width
+
+    def moved(self, C: np.ndarray) -> "TrainView":
+        """This view with its camera moved by the world-side correction ``C`` (4,4): ``c2w <- C @ c2w``."""
+        cam = Camera(K=self.camera.K.copy(), c2w=C @ self.camera.c2w, width=self.camera.width,
+                     height=self.camera.height)
+        return replace(self, camera=cam, viewmat=torch.as_tensor(cam.w2c, dtype=self.viewmat.dtype,
+                                                                 device=self.viewmat.device))
 
     @property
     def height(self) -> int:
@@ -97,3 +104,29 @@ def backproject(view: TrainView, mask: torch.Tensor | None = None) -> tuple[np.n
     depth = view.depth.cpu().numpy()
     m = None if mask is None else mask.cpu().numpy()
     return view.camera.backproject(depth, m)
+
+
+def camera_normals(depth: np.ndarray, K: np.ndarray) -> np.ndarray:
+    """(H,W,3) unit surface normals of a depth map (H,W) in metres, in the camera frame (OpenCV), facing
+    the camera; 0 where unknown (no depth, an image border, or a neighbour across an occlusion edge).
+
+    Central differences of the back-projected points; a neighbour whose depth differs by more than 5 %
+    lies on another surface.
+    """
+    depth = np.asarray(depth, np.float64)
+    H, W = depth.shape
+    jj, ii = np.meshgrid(np.arange(W) + 0.5, np.arange(H) + 0.5)
+    P = np.stack([(jj - K[0, 2]) / K[0, 0] * depth, (ii - K[1, 2]) / K[1, 1] * depth, depth], -1)
+    dx = np.zeros_like(P)
+    dy = np.zeros_like(P)
+    dx[:, 1:-1] = P[:, 2:] - P[:, :-2]
+    dy[1:-1] = P[2:] - P[:-2]
+    n = np.cross(dx, dy)
+    norm = np.linalg.norm(n, axis=-1, keepdims=True)
+    valid = (depth > 0) & (norm[..., 0] > 0)
+    valid[:, 1:-1] &= (depth[:, 2:] > 0) & (depth[:, :-2] > 0) & (np.abs(depth[:, 2:] - depth[:, :-2]) < 0.05 * depth[:, 1:-1] + 1e-9)
+    valid[1:-1] &= (depth[2:] > 0) & (depth[:-2] > 0) & (np.abs(depth[2:] - depth[:-2]) < 0.05 * depth[1:-1] + 1e-9)
+    valid[[0, -1]] = False
+    valid[:, [0, -1]] = False
+    n = np.where(valid[..., None], n / np.maximum(norm, 1e-12), 0.0)
+    return np.where((np.sum(n * P, -1) > 0)[..., None], -n, n)  # face the camera (at the origin)

@@ -18,11 +18,12 @@ from scipy.spatial import cKDTree
 
 from recon.config import ReconConfig
 from recon.correspondence import Matches, locality_filter, match_states
-from recon.data import TrainView, backproject, training_views
+from recon.data import TrainView, backproject, camera_normals, training_views
 from recon.gaussians import ArticulatedGaussians
 from recon.joints import extract_joint, observed_limits
 from recon.labels import PartLabels, labels_from_capture
 from recon.mesh import fuse_part_meshes, observed_surface
+from recon.poses import correction_size
 from recon.motion_init import PartMotion, choose_static, estimate_part_motion, part_clouds
 from recon.refine import refine_motions
 from recon.train import Trainer
@@ -61,26 +62,8 @@ def choose_canonical(views: dict[str, list[TrainView]], labels: PartLabels) -> s
 
 
 def depth_normals(view: TrainView) -> np.ndarray:
-    """(H,W,3) unit surface normals from a view's depth (central differences), facing the camera; 0 where unknown."""
-    depth = view.depth.cpu().numpy().astype(np.float64)
-    H, W = depth.shape
-    K = view.camera.K
-    jj, ii = np.meshgrid(np.arange(W) + 0.5, np.arange(H) + 0.5)
-    P = np.stack([(jj - K[0, 2]) / K[0, 0] * depth, (ii - K[1, 2]) / K[1, 1] * depth, depth], -1)
-    dx = np.zeros_like(P)
-    dy = np.zeros_like(P)
-    dx[:, 1:-1] = P[:, 2:] - P[:, :-2]
-    dy[1:-1] = P[2:] - P[:-2]
-    n = np.cross(dx, dy)
-    norm = np.linalg.norm(n, axis=-1, keepdims=True)
-    valid = (depth > 0) & (norm[..., 0] > 0)
-    valid[:, 1:-1] &= (depth[:, 2:] > 0) & (depth[:, :-2] > 0) & (np.abs(depth[:, 2:] - depth[:, :-2]) < 0.05 * depth[:, 1:-1] + 1e-9)
-    valid[1:-1] &= (depth[2:] > 0) & (depth[:-2] > 0) & (np.abs(depth[2:] - depth[:-2]) < 0.05 * depth[1:-1] + 1e-9)
-    valid[[0, -1]] = False
-    valid[:, [0, -1]] = False
-    n = np.where(valid[..., None], n / np.maximum(norm, 1e-12), 0.0)
-    n = np.where((np.sum(n * P, -1) > 0)[..., None], -n, n)  # face the camera (at the origin)
-    return n @ view.camera.c2w[:3, :3].T  # camera -> world
+    """(H,W,3) unit surface normals from a view's depth, facing the camera, in the world frame; 0 where unknown."""
+    return camera_normals(view.depth.cpu().numpy(), view.camera.K) @ view.camera.c2w[:3, :3].T
 
 
 def _quat_z_to(n: np.ndarray) -> np.ndarray:
@@ -243,6 +226,24 @@ def initial_motions(views: dict[str, list[TrainView]], labels: PartLabels, cfg: 
     return motions, static, traj
 
 
+def apply_pose_corrections(views: dict[str, list[TrainView]], corrections: dict[str, np.ndarray],
+                           centre: np.ndarray, events: list[str]) -> dict:
+    """Move every training view's camera by its learned world-side correction (``corrections[state]``
+    (V,4,4)), in place, so that motion refinement and meshes use the refined poses; returns the
+    log entry: per state, each view's corrected camera-to-world and the corrections' sizes."""
+    out = {}
+    for s, vs in views.items():
+        views[s] = [v.moved(C) for v, C in zip(vs, corrections[s])]
+        sizes = np.array([correction_size(C, centre) for C in corrections[s]])
+        out[s] = {"median_rotation_deg": float(np.median(sizes[:, 0])), "max_rotation_deg": float(sizes[:, 0].max()),
+                  "median_translation_mm": float(np.median(sizes[:, 1])), "max_translation_mm": float(sizes[:, 1].max()),
+                  "camera_to_world": [np.round(v.camera.c2w, 7).tolist() for v in views[s]]}
+        events.append(f"{s} camera poses refined with the Gaussians: median {out[s]['median_rotation_deg']:.2f} deg / "
+                      f"{out[s]['median_translation_mm']:.1f} mm, largest {out[s]['max_rotation_deg']:.2f} deg / "
+                      f"{out[s]['max_translation_mm']:.1f} mm")
+    return out
+
+
 def reconstruct(capture: Capture, labels: PartLabels | None = None, cfg: ReconConfig | None = None,
                 device: str = "cpu", seed: int = 0, progress: Progress | None = None,
                 name: str | None = None) -> Reconstruction:
@@ -262,7 +263,8 @@ def reconstruct(capture: Capture, labels: PartLabels | None = None, cfg: ReconCo
     canonical = cfg.canonical if cfg.canonical != "auto" else choose_canonical(views, labels)
     other = "end" if canonical == "start" else "start"
     timings = {}
-    events = [f"canonical state: {canonical} ({'chosen by visibility' if cfg.canonical == 'auto' else 'given'})"]
+    events = list(capture.meta.get("pose_registration_events", []))
+    events.append(f"canonical state: {canonical} ({'chosen by visibility' if cfg.canonical == 'auto' else 'given'})")
 
     # ---------------------------------------------------------------- correspondences and motion init
     t0 = time.perf_counter()
@@ -280,6 +282,9 @@ def reconstruct(capture: Capture, labels: PartLabels | None = None, cfg: ReconCo
     trainer.hard(progress, cfg.warmup_steps + cfg.soft_steps, total)
     timings.update({f"train_{k}": v for k, v in trainer.log.seconds.items()})
     events += trainer.log.events
+    pose_refinement = None
+    if cfg.refine_poses:
+        pose_refinement = apply_pose_corrections(views, trainer.pose_corrections(), centre, events)
     if cfg.refine_motion:
         t0 = time.perf_counter()
         events += refine_motions(model, views, canonical, other, extent)
@@ -299,6 +304,7 @@ def reconstruct(capture: Capture, labels: PartLabels | None = None, cfg: ReconCo
     twin.validate()
     log = {"config": cfg.to_json(), "events": events, "timings_s": {k: round(v, 2) for k, v in timings.items()},
            "total_s": round(time.perf_counter() - t_start, 2), "curves": trainer.log.rows,
+           "pose_registration": capture.meta.get("pose_registration"), "pose_refinement": pose_refinement,
            "initial_motions": [{"part": k, "angle_deg": m.angle_deg, "rotation": m.R.tolist(), "translation_m": m.T.tolist(),
                                 "icp_fitness": m.fitness, "matches": m.n_matches} for k, m in enumerate(motions)]}
     return Reconstruction(twin=twin, log=log)

@@ -18,6 +18,7 @@ import numpy as np
 import torch
 from scipy.spatial import cKDTree
 
+from recon.camera_pose import gaussians_for_corrected_camera, remove_world_mean, world_correction
 from recon.config import ReconConfig
 from recon.correspondence import Matches
 from recon.data import TrainView
@@ -54,6 +55,7 @@ class Trainer:
         self.step_count = 0
         self._knn = None
         self._make_optimizer()
+        self._make_pose_optimizer()
 
     # ------------------------------------------------------------------ optimiser
     def _make_optimizer(self) -> None:
@@ -71,13 +73,57 @@ class Trainer:
         self.opt = torch.optim.Adam(groups, eps=1e-15)
         self._groups = {g["name"]: g for g in self.opt.param_groups}
 
+    def _make_pose_optimizer(self) -> None:
+        """Per-view camera-side twists (rotation vector, translation), zero = the given pose; their own
+        optimiser, so densification (which rebuilds the Gaussians' optimiser) keeps their state."""
+        c = self.cfg
+        self.pose_rot = {s: torch.zeros(len(v), 3, requires_grad=True) for s, v in self.views.items()}
+        self.pose_trans = {s: torch.zeros(len(v), 3, requires_grad=True) for s, v in self.views.items()}
+        self.pose_opt = None
+        if c.refine_poses:
+            self.pose_opt = torch.optim.Adam(
+                [{"params": list(self.pose_rot.values()), "lr": c.lr_pose_rotation},
+                 {"params": list(self.pose_trans.values()), "lr": c.lr_pose_translation * self.extent}], eps=1e-15)
+        self._pose_centre = self.model.means.detach().double().mean(0).cpu().numpy()  # rotations are about the object
+
+    def _pose_of(self, state: str, view: TrainView) -> torch.Tensor | None:
+        if self.pose_opt is None or self.step_count < self.cfg.pose_refine_from:
+            return None
+        return torch.cat([self.pose_rot[state][view.index], self.pose_trans[state][view.index]])
+
+    def _pose_prior(self, xi: torch.Tensor) -> torch.Tensor:
+        """Half the squared pose correction in units of its stated std (``pose_sigma_deg``/``_mm``)."""
+        c = self.cfg
+        return 0.5 * ((xi[:3] / math.radians(c.pose_sigma_deg)).square().sum()
+                      + (xi[3:] / (c.pose_sigma_mm / 1000)).square().sum())
+
+    def _fix_gauge(self) -> None:
+        """The canonical state's corrections together must not move the frame (the Gaussians would follow)."""
+        s = self.canonical
+        with torch.no_grad():
+            xis = torch.cat([self.pose_rot[s], self.pose_trans[s]], 1).double().numpy()
+            c2w = np.stack([v.camera.c2w for v in self.views[s]])
+            fixed = torch.as_tensor(remove_world_mean(xis, c2w, self._pose_centre), dtype=torch.float32)
+            self.pose_rot[s].copy_(fixed[:, :3])
+            self.pose_trans[s].copy_(fixed[:, 3:])
+
+    def pose_corrections(self) -> dict[str, np.ndarray]:
+        """``[state]`` -> (V,4,4) world-side corrections learned for each training view (identity when off)."""
+        out = {}
+        for s, vs in self.views.items():
+            xis = torch.cat([self.pose_rot[s], self.pose_trans[s]], 1).detach().double().numpy()
+            out[s] = np.stack([world_correction(v.camera.c2w, xi) for v, xi in zip(vs, xis)])
+        return out
+
     def _set_position_lr(self, lr: float) -> None:
         self._groups["means"]["lr"] = lr
 
     # ------------------------------------------------------------------ one step
-    def _render(self, view: TrainView, other: bool, mode: str):
+    def _render(self, view: TrainView, other: bool, mode: str, pose: torch.Tensor | None = None):
         m = self.model
         means, quats = m.posed(other, mode)
+        if pose is not None:
+            means, quats = gaussians_for_corrected_camera(means, quats, view.viewmat, pose)
         feats = torch.cat([m.colors, m.weights], dim=-1)
         return rasterize(means, quats, m.scales, m.opacities, feats, view.viewmat, view.K, view.width, view.height,
                          median_depth=False)
@@ -87,7 +133,8 @@ class Trainer:
         views = self.views[state]
         view = views[int(self.rng.integers(len(views)))]
         mode = "hard" if stage == "hard" else "soft"
-        out = self._render(view, state != self.canonical, mode)
+        pose = self._pose_of(state, view)
+        out = self._render(view, state != self.canonical, mode, pose)
         rgb = out.features[..., :3]
         w = out.features[..., 3:]
         gt_rgb = view.rgb * view.mask[..., None]
@@ -113,9 +160,17 @@ class Trainer:
             R, T = m.part_motion()
             losses["traj"] = trajectory_loss(R, T, part[idx], p[idx], q[idx])
             total = total + c.lambda_traj * losses["traj"]
+        if pose is not None:
+            losses["pose_prior"] = self._pose_prior(pose)
+            total = total + c.lambda_pose_prior * losses["pose_prior"]
+            self.pose_opt.zero_grad(set_to_none=True)
         self.opt.zero_grad(set_to_none=True)
         total.backward()
         self.opt.step()
+        if pose is not None:
+            self.pose_opt.step()
+            if state == self.canonical:
+                self._fix_gauge()
         losses["total"] = total.detach()
         losses["pairs"] = out.num_pairs
         return {k: float(v.detach()) if torch.is_tensor(v) else float(v) for k, v in losses.items()}, out

@@ -89,10 +89,11 @@ def run_item(item: BenchItem, out: Path, profile: str, threads: int) -> dict:
         cap_dir = out / "captures" / item.name
         if not (cap_dir / "gt" / "trans.json").exists():
             synthesize(make_object(item.category, item.parts, item.seed), cap_dir, SynthOptions(seed=item.seed))
-        cap = pipeline.load_capture(cap_dir)
         twin_dir = out / "twins" / f"{item.name}_r{item.run_seed}"
         t1 = time.perf_counter()
-        rec = pipeline.run_reconstruction(cap, pipeline.find_labels(cap), pipeline.recon_config(profile),
+        cfg = pipeline.recon_config(profile)
+        cap = pipeline.register_poses(pipeline.load_capture(cap_dir), cfg, item.run_seed)
+        rec = pipeline.run_reconstruction(cap, pipeline.find_labels(cap), cfg,
                                           seed=item.run_seed, out=twin_dir)
         row["reconstruct_s"] = round(time.perf_counter() - t1, 1)
         res = evaluate(rec.twin, cap_dir)

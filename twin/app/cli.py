@@ -110,6 +110,7 @@ def synth(
     depth_holes: float = typer.Option(0.0, "--depth-holes", help="Fraction of object pixels without depth (blobs)."),
     pose_noise_deg: float = typer.Option(0.0, "--pose-noise-deg", help="Camera rotation error std written to the capture (deg)."),
     pose_noise_mm: float = typer.Option(0.0, "--pose-noise-mm", help="Camera position error std written to the capture (mm)."),
+    pose_drift: bool = typer.Option(False, "--pose-drift", help="The pose error drifts along the camera path (a random walk reaching the stds at the last view), as SLAM does; otherwise independent per view."),
     paper: bool = typer.Option(False, "--paper", help="The MPArt-90 protocol: 800x800, 100 train + 20 test views per state."),
     scale: float = typer.Option(1.0, "--scale", help="The URDF's lengths times this, to metres (dataset models are size-normalised)."),
     list_: bool = typer.Option(False, "--list", help="Print the category names, one per line, and exit."),
@@ -131,7 +132,7 @@ def synth(
     base = SynthOptions.paper() if paper else SynthOptions()
     opts = SynthOptions(views=views or base.views, test_views=base.test_views if test_views is None else test_views,
                         resolution=resolution or base.resolution, masks=masks, depth_noise_mm=depth_noise,
-                        depth_holes=depth_holes, pose_noise_deg=pose_noise_deg, pose_noise_mm=pose_noise_mm, seed=seed)
+                        depth_holes=depth_holes, pose_noise_deg=pose_noise_deg, pose_noise_mm=pose_noise_mm, pose_drift=pose_drift, seed=seed)
     for name, val, lo in (("--views", opts.views, 1), ("--test-views", opts.test_views, 0), ("--resolution", opts.resolution, 16)):
         if val < lo:
             raise TwinError(f"{name}: got {val}; expected at least {lo}")
@@ -195,6 +196,8 @@ def reconstruct(
                                 use_part_init=not no_part_init, motion_init=not no_motion_init)
     pipeline.check_out(out, capture, masks)
     cap = pipeline.load_capture(capture)  # test views and gt/ are never read here
+    with _status("registering the camera poses"):
+        cap = pipeline.register_poses(cap, cfg, seed)
     with _status("finding the part labels"):
         part_labels = pipeline.find_labels(cap, labels, masks)
     with _progress() as prog:
@@ -396,9 +399,9 @@ def demo(
         raise TwinError(f"{capture}: no such capture folder (the bundled one is made by `make assets`)")
     pipeline.check_out(out, capture)
     t0 = time.perf_counter()
-    cap = pipeline.load_capture(capture)
-    labels = pipeline.find_labels(cap)
     cfg = pipeline.recon_config(profile)
+    cap = pipeline.register_poses(pipeline.load_capture(capture), cfg)
+    labels = pipeline.find_labels(cap)
     with atomic_directory(out, command="twin demo") as tmp:  # the whole folder appears at the end, or nothing
 
         def shown(p: Path) -> Path:

@@ -20,7 +20,7 @@ from twin.capture import Capture
 from twin.errors import InputError
 from twin.model import Twin
 
-__all__ = ["Scene", "default_export_dir", "export", "find_labels", "load", "load_capture", "reconstruct",
+__all__ = ["Scene", "default_export_dir", "export", "find_labels", "load", "load_capture", "reconstruct", "register_poses",
            "recon_config", "run_reconstruction", "validate"]
 
 BUNDLED_CAPTURE = Path(__file__).resolve().parents[2] / "assets" / "demo_capture"
@@ -56,6 +56,17 @@ def load_capture(path: str | Path | None = None, splits: tuple[str, ...] = ("tra
     from twin.capture import load_capture as read
 
     return read(Path(path) if path is not None else BUNDLED_CAPTURE, splits=splits)
+
+
+def register_poses(capture: Capture, config=None, seed: int = 0) -> Capture:
+    """The capture with its training views' camera poses registered to each other's depth (within each
+    state, then the end state to the start state): :func:`recon.poses.register_capture`. What it did is
+    kept in ``capture.meta["pose_registration"]`` (the reconstruction writes it to ``train_log.json``)."""
+    from recon.poses import register_capture
+
+    cap, report = register_capture(capture, config or recon_config(), seed)
+    cap.meta = {**cap.meta, "pose_registration": report.summary(), "pose_registration_events": report.events()}
+    return cap
 
 
 def find_labels(capture: Capture, labels: str = DEFAULT_LABELS, masks: str | Path | None = None):
@@ -134,7 +145,7 @@ def reconstruct(capture: Capture | str | Path | None = None, labels: str = DEFAU
     source = None if isinstance(capture, Capture) else Path(capture) if capture is not None else BUNDLED_CAPTURE
     if out is not None:
         check_out(out, source, masks)
-    cap = capture if isinstance(capture, Capture) else load_capture(source)
+    cap = register_poses(capture if isinstance(capture, Capture) else load_capture(source), cfg, seed)
     return run_reconstruction(cap, find_labels(cap, labels, masks), cfg, device, seed, progress, out).twin
 
 

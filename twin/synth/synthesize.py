@@ -39,6 +39,9 @@ class SynthOptions:
         depth_noise_mm: std of Gaussian depth noise (mm), growing with depth squared from 1 m.
         depth_holes: fraction of object pixels dropped from the depth map, in blobs.
         pose_noise_deg, pose_noise_mm: std of the error added to the *written* camera poses.
+        pose_drift: the pose error is a random walk along the camera path (views ordered by azimuth
+            around the object, as a hand-held scan goes round it; the first is exact), as SLAM and
+            visual odometry drift, reaching the stds at the last view; otherwise independent per view.
         merge_p, split_p: per-view probability that an inconsistent mask merges two parts / splits one.
         seed: seeds cameras, noise and mask scrambling (the object has its own seed).
     """
@@ -51,6 +54,7 @@ class SynthOptions:
     depth_holes: float = 0.0
     pose_noise_deg: float = 0.0
     pose_noise_mm: float = 0.0
+    pose_drift: bool = False
     merge_p: float = 0.15
     split_p: float = 0.15
     angle_x: float = 0.8
@@ -79,6 +83,7 @@ def render_capture(twin: Twin, opts: SynthOptions, progress: Callable[[int, int]
     rng = np.random.default_rng([opts.seed, 7])
     rng_noise = np.random.default_rng([opts.seed, 8])
     rng_masks = np.random.default_rng([opts.seed, 9])
+    rng_drift = np.random.default_rng([opts.seed, 10])
     renderer = Renderer(twin, texture_seed=opts.seed)
     center, hull_points = object_extent(twin)
     views: dict[str, dict[str, list[View]]] = {}
@@ -89,12 +94,13 @@ def render_capture(twin: Twin, opts: SynthOptions, progress: Callable[[int, int]
         views[state] = {}
         for split, count in (("train", opts.views), ("test", opts.test_views)):
             cams = sample_cameras(rng, count, center, hull_points, opts.resolution, opts.angle_x)
+            drift = drift_errors(cams, center, opts, rng_drift) if opts.pose_drift else None
             out = []
             for i, cam in enumerate(cams):
                 r = renderer.render(cam, cfg)
                 depth = _noisy_depth(r.depth, r.alpha > 0.5, opts, rng_noise)
                 labels = _labels(r.labels, opts, rng_masks)
-                written_cam = _perturbed(cam, opts, rng_noise)
+                written_cam = _perturbed(cam, opts, rng_noise) if drift is None else _moved(cam, *drift[i])
                 out.append(View(name=f"{i:04d}", state=state, split=split, camera=written_cam, rgb=r.rgb,
                                 alpha=r.alpha, depth=depth, labels=labels))
                 done += 1
@@ -164,10 +170,41 @@ def _perturbed(cam: Camera, opts: SynthOptions, rng: np.random.Generator) -> Cam
         return cam
     axis = rng.normal(size=3)
     R = rotation_about_axis(axis, np.radians(opts.pose_noise_deg) * rng.normal())
+    return _moved(cam, R, rng.normal(size=3) * opts.pose_noise_mm / 1000.0)
+
+
+def _moved(cam: Camera, R: np.ndarray, shift: np.ndarray) -> Camera:
+    """The camera turned by ``R`` (3,3) about its own centre and moved by ``shift`` (3,) m."""
     c2w = cam.c2w.copy()
     c2w[:3, :3] = R @ c2w[:3, :3]
-    c2w[:3, 3] += rng.normal(size=3) * opts.pose_noise_mm / 1000.0
+    c2w[:3, 3] += shift
     return Camera(K=cam.K.copy(), c2w=c2w, width=cam.width, height=cam.height)
+
+
+def drift_errors(cams: list[Camera], center: np.ndarray, opts: SynthOptions,
+                 rng: np.random.Generator) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Per camera, a rotation (3,3) and a shift (3,) m that drift along the path round the object.
+
+    The cameras are visited by azimuth about ``center``; the error is a random walk from zero at the
+    first whose rotation vector and shift reach a per-axis std of ``pose_noise_deg`` / sqrt(3) and
+    ``pose_noise_mm`` at the last.
+    """
+    n = len(cams)
+    if n == 0:
+        return []
+    d = np.array([c.center - center for c in cams])
+    order = np.argsort(np.arctan2(d[:, 1], d[:, 0]))
+    steps_r = rng.normal(size=(n, 3)) * np.radians(opts.pose_noise_deg) / np.sqrt(3 * max(1, n - 1))
+    steps_t = rng.normal(size=(n, 3)) * opts.pose_noise_mm / 1000.0 / np.sqrt(max(1, n - 1))
+    steps_r[0] = steps_t[0] = 0.0
+    walk_r, walk_t = np.cumsum(steps_r, 0), np.cumsum(steps_t, 0)
+    out: list = [None] * n
+    for k, i in enumerate(order):
+        w = walk_r[k]
+        angle = float(np.linalg.norm(w))
+        R = rotation_about_axis(w if angle > 0 else np.array([0.0, 0, 1]), angle)
+        out[i] = (R, walk_t[k])
+    return out
 
 
 # ---------------------------------------------------------------------------------- ground truth

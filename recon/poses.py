@@ -1,0 +1,374 @@
+"""Camera poses are estimates: register every view's depth to the other views' before anything lifts
+pixels to 3D (mask consistency, discovery, motion initialisation, training).
+
+Two steps, both on the captured depth (no labels needed):
+
+1. **Within a state** (:func:`register_state`): each view's points are registered, by robust
+   point-to-plane ICP, to the points of all other views of the same state; all views are corrected
+   together (a Jacobi step) and the step is repeated. The mean correction is removed each round, so
+   the state keeps the frame the given poses define on average (the gauge): the best estimate of
+   the true frame when the pose errors are independent.
+2. **Between the states** (:func:`align_states`): the end state's fused points are registered to the
+   start state's with a tight, robust ICP that the moved parts (far from their old surfaces) barely
+   pull; the end state's cameras take the correction.
+
+Corrections are rigid transforms ``C`` (4,4) applied on the world side: ``c2w <- C @ c2w``.
+A correction larger than the config's limits is refused (the view keeps its given pose, and the
+report says so): ICP that far from its start has more likely slid along a surface than found
+the pose.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+from twin.camera import Camera
+from twin.capture import STATES, Capture, View
+from recon.data import camera_normals
+
+
+@dataclass
+class PoseRegistration:
+    """What :func:`register_capture` did.
+
+    Attributes:
+        corrections: ``corrections[state]`` -> (V,4,4) world-side corrections, one per train view.
+        rotation_deg, translation_mm: ``[state]`` -> (V,) size of each correction.
+        fitness: ``[state]`` -> (V,) inlier fraction of each view's final registration.
+        refused: ``[state]`` -> view indices whose correction exceeded the limits (kept as given).
+        between_states: the end state's correction (4,4) to the start state's frame, its size and fitness.
+    """
+
+    corrections: dict[str, np.ndarray] = field(default_factory=dict)
+    rotation_deg: dict[str, np.ndarray] = field(default_factory=dict)
+    translation_mm: dict[str, np.ndarray] = field(default_factory=dict)
+    fitness: dict[str, np.ndarray] = field(default_factory=dict)
+    refused: dict[str, list[int]] = field(default_factory=dict)
+    between_states: dict = field(default_factory=dict)
+
+    def summary(self) -> dict:
+        """JSON-ready figures for the train log."""
+        out = {}
+        for s in self.corrections:
+            out[s] = {"median_rotation_deg": float(np.median(self.rotation_deg[s])),
+                      "max_rotation_deg": float(np.max(self.rotation_deg[s])),
+                      "median_translation_mm": float(np.median(self.translation_mm[s])),
+                      "max_translation_mm": float(np.max(self.translation_mm[s])),
+                      "min_fitness": float(np.min(self.fitness[s])), "refused_views": self.refused[s],
+                      "corrections": np.round(self.corrections[s], 7).tolist()}
+        if self.between_states:
+            out["between_states"] = {k: (np.round(v, 7).tolist() if isinstance(v, np.ndarray) else v)
+                                     for k, v in self.between_states.items()}
+        return out
+
+    def events(self) -> list[str]:
+        lines = []
+        for s in self.corrections:
+            lines.append(f"{s} views registered to each other: corrections median {np.median(self.rotation_deg[s]):.2f} deg "
+                         f"/ {np.median(self.translation_mm[s]):.1f} mm, largest {np.max(self.rotation_deg[s]):.2f} deg "
+                         f"/ {np.max(self.translation_mm[s]):.1f} mm"
+                         + (f"; {len(self.refused[s])} view(s) kept as given (correction beyond the limits)"
+                            if self.refused[s] else ""))
+        b = self.between_states
+        if b:
+            lines.append(f"end state registered to the start state: {b['rotation_deg']:.2f} deg / {b['translation_mm']:.1f} mm "
+                         f"(fitness {b['fitness']:.2f}{', refused: beyond the limits' if b.get('refused') else ''})")
+        return lines
+
+
+# ------------------------------------------------------------------------------------------ geometry
+def correction_size(C: np.ndarray, centre: np.ndarray) -> tuple[float, float]:
+    """Rotation (deg) and displacement of ``centre`` (mm) of a world-side correction (4,4)."""
+    ang = np.degrees(np.arccos(np.clip((np.trace(C[:3, :3]) - 1) / 2, -1.0, 1.0)))
+    moved = C[:3, :3] @ centre + C[:3, 3] - centre
+    return float(ang), float(1000 * np.linalg.norm(moved))
+
+
+def _rotvec(R: np.ndarray) -> np.ndarray:
+    return cv2.Rodrigues(np.asarray(R, np.float64))[0].ravel()
+
+
+def _rot(w: np.ndarray) -> np.ndarray:
+    return cv2.Rodrigues(np.asarray(w, np.float64).reshape(3, 1))[0]
+
+
+def remove_mean(corrections: np.ndarray, centre: np.ndarray) -> np.ndarray:
+    """(V,4,4) corrections with their mean (rotation about ``centre``, translation of it) removed, so
+    that together they do not move the frame."""
+    w = np.stack([_rotvec(C[:3, :3]) for C in corrections])
+    d = np.stack([C[:3, :3] @ centre + C[:3, 3] - centre for C in corrections])
+    G = np.eye(4)
+    G[:3, :3] = _rot(w.mean(0))
+    G[:3, 3] = centre + d.mean(0) - G[:3, :3] @ centre
+    Gi = np.linalg.inv(G)
+    return np.stack([Gi @ C for C in corrections])
+
+
+# ------------------------------------------------------------------------------------------ one view's data
+@dataclass
+class DepthView:
+    """A view's depth as the registration uses it (camera frame, OpenCV).
+
+    Attributes:
+        points: (H,W,3) back-projected pixels (m); normals: (H,W,3) unit normals, 0 where unknown;
+        valid: (H,W) bool pixels usable as targets; samples: (N,2) (row, col) of the pixels registered;
+        c2w: (4,4) the given pose; K: (3,3).
+    """
+
+    points: np.ndarray
+    normals: np.ndarray
+    valid: np.ndarray
+    samples: np.ndarray
+    c2w: np.ndarray
+    K: np.ndarray
+
+
+def depth_view(view: View, max_points: int, rng: np.random.Generator, flat_cos: float = 0.95) -> DepthView:
+    """A view's :class:`DepthView`, without the pixels at depth edges (flying pixels and mixed depth
+    there would pull the registration), those without a normal, and those at a crease (a normal
+    disagreeing with a 4-neighbour's by more than ``flat_cos``): a crease pixel's normal is a blend of
+    two faces', whose small, one-sided residuals would slide a view along the directions its other
+    pixels leave open."""
+    depth = np.where(view.mask, view.depth, 0.0).astype(np.float64)
+    K = view.camera.K
+    H, W = depth.shape
+    jj, ii = np.meshgrid(np.arange(W) + 0.5, np.arange(H) + 0.5)
+    P = np.stack([(jj - K[0, 2]) / K[0, 0] * depth, (ii - K[1, 2]) / K[1, 1] * depth, depth], -1)
+    N = camera_normals(depth, K)
+    # A pixel whose 3x3 neighbourhood spans more than 2 % of its depth straddles an edge.
+    d32 = depth.astype(np.float32)
+    lo = cv2.erode(d32, np.ones((3, 3), np.uint8))
+    hi = cv2.dilate(d32, np.ones((3, 3), np.uint8))
+    valid = (depth > 0) & (lo > 0) & (hi - lo < 0.02 * depth) & (np.abs(N).sum(-1) > 0)
+    for axis in (0, 1):
+        for shift in (1, -1):
+            valid &= np.sum(N * np.roll(N, shift, axis=axis), -1) > flat_cos
+    # Depth comes quantised (1 mm steps): a normal from two neighbours tilts by degrees at each step,
+    # the same way over a whole face. Averaged over 5x5 flat pixels the tilts cancel.
+    Ns = cv2.boxFilter(np.where(valid[..., None], N, 0.0), -1, (5, 5), normalize=False)
+    N = Ns / np.maximum(np.linalg.norm(Ns, axis=-1, keepdims=True), 1e-12)
+    ii, jj = np.nonzero(valid)
+    if len(ii) > max_points:
+        sel = np.sort(rng.choice(len(ii), max_points, replace=False))
+        ii, jj = ii[sel], jj[sel]
+    return DepthView(P, N, valid, np.stack([ii, jj], -1), view.camera.c2w.copy(), K)
+
+
+def _apply(C: np.ndarray, x: np.ndarray, normals: bool = False) -> np.ndarray:
+    return x @ C[:3, :3].T + (0.0 if normals else C[:3, 3])
+
+
+def associate(src: np.ndarray, src_n: np.ndarray, dst: DepthView, dst_c2w: np.ndarray, gate: float,
+              min_cos: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Projective data association: each world point of ``src`` (N,3) (normals ``src_n``) meets the
+    surface of ``dst`` seen along the same pixel ray (``dst_c2w`` its current pose).
+
+    Returns (M,) indices into ``src``, the (M,3) world target points and their (M,3) normals, for the
+    pairs closer than ``gate`` (m) with normals agreeing to ``min_cos``.
+    """
+    R, t = dst_c2w[:3, :3], dst_c2w[:3, 3]
+    x = (src - t) @ R
+    z = x[:, 2]
+    H, W = dst.valid.shape
+    with np.errstate(divide="ignore", invalid="ignore"):
+        col = np.floor(dst.K[0, 0] * x[:, 0] / z + dst.K[0, 2])
+        row = np.floor(dst.K[1, 1] * x[:, 1] / z + dst.K[1, 2])
+    ok = (z > 0) & (col >= 0) & (col < W) & (row >= 0) & (row < H)
+    idx = np.nonzero(ok)[0]
+    r, c = row[idx].astype(int), col[idx].astype(int)
+    keep = dst.valid[r, c]
+    idx, r, c = idx[keep], r[keep], c[keep]
+    q = dst.points[r, c] @ R.T + t
+    n = dst.normals[r, c] @ R.T
+    keep = (np.linalg.norm(src[idx] - q, axis=1) < gate) & (np.sum(src_n[idx] * n, 1) > min_cos)
+    return idx[keep], q[keep], n[keep]
+
+
+def _normal_equations(src: np.ndarray, q: np.ndarray, n: np.ndarray, centre: np.ndarray,
+                      scale: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Point-to-plane Gauss-Newton terms of a world-side increment (rotation about ``centre``, then
+    translation) with Tukey weights of scale ``scale`` (m): H (6,6), g (6,), residuals (M,)."""
+    r = np.sum(n * (src - q), 1)
+    J = np.concatenate([np.cross(src - centre, n), n], 1)
+    u = r / scale
+    w = np.where(np.abs(u) < 1, (1 - u * u) ** 2, 0.0)
+    return (J * w[:, None]).T @ J, (J * w[:, None]).T @ r, r
+
+
+def _tangent(C: np.ndarray, centre: np.ndarray) -> np.ndarray:
+    """(6,) rotation vector (rad) about ``centre`` and displacement of ``centre`` (m) of a correction (4,4)."""
+    return np.concatenate([_rotvec(C[:3, :3]), C[:3, :3] @ centre + C[:3, 3] - centre])
+
+
+def _increment(H: np.ndarray, g: np.ndarray, sigma_r: float, prior: np.ndarray, current: np.ndarray,
+               centre: np.ndarray) -> np.ndarray:
+    """The (4,4) world-side increment minimising the robust point-to-plane cost (residual std
+    ``sigma_r``, m) plus the prior towards the given pose: ``prior`` (6,) inverse variances of the
+    rotation (rad^-2) and displacement (m^-2), ``current`` (6,) the correction so far (:func:`_tangent`).
+    Directions the depth leaves open (a view of one plane) stay near the given pose."""
+    P = np.diag(prior)
+    delta = -np.linalg.solve(H / sigma_r ** 2 + P, g / sigma_r ** 2 + P @ current)
+    C = np.eye(4)
+    C[:3, :3] = _rot(delta[:3])
+    C[:3, 3] = centre + delta[3:] - C[:3, :3] @ centre
+    return C
+
+
+def pose_prior(cfg) -> np.ndarray:
+    """(6,) inverse variances of a given pose's error, from the stated pose noise of ``cfg``."""
+    return np.array([np.radians(cfg.pose_sigma_deg) ** -2] * 3 + [(cfg.pose_sigma_mm / 1000) ** -2] * 3)
+
+
+def robust_scale(residuals: np.ndarray, floor: float) -> float:
+    """Tukey's scale from the residuals (m): 4.685 robust standard deviations (MAD), at least ``floor``."""
+    if len(residuals) < 10:
+        return floor
+    return max(floor, 4.685 * 1.4826 * float(np.median(np.abs(residuals))))
+
+
+def neighbours(c2w: np.ndarray, centre: np.ndarray, k: int, others: np.ndarray | None = None) -> list[np.ndarray]:
+    """For each camera (V,4,4), the ``k`` cameras of ``others`` (default: the same set, itself excluded)
+    looking at ``centre`` from the nearest directions."""
+    d = c2w[:, :3, 3] - centre
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    o = d if others is None else (others[:, :3, 3] - centre) / np.linalg.norm(others[:, :3, 3] - centre, axis=1, keepdims=True)
+    cos = d @ o.T
+    if others is None:
+        np.fill_diagonal(cos, -np.inf)
+    return [np.argsort(-row)[:k] for row in cos]
+
+
+def _sources(dv: DepthView, pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    ii, jj = dv.samples[:, 0], dv.samples[:, 1]
+    return _apply(pose, dv.points[ii, jj]), _apply(pose, dv.normals[ii, jj], normals=True)
+
+
+def _extent_of(dvs: list[DepthView]) -> tuple[float, np.ndarray]:
+    pts = np.vstack([_sources(dv, dv.c2w)[0] for dv in dvs])
+    lo, hi = np.percentile(pts, 1, axis=0), np.percentile(pts, 99, axis=0)
+    return float(np.linalg.norm(hi - lo)), (lo + hi) / 2
+
+
+# ------------------------------------------------------------------------------------------ stages
+def register_state(views: list[View], cfg, rng: np.random.Generator):
+    """World-side corrections (V,4,4) of one state's views, their sizes (deg, mm), inlier fraction and
+    refused views. ``cfg``: a :class:`recon.config.ReconConfig` (``register_*`` fields).
+
+    Each round, every view takes one damped Gauss-Newton step against its nearest views at their
+    current poses; the gate shrinks from ``register_max_dist`` x 4 to ``register_max_dist`` (x object
+    extent) over the first half of the rounds, and the Tukey scale follows the residuals (so depth
+    noise sets it, not a fixed length).
+    """
+    dvs = [depth_view(v, cfg.register_points, rng, cfg.register_flat_cos) for v in views]
+    V = len(dvs)
+    extent, centre = _extent_of(dvs)
+    c2w = np.stack([dv.c2w for dv in dvs])
+    nbrs = neighbours(c2w, centre, min(cfg.register_neighbours, V - 1))
+    C = np.tile(np.eye(4), (V, 1, 1))
+    inliers = np.zeros(V)
+    refused: set[int] = set()
+    floor = cfg.register_max_dist * extent / 4
+    prior = pose_prior(cfg)
+    for rnd in range(cfg.register_rounds):
+        frac = min(1.0, rnd / max(1, cfg.register_rounds // 2))
+        gate = cfg.register_max_dist * extent * 4 ** (1 - frac)
+        poses = C @ c2w
+        step = np.tile(np.eye(4), (V, 1, 1))
+        for i in range(V):
+            if i in refused or len(dvs[i].samples) < 50:
+                continue
+            src, src_n = _sources(dvs[i], poses[i])
+            pairs = [associate(src, src_n, dvs[j], poses[j], gate, cfg.register_min_cos) for j in nbrs[i]]
+            idx = np.concatenate([p[0] for p in pairs])
+            if len(idx) < 50:
+                continue
+            s, q, n = src[idx], np.vstack([p[1] for p in pairs]), np.vstack([p[2] for p in pairs])
+            scale = robust_scale(np.sum(n * (s - q), 1), floor)
+            H, g, r = _normal_equations(s, q, n, centre, scale)
+            w = cfg.register_data_weight
+            step[i] = _increment(H * w, g * w, scale / 4.685, prior, _tangent(C[i], centre), centre)
+            inliers[i] = float(np.mean(np.abs(r) < scale)) * len(idx) / max(1, len(src) * len(nbrs[i]))
+        step = remove_mean(step, centre)
+        C = step @ C
+        for i in range(V):
+            ang, mm = correction_size(C[i], centre)
+            if ang > cfg.register_max_deg or mm > cfg.register_max_mm:
+                refused.add(i)
+                C[i] = np.eye(4)
+        if frac >= 1 and max(correction_size(s, centre)[0] for s in step) < cfg.register_converged_deg:
+            break
+    sizes = np.array([correction_size(c, centre) for c in C])
+    return C, sizes[:, 0], sizes[:, 1], inliers, sorted(refused)
+
+
+def align_states(start: list[View], end: list[View], cfg, rng: np.random.Generator) -> dict:
+    """One world-side correction of all end-state views onto the start state's surfaces: robust
+    Gauss-Newton on the pairs from every end view to its nearest start views (moved parts fall outside
+    the Tukey scale of the static surfaces' residuals)."""
+    a = [depth_view(v, cfg.register_points, rng, cfg.register_flat_cos) for v in start]
+    b = [depth_view(v, cfg.register_points, rng, cfg.register_flat_cos) for v in end]
+    extent, centre = _extent_of(a + b)
+    pa, pb = np.stack([d.c2w for d in a]), np.stack([d.c2w for d in b])
+    nbrs = neighbours(pb, centre, min(cfg.register_neighbours, len(a)), others=pa)
+    C = np.eye(4)
+    floor = cfg.register_max_dist * extent / 4
+    gate = cfg.register_max_dist * extent
+    prior = pose_prior(cfg) / len(b)  # one correction for all views: the mean of their errors
+    fit = 0.0
+    for _ in range(cfg.register_rounds):
+        S, Q, Nn = [], [], []
+        for i, dv in enumerate(b):
+            src, src_n = _sources(dv, C @ dv.c2w)
+            for j in nbrs[i]:
+                idx, q, n = associate(src, src_n, a[j], pa[j], gate, cfg.register_min_cos)
+                S.append(src[idx]), Q.append(q), Nn.append(n)
+        s, q, n = np.vstack(S), np.vstack(Q), np.vstack(Nn)
+        if len(s) < 100:
+            break
+        scale = robust_scale(np.sum(n * (s - q), 1), floor)
+        H, g, r = _normal_equations(s, q, n, centre, scale)
+        w = cfg.register_data_weight
+        step = _increment(H * w, g * w, scale / 4.685, prior, _tangent(C, centre), centre)
+        C = step @ C
+        fit = float(np.mean(np.abs(r) < scale))
+        if correction_size(step, centre)[0] < cfg.register_converged_deg:
+            break
+    ang, mm = correction_size(C, centre)
+    refused = ang > cfg.register_max_deg or mm > cfg.register_max_mm
+    return {"correction": np.eye(4) if refused else C, "rotation_deg": ang, "translation_mm": mm,
+            "fitness": fit, "refused": bool(refused)}
+
+
+def corrected(view: View, C: np.ndarray) -> View:
+    """The view with its camera moved by the world-side correction ``C`` (4,4)."""
+    cam = view.camera
+    return View(name=view.name, state=view.state, split=view.split,
+                camera=Camera(K=cam.K.copy(), c2w=C @ cam.c2w, width=cam.width, height=cam.height),
+                rgb=view.rgb, alpha=view.alpha, depth=view.depth, labels=view.labels, path=view.path)
+
+
+def register_capture(capture: Capture, cfg, seed: int = 0) -> tuple[Capture, PoseRegistration]:
+    """The capture with its train views' poses registered (within each state, then end to start).
+
+    Test views are left as given (they are never read while reconstructing). ``cfg``: a
+    :class:`recon.config.ReconConfig`; with ``register_views`` off the capture comes back unchanged.
+    """
+    report = PoseRegistration()
+    if not cfg.register_views:
+        return capture, report
+    rng = np.random.default_rng([seed, 29])
+    views = {s: dict(capture.views[s]) for s in capture.views}
+    for s in STATES:
+        C, ang, mm, fit, refused = register_state(capture.train(s), cfg, rng)
+        views[s]["train"] = [corrected(v, c) for v, c in zip(capture.train(s), C)]
+        report.corrections[s], report.rotation_deg[s], report.translation_mm[s] = C, ang, mm
+        report.fitness[s], report.refused[s] = fit, refused
+    if cfg.register_between_states:
+        b = align_states(views["start"]["train"], views["end"]["train"], cfg, rng)
+        views["end"]["train"] = [corrected(v, b["correction"]) for v in views["end"]["train"]]
+        report.corrections["end"] = np.stack([b["correction"] @ c for c in report.corrections["end"]])
+        report.between_states = b
+    return Capture(views=views, root=capture.root, meta=capture.meta), report
