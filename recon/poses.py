@@ -252,6 +252,13 @@ def _extent_of(dvs: list[DepthView]) -> tuple[float, np.ndarray]:
     return float(np.linalg.norm(hi - lo)), (lo + hi) / 2
 
 
+def stated_displacement(cfg, c2w: np.ndarray, centre: np.ndarray) -> float:
+    """How far (m) a pose error of three stated stds moves the object's surface: the rotation turns
+    the camera about its own centre, so its effect grows with the distance to the object."""
+    dist = float(np.median(np.linalg.norm(c2w[:, :3, 3] - centre, axis=1)))
+    return 3 * (np.radians(cfg.pose_sigma_deg) * dist + cfg.pose_sigma_mm / 1000)
+
+
 # ------------------------------------------------------------------------------------------ stages
 def register_state(views: list[View], cfg, rng: np.random.Generator):
     """World-side corrections (V,4,4) of one state's views, their sizes (deg, mm), inlier fraction and
@@ -272,9 +279,10 @@ def register_state(views: list[View], cfg, rng: np.random.Generator):
     refused: set[int] = set()
     floor = cfg.register_max_dist * extent / 4
     prior = pose_prior(cfg)
+    gate0 = max(4 * cfg.register_max_dist * extent, stated_displacement(cfg, c2w, centre))
     for rnd in range(cfg.register_rounds):
         frac = min(1.0, rnd / max(1, cfg.register_rounds // 2))
-        gate = cfg.register_max_dist * extent * 4 ** (1 - frac)
+        gate = cfg.register_max_dist * extent * (gate0 / (cfg.register_max_dist * extent)) ** (1 - frac)
         poses = C @ c2w
         step = np.tile(np.eye(4), (V, 1, 1))
         for i in range(V):

@@ -1,0 +1,121 @@
+"""Joint accuracy against camera-pose error (and depth noise), with and without pose refinement.
+
+For each object and nuisance, renders a `twin synth` capture (the cameras do not depend on the noise,
+so every nuisance sees the same views), reconstructs it with the given labels, and scores it with
+`twin eval`. "refinement" is `recon/poses.py` (depth registration) plus the per-view corrections learned
+with the Gaussians (`recon/camera_pose.py`); "without" turns both off. The pose error left after
+refinement is measured against the exact cameras (the capture without pose noise).
+
+    python benchmarks/robustness.py --out bench_out/robustness [--objects storage:3:23,...]
+        [--nuisances none,pose,drift,pose+depth] [--labels capture]
+
+Writes ``results.jsonl`` (one row per run, appended as each finishes) and prints a Markdown table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path[:0] = [str(Path(__file__).resolve().parents[1]), str(Path(__file__).resolve().parent)]
+import common  # noqa: E402
+
+NUISANCES = {
+    "none": {},
+    "pose": {"pose_noise_deg": 0.5, "pose_noise_mm": 5.0},
+    "drift": {"pose_noise_deg": 0.5, "pose_noise_mm": 5.0, "pose_drift": True},
+    "pose+depth": {"pose_noise_deg": 0.5, "pose_noise_mm": 5.0, "depth_noise_mm": 2.0, "depth_holes": 0.05},
+}
+OFF = {"register_views": False, "register_between_states": False, "refine_poses": False}
+
+
+def pose_error(refined: dict | None, registered, exact) -> dict:
+    """Mean rotation (deg) and object-centre displacement (mm) of the training cameras against the exact ones."""
+    from recon.poses import correction_size
+
+    centre = np.vstack([v.points()[0][::50] for v in exact.train("start")]).mean(0)
+    out = {}
+    for s in ("start", "end"):
+        est = (np.array(refined[s]["camera_to_world"]) if refined else
+               np.stack([v.camera.c2w for v in registered.train(s)]))
+        sizes = np.array([correction_size(a @ np.linalg.inv(v.camera.c2w), centre) for a, v in zip(est, exact.train(s))])
+        out[s] = [round(float(sizes[:, 0].mean()), 3), round(float(sizes[:, 1].mean()), 2)]
+    return out
+
+
+def run(category: str, parts: int, seed: int, nuisance: str, refine: bool, labels: str, work: Path) -> dict:
+    from recon.evaluate import evaluate
+    from twin.app import pipeline
+    from twin.capture import load_capture
+
+    masks = "consistent" if labels == "capture" else "inconsistent"
+    base = work / "captures" / f"{category}{parts}_s{seed}"
+    cap_dir = common.ensure_capture(category, parts, seed, base.with_name(base.name + f"_{nuisance}_{masks}"),
+                                    masks=masks, **NUISANCES[nuisance])
+    exact = load_capture(common.ensure_capture(category, parts, seed, base.with_name(base.name + "_exact")),
+                         splits=("train",))
+    cfg = pipeline.recon_config("cpu", **({} if refine else OFF))
+    t0 = time.perf_counter()
+    row = {"object": f"{category}:{parts}:{seed}", "nuisance": nuisance, "refinement": refine, "labels": labels}
+    try:
+        cap = pipeline.register_poses(pipeline.load_capture(cap_dir), cfg, seed)
+        part_labels = pipeline.find_labels(cap, labels)
+        rec = pipeline.run_reconstruction(cap, part_labels, cfg, seed=seed)
+        res = evaluate(rec.twin, cap_dir)
+        row.update({"metrics": res["mean"], "types_correct": res["types_correct"],
+                    "parts_found": len(rec.twin.parts), "pose_error": pose_error(rec.log.get("pose_refinement"), cap, exact),
+                    "given_pose_error": pose_error(None, load_capture(cap_dir, splits=("train",)), exact)})
+    except Exception as exc:  # a refusal (e.g. labels collapsed) is a result of the benchmark
+        row["error"] = f"{type(exc).__name__}: {exc}"
+    row["seconds"] = round(time.perf_counter() - t0, 1)
+    return row
+
+
+def table(rows: list[dict]) -> str:
+    lines = ["| object | nuisance | labels | refinement | Axis Ang (deg) | Axis Pos (mm) | types right | CD-m | "
+             "pose error left, start / end (deg, mm) | s |", "|---|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        if "error" in r:
+            lines.append(f"| {r['object']} | {r['nuisance']} | {r['labels']} | {'yes' if r['refinement'] else 'no'} | "
+                         f"refused: {r['error']} | | | | | {r['seconds']:.0f} |")
+            continue
+        m, pe = r["metrics"], r["pose_error"]
+        lines.append(f"| {r['object']} | {r['nuisance']} | {r['labels']} | {'yes' if r['refinement'] else 'no'} | "
+                     f"{m['axis_ang']:.3f} | {100 * m['axis_pos']:.1f} | {'yes' if r['types_correct'] else 'no'} | "
+                     f"{m['cd_m']:.2f} | {pe['start'][0]:.2f}, {pe['start'][1]:.1f} / {pe['end'][0]:.2f}, {pe['end'][1]:.1f} | "
+                     f"{r['seconds']:.0f} |")
+    return "\n".join(lines)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--out", type=Path, default=Path("bench_out/robustness"))
+    ap.add_argument("--objects", default="storage:3:23", help="category:parts:seed, comma-separated")
+    ap.add_argument("--nuisances", default="none,pose", help=f"comma-separated of {', '.join(NUISANCES)}")
+    ap.add_argument("--labels", default="capture", help="capture (the synth's perfect labels) or auto (inconsistent masks)")
+    ap.add_argument("--refinement", default="both", choices=("both", "on", "off"))
+    a = ap.parse_args()
+    a.out.mkdir(parents=True, exist_ok=True)
+    objects = [(c, int(p), int(s)) for c, p, s in (o.split(":") for o in a.objects.split(","))]
+    modes = {"both": (False, True), "on": (True,), "off": (False,)}[a.refinement]
+    rows = []
+    print(f"# {platform.node()} {platform.processor() or platform.machine()}, {time.strftime('%Y-%m-%d')}", flush=True)
+    for (cat, parts, seed) in objects:
+        for nuisance in a.nuisances.split(","):
+            for refine in modes:
+                row = run(cat, parts, seed, nuisance, refine, a.labels, a.out)
+                rows.append(row)
+                with open(a.out / "results.jsonl", "a") as f:
+                    f.write(json.dumps(row, default=float) + "\n")
+                print(json.dumps(row, default=float), flush=True)
+    print(table(rows))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,89 @@
+"""Camera poses are estimates: depth registration of the views (recon/poses.py) and twin synth's pose noise."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from recon.config import ReconConfig
+from recon.poses import correction_size, corrected, register_capture
+from twin.capture import load_capture
+from twin.geometry import rotation_about_axis
+
+
+def _errors(cap, exact, state, centre):
+    return np.array([correction_size(a.camera.c2w @ np.linalg.inv(b.camera.c2w), centre)
+                     for a, b in zip(cap.train(state), exact.train(state))])
+
+
+def _residual(cap, state, i):
+    """Median point-to-plane distance (m) of view ``i``'s depth to its neighbours' at the capture's poses."""
+    from recon.poses import _extent_of, _sources, associate, depth_view, neighbours
+
+    rng = np.random.default_rng(0)
+    dvs = [depth_view(v, 3000, rng) for v in cap.train(state)]
+    extent, centre = _extent_of(dvs)
+    c2w = np.stack([d.c2w for d in dvs])
+    src, src_n = _sources(dvs[i], c2w[i])
+    r = []
+    for j in neighbours(c2w, centre, 6)[i]:
+        idx, q, n = associate(src, src_n, dvs[j], c2w[j], 0.1 * extent, 0.7)
+        r.append(np.abs(np.sum(n * (src[idx] - q), 1)))
+    return float(np.median(np.concatenate(r)))
+
+
+def test_a_view_off_along_its_axis_is_registered_back_to_the_others(storage_capture):
+    exact = load_capture(storage_capture, splits=("train",))
+    centre = np.vstack([v.points()[0][::20] for v in exact.train("start")]).mean(0)
+    # Shift one view 15 mm along its optical axis and turn it 0.4 degrees about its own centre.
+    bad = 5
+    v = exact.train("start")[bad]
+    E = np.eye(4)
+    E[:3, :3] = rotation_about_axis(np.array([0.3, 1.0, -0.2]), np.radians(0.4))
+    E[:3, 3] = v.camera.center - E[:3, :3] @ v.camera.center + 0.015 * v.camera.c2w[:3, 2]
+    views = {s: dict(exact.views[s]) for s in exact.views}
+    views["start"]["train"] = [corrected(w, E) if i == bad else w for i, w in enumerate(exact.train("start"))]
+    given = type(exact)(views=views, root=exact.root, meta={})
+    before = _errors(given, exact, "start", centre)[bad]
+    out, report = register_capture(given, ReconConfig())
+    after = _errors(out, exact, "start", centre)
+    # Its depth agrees with the other views' again (quantisation-level residual), ...
+    assert _residual(given, "start", bad) > 5e-3 and _residual(out, "start", bad) < 1e-3
+    # ... its rotation is nearer the truth, and the directions its depth leaves open (sliding along the
+    # faces it sees) keep the given pose rather than wander, ...
+    assert after[bad][0] < 0.5 * before[0] and after[bad][1] < before[1] + 0.5, (before, after[bad])
+    # ... and the views that were right stay right (the mean correction is removed: the frame does not move).
+    others = np.delete(after, bad, axis=0)
+    assert np.median(others[:, 0]) < 0.1 and np.median(others[:, 1]) < 2.0, others
+    assert report.rotation_deg["start"][bad] > 0.2 and report.between_states["rotation_deg"] < 0.2
+
+
+def test_exact_poses_stay_nearly_exact(storage_capture):
+    exact = load_capture(storage_capture, splits=("train",))
+    centre = np.vstack([v.points()[0][::20] for v in exact.train("start")]).mean(0)
+    out, _ = register_capture(exact, ReconConfig())
+    for s in ("start", "end"):
+        e = _errors(out, exact, s, centre)
+        assert np.median(e[:, 0]) < 0.15 and np.median(e[:, 1]) < 3.0, (s, e)
+    off, report = register_capture(exact, ReconConfig(register_views=False))
+    assert off is exact and not report.corrections
+
+
+def test_drifting_pose_noise_is_a_walk_round_the_object():
+    from twin.camera import Camera, look_at
+    from twin.synth.synthesize import SynthOptions, drift_errors
+
+    K = np.array([[100.0, 0, 50], [0, 100.0, 50], [0, 0, 1]])
+    az = np.random.default_rng(1).permutation(np.linspace(0, 2 * np.pi, 40, endpoint=False))
+    cams = [Camera(K, look_at(np.array([2 * np.cos(a), 2 * np.sin(a), 1.0]), np.zeros(3)), 100, 100) for a in az]
+    opts = SynthOptions(pose_noise_deg=0.5, pose_noise_mm=5.0, pose_drift=True)
+    err = drift_errors(cams, np.zeros(3), opts, np.random.default_rng(0))
+    order = np.argsort(np.arctan2([c.center[1] for c in cams], [c.center[0] for c in cams]))
+    shifts = np.array([err[i][1] for i in order])
+    angles = np.array([np.degrees(np.arccos(np.clip((np.trace(err[i][0]) - 1) / 2, -1, 1))) for i in order])
+    assert np.allclose(shifts[0], 0) and angles[0] < 1e-9  # the first view of the path is exact
+    # Neighbours along the path differ by far less than the errors themselves (a walk, not independent).
+    step = np.linalg.norm(np.diff(shifts, axis=0), axis=1).mean()
+    assert step < 0.35 * np.linalg.norm(shifts, axis=1).mean()
+    # Over many walks the last view's error has about the stated std.
+    last = np.array([drift_errors(cams, np.zeros(3), opts, np.random.default_rng(k))[order[-1]][1] for k in range(200)])
+    assert 3.5e-3 < last.std(0).mean() < 6.5e-3
