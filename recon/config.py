@@ -45,6 +45,7 @@ class ReconConfig:
     pose_refine_from: int = 100  # warm-up steps before the poses move (the Gaussians need a surface first)
     lr_pose_rotation: float = 5e-4  # rad per Adam step
     lr_pose_translation: float = 5e-4  # x scene extent per Adam step
+    pose_polish_passes: int = 2  # after training, passes over every view moving its pose alone
     lambda_pose_prior: float = 0.01  # weight of the prior towards the given poses (stds pose_sigma_deg / _mm)
     # ------------------------------------------------------------------ schedule (iterations)
     warmup_steps: int = 600

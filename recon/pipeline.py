@@ -226,11 +226,19 @@ def initial_motions(views: dict[str, list[TrainView]], labels: PartLabels, cfg: 
     return motions, static, traj
 
 
+def training_steps(cfg: ReconConfig, n_views: int) -> int:
+    """Optimisation steps of a reconstruction with ``n_views`` training views (both states): the
+    schedule's, plus the pose passes."""
+    polish = cfg.pose_polish_passes * n_views if cfg.refine_poses else 0
+    return cfg.warmup_steps + cfg.soft_steps + cfg.hard_steps + polish
+
+
 def apply_pose_corrections(views: dict[str, list[TrainView]], corrections: dict[str, np.ndarray],
                            centre: np.ndarray, events: list[str]) -> dict:
     """Move every training view's camera by its learned world-side correction (``corrections[state]``
     (V,4,4)), in place, so that motion refinement and meshes use the refined poses; returns the
-    log entry: per state, each view's corrected camera-to-world and the corrections' sizes."""
+    log entry: per state, each view's final camera-to-world (registration and refinement together)
+    and the refinement's sizes."""
     out = {}
     for s, vs in views.items():
         views[s] = [v.moved(C) for v, C in zip(vs, corrections[s])]
@@ -276,15 +284,15 @@ def reconstruct(capture: Capture, labels: PartLabels | None = None, cfg: ReconCo
     model = ArticulatedGaussians(means, cols, logits, scales, cfg.init_opacity, static,
                                  np.stack([m.R for m in motions]), np.stack([m.T for m in motions]), quats).to(dev)
     trainer = Trainer(model, views, canonical, other, cfg, extent, traj, motions, seed)
-    total = cfg.warmup_steps + cfg.soft_steps + cfg.hard_steps
+    total = training_steps(cfg, sum(len(v) for v in views.values()))
     trainer.warmup(progress, 0, total)
     trainer.soft(progress, cfg.warmup_steps, total)
     trainer.hard(progress, cfg.warmup_steps + cfg.soft_steps, total)
+    trainer.polish_poses(progress, cfg.warmup_steps + cfg.soft_steps + cfg.hard_steps, total)
     timings.update({f"train_{k}": v for k, v in trainer.log.seconds.items()})
     events += trainer.log.events
-    pose_refinement = None
-    if cfg.refine_poses:
-        pose_refinement = apply_pose_corrections(views, trainer.pose_corrections(), centre, events)
+    pose_refinement = apply_pose_corrections(views, trainer.pose_corrections(), centre,
+                                             events if cfg.refine_poses else [])
     if cfg.refine_motion:
         t0 = time.perf_counter()
         events += refine_motions(model, views, canonical, other, extent)

@@ -75,7 +75,7 @@ class PoseRegistration:
         b = self.between_states
         if b:
             lines.append(f"end state registered to the start state: {b['rotation_deg']:.2f} deg / {b['translation_mm']:.1f} mm "
-                         f"(fitness {b['fitness']:.2f}{', refused: beyond the limits' if b.get('refused') else ''})")
+                         f"(fitness {b['fitness']:.2f}{'; not applied: beyond the limits or too little depth' if b.get('refused') else ''})")
         return lines
 
 
@@ -252,6 +252,11 @@ def _extent_of(dvs: list[DepthView]) -> tuple[float, np.ndarray]:
     return float(np.linalg.norm(hi - lo)), (lo + hi) / 2
 
 
+# Fewer flat, edge-free depth pixels than this in a state (tiny images, thin parts) register nothing:
+# the poses are kept as given.
+MIN_POINTS = 500
+
+
 def stated_displacement(cfg, c2w: np.ndarray, centre: np.ndarray) -> float:
     """How far (m) a pose error of three stated stds moves the object's surface: the rotation turns
     the camera about its own centre, so its effect grows with the distance to the object."""
@@ -271,6 +276,8 @@ def register_state(views: list[View], cfg, rng: np.random.Generator):
     """
     dvs = [depth_view(v, cfg.register_points, rng, cfg.register_flat_cos) for v in views]
     V = len(dvs)
+    if V < 2 or sum(len(d.samples) for d in dvs) < MIN_POINTS:
+        return np.tile(np.eye(4), (V, 1, 1)), np.zeros(V), np.zeros(V), np.zeros(V), []
     extent, centre = _extent_of(dvs)
     c2w = np.stack([dv.c2w for dv in dvs])
     nbrs = neighbours(c2w, centre, min(cfg.register_neighbours, V - 1))
@@ -318,6 +325,9 @@ def align_states(start: list[View], end: list[View], cfg, rng: np.random.Generat
     the Tukey scale of the static surfaces' residuals)."""
     a = [depth_view(v, cfg.register_points, rng, cfg.register_flat_cos) for v in start]
     b = [depth_view(v, cfg.register_points, rng, cfg.register_flat_cos) for v in end]
+    if min(sum(len(d.samples) for d in a), sum(len(d.samples) for d in b)) < MIN_POINTS:
+        return {"correction": np.eye(4), "rotation_deg": 0.0, "translation_mm": 0.0, "fitness": 0.0,
+                "refused": True}
     extent, centre = _extent_of(a + b)
     pa, pb = np.stack([d.c2w for d in a]), np.stack([d.c2w for d in b])
     nbrs = neighbours(pb, centre, min(cfg.register_neighbours, len(a)), others=pa)

@@ -128,11 +128,13 @@ class Trainer:
         return rasterize(means, quats, m.scales, m.opacities, feats, view.viewmat, view.K, view.width, view.height,
                          median_depth=False)
 
-    def _step(self, stage: str, state: str) -> tuple[dict, object]:
+    def _step(self, stage: str, state: str, view: TrainView | None = None, gaussians: bool = True) -> tuple[dict, object]:
+        """One optimisation step on ``view`` (default: a random view of ``state``); with ``gaussians``
+        off only the pose corrections move."""
         c, m = self.cfg, self.model
         views = self.views[state]
-        view = views[int(self.rng.integers(len(views)))]
-        mode = "hard" if stage == "hard" else "soft"
+        view = view if view is not None else views[int(self.rng.integers(len(views)))]
+        mode = "hard" if stage in ("hard", "poses") else "soft"
         pose = self._pose_of(state, view)
         out = self._render(view, state != self.canonical, mode, pose)
         rgb = out.features[..., :3]
@@ -166,7 +168,8 @@ class Trainer:
             self.pose_opt.zero_grad(set_to_none=True)
         self.opt.zero_grad(set_to_none=True)
         total.backward()
-        self.opt.step()
+        if gaussians:
+            self.opt.step()
         if pose is not None:
             self.pose_opt.step()
             if state == self.canonical:
@@ -248,6 +251,25 @@ class Trainer:
             if progress:
                 progress(offset + i + 1, total, "hard", losses["total"])
         self.log.seconds["hard"] = time.perf_counter() - t0
+
+    def polish_poses(self, progress: Progress | None = None, offset: int = 0, total: int = 0) -> None:
+        """The pose corrections alone against the finished Gaussians (hard motion): every training view
+        of both states, ``pose_polish_passes`` times. Training visits each view a few dozen times only;
+        with the model fixed, each view's pose then settles on what its images say."""
+        c = self.cfg
+        if self.pose_opt is None or c.pose_polish_passes <= 0:
+            return
+        t0 = time.perf_counter()
+        i = 0
+        for _ in range(c.pose_polish_passes):
+            for state in (self.canonical, self.other):
+                for k in self.rng.permutation(len(self.views[state])):
+                    losses, _ = self._step("poses", state, self.views[state][int(k)], gaussians=False)
+                    self._record("poses", i, losses, t0)
+                    i += 1
+                    if progress:
+                        progress(offset + i, total, "camera poses", losses["total"])
+        self.log.seconds["poses"] = time.perf_counter() - t0
 
     # ------------------------------------------------------------------ pieces
     def _trajectory_targets(self):

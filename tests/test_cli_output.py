@@ -11,6 +11,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
+
 ROOT = Path(__file__).resolve().parent.parent
 NOISE = re.compile(r"Warp |Module .* load on device|pybullet build time|b3Warning|pxrInternal|"
                    r"RuntimeWarning|DeprecationWarning|UserWarning|Traceback")
@@ -24,12 +26,23 @@ def twin(*args: str, cwd: Path) -> subprocess.CompletedProcess:
 
 def test_reconstruct_export_and_validate_report_progress_without_noise(make_capture, tmp_path):
     cap = make_capture("laptop cli.v2", "laptop", 2, views=6, test_views=1, resolution=48)  # not a valid twin name
-    rec = twin("reconstruct", str(cap), "--out", str(tmp_path / "t"), "--profile", "tiny", cwd=tmp_path)
+    rec = twin("reconstruct", str(cap), "--out", str(tmp_path / "t"), "--profile", "tiny",
+               "--corrected-capture", str(tmp_path / "poses"), cwd=tmp_path)
     assert rec.returncode == 0, rec.stderr
-    for stage in ("finding the part labels", "warm-up (step", "soft (step", "hard (step"):
+    for stage in ("registering the camera poses", "finding the part labels", "warm-up (step", "soft (step",
+                  "hard (step", "camera poses (step"):
         assert stage in rec.stderr, rec.stderr
     assert re.search(r"hard \(step \d+/\d+, \d+ s\)", rec.stderr)
     assert json.loads((tmp_path / "t" / "twin.json").read_text())["name"] == "laptop_cli_v2"
+    # The refined poses are in the train log and written out as a capture that reads back.
+    from twin.capture import load_capture
+
+    log = json.loads((tmp_path / "t" / "train_log.json").read_text())
+    fixed = load_capture(tmp_path / "poses", splits=("train",))
+    for state in ("start", "end"):
+        logged = np.array(log["pose_refinement"][state]["camera_to_world"])
+        np.testing.assert_allclose(np.stack([v.camera.c2w for v in fixed.train(state)]), logged, atol=1e-5)
+        assert len(fixed.train(state)) == 6 and fixed.train(state)[0].depth.max() > 0
     exp = twin("export", str(tmp_path / "t"), "--out", str(tmp_path / "e"), "--collision", "hull", cwd=tmp_path)
     assert exp.returncode == 0, exp.stderr
     assert len(re.findall(r"decomposed \S+: \d+ convex pieces \(\S+, \d+ s\)", exp.stderr)) == 2, exp.stderr

@@ -65,7 +65,7 @@ def _stage_reporter(prog, task):
     t0, seen = time.perf_counter(), []
 
     def on_step(i, n, stage, loss):
-        prog.update(task, completed=i, description=f"{stage:8s} loss {loss:.4f}")
+        prog.update(task, completed=i, total=n, description=f"{stage:8s} loss {loss:.4f}")
         if not sys.stderr.isatty() and (not seen or seen[-1] != stage):
             seen.append(stage)
             _log_line(f"      {stage} (step {i}/{n}, {time.perf_counter() - t0:.0f} s)")
@@ -182,6 +182,7 @@ def reconstruct(
     no_trajectory: bool = typer.Option(False, "--no-trajectory", help="Ablation: no trajectory loss."),
     no_part_init: bool = typer.Option(False, "--no-part-init", help="Ablation: part weights start uniform, not from the masks."),
     no_motion_init: bool = typer.Option(False, "--no-motion-init", help="Ablation: every motion base starts at the identity."),
+    corrected_capture: Optional[Path] = typer.Option(None, "--corrected-capture", help="Also write the training views with the refined camera poses here, as a capture (replaced whole)."),
     as_json: bool = typer.Option(False, "--json", help="Print a JSON summary."),
 ) -> None:
     """Reconstruct a simulation-ready twin (part meshes, joints, limits) from a two-state RGB-D capture."""
@@ -195,6 +196,8 @@ def reconstruct(
     cfg = pipeline.recon_config(profile, use_sparsity=not no_sparsity, use_trajectory=not no_trajectory,
                                 use_part_init=not no_part_init, motion_init=not no_motion_init)
     pipeline.check_out(out, capture, masks)
+    if corrected_capture is not None:
+        pipeline.check_out(corrected_capture, capture, masks, out)
     cap = pipeline.load_capture(capture)  # test views and gt/ are never read here
     with _status("registering the camera poses"):
         cap = pipeline.register_poses(cap, cfg, seed)
@@ -203,6 +206,8 @@ def reconstruct(
     with _progress() as prog:
         task = prog.add_task("reconstructing", total=cfg.warmup_steps + cfg.soft_steps + cfg.hard_steps)
         rec = pipeline.run_reconstruction(cap, part_labels, cfg, device, seed, _stage_reporter(prog, task), out)
+    if corrected_capture is not None:
+        pipeline.write_corrected_capture(pipeline.load_capture(capture), rec.log, corrected_capture)
     dt = rec.seconds
     tw = rec.twin
     summary = {"out": str(out), "name": tw.name, "parts": len(tw.parts), "canonical_state": tw.canonical_state,

@@ -14,6 +14,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Iterable
 
+import numpy as np
+
 from export.scene import Scene
 from twin.atomic import check_not_input, check_replaceable
 from twin.capture import Capture
@@ -67,6 +69,30 @@ def register_poses(capture: Capture, config=None, seed: int = 0) -> Capture:
     cap, report = register_capture(capture, config or recon_config(), seed)
     cap.meta = {**cap.meta, "pose_registration": report.summary(), "pose_registration_events": report.events()}
     return cap
+
+
+def write_corrected_capture(capture: Capture, log: dict, out: str | Path) -> Path:
+    """Write ``capture``'s training views with the camera poses a reconstruction ended with (its
+    ``train_log.json`` ``pose_refinement``: registration and refinement together) into ``out``
+    (replaced whole, atomically), in the capture layout; other splits are not written."""
+    from recon.poses import corrected
+    from twin.atomic import atomic_directory
+    from twin.capture import write_capture_into
+
+    refined = log.get("pose_refinement") or {}
+    views = {}
+    for state, splits in capture.views.items():
+        train = splits.get("train", [])
+        poses = refined.get(state, {}).get("camera_to_world")
+        if poses is None or len(poses) != len(train):
+            raise InputError(None, f"the reconstruction logged no refined poses for the {state} state's "
+                             f"{len(train)} training views", "pose_refinement")
+        views[state] = {"train": [corrected(v, np.asarray(P) @ np.linalg.inv(v.camera.c2w))
+                                  for v, P in zip(train, poses)]}
+    out = Path(out)
+    with atomic_directory(out) as tmp:
+        write_capture_into(Capture(views=views, meta=capture.meta), tmp)
+    return out
 
 
 def find_labels(capture: Capture, labels: str = DEFAULT_LABELS, masks: str | Path | None = None):
