@@ -3,7 +3,8 @@
 For each object and nuisance, renders a `twin synth` capture (the cameras do not depend on the noise,
 so every nuisance sees the same views), reconstructs it with the given labels, and scores it with
 `twin eval`. "refinement" is `recon/poses.py` (depth registration) plus the per-view corrections learned
-with the Gaussians (`recon/camera_pose.py`); "without" turns both off. The pose error left after
+with the Gaussians (`recon/camera_pose.py`), run by stating the poses uncertain (0.5 deg / 5 mm, as
+`twin reconstruct --pose-noise-deg 0.5 --pose-noise-mm 5`); "without" states them exact (the default). The pose error left after
 refinement is measured against the exact cameras (the capture without pose noise).
 
     python benchmarks/robustness.py --out bench_out/robustness [--objects storage:3:23,...]
@@ -32,7 +33,9 @@ NUISANCES = {
     "drift": {"pose_noise_deg": 0.5, "pose_noise_mm": 5.0, "pose_drift": True},
     "pose+depth": {"pose_noise_deg": 0.5, "pose_noise_mm": 5.0, "depth_noise_mm": 2.0, "depth_holes": 0.05},
 }
-OFF = {"register_views": False, "register_between_states": False, "refine_poses": False}
+# Refinement on: the capture's poses are stated as uncertain as the nuisance makes them (0.5 deg /
+# 5 mm; also on the exact captures, which measures what refining exact poses costs).
+STATED = {"pose_sigma_deg": 0.5, "pose_sigma_mm": 5.0}
 
 
 def pose_error(refined: dict | None, registered, exact) -> dict:
@@ -60,7 +63,7 @@ def run(category: str, parts: int, seed: int, nuisance: str, refine: bool, label
                                     masks=masks, **NUISANCES[nuisance])
     exact = load_capture(common.ensure_capture(category, parts, seed, base.with_name(base.name + "_exact")),
                          splits=("train",))
-    cfg = pipeline.recon_config("cpu", **({} if refine else OFF))
+    cfg = pipeline.recon_config("cpu", **(STATED if refine else {}))
     t0 = time.perf_counter()
     row = {"object": f"{category}:{parts}:{seed}", "nuisance": nuisance, "refinement": refine, "labels": labels}
     try:

@@ -7,6 +7,7 @@ angles degrees where the field name says so.
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass, replace
 from typing import Literal
 
@@ -25,6 +26,8 @@ class ReconConfig:
     motion_init: bool = True  # register each part's points between the states before training
     refine_motion: bool = True  # after training, register each part's depth between the states from the learned motion
     # ------------------------------------------------------------------ camera poses (recon/poses.py)
+    # The poses are refined only when the capture states them uncertain (pose_sigma_deg / _mm > 0,
+    # `twin reconstruct --pose-noise-deg/--pose-noise-mm`): refining exact poses only adds error.
     register_views: bool = True  # register each view's depth to the other views' before anything else
     register_between_states: bool = True  # then the end state's depth to the start state's
     register_rounds: int = 20  # Gauss-Newton rounds, all views together (stops early when no view moves)
@@ -37,8 +40,8 @@ class ReconConfig:
     # Each depth pair counts as this many independent observations against the prior: neighbouring
     # pixels share their errors (quantisation steps, smoothed normals), so the pairs are far from independent.
     register_data_weight: float = 0.003
-    pose_sigma_deg: float = 0.5  # how far the given camera poses are believed off (std): the prior towards them
-    pose_sigma_mm: float = 5.0
+    pose_sigma_deg: float = 0.0  # how far the given camera poses are believed off (std): the prior towards them
+    pose_sigma_mm: float = 0.0
     register_max_deg: float = 5.0  # a view's correction beyond this is refused (kept as given)
     register_max_mm: float = 100.0  # ... or one moving the object's centre further than this
     refine_poses: bool = True  # learn a pose correction per view with the Gaussians (recon/camera_pose.py)
@@ -138,6 +141,15 @@ class ReconConfig:
         if profile not in makers:
             raise ValueError(f"unknown profile {profile!r}; choose one of {', '.join(makers)}")
         return makers[profile](**kw)
+
+    @property
+    def poses_uncertain(self) -> bool:
+        """The capture's camera poses are stated to carry error: registration and refinement run."""
+        return self.pose_sigma_deg > 0 or self.pose_sigma_mm > 0
+
+    def pose_sigmas(self) -> tuple[float, float]:
+        """The stated pose stds (rad, m), each at least 0.01 deg / 0.1 mm (a zero one is a stiff prior, not a division by zero)."""
+        return math.radians(max(self.pose_sigma_deg, 0.01)), max(self.pose_sigma_mm, 0.1) / 1000
 
     def with_(self, **kw) -> "ReconConfig":
         return replace(self, **kw)

@@ -82,7 +82,9 @@ class PoseRegistration:
 # ------------------------------------------------------------------------------------------ geometry
 def correction_size(C: np.ndarray, centre: np.ndarray) -> tuple[float, float]:
     """Rotation (deg) and displacement of ``centre`` (mm) of a world-side correction (4,4)."""
-    ang = np.degrees(np.arccos(np.clip((np.trace(C[:3, :3]) - 1) / 2, -1.0, 1.0)))
+    R = C[:3, :3]
+    axis = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]]) / 2
+    ang = np.degrees(np.arctan2(np.linalg.norm(axis), (np.trace(R) - 1) / 2))  # exact near 0, unlike arccos
     moved = C[:3, :3] @ centre + C[:3, 3] - centre
     return float(ang), float(1000 * np.linalg.norm(moved))
 
@@ -219,7 +221,8 @@ def _increment(H: np.ndarray, g: np.ndarray, sigma_r: float, prior: np.ndarray, 
 
 def pose_prior(cfg) -> np.ndarray:
     """(6,) inverse variances of a given pose's error, from the stated pose noise of ``cfg``."""
-    return np.array([np.radians(cfg.pose_sigma_deg) ** -2] * 3 + [(cfg.pose_sigma_mm / 1000) ** -2] * 3)
+    rot, mm = cfg.pose_sigmas()
+    return np.array([rot ** -2] * 3 + [mm ** -2] * 3)
 
 
 def robust_scale(residuals: np.ndarray, floor: float) -> float:
@@ -261,7 +264,8 @@ def stated_displacement(cfg, c2w: np.ndarray, centre: np.ndarray) -> float:
     """How far (m) a pose error of three stated stds moves the object's surface: the rotation turns
     the camera about its own centre, so its effect grows with the distance to the object."""
     dist = float(np.median(np.linalg.norm(c2w[:, :3, 3] - centre, axis=1)))
-    return 3 * (np.radians(cfg.pose_sigma_deg) * dist + cfg.pose_sigma_mm / 1000)
+    rot, mm = cfg.pose_sigmas()
+    return 3 * (rot * dist + mm)
 
 
 # ------------------------------------------------------------------------------------------ stages
@@ -372,10 +376,11 @@ def register_capture(capture: Capture, cfg, seed: int = 0) -> tuple[Capture, Pos
     """The capture with its train views' poses registered (within each state, then end to start).
 
     Test views are left as given (they are never read while reconstructing). ``cfg``: a
-    :class:`recon.config.ReconConfig`; with ``register_views`` off the capture comes back unchanged.
+    :class:`recon.config.ReconConfig`; with ``register_views`` off, or poses not stated uncertain
+    (``pose_sigma_deg`` / ``_mm`` zero), the capture comes back unchanged.
     """
     report = PoseRegistration()
-    if not cfg.register_views:
+    if not (cfg.register_views and cfg.poses_uncertain):
         return capture, report
     rng = np.random.default_rng([seed, 29])
     views = {s: dict(capture.views[s]) for s in capture.views}

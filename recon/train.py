@@ -80,7 +80,7 @@ class Trainer:
         self.pose_rot = {s: torch.zeros(len(v), 3, requires_grad=True) for s, v in self.views.items()}
         self.pose_trans = {s: torch.zeros(len(v), 3, requires_grad=True) for s, v in self.views.items()}
         self.pose_opt = None
-        if c.refine_poses:
+        if c.refine_poses and c.poses_uncertain:
             self.pose_opt = torch.optim.Adam(
                 [{"params": list(self.pose_rot.values()), "lr": c.lr_pose_rotation},
                  {"params": list(self.pose_trans.values()), "lr": c.lr_pose_translation * self.extent}], eps=1e-15)
@@ -93,9 +93,8 @@ class Trainer:
 
     def _pose_prior(self, xi: torch.Tensor) -> torch.Tensor:
         """Half the squared pose correction in units of its stated std (``pose_sigma_deg``/``_mm``)."""
-        c = self.cfg
-        return 0.5 * ((xi[:3] / math.radians(c.pose_sigma_deg)).square().sum()
-                      + (xi[3:] / (c.pose_sigma_mm / 1000)).square().sum())
+        rot, mm = self.cfg.pose_sigmas()
+        return 0.5 * ((xi[:3] / rot).square().sum() + (xi[3:] / mm).square().sum())
 
     def _fix_gauge(self) -> None:
         """The canonical state's corrections together must not move the frame (the Gaussians would follow)."""

@@ -27,7 +27,7 @@ def twin(*args: str, cwd: Path) -> subprocess.CompletedProcess:
 def test_reconstruct_export_and_validate_report_progress_without_noise(make_capture, tmp_path):
     cap = make_capture("laptop cli.v2", "laptop", 2, views=6, test_views=1, resolution=48)  # not a valid twin name
     rec = twin("reconstruct", str(cap), "--out", str(tmp_path / "t"), "--profile", "tiny",
-               "--corrected-capture", str(tmp_path / "poses"), cwd=tmp_path)
+               "--pose-noise-deg", "0.5", "--pose-noise-mm", "5", "--corrected-capture", str(tmp_path / "poses"), cwd=tmp_path)
     assert rec.returncode == 0, rec.stderr
     for stage in ("registering the camera poses", "finding the part labels", "warm-up (step", "soft (step",
                   "hard (step", "camera poses (step"):

@@ -10,6 +10,9 @@ from twin.capture import load_capture
 from twin.geometry import rotation_about_axis
 
 
+STATED = ReconConfig(pose_sigma_deg=0.5, pose_sigma_mm=5.0)  # the capture states its poses this uncertain
+
+
 def _errors(cap, exact, state, centre):
     return np.array([correction_size(a.camera.c2w @ np.linalg.inv(b.camera.c2w), centre)
                      for a, b in zip(cap.train(state), exact.train(state))])
@@ -44,7 +47,7 @@ def test_a_view_off_along_its_axis_is_registered_back_to_the_others(storage_capt
     views["start"]["train"] = [corrected(w, E) if i == bad else w for i, w in enumerate(exact.train("start"))]
     given = type(exact)(views=views, root=exact.root, meta={})
     before = _errors(given, exact, "start", centre)[bad]
-    out, report = register_capture(given, ReconConfig())
+    out, report = register_capture(given, STATED)
     after = _errors(out, exact, "start", centre)
     # Its depth agrees with the other views' again (quantisation-level residual), ...
     assert _residual(given, "start", bad) > 5e-3 and _residual(out, "start", bad) < 1e-3
@@ -60,12 +63,13 @@ def test_a_view_off_along_its_axis_is_registered_back_to_the_others(storage_capt
 def test_exact_poses_stay_nearly_exact(storage_capture):
     exact = load_capture(storage_capture, splits=("train",))
     centre = np.vstack([v.points()[0][::20] for v in exact.train("start")]).mean(0)
-    out, _ = register_capture(exact, ReconConfig())
+    out, _ = register_capture(exact, STATED)
     for s in ("start", "end"):
         e = _errors(out, exact, s, centre)
         assert np.median(e[:, 0]) < 0.15 and np.median(e[:, 1]) < 3.0, (s, e)
-    off, report = register_capture(exact, ReconConfig(register_views=False))
-    assert off is exact and not report.corrections
+    for cfg in (ReconConfig(), ReconConfig(register_views=False, pose_sigma_deg=0.5)):  # exact poses stated, or off
+        off, report = register_capture(exact, cfg)
+        assert off is exact and not report.corrections
 
 
 def test_drifting_pose_noise_is_a_walk_round_the_object():

@@ -182,6 +182,8 @@ def reconstruct(
     no_trajectory: bool = typer.Option(False, "--no-trajectory", help="Ablation: no trajectory loss."),
     no_part_init: bool = typer.Option(False, "--no-part-init", help="Ablation: part weights start uniform, not from the masks."),
     no_motion_init: bool = typer.Option(False, "--no-motion-init", help="Ablation: every motion base starts at the identity."),
+    pose_noise_deg: float = typer.Option(0.0, "--pose-noise-deg", help="How far the capture's camera rotations may be off (std, deg): above 0 the poses are registered and refined."),
+    pose_noise_mm: float = typer.Option(0.0, "--pose-noise-mm", help="How far the capture's camera positions may be off (std, mm): above 0 the poses are registered and refined."),
     corrected_capture: Optional[Path] = typer.Option(None, "--corrected-capture", help="Also write the training views with the refined camera poses here, as a capture (replaced whole)."),
     as_json: bool = typer.Option(False, "--json", help="Print a JSON summary."),
 ) -> None:
@@ -193,14 +195,19 @@ def reconstruct(
         raise TwinError(f"{capture}: no such capture folder")
     pipeline.check_device(device)
     pipeline.check_labels(labels, masks)
+    for name, val in (("--pose-noise-deg", pose_noise_deg), ("--pose-noise-mm", pose_noise_mm)):
+        if not val >= 0:
+            raise TwinError(f"{name}: got {val}; expected a std >= 0")
     cfg = pipeline.recon_config(profile, use_sparsity=not no_sparsity, use_trajectory=not no_trajectory,
-                                use_part_init=not no_part_init, motion_init=not no_motion_init)
+                                use_part_init=not no_part_init, motion_init=not no_motion_init,
+                                pose_sigma_deg=pose_noise_deg, pose_sigma_mm=pose_noise_mm)
     pipeline.check_out(out, capture, masks)
     if corrected_capture is not None:
         pipeline.check_out(corrected_capture, capture, masks, out)
     cap = pipeline.load_capture(capture)  # test views and gt/ are never read here
-    with _status("registering the camera poses"):
-        cap = pipeline.register_poses(cap, cfg, seed)
+    if cfg.poses_uncertain:
+        with _status("registering the camera poses"):
+            cap = pipeline.register_poses(cap, cfg, seed)
     with _status("finding the part labels"):
         part_labels = pipeline.find_labels(cap, labels, masks)
     with _progress() as prog:
