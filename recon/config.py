@@ -28,8 +28,8 @@ class ReconConfig:
     # ------------------------------------------------------------------ camera poses (recon/poses.py)
     # The poses are refined only when the capture states them uncertain (pose_sigma_deg / _mm > 0,
     # `twin reconstruct --pose-noise-deg/--pose-noise-mm`): refining exact poses only adds error.
-    register_views: bool = True  # register each view's depth to the other views' before anything else
-    register_between_states: bool = True  # then the end state's depth to the start state's
+    register_views: bool = False  # register each view's depth to the other views' before anything else (docs/robustness.md: hurts prismatic joints)
+    register_between_states: bool = False  # then the end state's depth to the start state's (two recordings in two frames)
     register_rounds: int = 20  # Gauss-Newton rounds, all views together (stops early when no view moves)
     register_converged_deg: float = 0.002  # a round in which no view turns more than this ends the registration
     register_points: int = 3000  # depth points per view

@@ -96,9 +96,10 @@ class Trainer:
         rot, mm = self.cfg.pose_sigmas()
         return 0.5 * ((xi[:3] / rot).square().sum() + (xi[3:] / mm).square().sum())
 
-    def _fix_gauge(self) -> None:
-        """The canonical state's corrections together must not move the frame (the Gaussians would follow)."""
-        s = self.canonical
+    def _fix_gauge(self, s: str) -> None:
+        """A state's corrections together must not move its frame: in the canonical state the Gaussians
+        would follow; in the other, the frame between the states is the static part's alignment, which
+        a common drift of that state's cameras would trade against the parts' motions."""
         with torch.no_grad():
             xis = torch.cat([self.pose_rot[s], self.pose_trans[s]], 1).double().numpy()
             c2w = np.stack([v.camera.c2w for v in self.views[s]])
@@ -122,7 +123,15 @@ class Trainer:
         m = self.model
         means, quats = m.posed(other, mode)
         if pose is not None:
-            means, quats = gaussians_for_corrected_camera(means, quats, view.viewmat, pose)
+            moved_m, moved_q = gaussians_for_corrected_camera(means, quats, view.viewmat, pose)
+            if other:
+                # The other state's camera is told by the static part alone: a moving part's pixels
+                # would otherwise move the camera to fit the part's (still wrong) motion.
+                still_m, still_q = gaussians_for_corrected_camera(means, quats, view.viewmat, pose.detach())
+                static = (m.hard_labels() == m.static)[:, None]
+                moved_m = torch.where(static, moved_m, still_m)
+                moved_q = torch.where(static, moved_q, still_q)
+            means, quats = moved_m, moved_q
         feats = torch.cat([m.colors, m.weights], dim=-1)
         return rasterize(means, quats, m.scales, m.opacities, feats, view.viewmat, view.K, view.width, view.height,
                          median_depth=False)
@@ -171,8 +180,7 @@ class Trainer:
             self.opt.step()
         if pose is not None:
             self.pose_opt.step()
-            if state == self.canonical:
-                self._fix_gauge()
+            self._fix_gauge(state)
         losses["total"] = total.detach()
         losses["pairs"] = out.num_pairs
         return {k: float(v.detach()) if torch.is_tensor(v) else float(v) for k, v in losses.items()}, out

@@ -10,7 +10,7 @@ from twin.capture import load_capture
 from twin.geometry import rotation_about_axis
 
 
-STATED = ReconConfig(pose_sigma_deg=0.5, pose_sigma_mm=5.0)  # the capture states its poses this uncertain
+STATED = ReconConfig(pose_sigma_deg=0.5, pose_sigma_mm=5.0, register_views=True)  # poses stated this uncertain
 
 
 def _errors(cap, exact, state, centre):
@@ -47,7 +47,7 @@ def test_a_view_off_along_its_axis_is_registered_back_to_the_others(storage_capt
     views["start"]["train"] = [corrected(w, E) if i == bad else w for i, w in enumerate(exact.train("start"))]
     given = type(exact)(views=views, root=exact.root, meta={})
     before = _errors(given, exact, "start", centre)[bad]
-    out, report = register_capture(given, STATED)
+    out, report = register_capture(given, STATED.with_(register_between_states=True))
     after = _errors(out, exact, "start", centre)
     # Its depth agrees with the other views' again (quantisation-level residual), ...
     assert _residual(given, "start", bad) > 5e-3 and _residual(out, "start", bad) < 1e-3
@@ -67,7 +67,7 @@ def test_exact_poses_stay_nearly_exact(storage_capture):
     for s in ("start", "end"):
         e = _errors(out, exact, s, centre)
         assert np.median(e[:, 0]) < 0.15 and np.median(e[:, 1]) < 3.0, (s, e)
-    for cfg in (ReconConfig(), ReconConfig(register_views=False, pose_sigma_deg=0.5)):  # exact poses stated, or off
+    for cfg in (ReconConfig(register_views=True), ReconConfig(pose_sigma_deg=0.5)):  # exact poses stated, or off
         off, report = register_capture(exact, cfg)
         assert off is exact and not report.corrections
 

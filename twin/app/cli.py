@@ -182,8 +182,8 @@ def reconstruct(
     no_trajectory: bool = typer.Option(False, "--no-trajectory", help="Ablation: no trajectory loss."),
     no_part_init: bool = typer.Option(False, "--no-part-init", help="Ablation: part weights start uniform, not from the masks."),
     no_motion_init: bool = typer.Option(False, "--no-motion-init", help="Ablation: every motion base starts at the identity."),
-    pose_noise_deg: float = typer.Option(0.0, "--pose-noise-deg", help="How far the capture's camera rotations may be off (std, deg): above 0 the poses are registered and refined."),
-    pose_noise_mm: float = typer.Option(0.0, "--pose-noise-mm", help="How far the capture's camera positions may be off (std, mm): above 0 the poses are registered and refined."),
+    pose_noise_deg: float = typer.Option(0.0, "--pose-noise-deg", help="How far the capture's camera rotations may be off (std, deg): above 0 each view's pose is refined with the Gaussians (docs/robustness.md)."),
+    pose_noise_mm: float = typer.Option(0.0, "--pose-noise-mm", help="How far the capture's camera positions may be off (std, mm): above 0 each view's pose is refined with the Gaussians."),
     corrected_capture: Optional[Path] = typer.Option(None, "--corrected-capture", help="Also write the training views with the refined camera poses here, as a capture (replaced whole)."),
     as_json: bool = typer.Option(False, "--json", help="Print a JSON summary."),
 ) -> None:
@@ -205,7 +205,7 @@ def reconstruct(
     if corrected_capture is not None:
         pipeline.check_out(corrected_capture, capture, masks, out)
     cap = pipeline.load_capture(capture)  # test views and gt/ are never read here
-    if cfg.poses_uncertain:
+    if cfg.poses_uncertain and cfg.register_views:
         with _status("registering the camera poses"):
             cap = pipeline.register_poses(cap, cfg, seed)
     with _status("finding the part labels"):
