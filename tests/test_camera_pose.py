@@ -43,7 +43,7 @@ def test_moving_the_gaussians_renders_the_corrected_camera_and_its_gradient():
     m2, q2 = gaussians_for_corrected_camera(scene["means"], scene["quats"], vm, -XI)
     wrong = rasterize(m2, q2, scene["scales"], scene["opacities"], scene["features"], viewmat=vm, K=K, width=W,
                       height=H, min_transmittance=0.0)
-    assert float((wrong.features - ref.features).abs().max()) > 1e-2
+    assert float((wrong.features - ref.features).detach().abs().max()) > 1e-2
 
 
 def test_gradcheck_of_the_pose_path():
