@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from export.asset import Asset, JointSpec, LinkSpec
+from export.texture import has_vertex_colors
 from twin.names import safe_name
 from twin.geometry import quat_from_matrix, rotation_between
 
@@ -55,11 +56,11 @@ def _color3_array_type():
 
 
 def _vertex_colors(link: LinkSpec):
-    vc = getattr(link.visual.visual, "vertex_colors", None)
-    if vc is None or len(vc) != len(link.visual.vertices):
+    """(V,3) colours in [0, 1] where the visual mesh has varying vertex colours (the rule of every format:
+    :func:`export.texture.has_vertex_colors`), else None."""
+    if not has_vertex_colors(link.visual):
         return None
-    vc = np.asarray(vc)[:, :3] / 255.0
-    return None if np.allclose(vc, vc[0]) else vc
+    return np.asarray(link.visual.visual.vertex_colors)[:, :3] / 255.0
 
 
 def _joint_prim(stage, jp: str, j: JointSpec, body_path: dict[str, str], states: dict) -> None:

@@ -130,6 +130,25 @@ def test_urdf_and_usd_carry_the_texture_by_relative_paths(tmp_path):
     assert usd_static_report(res.files["usd"])["errors"] == []  # every pxr.UsdValidation validator
 
 
+def test_face_colours_are_flat_in_every_format(tmp_path):
+    """A visual mesh coloured per face (no vertex colours) gets the part's flat material in MJCF and
+    USD alike: one rule for what counts as captured colour (export.texture.has_vertex_colors)."""
+    from pxr import Usd, UsdGeom
+
+    tw = _plane_twin(tmp_path)
+    vis = tw.visual_mesh("slab")
+    faces = np.random.default_rng(0).integers(0, 256, (len(vis.faces), 4)).astype(np.uint8)
+    faces[:, 3] = 255
+    flat = trimesh.Trimesh(vis.vertices, vis.faces, face_colors=faces, process=False)
+    assert flat.visual.kind == "face" and len(np.unique(np.asarray(flat.visual.vertex_colors), axis=0)) > 1
+    tw.parts[0].visual_trimesh = flat
+    res = export_twin(tw, tmp_path / "out", options=ExportOptions(collision=CollisionOptions(method="hull", cache_dir=None)))
+    assert "<texture" not in res.files["mjcf"].read_text()
+    stage = Usd.Stage.Open(str(res.files["usd"]))
+    pv = UsdGeom.PrimvarsAPI(stage.GetPrimAtPath("/slab/slab/visual")).GetPrimvar("displayColor")
+    assert not pv or pv.GetInterpolation() != UsdGeom.Tokens.vertex
+
+
 def test_a_twin_without_vertex_colours_keeps_flat_materials(tmp_path):
     from twin.synth.objects import make_object
 
