@@ -34,7 +34,7 @@ def write_obj(mesh: trimesh.Trimesh, path: Path, atlas: Atlas | None = None) -> 
         parts += [_lines("vt %.7g %.7g\n", atlas.uv.reshape(-1, 2)), f"usemtl {path.stem}\n"]
         t = np.arange(1, 3 * len(f) + 1).reshape(-1, 3)
         parts.append(_lines("f %d/%d %d/%d %d/%d\n", np.stack([f, t], -1).reshape(-1, 6)))
-        write_png(path.with_suffix(".png"), atlas.image)
+        write_png(path.with_suffix(".png"), atlas.png)
         path.with_suffix(".mtl").write_text(f"newmtl {path.stem}\nKa 1 1 1\nKd 1 1 1\nKs 0 0 0\nd 1\nillum 1\n"
                                             f"map_Kd {path.stem}.png\n")
     path.write_text("".join(parts))

@@ -13,6 +13,7 @@ renderer reads for a distant or small object average nearby surface colours, not
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -33,6 +34,13 @@ class Atlas:
 
     image: np.ndarray
     uv: np.ndarray
+
+    @functools.cached_property
+    def png(self) -> bytes:
+        """The image as a PNG file, encoded once for every format that writes it."""
+        from twin.imageio import encode_png
+
+        return encode_png(self.image)
 
 
 def has_vertex_colors(mesh: trimesh.Trimesh) -> bool:

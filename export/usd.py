@@ -120,7 +120,7 @@ def _textured(stage, mesh_prim, link: LinkSpec, looks: str, folder: Path) -> Non
 
     name = safe_name(link.name)
     rel = f"{TEXTURE_DIR}/{name}_visual.png"
-    write_png(folder / rel, link.texture.image)
+    write_png(folder / rel, link.texture.png)
     st = UsdGeom.PrimvarsAPI(mesh_prim).CreatePrimvar("st", Sdf.ValueTypeNames.TexCoord2fArray,
                                                       UsdGeom.Tokens.faceVarying)
     st.Set(Vt.Vec2fArray.FromNumpy(np.asarray(link.texture.uv, np.float32).reshape(-1, 2)))

@@ -130,6 +130,19 @@ def test_urdf_and_usd_carry_the_texture_by_relative_paths(tmp_path):
     assert usd_static_report(res.files["usd"])["errors"] == []  # every pxr.UsdValidation validator
 
 
+def test_the_texture_is_encoded_once_for_all_formats(tmp_path, monkeypatch):
+    import twin.imageio
+
+    calls = []
+    encode = twin.imageio.encode_png
+    monkeypatch.setattr(twin.imageio, "encode_png", lambda img: calls.append(img.shape) or encode(img))
+    res = export_twin(_plane_twin(tmp_path), tmp_path / "out",
+                      options=ExportOptions(collision=CollisionOptions(method="hull", cache_dir=None)))
+    pngs = [p for f in ("urdf", "mjcf", "usd") for p in res.files[f].parent.rglob("*.png")]
+    assert len(pngs) == 3 and len({p.read_bytes() for p in pngs}) == 1  # one image, the same bytes in each folder
+    assert len(calls) == 1, calls
+
+
 def test_face_colours_are_flat_in_every_format(tmp_path):
     """A visual mesh coloured per face (no vertex colours) gets the part's flat material in MJCF and
     USD alike: one rule for what counts as captured colour (export.texture.has_vertex_colors)."""

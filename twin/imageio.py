@@ -23,13 +23,23 @@ def read_png(path: str | Path, error: type[InputError] = InputError) -> np.ndarr
     return img
 
 
-def write_png(path: str | Path, img: np.ndarray) -> None:
-    """Write an (H,W) / (H,W,3) RGB / (H,W,4) RGBA uint8 or uint16 array as PNG."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
+def encode_png(img: np.ndarray) -> bytes:
+    """The PNG file of an (H,W) / (H,W,3) RGB / (H,W,4) RGBA uint8 or uint16 array."""
     if img.ndim == 3 and img.shape[2] == 3:
         img = cv2.cvtColor(img, cv2.COLOR_RGB2BGR)
     elif img.ndim == 3 and img.shape[2] == 4:
         img = cv2.cvtColor(img, cv2.COLOR_RGBA2BGRA)
-    if not cv2.imwrite(str(path), img):
-        raise InputError(path, "could not write PNG")
+    ok, buf = cv2.imencode(".png", img)
+    if not ok:
+        raise InputError(None, f"could not encode a {img.shape} {img.dtype} image as PNG")
+    return buf.tobytes()
+
+
+def write_png(path: str | Path, img: np.ndarray | bytes) -> None:
+    """Write an image (as :func:`encode_png` takes it) or already encoded PNG bytes to ``path``."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        path.write_bytes(img if isinstance(img, bytes) else encode_png(img))
+    except OSError as exc:
+        raise InputError(path, f"could not write PNG ({exc.strerror})") from None
