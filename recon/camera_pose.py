@@ -29,7 +29,6 @@ def axis_angle_quat(w: torch.Tensor) -> torch.Tensor:
 def twist_matrix(xi: torch.Tensor) -> torch.Tensor:
     """(6,) twist -> (4,4) rigid transform: rotation exp(xi[:3]), then translation xi[3:]."""
     T = torch.eye(4, dtype=xi.dtype, device=xi.device)
-    T = T.clone()
     T[:3, :3] = quat_to_rotmat(axis_angle_quat(xi[:3]))
     T[:3, 3] = xi[3:]
     return T
@@ -39,24 +38,35 @@ def corrected_viewmat(viewmat: torch.Tensor, xi: torch.Tensor) -> torch.Tensor:
     """(4,4) world-to-camera of the corrected camera ``c2w @ exp(xi)``: ``exp(xi)^-1 @ viewmat``."""
     D = twist_matrix(xi)
     Rt = D[:3, :3].T
-    inv = torch.eye(4, dtype=xi.dtype, device=xi.device).clone()
+    inv = torch.eye(4, dtype=xi.dtype, device=xi.device)
     inv[:3, :3] = Rt
     inv[:3, 3] = -Rt @ D[:3, 3]
     return inv @ viewmat
+
+
+def camera_move(viewmat: torch.Tensor, xi: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """The rigid move of the Gaussians that stands for the corrected camera ``c2w @ exp(xi)`` seen
+    through the given ``viewmat`` (4,4): ``c2w @ exp(xi)^-1 @ w2c`` as a (4,4) matrix and the (4,)
+    quaternion of its rotation. Differentiable in ``xi``."""
+    V = viewmat.detach()
+    A = torch.linalg.inv(V) @ corrected_viewmat(V, xi)
+    q_v = torch.as_tensor(rotmat_to_quat(V[:3, :3].cpu().numpy().astype(np.float64)), dtype=xi.dtype,
+                          device=xi.device)
+    q_v_inv = q_v * torch.tensor([1.0, -1.0, -1.0, -1.0], dtype=xi.dtype, device=xi.device)
+    return A, quat_multiply(q_v_inv, quat_multiply(axis_angle_quat(-xi[:3]), q_v))
+
+
+def move_gaussians(means: torch.Tensor, quats: torch.Tensor, A: torch.Tensor,
+                   q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Means [N,3] and quaternions [N,4] after the rigid move ``A`` (4,4) whose rotation is ``q`` (4,)."""
+    return means @ A[:3, :3].T + A[:3, 3], quat_multiply(q.expand_as(quats), quats)
 
 
 def gaussians_for_corrected_camera(means: torch.Tensor, quats: torch.Tensor, viewmat: torch.Tensor,
                                    xi: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """Means [N,3] and quaternions [N,4] moved so that the given ``viewmat`` (4,4) sees them as the
     corrected camera (``c2w @ exp(xi)``) sees the originals. Differentiable in all inputs but ``viewmat``."""
-    V = viewmat.detach()
-    A = torch.linalg.inv(V) @ corrected_viewmat(V, xi)  # c2w @ exp(xi)^-1 @ w2c
-    q_v = torch.as_tensor(rotmat_to_quat(V[:3, :3].cpu().numpy().astype(np.float64)), dtype=xi.dtype,
-                          device=xi.device)
-    q_v_inv = q_v * torch.tensor([1.0, -1.0, -1.0, -1.0], dtype=xi.dtype, device=xi.device)
-    q_d_inv = axis_angle_quat(-xi[:3])
-    q_a = quat_multiply(q_v_inv, quat_multiply(q_d_inv, q_v))  # rotation of A
-    return means @ A[:3, :3].T + A[:3, 3], quat_multiply(q_a.expand_as(quats), quats)
+    return move_gaussians(means, quats, *camera_move(viewmat, xi))
 
 
 def world_correction(c2w: np.ndarray, xi: np.ndarray) -> np.ndarray:

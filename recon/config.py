@@ -34,7 +34,7 @@ class ReconConfig:
     register_converged_deg: float = 0.002  # a round in which no view turns more than this ends the registration
     register_points: int = 3000  # depth points per view
     register_neighbours: int = 8  # each view is registered to this many views seen from the nearest directions
-    register_max_dist: float = 0.01  # x object extent: final pairing gate (the first rounds allow 4x this)
+    register_max_dist: float = 0.01  # x object extent: final pairing gate (the first rounds allow 4x this, or 3 stated stds)
     register_min_cos: float = 0.7  # paired points' normals agree at least this much
     register_flat_cos: float = 0.95  # a pixel is registered only where its normal agrees with its neighbours' (no creases)
     # Each depth pair counts as this many independent observations against the prior: neighbouring
@@ -144,8 +144,18 @@ class ReconConfig:
 
     @property
     def poses_uncertain(self) -> bool:
-        """The capture's camera poses are stated to carry error: registration and refinement run."""
+        """The capture's camera poses are stated to carry error."""
         return self.pose_sigma_deg > 0 or self.pose_sigma_mm > 0
+
+    @property
+    def registers_views(self) -> bool:
+        """The depth registration of the views runs (asked for, and the poses stated uncertain)."""
+        return self.register_views and self.poses_uncertain
+
+    @property
+    def refines_poses(self) -> bool:
+        """Per-view pose corrections are learned with the Gaussians (asked for, and the poses stated uncertain)."""
+        return self.refine_poses and self.poses_uncertain
 
     def pose_sigmas(self) -> tuple[float, float]:
         """The stated pose stds (rad, m), each at least 0.01 deg / 0.1 mm (a zero one is a stiff prior, not a division by zero)."""

@@ -43,8 +43,7 @@ class TrainView:
 
     def moved(self, C: np.ndarray) -> "TrainView":
         """This view with its camera moved by the world-side correction ``C`` (4,4): ``c2w <- C @ c2w``."""
-        cam = Camera(K=self.camera.K.copy(), c2w=C @ self.camera.c2w, width=self.camera.width,
-                     height=self.camera.height)
+        cam = self.camera.moved(C)
         return replace(self, camera=cam, viewmat=torch.as_tensor(cam.w2c, dtype=self.viewmat.dtype,
                                                                  device=self.viewmat.device))
 

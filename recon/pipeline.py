@@ -229,7 +229,7 @@ def initial_motions(views: dict[str, list[TrainView]], labels: PartLabels, cfg: 
 def training_steps(cfg: ReconConfig, n_views: int) -> int:
     """Optimisation steps of a reconstruction with ``n_views`` training views (both states): the
     schedule's, plus the pose passes."""
-    polish = cfg.pose_polish_passes * n_views if cfg.refine_poses and cfg.poses_uncertain else 0
+    polish = cfg.pose_polish_passes * n_views if cfg.refines_poses else 0
     return cfg.warmup_steps + cfg.soft_steps + cfg.hard_steps + polish
 
 
@@ -292,7 +292,7 @@ def reconstruct(capture: Capture, labels: PartLabels | None = None, cfg: ReconCo
     timings.update({f"train_{k}": v for k, v in trainer.log.seconds.items()})
     events += trainer.log.events
     pose_refinement = apply_pose_corrections(views, trainer.pose_corrections(), centre,
-                                             events if cfg.refine_poses and cfg.poses_uncertain else [])
+                                             events if cfg.refines_poses else [])
     if cfg.refine_motion:
         t0 = time.perf_counter()
         events += refine_motions(model, views, canonical, other, extent)

@@ -4,18 +4,19 @@ pixels to 3D (mask consistency, discovery, motion initialisation, training).
 Two steps, both on the captured depth (no labels needed):
 
 1. **Within a state** (:func:`register_state`): each view's points are registered, by robust
-   point-to-plane ICP, to the points of all other views of the same state; all views are corrected
-   together (a Jacobi step) and the step is repeated. The mean correction is removed each round, so
+   point-to-plane Gauss-Newton with projective association and a prior towards the given pose, to
+   the depth of its nearest views of the same state; all views take one step together (a Jacobi
+   step) and the step is repeated. The mean correction is removed each round, so
    the state keeps the frame the given poses define on average (the gauge): the best estimate of
    the true frame when the pose errors are independent.
-2. **Between the states** (:func:`align_states`): the end state's fused points are registered to the
-   start state's with a tight, robust ICP that the moved parts (far from their old surfaces) barely
-   pull; the end state's cameras take the correction.
+2. **Between the states** (:func:`align_states`, opt-in): all end-state views are registered to the
+   start state's depth as one rigid correction, with a tight, robust gate that the moved parts (far
+   from their old surfaces) barely pull; the end state's cameras take the correction.
 
 Corrections are rigid transforms ``C`` (4,4) applied on the world side: ``c2w <- C @ c2w``.
 A correction larger than the config's limits is refused (the view keeps its given pose, and the
-report says so): ICP that far from its start has more likely slid along a surface than found
-the pose.
+report says so): a registration that far from its start has more likely slid along a surface
+than found the pose.
 """
 
 from __future__ import annotations
@@ -25,7 +26,6 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
-from twin.camera import Camera
 from twin.capture import STATES, Capture, View
 from recon.data import camera_normals
 
@@ -367,8 +367,7 @@ def align_states(start: list[View], end: list[View], cfg, rng: np.random.Generat
 def corrected(view: View, C: np.ndarray) -> View:
     """The view with its camera moved by the world-side correction ``C`` (4,4)."""
     cam = view.camera
-    return View(name=view.name, state=view.state, split=view.split,
-                camera=Camera(K=cam.K.copy(), c2w=C @ cam.c2w, width=cam.width, height=cam.height),
+    return View(name=view.name, state=view.state, split=view.split, camera=cam.moved(C),
                 rgb=view.rgb, alpha=view.alpha, depth=view.depth, labels=view.labels, path=view.path)
 
 
@@ -380,7 +379,7 @@ def register_capture(capture: Capture, cfg, seed: int = 0) -> tuple[Capture, Pos
     (``pose_sigma_deg`` / ``_mm`` zero), the capture comes back unchanged.
     """
     report = PoseRegistration()
-    if not (cfg.register_views and cfg.poses_uncertain):
+    if not cfg.registers_views:
         return capture, report
     rng = np.random.default_rng([seed, 29])
     views = {s: dict(capture.views[s]) for s in capture.views}

@@ -18,7 +18,7 @@ import numpy as np
 import torch
 from scipy.spatial import cKDTree
 
-from recon.camera_pose import gaussians_for_corrected_camera, remove_world_mean, world_correction
+from recon.camera_pose import camera_move, move_gaussians, remove_world_mean, world_correction
 from recon.config import ReconConfig
 from recon.correspondence import Matches
 from recon.data import TrainView
@@ -80,7 +80,7 @@ class Trainer:
         self.pose_rot = {s: torch.zeros(len(v), 3, requires_grad=True) for s, v in self.views.items()}
         self.pose_trans = {s: torch.zeros(len(v), 3, requires_grad=True) for s, v in self.views.items()}
         self.pose_opt = None
-        if c.refine_poses and c.poses_uncertain:
+        if c.refines_poses:
             self.pose_opt = torch.optim.Adam(
                 [{"params": list(self.pose_rot.values()), "lr": c.lr_pose_rotation},
                  {"params": list(self.pose_trans.values()), "lr": c.lr_pose_translation * self.extent}], eps=1e-15)
@@ -123,11 +123,12 @@ class Trainer:
         m = self.model
         means, quats = m.posed(other, mode)
         if pose is not None:
-            moved_m, moved_q = gaussians_for_corrected_camera(means, quats, view.viewmat, pose)
+            A, q = camera_move(view.viewmat, pose)
+            moved_m, moved_q = move_gaussians(means, quats, A, q)
             if other:
                 # The other state's camera is told by the static part alone: a moving part's pixels
                 # would otherwise move the camera to fit the part's (still wrong) motion.
-                still_m, still_q = gaussians_for_corrected_camera(means, quats, view.viewmat, pose.detach())
+                still_m, still_q = move_gaussians(means, quats, A.detach(), q.detach())
                 static = (m.hard_labels() == m.static)[:, None]
                 moved_m = torch.where(static, moved_m, still_m)
                 moved_q = torch.where(static, moved_q, still_q)

@@ -107,6 +107,10 @@ class Camera:
             v = self.K[1, 1] * pc[:, 1] / z + self.K[1, 2]
         return np.stack([u, v], axis=-1), z
 
+    def moved(self, C: np.ndarray) -> "Camera":
+        """The same camera moved by the world-side rigid transform ``C`` (4,4): ``c2w <- C @ c2w``."""
+        return Camera(K=self.K.copy(), c2w=np.asarray(C) @ self.c2w, width=self.width, height=self.height)
+
     def scaled(self, factor: float) -> "Camera":
         """The same camera for an image resized by ``factor`` (e.g. 0.5 halves width and height)."""
         w, h = int(round(self.width * factor)), int(round(self.height * factor))

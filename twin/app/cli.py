@@ -205,7 +205,7 @@ def reconstruct(
     if corrected_capture is not None:
         pipeline.check_out(corrected_capture, capture, masks, out)
     cap = pipeline.load_capture(capture)  # test views and gt/ are never read here
-    if cfg.poses_uncertain and cfg.register_views:
+    if cfg.registers_views:
         with _status("registering the camera poses"):
             cap = pipeline.register_poses(cap, cfg, seed)
     with _status("finding the part labels"):
@@ -214,7 +214,7 @@ def reconstruct(
         task = prog.add_task("reconstructing", total=cfg.warmup_steps + cfg.soft_steps + cfg.hard_steps)
         rec = pipeline.run_reconstruction(cap, part_labels, cfg, device, seed, _stage_reporter(prog, task), out)
     if corrected_capture is not None:
-        pipeline.write_corrected_capture(pipeline.load_capture(capture), rec.log, corrected_capture)
+        pipeline.write_corrected_capture(cap, rec.log, corrected_capture)
     dt = rec.seconds
     tw = rec.twin
     summary = {"out": str(out), "name": tw.name, "parts": len(tw.parts), "canonical_state": tw.canonical_state,
