@@ -25,6 +25,14 @@ class ReconConfig:
     canonical: Literal["auto", "start", "end"] = "auto"  # "auto": the state with better visibility
     motion_init: bool = True  # register each part's points between the states before training
     refine_motion: bool = True  # after training, register each part's depth between the states from the learned motion
+    # When motions fit a part's geometry alike (a symmetric slab's turn and its mirror), what decides:
+    # recon.motion_init.TieBreak (matches, then the hinge's attachment, then colours).
+    tie_fitness: float = 0.02  # ICP fitness within this of the best's ties
+    tie_rmse: float = 0.25  # ... and inlier RMSE within this fraction of the best's
+    tie_match_gate: float = 0.01  # x extent (at least 1 cm): a match agrees with a motion within this
+    tie_match_margin: int = 3  # a motion agreeing with this many fewer matches (and at most half) is dropped
+    tie_attach_margin: float = 0.1  # x part size: a turn's line further than this beyond the nearest-passing one's is dropped
+    tie_min_turn_deg: float = 10.0  # a smaller turn has no line to place
     # ------------------------------------------------------------------ camera poses (recon/poses.py)
     # The poses are refined only when the capture states them uncertain (pose_sigma_deg / _mm > 0,
     # `twin reconstruct --pose-noise-deg/--pose-noise-mm`): refining exact poses only adds error.
@@ -163,6 +171,13 @@ class ReconConfig:
 
     def with_(self, **kw) -> "ReconConfig":
         return replace(self, **kw)
+
+    def tie_break(self):
+        """The :class:`recon.motion_init.TieBreak` of these fields."""
+        from recon.motion_init import TieBreak
+
+        return TieBreak(self.tie_fitness, self.tie_rmse, self.tie_match_gate, self.tie_match_margin,
+                        self.tie_attach_margin, self.tie_min_turn_deg)
 
     def to_json(self) -> dict:
         return asdict(self)

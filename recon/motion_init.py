@@ -123,27 +123,87 @@ def icp(src: np.ndarray, dst: np.ndarray, init: np.ndarray, max_dist: float, vox
     return np.asarray(result), float(final.fitness), float(final.inlier_rmse)
 
 
-# Two ICP results fit the geometry equally well -- a symmetric slab's true turn and its mirror --
-# when their fitness is within TIE_FITNESS and the inlier RMSE within TIE_RMSE (relative) of the
-# best's: sampling moves those figures by far less. Only then do colours decide.
-TIE_FITNESS = 0.02
-TIE_RMSE = 0.25
+@dataclass(frozen=True)
+class TieBreak:
+    """When several rigid motions fit a part's geometry equally well, and what decides between them.
+
+    A box-like part -- a door slab, a lid, a drawer -- maps onto itself under half a turn about its
+    principal axes, so its true motion and that motion after such a flip (the *mirror*: a door turned
+    by 180 - a degrees about its own centre line instead of a degrees about its hinge) fit the end
+    state's points alike. The evidence that breaks the symmetry, strongest first:
+
+    1. the lifted feature matches of the part: a motion that agrees with clearly fewer of them
+       (``match_margin`` fewer and at most half as many as the best, each within ``match_gate`` x
+       object extent, at least 1 cm) is dropped;
+    2. attachment: a part turns about a hinge that sits on the object -- the line of a turn spans the
+       part and passes by another part's surface. A turn whose line passes further from every other
+       part than the nearest-passing turn's by more than ``attach_margin`` x the part's size is
+       dropped (a turn under ``min_turn_deg`` has no line to place and counts as attached);
+    3. colours, then the smallest motion (:func:`_pick`).
+
+    Attributes:
+        fitness, rmse: two ICP results tie when their fitness differs by at most ``fitness`` and the
+            inlier RMSE by at most ``rmse`` (relative) of the best's: sampling moves those figures by
+            far less.
+    """
+
+    fitness: float = 0.02
+    rmse: float = 0.25
+    match_gate: float = 0.01
+    match_margin: int = 3
+    attach_margin: float = 0.1
+    min_turn_deg: float = 10.0
+
+
+def half_turns(points: np.ndarray) -> list[np.ndarray]:
+    """The (4,4) half turns about the (N,3) points' three principal axes through their centroid: the
+    motions that map a box-like part onto itself."""
+    c = points.mean(0)
+    axes = np.linalg.svd(points[:: max(1, len(points) // 5000)] - c, full_matrices=False)[2]
+    out = []
+    for ax in axes:
+        F = np.eye(4)
+        F[:3, :3] = Rotation.from_rotvec(np.pi * ax / np.linalg.norm(ax)).as_matrix()
+        F[:3, 3] = c - F[:3, :3] @ c
+        out.append(F)
+    return out
+
+
+def match_support(T: np.ndarray, matches: Matches | None, gate: float) -> int:
+    """How many lifted matches (canonical ``p`` -> other ``q``) the (4,4) motion ``T`` moves to within ``gate`` (m)."""
+    if matches is None or not len(matches):
+        return 0
+    return int((np.linalg.norm(matches.p @ T[:3, :3].T + T[:3, 3] - matches.q, axis=1) < gate).sum())
+
+
+def hinge_reach(T: np.ndarray, part: np.ndarray, others: np.ndarray, min_turn_deg: float) -> float:
+    """Distance (m) from the line a (4,4) motion ``T`` turns the (N,3) ``part`` points about, where the
+    line spans the part, to the nearest of the (K,3) ``others`` points (the other parts, same state);
+    0 for a turn under ``min_turn_deg``."""
+    from scipy.spatial import cKDTree
+
+    if np.degrees(geodesic_angle(T[:3, :3], np.eye(3))) < min_turn_deg or len(others) == 0:
+        return 0.0
+    p, u = hinge_axis(T[:3, :3], T[:3, 3])
+    s = (part - p) @ u
+    line = p + np.linspace(s.min(), s.max(), 64)[:, None] * u
+    return float(cKDTree(others).query(line)[0].min())
 
 
 def estimate_part_motion(clouds: dict[str, np.ndarray], canonical: str, other: str, matches: Matches | None,
                          extent: float, rng: np.random.Generator | None = None,
-                         colours: dict[str, np.ndarray] | None = None, tie_fitness: float = TIE_FITNESS,
-                         tie_rmse: float = TIE_RMSE) -> PartMotion:
+                         colours: dict[str, np.ndarray] | None = None, tie: TieBreak = TieBreak(),
+                         others: np.ndarray | None = None) -> PartMotion:
     """Rigid motion of one part from the canonical to the other state.
 
     Args:
         clouds: the part's points per state; matches: lifted matches canonical -> other that fall
             on this part in both states (may be empty); extent: object size (m) for thresholds.
-        colours: the points' colours per state. When several starts fit the geometry equally well
-            (``tie_fitness``, ``tie_rmse``: a flat door flipped by 180 degrees fits its own outline),
-            the one whose texture lines up wins, then the smallest motion. A start that fits the
-            geometry better wins whatever the colours say: shading changes with the part's
-            orientation between the states, so colour is the weaker evidence.
+        colours: the points' colours per state; others: (K,3) the other parts' points in the
+            canonical state (m). The best ICP result and its half turns (:func:`half_turns`: the
+            mirror motions of a symmetric part) are all tried; among the results that fit the
+            geometry equally well, :class:`TieBreak` says what decides. A start that fits the
+            geometry better wins whatever the rest says.
     """
     rng = rng or np.random.default_rng(0)
     src, dst = clouds[canonical], clouds[other]
@@ -183,18 +243,30 @@ def estimate_part_motion(clouds: dict[str, np.ndarray], canonical: str, other: s
         coarse.sort(key=lambda r: -r[0][1])
         inits = [r[0][0] for r in coarse[:4]]
     results = [icp(src, dst, T0, max_dist, voxel) for T0 in inits]
-    T, fit, rmse = _pick(results, src, dst, colours, canonical, other, max_dist, tie_fitness, tie_rmse)
+    best = max(results, key=lambda r: (r[1], -r[2]))[0]
+    results += [icp(src, dst, best @ F, max_dist, voxel) for F in half_turns(src)]
+    gate = max(0.01, tie.match_gate * extent)
+    T, fit, rmse = _pick(results, src, dst, colours, canonical, other, max_dist, tie, matches, others, gate)
     t_fit, t_rmse, t_best = translation_fit(src, dst, T[:3, 3] + T[:3, :3] @ src.mean(0) - src.mean(0),
                                              max_dist, voxel)
     return PartMotion(T[:3, :3].copy(), T[:3, 3].copy(), fit, rmse, n_m, t_fit, t_rmse, t_best)
 
 
-def _pick(results, src, dst, colours, canonical, other, max_dist, tie_fitness: float = TIE_FITNESS,
-          tie_rmse: float = TIE_RMSE):
+def _pick(results, src, dst, colours, canonical, other, max_dist, tie: TieBreak = TieBreak(),
+          matches: Matches | None = None, others: np.ndarray | None = None, gate: float = 0.01):
     """Best ICP result ``(T, fitness, rmse)``: the best fit to the geometry (highest fitness, then lowest
-    RMSE); among results that tie with it, the one whose texture lines up best, then the smallest motion."""
+    RMSE); among results that tie with it, the order of evidence of :class:`TieBreak` (matches,
+    attachment, texture), then the smallest motion."""
     best = max(results, key=lambda r: (r[1], -r[2]))
-    near = [r for r in results if r[1] >= best[1] - tie_fitness and r[2] <= best[2] * (1 + tie_rmse) + 1e-9]
+    near = [r for r in results if r[1] >= best[1] - tie.fitness and r[2] <= best[2] * (1 + tie.rmse) + 1e-9]
+    if len(near) > 1 and matches is not None and len(matches):
+        support = [match_support(r[0], matches, gate) for r in near]
+        top = max(support)
+        near = [r for r, n in zip(near, support) if not (n <= top - tie.match_margin and n <= top / 2)]
+    if len(near) > 1 and others is not None and len(others):
+        size = float(np.ptp(src, axis=0).max())
+        reach = [hinge_reach(r[0], src, others, tie.min_turn_deg) for r in near]
+        near = [r for r, d in zip(near, reach) if d <= min(reach) + tie.attach_margin * size]
     if len(near) == 1:
         return near[0]
     if colours is not None and len(colours.get(canonical, [])) == len(src):

@@ -194,7 +194,8 @@ def initial_motions(views: dict[str, list[TrainView]], labels: PartLabels, cfg: 
     """Correspondences between the states and each part's initial rigid motion (registration), the static
     part, and the matches that agree with the motions (the trajectory loss's). Appends to ``events``.
 
-    Returns ``(motions, static, traj)``: a :class:`PartMotion` per part, the static part's index, :class:`Matches`.
+    Returns ``(motions, static, traj, matches)``: a :class:`PartMotion` per part, the static part's index, the
+    :class:`Matches` of the trajectory loss, and all same-part matches after the locality filter.
     """
     raw = match_states(views[canonical], views[other], cfg.traj_neighbour_views, cfg.sift_features, cfg.sift_ratio)
     same = _same_part_matches(raw)
@@ -202,19 +203,20 @@ def initial_motions(views: dict[str, list[TrainView]], labels: PartLabels, cfg: 
     events.append(f"{len(raw)} SIFT matches between the states, {len(same)} on the same part, "
                   f"{len(filtered)} after the 3D locality filter")
     motions: list[PartMotion] = []
-    for k in range(labels.n_parts):
-        clouds, colours = part_clouds(views, k, rng=rng)
+    per_part = [part_clouds(views, k, rng=rng) for k in range(labels.n_parts)]
+    for k, (clouds, colours) in enumerate(per_part):
         mk = filtered.subset(filtered.label_p == k) if len(filtered) else None
         if cfg.motion_init:
-            motions.append(estimate_part_motion(clouds, canonical, other, mk, extent, rng, colours))
+            others = np.vstack([np.zeros((0, 3))] + [c[canonical] for i, (c, _) in enumerate(per_part) if i != k])
+            motions.append(estimate_part_motion(clouds, canonical, other, mk, extent, rng, colours, cfg.tie_break(),
+                                                others))
         else:
             motions.append(PartMotion(np.eye(3), np.zeros(3), 0.0, float("nan"), 0 if mk is None else len(mk)))
     if labels.static is not None:
         static = labels.static
     else:
-        est = motions if cfg.motion_init else [estimate_part_motion(*part_clouds(views, k, rng=rng)[:1], canonical,
-                                                                     other, None, extent, rng)
-                                               for k in range(labels.n_parts)]
+        est = motions if cfg.motion_init else [estimate_part_motion(clouds, canonical, other, None, extent, rng)
+                                               for clouds, _ in per_part]
         static = choose_static(est, extent, labels.pixel_counts())
     motions[static] = PartMotion(np.eye(3), np.zeros(3), motions[static].fitness, motions[static].rmse,
                                  motions[static].n_matches)
@@ -223,7 +225,7 @@ def initial_motions(views: dict[str, list[TrainView]], labels: PartLabels, cfg: 
     for k, mo in enumerate(motions):
         events.append(f"part {k}: initial motion {mo.angle_deg:.1f} deg, {np.linalg.norm(mo.T) * 1000:.0f} mm "
                       f"(ICP fitness {mo.fitness:.2f}, {mo.n_matches} matches){' [static]' if k == static else ''}")
-    return motions, static, traj
+    return motions, static, traj, filtered
 
 
 def training_steps(cfg: ReconConfig, n_views: int) -> int:
@@ -276,7 +278,7 @@ def reconstruct(capture: Capture, labels: PartLabels | None = None, cfg: ReconCo
 
     # ---------------------------------------------------------------- correspondences and motion init
     t0 = time.perf_counter()
-    motions, static, traj = initial_motions(views, labels, cfg, canonical, other, extent, rng, events)
+    motions, static, traj, matches = initial_motions(views, labels, cfg, canonical, other, extent, rng, events)
     timings["motion_init"] = time.perf_counter() - t0
 
     # ---------------------------------------------------------------- Gaussians and training
@@ -295,7 +297,7 @@ def reconstruct(capture: Capture, labels: PartLabels | None = None, cfg: ReconCo
                                              events if cfg.refines_poses else [])
     if cfg.refine_motion:
         t0 = time.perf_counter()
-        events += refine_motions(model, views, canonical, other, extent)
+        events += refine_motions(model, views, canonical, other, extent, matches, cfg.tie_break())
         timings["refine_motion"] = time.perf_counter() - t0
     fit = render_fit(model, views, canonical)
     events.append("fit to the training views: " + ", ".join(f"{k} {v:.4g}" for k, v in fit.items()))

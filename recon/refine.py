@@ -5,7 +5,10 @@ on a door), while the captured depth pins it down far better. After training, ev
 labelled by rendering the trained Gaussians (hard assignment), each part's depth points of the two
 states are registered by ICP starting from the learned motion -- rigid for revolute parts, a pure
 translation for prismatic ones -- and the result replaces the learned motion when it fits the
-depth at least as well.
+depth at least as well. Before that, a turning part's learned motion is tested against its mirror
+motions (:func:`recon.motion_init.half_turns`) by the evidence of :class:`recon.motion_init.TieBreak`:
+training cannot leave a mirror solution it started in (both fit the depth alike), so the test is
+repeated on what training made of the part.
 """
 
 from __future__ import annotations
@@ -15,7 +18,9 @@ import torch
 
 from recon.data import TrainView, backproject
 from recon.gaussians import ArticulatedGaussians, rotmat_to_quat
-from recon.motion_init import icp, translation_fit
+from recon.correspondence import Matches
+from recon.motion_init import TieBreak, _pick, half_turns, icp, translation_fit
+from twin.geometry import geodesic_angle
 from recon.rasterizer import rasterize
 
 
@@ -38,8 +43,13 @@ def rendered_labels(model: ArticulatedGaussians, views: dict[str, list[TrainView
 
 
 def refine_motions(model: ArticulatedGaussians, views: dict[str, list[TrainView]], canonical: str, other: str,
-                   extent: float) -> list[str]:
-    """Refine every movable part's motion in place; returns what was done, for the log."""
+                   extent: float, matches: Matches | None = None, tie: TieBreak | None = None) -> list[str]:
+    """Refine every movable part's motion in place; returns what was done, for the log.
+
+    ``matches``: the lifted matches canonical -> other (all of them, not only those that agree with
+    the initial motions); with ``tie``, a turning part whose mirror motion the evidence prefers
+    takes it (:func:`_mirror_check`).
+    """
     labels = rendered_labels(model, views, canonical)
     R, T = model.part_motion()
     R, T = R.detach().cpu().numpy(), T.detach().cpu().numpy()
@@ -58,6 +68,13 @@ def refine_motions(model: ArticulatedGaussians, views: dict[str, list[TrainView]
             continue
         T0 = np.eye(4)
         T0[:3, :3], T0[:3, 3] = R[k], T[k]
+        if tie is not None and not bool(model.prismatic[k]):
+            others = [backproject(v, torch.as_tensor((lab >= 0) & (lab != k)))[0]
+                      for v, lab in zip(views[canonical], labels[canonical])]
+            mk = matches.subset(matches.label_p == k) if matches is not None and len(matches) else None
+            T0, note = _mirror_check(src, dst, T0, np.vstack([np.zeros((0, 3))] + others), mk, extent, voxel, tie)
+            if note:
+                notes.append(f"part {k}: {note}")
         T1, accepted = T0, []
         # Coarse to fine: the coarse pass pulls the motion into the fine pass's capture range; the
         # fine pass sets the accuracy (at extent/200 a drawer's direction stays ~0.7 deg off,
@@ -87,6 +104,24 @@ def refine_motions(model: ArticulatedGaussians, views: dict[str, list[TrainView]
         else:
             notes.append(f"part {k}: learned motion kept (registration did not fit better)")
     return notes
+
+
+def _mirror_check(src: np.ndarray, dst: np.ndarray, T0: np.ndarray, others: np.ndarray, matches: Matches | None,
+                  extent: float, voxel: float, tie: TieBreak) -> tuple[np.ndarray, str]:
+    """The (4,4) motion of a part -- ``T0`` or one of its mirror motions -- that the evidence prefers.
+
+    ``src``/``dst``: (N,3) the part's depth points in the canonical / other state (m); ``others``:
+    (K,3) the other parts' canonical points. Returns the motion and a log note ("" when ``T0`` stays).
+    """
+    md = 2 * voxel
+    cands = [icp(src, dst, T0, md, voxel)] + [icp(src, dst, T0 @ F, md, voxel) for F in half_turns(src)]
+    T, fit, rmse = _pick(cands, src, dst, None, "", "", md, tie, matches, others, max(0.01, tie.match_gate * extent))
+    turned = np.degrees(geodesic_angle(T[:3, :3], cands[0][0][:3, :3]))
+    if turned < 1.0:
+        return T0, ""
+    a0, a1 = (np.degrees(geodesic_angle(M[:3, :3], np.eye(3))) for M in (T0, T))
+    return T, (f"learned motion ({a0:.1f} deg) replaced by its mirror ({a1:.1f} deg, ICP fitness {fit:.3f}): "
+               f"the matches or the hinge's attachment contradict it")
 
 
 def _fitness(src: np.ndarray, dst: np.ndarray, T: np.ndarray, max_dist: float, voxel: float) -> tuple[float, float]:
