@@ -27,6 +27,7 @@ class ReconConfig:
     refine_motion: bool = True  # after training, register each part's depth between the states from the learned motion
     # When motions fit a part's geometry alike (a symmetric slab's turn and its mirror), what decides:
     # recon.motion_init.TieBreak (matches, then the hinge's attachment, then colours).
+    tie_mirrors: bool = True  # also try each part's mirror motions (half turns about its principal axes)
     tie_fitness: float = 0.02  # ICP fitness within this of the best's ties
     tie_rmse: float = 0.25  # ... and inlier RMSE within this fraction of the best's
     tie_match_gate: float = 0.01  # x extent (at least 1 cm): a match agrees with a motion within this
@@ -176,7 +177,7 @@ class ReconConfig:
         """The :class:`recon.motion_init.TieBreak` of these fields."""
         from recon.motion_init import TieBreak
 
-        return TieBreak(self.tie_fitness, self.tie_rmse, self.tie_match_gate, self.tie_match_margin,
+        return TieBreak(self.tie_mirrors, self.tie_fitness, self.tie_rmse, self.tie_match_gate, self.tie_match_margin,
                         self.tie_attach_margin, self.tie_min_turn_deg)
 
     def to_json(self) -> dict:

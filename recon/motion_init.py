@@ -142,11 +142,13 @@ class TieBreak:
     3. colours, then the smallest motion (:func:`_pick`).
 
     Attributes:
+        mirrors: also try each part's mirror motions (:func:`half_turns` of the best fit).
         fitness, rmse: two ICP results tie when their fitness differs by at most ``fitness`` and the
             inlier RMSE by at most ``rmse`` (relative) of the best's: sampling moves those figures by
             far less.
     """
 
+    mirrors: bool = True
     fitness: float = 0.02
     rmse: float = 0.25
     match_gate: float = 0.01
@@ -244,7 +246,8 @@ def estimate_part_motion(clouds: dict[str, np.ndarray], canonical: str, other: s
         inits = [r[0][0] for r in coarse[:4]]
     results = [icp(src, dst, T0, max_dist, voxel) for T0 in inits]
     best = max(results, key=lambda r: (r[1], -r[2]))[0]
-    results += [icp(src, dst, best @ F, max_dist, voxel) for F in half_turns(src)]
+    if tie.mirrors:
+        results += [icp(src, dst, best @ F, max_dist, voxel) for F in half_turns(src)]
     gate = max(0.01, tie.match_gate * extent)
     T, fit, rmse = _pick(results, src, dst, colours, canonical, other, max_dist, tie, matches, others, gate)
     t_fit, t_rmse, t_best = translation_fit(src, dst, T[:3, 3] + T[:3, :3] @ src.mean(0) - src.mean(0),

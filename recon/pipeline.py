@@ -203,20 +203,22 @@ def initial_motions(views: dict[str, list[TrainView]], labels: PartLabels, cfg: 
     events.append(f"{len(raw)} SIFT matches between the states, {len(same)} on the same part, "
                   f"{len(filtered)} after the 3D locality filter")
     motions: list[PartMotion] = []
-    per_part = [part_clouds(views, k, rng=rng) for k in range(labels.n_parts)]
+    base = int(rng.integers(1 << 31))
+    part_rngs = [np.random.default_rng([base, k]) for k in range(labels.n_parts)]  # one stream per part
+    per_part = [part_clouds(views, k, rng=part_rngs[k]) for k in range(labels.n_parts)]
     for k, (clouds, colours) in enumerate(per_part):
         mk = filtered.subset(filtered.label_p == k) if len(filtered) else None
         if cfg.motion_init:
             others = np.vstack([np.zeros((0, 3))] + [c[canonical] for i, (c, _) in enumerate(per_part) if i != k])
-            motions.append(estimate_part_motion(clouds, canonical, other, mk, extent, rng, colours, cfg.tie_break(),
+            motions.append(estimate_part_motion(clouds, canonical, other, mk, extent, part_rngs[k], colours, cfg.tie_break(),
                                                 others))
         else:
             motions.append(PartMotion(np.eye(3), np.zeros(3), 0.0, float("nan"), 0 if mk is None else len(mk)))
     if labels.static is not None:
         static = labels.static
     else:
-        est = motions if cfg.motion_init else [estimate_part_motion(clouds, canonical, other, None, extent, rng)
-                                               for clouds, _ in per_part]
+        est = motions if cfg.motion_init else [estimate_part_motion(clouds, canonical, other, None, extent, r)
+                                               for (clouds, _), r in zip(per_part, part_rngs)]
         static = choose_static(est, extent, labels.pixel_counts())
     motions[static] = PartMotion(np.eye(3), np.zeros(3), motions[static].fitness, motions[static].rmse,
                                  motions[static].n_matches)
@@ -261,7 +263,8 @@ def reconstruct(capture: Capture, labels: PartLabels | None = None, cfg: ReconCo
     cfg = cfg or ReconConfig()
     t_start = time.perf_counter()
     torch.manual_seed(seed)
-    rng = np.random.default_rng(seed)
+    # One stream per stage (and per part within a stage): a change in one stage does not reshuffle the others.
+    rng_motion, rng_gaussians = (np.random.default_rng([seed, stage]) for stage in (1, 2))
     labels = labels or labels_from_capture(capture)
     if labels.n_parts < 2:
         raise InputError(capture.root, "the part labels hold fewer than 2 parts: nothing articulates")
@@ -278,11 +281,11 @@ def reconstruct(capture: Capture, labels: PartLabels | None = None, cfg: ReconCo
 
     # ---------------------------------------------------------------- correspondences and motion init
     t0 = time.perf_counter()
-    motions, static, traj, matches = initial_motions(views, labels, cfg, canonical, other, extent, rng, events)
+    motions, static, traj, matches = initial_motions(views, labels, cfg, canonical, other, extent, rng_motion, events)
     timings["motion_init"] = time.perf_counter() - t0
 
     # ---------------------------------------------------------------- Gaussians and training
-    means, cols, logits, scales, quats = init_gaussians(views[canonical], labels.n_parts, cfg, rng, dev)
+    means, cols, logits, scales, quats = init_gaussians(views[canonical], labels.n_parts, cfg, rng_gaussians, dev)
     model = ArticulatedGaussians(means, cols, logits, scales, cfg.init_opacity, static,
                                  np.stack([m.R for m in motions]), np.stack([m.T for m in motions]), quats).to(dev)
     trainer = Trainer(model, views, canonical, other, cfg, extent, traj, motions, seed)

@@ -68,7 +68,7 @@ def refine_motions(model: ArticulatedGaussians, views: dict[str, list[TrainView]
             continue
         T0 = np.eye(4)
         T0[:3, :3], T0[:3, 3] = R[k], T[k]
-        if tie is not None and not bool(model.prismatic[k]):
+        if tie is not None and tie.mirrors and not bool(model.prismatic[k]):
             others = [backproject(v, torch.as_tensor((lab >= 0) & (lab != k)))[0]
                       for v, lab in zip(views[canonical], labels[canonical])]
             mk = matches.subset(matches.label_p == k) if matches is not None and len(matches) else None

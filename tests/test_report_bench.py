@@ -154,3 +154,25 @@ def test_a_ray_client_address_is_tried_three_times_then_named_in_the_error():
     with pytest.raises(InputError):
         _connect(rt, None)
     assert rt.calls == 1
+
+
+def test_the_held_out_report_pool_uses_no_tuning_seed_and_covers_the_classes_it_claims():
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    import heldout
+
+    from twin.synth.categories import CATEGORIES
+
+    pool = heldout.report_pool(60, 6)
+    assert len(pool) == 66 and not heldout.tuning_check(pool)
+    assert len({it.seed for it in pool}) == len(pool)  # no seed reused
+    assert {it.category for it in pool} == set(CATEGORIES) | {"oblique_door"}
+    assert sum(it.one_colour for it in pool) == 33
+    assert {it.parts for it in pool if it.category == "storage"} == {2, 4, 5, 6, 7}
+    assert sum(it.parts >= 4 for it in pool) >= 20  # the many-part objects, where discovery fails
+    assert all(2 <= it.parts <= 7 for it in pool)
+    assert all(4.0 <= it.tilt_deg <= 25.0 for it in pool if it.category == "oblique_door")
+    with pytest.raises(ValueError):
+        heldout.report_pool(4, 0, start=5)

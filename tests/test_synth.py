@@ -102,6 +102,28 @@ def test_no_masks_writes_no_semantic_folder(make_capture):
     assert not list(cap.glob("*/*/semantic"))
 
 
+def test_one_colour_paints_every_part_alike_but_keeps_the_textures(make_capture):
+    from twin.capture import load_capture
+
+    plain = load_capture(make_capture("storage_hue", "storage", 3, seed=5, views=4, test_views=1, resolution=64))
+    one = load_capture(make_capture("storage_one", "storage", 3, seed=5, views=4, test_views=1, resolution=64,
+                                    one_colour=True))
+
+    def mean_colour_per_part(cap):
+        cols = {}
+        for v in cap.train("start"):
+            for k in np.unique(v.labels[v.labels >= 0]):
+                cols.setdefault(int(k), []).append(v.rgb[v.labels == k])
+        return {k: np.vstack(c) for k, c in cols.items()}
+
+    hue, mono = mean_colour_per_part(plain), mean_colour_per_part(one)
+    chroma = lambda c: c / np.maximum(c.sum(1, keepdims=True), 1e-6)  # noqa: E731 - brightness-free colour
+    spread = lambda d: np.ptp([chroma(c).mean(0) for c in d.values()], axis=0).max()  # noqa: E731
+    assert spread(hue) > 0.05 and spread(mono) < 0.01
+    assert all(chroma(c).std(0).max() < 0.02 for c in mono.values())  # one hue on each part...
+    assert all((c.mean(1)).std() > 0.01 for c in mono.values())  # ...with its texture's brightness
+
+
 def test_cli_list_and_bad_parts(capsys):
     from twin.app.cli import main
 

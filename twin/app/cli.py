@@ -111,6 +111,7 @@ def synth(
     pose_noise_deg: float = typer.Option(0.0, "--pose-noise-deg", help="Camera rotation error std written to the capture (deg)."),
     pose_noise_mm: float = typer.Option(0.0, "--pose-noise-mm", help="Camera position error std written to the capture (mm)."),
     pose_drift: bool = typer.Option(False, "--pose-drift", help="The pose error drifts along the camera path (a random walk reaching the stds at the last view), as SLAM does; otherwise independent per view."),
+    one_colour: bool = typer.Option(False, "--one-colour", help="Paint every part the first part's colour (no part-coded hue; textures stay)."),
     paper: bool = typer.Option(False, "--paper", help="The MPArt-90 protocol: 800x800, 100 train + 20 test views per state."),
     scale: float = typer.Option(1.0, "--scale", help="The URDF's lengths times this, to metres (dataset models are size-normalised)."),
     list_: bool = typer.Option(False, "--list", help="Print the category names, one per line, and exit."),
@@ -132,7 +133,7 @@ def synth(
     base = SynthOptions.paper() if paper else SynthOptions()
     opts = SynthOptions(views=views or base.views, test_views=base.test_views if test_views is None else test_views,
                         resolution=resolution or base.resolution, masks=masks, depth_noise_mm=depth_noise,
-                        depth_holes=depth_holes, pose_noise_deg=pose_noise_deg, pose_noise_mm=pose_noise_mm, pose_drift=pose_drift, seed=seed)
+                        depth_holes=depth_holes, pose_noise_deg=pose_noise_deg, pose_noise_mm=pose_noise_mm, pose_drift=pose_drift, one_colour=one_colour, seed=seed)
     for name, val, lo in (("--views", opts.views, 1), ("--test-views", opts.test_views, 0), ("--resolution", opts.resolution, 16)):
         if val < lo:
             raise TwinError(f"{name}: got {val}; expected at least {lo}")

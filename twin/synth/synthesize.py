@@ -42,6 +42,8 @@ class SynthOptions:
         pose_drift: the pose error is a random walk along the camera path (views ordered by azimuth
             around the object, as a hand-held scan goes round it; the first is exact), as SLAM and
             visual odometry drift, reaching the stds at the last view; otherwise independent per view.
+        one_colour: every part painted the first part's colour (each keeps its own texture): no
+            part-coded hue separates the parts, as on a real object made of one material.
         merge_p, split_p: per-view probability that an inconsistent mask merges two parts / splits one.
         seed: seeds cameras, noise and mask scrambling (the object has its own seed).
     """
@@ -55,6 +57,7 @@ class SynthOptions:
     pose_noise_deg: float = 0.0
     pose_noise_mm: float = 0.0
     pose_drift: bool = False
+    one_colour: bool = False
     merge_p: float = 0.15
     split_p: float = 0.15
     angle_x: float = 0.8
@@ -253,9 +256,24 @@ def write_ground_truth(twin: Twin, gt: Path) -> None:
     write_source_urdf(twin, gt / "urdf")
 
 
+def one_coloured(twin: Twin) -> Twin:
+    """A copy of ``twin`` whose parts all have its first part's colour (part colour and vertex colours)."""
+    import copy
+
+    out = copy.deepcopy(twin)
+    colour = tuple(out.parts[0].color)
+    for p in out.parts:
+        p.color = colour
+        if p.trimesh is not None:
+            p.trimesh.visual.vertex_colors = np.tile(np.array([*colour, 1.0]) * 255, (len(p.trimesh.vertices), 1)).astype(np.uint8)
+    return out
+
+
 def synthesize(twin: Twin, out: str | Path, opts: SynthOptions, overwrite: bool = True,
                progress: Callable[[int, int], None] | None = None) -> Path:
     """Render ``twin`` and write capture + ground truth to ``out`` (all or nothing)."""
+    if opts.one_colour:
+        twin = one_coloured(twin)
     capture = render_capture(twin, opts, progress)
     with atomic_directory(out, overwrite=overwrite) as tmp:
         write_capture_into(capture, tmp)

@@ -1,0 +1,69 @@
+"""The held-out protocol: which objects tune the method and which report on it.
+
+Tuning (development, debugging, threshold choices, regression cases named in tests) uses object
+seeds 0-99 only. Reported figures come from the report pool: seeds from 100 up, never looked at
+while a rule was being chosen. A figure measured on a tuning seed is labelled as such wherever it
+appears (docs say which pool a table is on).
+
+The report pool covers every procedural category (2-7 parts where the category allows), half of
+the objects painted one colour for all parts (``twin synth --one-colour``: no part-coded hue), and
+doors on oblique hinges (:mod:`twin.synth.oblique`, tilts drawn per seed, half one colour).
+
+    from heldout import report_pool
+    for item in report_pool(60): ...
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+TUNING_SEEDS = range(0, 100)
+REPORT_SEED_START = 100
+
+
+@dataclass(frozen=True)
+class PoolItem:
+    """One object of a pool. ``category`` is a procedural category or ``"oblique_door"``."""
+
+    category: str
+    parts: int
+    seed: int
+    one_colour: bool
+    tilt_deg: float = 0.0
+
+    @property
+    def name(self) -> str:
+        tag = "_1c" if self.one_colour else ""
+        tilt = f"_tilt{self.tilt_deg:.0f}" if self.category == "oblique_door" else ""
+        return f"{self.category}{tilt}_{self.parts}p_s{self.seed}{tag}"
+
+
+def report_pool(n_procedural: int = 60, n_oblique: int = 6, start: int = REPORT_SEED_START) -> list[PoolItem]:
+    """``n_procedural`` objects -- every category with its fewest and its most parts (up to 7), then
+    4-7-part objects of the categories that have them -- seeds from ``start``, every other object
+    one colour; then ``n_oblique`` oblique doors (tilt 4-25 degrees drawn from the seed, every
+    other one colour)."""
+    from twin.synth.categories import CATEGORIES
+
+    if start < REPORT_SEED_START:
+        raise ValueError(f"report seeds start at {REPORT_SEED_START}; seeds below are for tuning")
+    cats = list(CATEGORIES)
+    counts = {c: [p for p in CATEGORIES[c][1] if 2 <= p <= 7] for c in cats}
+    # Every category twice (its fewest and its most parts), then the categories with 4 or more
+    # parts in turn, their counts from 4 to 7 in turn: the many-part objects are where discovery fails.
+    plan = [(c, counts[c][0]) for c in cats] + [(c, counts[c][-1]) for c in cats]
+    many = [(c, p) for p in range(4, 8) for c in cats if p in counts[c]]
+    plan += [many[i % len(many)] for i in range(max(0, n_procedural - len(plan)))]
+    items = [PoolItem(c, p, start + i, one_colour=bool(i % 2)) for i, (c, p) in enumerate(plan[:n_procedural])]
+    for i in range(n_oblique):
+        seed = start + n_procedural + i
+        tilt = float(np.random.default_rng([seed, 11]).uniform(4.0, 25.0))
+        items.append(PoolItem("oblique_door", 2, seed, one_colour=bool(i % 2), tilt_deg=round(tilt, 1)))
+    return items
+
+
+def tuning_check(items: list[PoolItem]) -> list[PoolItem]:
+    """The items whose seed is a tuning seed (a report must have none)."""
+    return [it for it in items if it.seed in TUNING_SEEDS]
