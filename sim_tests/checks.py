@@ -37,6 +37,17 @@ class Thresholds:
     render_depth: float = 0.003  # m, median rendered vs captured depth (the visual surface where the sensor saw it)
     render_iou: float = 0.97  # silhouette IoU, rendered vs captured (at least)
     render_psnr: float = 20.0  # dB, colour inside the captured mask (at least)
+    # Each moving part posed at each observed state, seen from the capture's cameras: the fraction of
+    # its pixels where the sensor saw through it (captured surface further than part_depth_margin
+    # behind it, or background) -- the part is where the object was not.
+    part_free_space: float = 0.1
+    part_depth_margin: float = 0.01  # m, or 2 % of the depth where more (sensor noise grows with depth)
+    # A hinge sits on the object: where a revolute joint's line spans its child, it passes within this
+    # fraction of the child's swing radius of the parent's surface. A hinge on the child's edge is at ~0,
+    # a line through the child's middle at ~1 (a door turning about its own centre line, away from the
+    # cabinet: a mirror solution, not a hinge); half way between tells them apart.
+    hinge_reach: float = 0.5
+    hinge_gap: float = 0.005  # m: a line this close to the parent is on it, however small the child (a knob)
     min_mass: float = 1e-4  # kg for a moving body
     rollout_s: float = 2.0  # s
     sweep_step: dict = field(default_factory=lambda: {"revolute": math.radians(5.0), "prismatic": 0.01})  # rad, m
@@ -257,6 +268,132 @@ def check_depth(sim, capture, report: Report, tol: Thresholds = DEFAULT) -> None
         report.add(measured("depth_median", sim.name, med, tol.depth_median, "m",
                             f"{state}: {len(pts)} captured depth points to the posed visual meshes"))
         report.add(measured("depth_p95", sim.name, p95, tol.depth_p95, "m", f"{state}: 95th percentile"))
+
+
+def part_free_space(sim, views_by_state: dict, states: dict[str, dict[str, float]], bodies: set[str],
+                    tol: Thresholds = DEFAULT, stride: int = 2) -> dict[str, tuple[float, int, str]]:
+    """Per body of ``bodies``: (worst fraction of its pixels the capture saw through, its pixels, the state).
+
+    ``views_by_state``: capture views (:class:`twin.capture.View`) per state. Each view's pixels (every
+    ``stride``-th row and column) are cast against the export's visual meshes posed at the state; a pixel
+    whose first hit is the body counts where the capture is unambiguous there -- background more than
+    2 px from the captured mask, or depth whose 3x3 neighbourhood spans less than the margin (depth
+    edges are left out: a surface a pixel off is not a wrong part). It is *seen through* when the
+    background shows or the captured depth lies further than the margin behind the hit.
+    """
+    from scipy import ndimage
+
+    from twin.deps import open3d
+
+    o3d = open3d()
+    out: dict[str, tuple[float, int, str]] = {}
+    for state, views in views_by_state.items():
+        cfg = states.get(state)
+        if cfg is None or not views:
+            continue
+        scene, names = o3d.t.geometry.RaycastingScene(), []
+        for body, m in sim.body_visual_meshes(cfg):
+            scene.add_triangles(o3d.core.Tensor(np.asarray(m.vertices, np.float32)),
+                                o3d.core.Tensor(np.asarray(m.faces, np.uint32)))
+            names.append(body)
+        seen, through = {b: 0 for b in bodies}, {b: 0 for b in bodies}
+        for v in views:
+            o, d = v.camera.pixel_rays()
+            o, d = o[::stride, ::stride], d[::stride, ::stride]
+            hit = scene.cast_rays(o3d.core.Tensor(np.concatenate([o, d], -1).reshape(-1, 6).astype(np.float32)))
+            t = hit["t_hit"].numpy().reshape(o.shape[:2])  # the rays' z is 1: t is camera depth (m)
+            gid = hit["geometry_ids"].numpy().reshape(o.shape[:2]).astype(np.int64)
+            mask = v.mask
+            depth = np.where(mask, v.depth, 0.0)
+            bg = ndimage.distance_transform_edt(~mask) > 2.0
+            valid = ndimage.minimum_filter((depth > 0).astype(np.uint8), 3) > 0
+            span = ndimage.maximum_filter(depth, 3) - ndimage.minimum_filter(np.where(depth > 0, depth, np.inf), 3)
+            margin = np.maximum(tol.part_depth_margin, 0.02 * depth)
+            sure = (bg | (valid & (span < margin)))[::stride, ::stride]
+            cap_d, marg = depth[::stride, ::stride], margin[::stride, ::stride]
+            is_through = bg[::stride, ::stride] | (cap_d > t + marg)
+            for i, body in enumerate(names):
+                if body not in bodies:
+                    continue
+                on = np.isfinite(t) & (gid == i) & sure
+                seen[body] += int(on.sum())
+                through[body] += int((on & is_through).sum())
+        for b in bodies:
+            frac = through[b] / seen[b] if seen[b] else 0.0
+            if b not in out or frac > out[b][0]:
+                out[b] = (frac, seen[b], state)
+    return out
+
+
+def check_part_depth(sim, capture_dir, states: dict[str, dict[str, float]], report: Report,
+                     tol: Thresholds = DEFAULT, max_views: int = 8) -> None:
+    """Each moving part at each observed state against the capture's views (:func:`part_free_space`)."""
+    from twin.capture import load_capture
+
+    cap = load_capture(capture_dir, labels=False)
+    views = {}
+    for s in ("start", "end"):
+        vs = cap.views.get(s, {}).get("test") or cap.views.get(s, {}).get("train") or []
+        views[s] = vs[:: max(1, len(vs) // max_views)][:max_views]
+    joints = sim.joints()
+    moving = set().union(*[_subtree(joints, j.child) for j in joints if j.type in ("revolute", "prismatic")] or [set()])
+    if not moving:
+        return
+    res = part_free_space(sim, views, states, moving, tol)
+    body, (frac, n, state) = max(res.items(), key=lambda kv: kv[1][0])
+    report.add(measured("part_depth", sim.name, frac, tol.part_free_space, "",
+                        f"worst moving part {body} at {state}: {100 * frac:.1f} % of its {n} pixels seen through "
+                        f"by the capture; " + ", ".join(f"{b} {100 * r[0]:.1f} %" for b, r in sorted(res.items()))))
+
+
+def hinge_reaches(sim, samples: int = 5000, seed: int = 0) -> dict[str, tuple[float, float]]:
+    """Per revolute joint with a known anchor: (distance (m) from its line, where the line spans the
+    child's surface, to the parent's surface; the child's swing radius (m), its furthest surface
+    point from the line), at q = 0 from the visual meshes."""
+    from scipy.spatial import cKDTree
+    import trimesh
+
+    meshes: dict[str, list] = {}
+    for body, m in sim.body_visual_meshes({}):
+        meshes.setdefault(body, []).append(m)
+
+    def surface(body):
+        ms = meshes.get(body, [])
+        if not ms:
+            return np.zeros((0, 3))
+        merged = trimesh.util.concatenate(ms)
+        return np.asarray(trimesh.sample.sample_surface(merged, samples, seed=seed)[0]) if merged.area > 0 else merged.vertices
+
+    out = {}
+    for j in sim.joints():
+        if j.type != "revolute" or j.anchor is None:
+            continue
+        child, parent = surface(j.child), surface(j.parent)
+        if not len(child) or not len(parent):
+            continue
+        u = np.asarray(j.axis, float) / np.linalg.norm(j.axis)
+        s = (child - j.anchor) @ u
+        radius = float(np.linalg.norm((child - j.anchor) - np.outer(s, u), axis=1).max())
+        line = j.anchor + np.linspace(s.min(), s.max(), 64)[:, None] * u
+        out[j.name] = (float(cKDTree(parent).query(line)[0].min()), radius)
+    return out
+
+
+def check_hinges(sim, report: Report, tol: Thresholds = DEFAULT) -> None:
+    """Every revolute joint's line passes by its parent (:func:`hinge_reaches`): its distance beyond
+    ``tol.hinge_gap`` over the child's swing radius is at most ``tol.hinge_reach``."""
+    if not hasattr(sim, "body_visual_meshes"):
+        return
+    res = hinge_reaches(sim)
+    if not res:
+        return
+    def ratio(r):
+        return max(0.0, r[0] - tol.hinge_gap) / max(r[1], 1e-9)
+
+    name, (reach, radius) = max(res.items(), key=lambda kv: ratio(kv[1]))
+    report.add(measured("hinge_attachment", sim.name, ratio((reach, radius)), tol.hinge_reach, "x swing radius",
+                        f"worst {name}: its line passes {100 * reach:.1f} cm from its parent, the child swings "
+                        f"{100 * radius:.1f} cm about it"))
 
 
 def check_render(sim, capture_dir, states: dict[str, dict[str, float]], report: Report,

@@ -46,7 +46,7 @@ class MujocoSim(Simulator):
             lo, hi = (m.jnt_range[j] if m.jnt_limited[j] else (-np.inf, np.inf))
             eff = float(m.jnt_actfrcrange[j][1]) if m.jnt_actfrclimited[j] else None
             out.append(JointInfo(m.joint(j).name, kind, m.body(m.body_parentid[b]).name, m.body(b).name,
-                                 d.xaxis[j].copy(), float(lo), float(hi), eff))
+                                 d.xaxis[j].copy(), float(lo), float(hi), eff, d.xanchor[j].copy()))
         for b in range(1, m.nbody):
             if b not in jointed and m.body_parentid[b] != 0:
                 out.append(JointInfo(f"fixed:{m.body(b).name}", "fixed", m.body(m.body_parentid[b]).name,
@@ -89,6 +89,10 @@ class MujocoSim(Simulator):
 
     def visual_meshes(self, config: dict[str, float]):
         """World-space visual meshes (trimesh) at ``config``, one per visual mesh geom."""
+        return [mesh for _, mesh in self.body_visual_meshes(config)]
+
+    def body_visual_meshes(self, config: dict[str, float]):
+        """``(body name, world-space trimesh)`` of every visual mesh geom at ``config``."""
         import trimesh
 
         self._set(config)
@@ -101,7 +105,8 @@ class MujocoSim(Simulator):
                 continue
             v = m.mesh_vert[m.mesh_vertadr[mid]: m.mesh_vertadr[mid] + m.mesh_vertnum[mid]]
             f = m.mesh_face[m.mesh_faceadr[mid]: m.mesh_faceadr[mid] + m.mesh_facenum[mid]]
-            out.append(trimesh.Trimesh(v @ d.geom_xmat[g].reshape(3, 3).T + d.geom_xpos[g], f, process=False))
+            out.append((m.body(m.geom_bodyid[g]).name,
+                        trimesh.Trimesh(v @ d.geom_xmat[g].reshape(3, 3).T + d.geom_xpos[g], f, process=False)))
         return out
 
     def collides(self, a: str, b: str) -> bool:

@@ -29,6 +29,7 @@ class JointInfo:
     lower: float
     upper: float
     effort: float | None = None
+    anchor: np.ndarray | None = None  # (3,) a world point on the axis at q = 0 (m), where the simulator gives one
 
 
 @dataclass

@@ -34,7 +34,7 @@ from typing import Callable
 import numpy as np
 
 from sim_tests.checks import (DEFAULT, Reference, Thresholds, check_contacts, check_depth, check_geometry, check_mass,
-                              check_push, check_ranges, check_render, check_replay, check_stability, check_structure,
+                              check_hinges, check_part_depth, check_push, check_ranges, check_render, check_replay, check_stability, check_structure,
                               check_sweep, norm, report_collision_pieces)
 from sim_tests.report import Check, Report, measured
 from sim_tests.simulator import Simulator
@@ -283,8 +283,10 @@ def validate(path: str | Path, twin: str | Path | object | None = None, capture:
         if "replay" in checks:
             check_replay(sim, ref, other, origins, report, tol)
             check_geometry(sim, ref, report, tol)
+            check_hinges(sim, report, tol)
             if cap_pts is not None and sim.name == "mujoco/mjcf":
                 check_depth(sim, cap_pts, report, tol)
+                check_part_depth(sim, capture, states, report, tol)
                 check_render(sim, capture, states, report, tol)
         if "mass" in checks:
             check_mass(sim, report, tol)

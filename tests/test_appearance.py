@@ -220,3 +220,23 @@ def test_validate_with_a_capture_reports_the_render_checks(gt_export):
     assert {k[0] for k in got} == {"render_depth", "render_iou", "render_psnr"}, report.table()
     assert all(c.status in ("pass", "fail") and c.simulator == "mujoco/mjcf" for c in got.values())
     assert all(c.status == "pass" for (name, _), c in got.items() if name in ("render_depth", "render_iou"))
+
+
+def test_a_moving_part_where_the_capture_saw_through_fails_part_depth(gt_export):
+    """Each moving part posed at each state against the captured views: the ground truth's parts are
+    where the sensor saw them; with the states swapped, each moved part sits where the capture shows
+    background or a surface behind it."""
+    from sim_tests import validate
+    from sim_tests.checks import check_part_depth
+    from sim_tests.mujoco_sim import MujocoSim
+    from sim_tests.report import Report
+
+    cap, out = gt_export
+    tw = Twin.load(cap / "gt" / "twin")
+    report = validate(out, capture=cap, checks=("replay",))
+    part = [c for c in report.checks if c.check == "part_depth"]
+    assert len(part) == 1 and part[0].status == "pass" and part[0].value < 0.02, report.table()
+    sim = MujocoSim(next((out / "mjcf").glob("*.xml")), "mjcf")
+    swapped = Report(target="swapped")
+    check_part_depth(sim, cap, {"start": tw.state_config("end"), "end": tw.state_config("start")}, swapped)
+    assert swapped.checks[0].status == "fail" and swapped.checks[0].value > 0.2, swapped.table()

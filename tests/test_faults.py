@@ -318,3 +318,37 @@ def test_good_export_passes_and_exit_codes(good, tmp_path, capsys):
 
 
 FAULT_COUNT = len(URDF_FAULTS) + len(MJCF_FAULTS) + len(USD_FAULTS) + 2
+
+
+def _door_rebased_to_its_start(tmp_path, line_through_centre: bool):
+    """The oblique door (twin.synth.oblique) as a reconstruction writes it: its zero pose is the open
+    start state; ``line_through_centre``: the hinge line moved to the open door's centre line (the
+    mirror solution of a symmetric slab), else on its true edge."""
+    from twin.synth.objects import draw_states
+    from twin.synth.oblique import write_oblique_door
+    from twin.urdf_import import load_urdf
+
+    tw = load_urdf(write_oblique_door(tmp_path / "model", 9.0))
+    draw_states(tw, np.random.default_rng(4))
+    j = tw.movable_joints[0]
+    q0, q1 = j.states["start"], j.states["end"]
+    tw.mesh(j.child).apply_transform(j.motion(q0))
+    j.states, j.lower, j.upper = {"start": 0.0, "end": q1 - q0}, min(0.0, q1 - q0) - 0.1, max(0.0, q1 - q0) + 0.1
+    if line_through_centre:
+        c = np.asarray(tw.mesh(j.child).vertices).mean(0)
+        j.origin = c
+        j.states["end"] = j.states["end"] + np.pi  # the mirror: half a turn more, about the centre line
+        j.lower, j.upper = j.lower, j.upper + np.pi
+    return tw
+
+
+@pytest.mark.parametrize("mirror", [False, True])
+def test_a_door_turning_about_its_own_centre_line_fails_hinge_attachment(tmp_path, mirror):
+    tw = _door_rebased_to_its_start(tmp_path, mirror)
+    out = tmp_path / "export"
+    export_twin(tw, out, formats=["mjcf"], options=ExportOptions(collision=CollisionOptions(method="hull", cache_dir=None)))
+    report = validate(out, checks=("replay",))
+    hinge = [c for c in report.checks if c.check == "hinge_attachment"]
+    assert len(hinge) == 1, report.table()
+    assert hinge[0].status == ("fail" if mirror else "pass"), report.table()
+    assert (hinge[0].value > 0.7) if mirror else (hinge[0].value < 0.1), report.table()
