@@ -134,7 +134,9 @@ class TieBreak:
 
     1. the lifted feature matches of the part: a motion that agrees with clearly fewer of them
        (``match_margin`` fewer and at most half as many as the best, each within ``match_gate`` x
-       object extent, at least 1 cm) is dropped;
+       object extent, at least 1 cm) is dropped, even where it fits up to ``match_fitness`` more of
+       the part's points than the motion the matches prefer: the views see a symmetric part's two
+       ends unequally, so its flips fit a little differently;
     2. attachment: a part turns about a hinge that sits on the object -- the line of a turn spans the
        part and passes by another part's surface. A turn whose line passes further from every other
        part than the nearest-passing turn's by more than ``attach_margin`` x the part's size is
@@ -153,6 +155,7 @@ class TieBreak:
     rmse: float = 0.25
     match_gate: float = 0.01
     match_margin: int = 3
+    match_fitness: float = 0.1
     attach_margin: float = 0.1
     min_turn_deg: float = 10.0
 
@@ -261,11 +264,13 @@ def _pick(results, src, dst, colours, canonical, other, max_dist, tie: TieBreak 
     RMSE); among results that tie with it, the order of evidence of :class:`TieBreak` (matches,
     attachment, texture), then the smallest motion."""
     best = max(results, key=lambda r: (r[1], -r[2]))
-    near = [r for r in results if r[1] >= best[1] - tie.fitness and r[2] <= best[2] * (1 + tie.rmse) + 1e-9]
-    if len(near) > 1 and matches is not None and len(matches):
-        support = [match_support(r[0], matches, gate) for r in near]
+    if matches is not None and len(matches):
+        band = [r for r in results if r[1] >= best[1] - tie.match_fitness]
+        support = [match_support(r[0], matches, gate) for r in band]
         top = max(support)
-        near = [r for r, n in zip(near, support) if not (n <= top - tie.match_margin and n <= top / 2)]
+        results = [r for r, n in zip(band, support) if not (n <= top - tie.match_margin and n <= top / 2)]
+        best = max(results, key=lambda r: (r[1], -r[2]))
+    near = [r for r in results if r[1] >= best[1] - tie.fitness and r[2] <= best[2] * (1 + tie.rmse) + 1e-9]
     if len(near) > 1 and others is not None and len(others):
         size = float(np.ptp(src, axis=0).max())
         reach = [hinge_reach(r[0], src, others, tie.min_turn_deg) for r in near]

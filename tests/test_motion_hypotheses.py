@@ -143,3 +143,17 @@ def test_oblique_one_colour_door_seed_4_gets_its_true_turn_not_the_mirror(obliqu
     motions, static, _, _ = initial_motions(views, labels, cfg, "start", "end", extent, np.random.default_rng(0), [])
     door = 1 - static
     assert motions[door].angle_deg == pytest.approx(true_turn, abs=0.5)
+
+
+def test_matches_overrule_a_mirror_that_fits_a_little_more_of_the_part():
+    """suitcase 2p seed 114 (held-out pool): the handle's mirror fitted 99.8 % of its points, the true
+    turn 97.6 % (the views saw the handle's two ends unequally), 0 matches against 61."""
+    rng = np.random.default_rng(5)
+    slab, body, turn, mirror, dst = _slab_scene(rng)
+    idx = rng.choice(len(slab), 8, replace=False)
+    good = Matches(slab[idx], dst[idx], np.ones(8, int), np.ones(8, int))
+    T, _, _ = _pick([(mirror, 0.998, 0.0032), (turn, 0.976, 0.0027)], slab, dst, None, "a", "b", 0.01, TieBreak(), good)
+    assert np.allclose(T, turn)
+    # A mirror that fits far more of the part (beyond match_fitness) is not overruled.
+    T, _, _ = _pick([(mirror, 0.998, 0.0032), (turn, 0.85, 0.0027)], slab, dst, None, "a", "b", 0.01, TieBreak(), good)
+    assert np.allclose(T, mirror)
