@@ -12,7 +12,7 @@ moving part's motion with the ground truth: rotation error (deg), the part's poi
 This is the initial motion, before training: training and the final registration polish a right
 start (see docs/reconstruction.md); they do not leave a wrong one.
 
-    python benchmarks/motion_init_heldout.py --out bench_out/motion_init [--n 60] [--oblique 6]
+    python benchmarks/motion_init_heldout.py --out bench_out/motion_init [--n 60] [--oblique 6] [--start 100]
 
 Writes ``results.jsonl`` (a row per object and variant, appended as each finishes) and prints a
 Markdown summary and the per-object table.
@@ -125,9 +125,10 @@ def main() -> None:
     ap.add_argument("--out", type=Path, default=Path("bench_out/motion_init"))
     ap.add_argument("--n", type=int, default=60, help="procedural objects of the pool")
     ap.add_argument("--oblique", type=int, default=6, help="oblique doors of the pool")
+    ap.add_argument("--start", type=int, default=heldout.REPORT_SEED_START, help="first seed of the pool (>= 100)")
     a = ap.parse_args()
     a.out.mkdir(parents=True, exist_ok=True)
-    pool = heldout.report_pool(a.n, a.oblique)
+    pool = heldout.report_pool(a.n, a.oblique, a.start)
     assert not heldout.tuning_check(pool)
     print(f"# {platform.node()} {platform.machine()}, {time.strftime('%Y-%m-%d %H:%M')}, {len(pool)} held-out objects",
           flush=True)
