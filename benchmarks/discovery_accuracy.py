@@ -29,6 +29,7 @@ import numpy as np
 sys.path[:0] = [str(Path(__file__).resolve().parents[1]), str(Path(__file__).resolve().parent)]
 from recon.labels import score_labels as score  # noqa: E402
 import common  # noqa: E402
+import heldout  # noqa: E402
 
 OBJECTS = [("storage", 2), ("microwave", 2), ("laptop", 2), ("storage", 3), ("fridge", 3), ("oven", 3),
            ("table", 4), ("storage", 4), ("fridge", 4), ("storage", 5), ("table", 5), ("storage", 6), ("storage", 7)]
@@ -77,24 +78,19 @@ def end_to_end(objects: list[tuple[str, int]], work: Path) -> list[str]:
     return md + [""]
 
 
-def score_object(job: tuple[str, int, int, tuple[str, ...]]) -> list[dict]:
-    """The discovery paths ``modes`` on one object and seed, scored against its consistent labels."""
+def score_object(job: tuple[heldout.PoolItem, tuple[str, ...]]) -> list[dict]:
+    """The discovery paths ``modes`` on one object, scored against its consistent labels."""
     from recon.discovery import part_labels_for
     from twin.capture import STATES, load_capture
-    from twin.synth.objects import make_object
-    from twin.synth.synthesize import SynthOptions, synthesize
 
-    cat, n, seed, modes = job
+    item, modes = job
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
-        twin = make_object(cat, n, seed)
-        truth_dir = Path(tmp) / f"{cat}{n}_{seed}_gt"
-        synthesize(twin, truth_dir, SynthOptions(seed=seed, masks="consistent"))
+        truth_dir = heldout.synthesize_item(item, Path(tmp) / f"{item.name}_gt", Path(tmp), masks="consistent")
         truth_cap = load_capture(truth_dir, splits=("train",))
         truth = {s: [v.labels for v in truth_cap.train(s)] for s in STATES}
         for mode in modes:
-            d = Path(tmp) / f"{cat}{n}_{seed}_{mode}"
-            synthesize(twin, d, SynthOptions(seed=seed, masks=mode))
+            d = heldout.synthesize_item(item, Path(tmp) / f"{item.name}_{mode}", Path(tmp), masks=mode)
             cap = load_capture(d, splits=("train",))
             t0 = time.perf_counter()
             try:
@@ -102,8 +98,9 @@ def score_object(job: tuple[str, int, int, tuple[str, ...]]) -> list[dict]:
                 r = score(pl.labels, truth)
                 r.update(parts_found=pl.n_parts, source=pl.source, error=None)
             except Exception as exc:  # noqa: BLE001 - a failure is a data point, counted
-                r = {"error": repr(exc), "parts_found": 0, "parts_true": n, "accuracy": {}, "min_iou": 0.0}
-            r.update(category=cat, parts=n, seed=seed, mode=mode, seconds=round(time.perf_counter() - t0, 2))
+                r = {"error": repr(exc), "parts_found": 0, "parts_true": item.parts, "accuracy": {}, "min_iou": 0.0}
+            r.update(category=item.category, parts=item.parts, seed=item.seed, one_colour=item.one_colour,
+                     tilt_deg=item.tilt_deg, mode=mode, seconds=round(time.perf_counter() - t0, 2))
             rows.append(r)
     return rows
 
@@ -117,6 +114,12 @@ def main(argv=None) -> int:
                                                        "first N, e.g. storage4,fridge3")
     ap.add_argument("--modes", default="inconsistent,none", help="comma-separated discovery paths to score: "
                                                                   "inconsistent (per-view masks), none (no masks)")
+    ap.add_argument("--pool", default="tuning", choices=("tuning", "heldout"),
+                    help="tuning: the 13 development objects, seeds 0..--seeds-1; heldout: benchmarks/heldout.py's "
+                         "report pool (--n procedural objects and --oblique doors from seed --start)")
+    ap.add_argument("--n", type=int, default=60)
+    ap.add_argument("--oblique", type=int, default=6)
+    ap.add_argument("--start", type=int, default=heldout.REPORT_SEED_START)
     ap.add_argument("--jobs", type=int, default=1, help="objects scored in parallel (times are then per process, "
                                                          "side by side)")
     args = ap.parse_args(argv)
@@ -141,17 +144,24 @@ def main(argv=None) -> int:
     modes = tuple(m for m in args.modes.split(",") if m)
     if not modes or set(modes) - {"inconsistent", "none"}:
         ap.error(f"--modes: expected inconsistent and/or none, got {args.modes!r}")
-    jobs = [(cat, n, seed, modes) for cat, n in OBJECTS for seed in range(args.seeds)]
+    if args.pool == "heldout":
+        items = heldout.report_pool(args.n, args.oblique, args.start)
+    else:
+        items = [heldout.PoolItem(cat, n, seed, one_colour=False) for cat, n in OBJECTS for seed in range(args.seeds)]
+    jobs = [(item, modes) for item in items]
     rows = []
     with multiprocessing.Pool(args.jobs) as pool:
         for object_rows in pool.imap(score_object, jobs):
             for r in object_rows:
                 rows.append(r)
-                print(json.dumps({k: r[k] for k in ("category", "parts", "seed", "mode", "parts_found", "min_iou",
-                                                    "seconds", "error")}), flush=True)
-    md = ["# Part discovery accuracy\n", f"{machine()}, {datetime.date.today()}; `twin synth` defaults (128 px, 32 "
-          f"views per state); {args.seeds} seeds per object; {args.jobs} object(s) at a time; accuracy = labelled pixels with the ground-truth part "
-          f"after the best permutation of ids.\n"]
+                print(json.dumps({k: r[k] for k in ("category", "parts", "seed", "one_colour", "mode", "parts_found",
+                                                    "min_iou", "seconds", "error")}), flush=True)
+    pool = (f"held-out pool of benchmarks/heldout.py ({len(items)} objects, seeds {args.start}+, half one colour, "
+            f"oblique doors)" if args.pool == "heldout" else f"tuning objects, {args.seeds} seeds (0..) per object")
+    md = ["# Part discovery accuracy\n", f"{machine()}, {datetime.date.today()}; `python benchmarks/discovery_accuracy.py "
+          f"{' '.join(sys.argv[1:] if argv is None else argv)}`; {pool}; `twin synth` defaults (128 px, 32 views per "
+          f"state); {args.jobs} object(s) at a time; accuracy = labelled pixels with the ground-truth part after the "
+          f"best permutation of ids.\n"]
     for mode in modes:
         rs = [r for r in rows if r["mode"] == mode]
         ok = [r for r in rs if not r["error"]]
@@ -164,11 +174,12 @@ def main(argv=None) -> int:
                   f"runs at >= 98%: {sum(a >= 0.98 for a in acc)}/{len(rs)}" if acc else "- no successful run")
         md.append(f"- per-part IoU: runs with every part >= 0.9: {sum(r['min_iou'] >= 0.9 for r in rs)}/{len(rs)}")
         md.append(f"- time: mean {np.mean([r['seconds'] for r in rs]):.1f} s, max {np.max([r['seconds'] for r in rs]):.1f} s\n")
-        md.append("| object | seed | parts found / true | accuracy start | accuracy end | min IoU | s | error |")
-        md.append("|---|---|---|---|---|---|---|---|")
+        md.append("| object | seed | one colour | parts found / true | accuracy start | accuracy end | min IoU | s | error |")
+        md.append("|---|---|---|---|---|---|---|---|---|")
         for r in rs:
             a = r["accuracy"]
-            md.append(f"| {r['category']} {r['parts']}p | {r['seed']} | {r['parts_found']} / {r['parts_true']} | "
+            md.append(f"| {r['category']} {r['parts']}p | {r['seed']} | {'yes' if r.get('one_colour') else 'no'} | "
+                      f"{r['parts_found']} / {r['parts_true']} | "
                       f"{a.get('start', 0) * 100:.2f} | {a.get('end', 0) * 100:.2f} | {r['min_iou']:.3f} | "
                       f"{r['seconds']} | {(r['error'] or '')[:80]} |")
         md.append("")

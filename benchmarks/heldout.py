@@ -16,6 +16,7 @@ doors on oblique hinges (:mod:`twin.synth.oblique`, tilts drawn per seed, half o
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -62,6 +63,30 @@ def report_pool(n_procedural: int = 60, n_oblique: int = 6, start: int = REPORT_
         tilt = float(np.random.default_rng([seed, 11]).uniform(4.0, 25.0))
         items.append(PoolItem("oblique_door", 2, seed, one_colour=bool(i % 2), tilt_deg=round(tilt, 1)))
     return items
+
+
+def make_twin(item: PoolItem, work: Path):
+    """The item's ground-truth twin with its two states drawn (an oblique door's URDF goes under ``work``)."""
+    from twin.synth.objects import draw_states, make_object
+
+    if item.category != "oblique_door":
+        return make_object(item.category, item.parts, item.seed)
+    from twin.synth.oblique import write_oblique_door
+    from twin.urdf_import import load_urdf
+
+    twin = load_urdf(write_oblique_door(work / "models" / item.name, item.tilt_deg))
+    draw_states(twin, np.random.default_rng([item.seed, 3]))  # as `twin synth --urdf` does
+    return twin
+
+
+def synthesize_item(item: PoolItem, folder: Path, work: Path, **options) -> Path:
+    """``folder`` holding the item's `twin synth` capture (``options`` go to ``SynthOptions``; the
+    item's seed seeds the capture, its colouring sets ``one_colour``), synthesized unless complete."""
+    from twin.synth.synthesize import SynthOptions, synthesize
+
+    if not (folder / "gt" / "twin" / "twin.json").exists():
+        synthesize(make_twin(item, work), folder, SynthOptions(seed=item.seed, one_colour=item.one_colour, **options))
+    return folder
 
 
 def tuning_check(items: list[PoolItem]) -> list[PoolItem]:

@@ -35,26 +35,6 @@ import heldout  # noqa: E402
 VARIANTS = ("mirror test", "without")
 
 
-def capture_for(item: heldout.PoolItem, work: Path) -> Path:
-    """The item's capture under ``work`` (synthesized unless already complete)."""
-    from twin.synth.objects import draw_states, make_object
-    from twin.synth.synthesize import SynthOptions, synthesize
-
-    folder = work / "captures" / item.name
-    if (folder / "gt" / "twin" / "twin.json").exists():
-        return folder
-    if item.category == "oblique_door":
-        from twin.synth.oblique import write_oblique_door
-        from twin.urdf_import import load_urdf
-
-        twin = load_urdf(write_oblique_door(work / "models" / item.name, item.tilt_deg))
-        draw_states(twin, np.random.default_rng([item.seed, 3]))  # as `twin synth --urdf` does
-    else:
-        twin = make_object(item.category, item.parts, item.seed)
-    synthesize(twin, folder, SynthOptions(seed=item.seed, one_colour=item.one_colour))
-    return folder
-
-
 def motion_errors(cap_dir: Path, tie_overrides: dict) -> dict:
     """Initial motions of the capture's parts against the ground truth (see the module docs)."""
     import torch
@@ -134,7 +114,7 @@ def main() -> None:
           flush=True)
     rows = []
     for item in pool:
-        cap = capture_for(item, a.out)
+        cap = heldout.synthesize_item(item, a.out / "captures" / item.name, a.out)
         for v in VARIANTS:
             overrides = {} if v == "mirror test" else {"tie_mirrors": False, "tie_match_margin": 10**9,
                                                         "tie_attach_margin": float("inf")}
