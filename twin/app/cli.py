@@ -169,6 +169,51 @@ def synth(
            f"{opts.resolution}px, masks {masks}) in {dt:.1f} s", f"ground truth: {out}/gt/ (twin: {out}/gt/twin/)"])
 
 
+# ----------------------------------------------------------------------------------------- import
+@app.command("import")
+def import_(
+    start: Path = typer.Argument(..., help="The start state's recording folder."),
+    end: Path = typer.Argument(..., help="The end state's recording folder (same world frame as the start's)."),
+    out: Path = typer.Option(..., "--out", help="Capture folder to write (replaced whole)."),
+    fmt: str = typer.Option("nerfstudio", "--from", help="Recording format: nerfstudio (transforms.json with depth)."),
+    depth_scale: Optional[float] = typer.Option(None, "--depth-scale", help="Metres per depth PNG unit [default: the file's depth_unit_scale_factor, else 0.001]."),
+    bbox: Optional[str] = typer.Option(None, "--bbox", help="Only depth inside this world box is the object: xmin,ymin,zmin,xmax,ymax,zmax (m)."),
+    max_depth: Optional[float] = typer.Option(None, "--max-depth", help="Drop depth beyond this (m)."),
+    test_every: int = typer.Option(0, "--test-every", help="Every n-th frame goes to the test split (0: none)."),
+    as_json: bool = typer.Option(False, "--json", help="Print a JSON summary."),
+) -> None:
+    """Turn two recordings (one per state) into a capture `twin reconstruct` reads."""
+    from twin.app.pipeline import check_out
+    from twin.importers.nerfstudio import ImportOptions, import_recordings
+
+    if fmt != "nerfstudio":
+        raise TwinError(f"--from {fmt!r}: the formats read are: nerfstudio")
+    box = None
+    if bbox is not None:
+        try:
+            vals = [float(v) for v in bbox.split(",")]
+        except ValueError:
+            vals = []
+        if len(vals) != 6 or not all(np.isfinite(vals)) or any(vals[i] >= vals[i + 3] for i in range(3)):
+            raise TwinError(f"--bbox {bbox!r}: expected xmin,ymin,zmin,xmax,ymax,zmax in metres, each min below its max")
+        box = np.array([vals[:3], vals[3:]])
+    for name, v in (("--depth-scale", depth_scale), ("--max-depth", max_depth)):
+        if v is not None and not (np.isfinite(v) and v > 0):
+            raise TwinError(f"{name} must be a positive number, got {v}")
+    if test_every < 0:
+        raise TwinError("--test-every must be >= 0")
+    check_out(out, start, end)
+    t0 = time.perf_counter()
+    with _status(f"reading the {fmt} recordings"):
+        cap = import_recordings(start, end, out, ImportOptions(depth_scale, box, max_depth, test_every))
+    n = {s: {k: len(v) for k, v in cap.views[s].items()} for s in cap.views}
+    res = cap.train("start")[0].camera
+    _emit({"out": str(out), "format": fmt, "views": n, "resolution": [res.width, res.height],
+           "seconds": round(time.perf_counter() - t0, 2)}, as_json,
+          [f"wrote {out}: " + ", ".join(f"{s} {v['train']} train + {v['test']} test views" for s, v in n.items())
+           + f" at {res.width}x{res.height} from {fmt} recordings"])
+
+
 # ----------------------------------------------------------------------------------------- reconstruct
 @app.command()
 def reconstruct(

@@ -1,0 +1,147 @@
+"""Recordings in the formats people record in, read into captures (twin/importers/)."""
+
+import json
+
+import numpy as np
+import pytest
+
+from twin.capture import load_capture
+from twin.importers.nerfstudio import ImportOptions, import_recordings, read_recording, write_recording
+
+
+@pytest.fixture(scope="module")
+def recorded(make_capture, tmp_path_factory):
+    """A synthetic capture and its two states written as nerfstudio recordings."""
+    cap_dir = make_capture("storage2_ns", "storage", 2, seed=3, views=6, test_views=0, resolution=64)
+    cap = load_capture(cap_dir, splits=("train",))
+    root = tmp_path_factory.mktemp("ns")
+    for s in ("start", "end"):
+        (root / s).mkdir()
+        write_recording(cap.train(s), root / s)
+    return cap, root
+
+
+def test_a_round_trip_through_nerfstudio_keeps_cameras_colour_depth_and_masks(recorded, tmp_path):
+    cap, root = recorded
+    imported = import_recordings(root / "start", root / "end", tmp_path / "capture")
+    back = load_capture(tmp_path / "capture", splits=("train",))
+    for s in ("start", "end"):
+        assert len(back.train(s)) == len(cap.train(s)) == len(imported.train(s))
+        for a, b in zip(cap.train(s), back.train(s)):
+            assert np.allclose(a.camera.K, b.camera.K, atol=1e-9) and np.allclose(a.camera.c2w, b.camera.c2w, atol=1e-6)
+            assert np.array_equal(a.mask, b.mask)
+            assert np.array_equal(np.round(a.rgb * 255), np.round(b.rgb * 255))
+            assert np.abs(a.depth - b.depth).max() < 1e-6  # millimetre PNG both ways
+
+
+def test_depth_smaller_than_the_colour_image_sets_the_resolution(recorded, tmp_path):
+    import cv2
+
+    cap, root = recorded
+    rec = tmp_path / "lidar"
+    (rec / "images").mkdir(parents=True)
+    v = cap.train("start")[0]
+    write_recording([v], rec)
+    big = cv2.resize((v.rgb[..., ::-1] * 255).astype(np.uint8), (128, 128), interpolation=cv2.INTER_NEAREST)
+    cv2.imwrite(str(rec / "images" / "frame_00000.png"), big)
+    cv2.imwrite(str(rec / "masks" / "frame_00000.png"),
+                cv2.resize(((v.alpha >= 0.5) * 255).astype(np.uint8), (128, 128), interpolation=cv2.INTER_NEAREST))
+    tf = json.loads((rec / "transforms.json").read_text())
+    fr = tf["frames"][0]
+    fr.update(fl_x=2 * fr["fl_x"], fl_y=2 * fr["fl_y"], cx=2 * fr["cx"], cy=2 * fr["cy"], w=128, h=128)
+    (rec / "transforms.json").write_text(json.dumps(tf))
+    got = read_recording(rec, "start")["train"][0]
+    assert (got.camera.width, got.camera.height) == (64, 64)
+    assert np.allclose(got.camera.K, v.camera.K)
+    assert np.abs(got.rgb - v.rgb).max() < 2 / 255
+
+
+def test_distorted_images_are_undistorted_to_the_pinhole_intrinsics(tmp_path):
+    import cv2
+
+    H = W = 96
+    K = np.array([[80.0, 0, 48.0], [0, 80.0, 48.0], [0, 0, 1]])
+    dist = np.array([0.5, 0.1, 0.002, 0.001, 0.0])
+    yy, xx = np.mgrid[0:H, 0:W].astype(np.float32)
+    sharp = (((xx // 8) + (yy // 8)) % 2 * 200 + 30).astype(np.uint8)  # a checkerboard as the pinhole sees it
+    # The distorted image: each distorted pixel shows the pinhole image at its undistorted position.
+    pd = np.stack([xx.ravel(), yy.ravel()], 1)[:, None, :]
+    pu = cv2.undistortPoints(pd, K, dist, P=K).reshape(H, W, 2)
+    distorted = cv2.remap(sharp, pu[..., 0], pu[..., 1], cv2.INTER_NEAREST)
+    (tmp_path / "images").mkdir()
+    (tmp_path / "depth").mkdir()
+    cv2.imwrite(str(tmp_path / "images" / "0.png"), np.dstack([distorted] * 3))
+    cv2.imwrite(str(tmp_path / "depth" / "0.png"), np.full((H, W), 1000, np.uint16))
+    frame = {"file_path": "images/0.png", "depth_file_path": "depth/0.png", "transform_matrix": np.eye(4).tolist()}
+    meta = {"camera_model": "OPENCV", "fl_x": 80.0, "fl_y": 80.0, "cx": 48.0, "cy": 48.0, "w": W, "h": H,
+            "k1": dist[0], "k2": dist[1], "p1": dist[2], "p2": dist[3], "frames": [frame]}
+    (tmp_path / "transforms.json").write_text(json.dumps(meta))
+    got = (read_recording(tmp_path, "start")["train"][0].rgb[..., 0] * 255).round()
+    inner = np.zeros((H, W), bool)
+    inner[8:-8, 8:-8] = True
+    from scipy import ndimage
+
+    lo, hi = ndimage.minimum_filter(sharp, 3).astype(float), ndimage.maximum_filter(sharp, 3).astype(float)
+
+    def off(img):  # pixels matching no pinhole pixel within one pixel
+        return ((img < lo - 60) | (img > hi + 60))[inner].mean()
+
+    assert off(got) < 0.01  # back to the checkerboard
+    assert off(distorted.astype(float)) > 0.1  # which the distortion had bent
+
+
+def test_without_masks_the_box_cuts_the_object_out(recorded, tmp_path):
+    cap, root = recorded
+    rec = tmp_path / "nomask"
+    v = cap.train("start")[0]
+    write_recording([v], rec)
+    tf = json.loads((rec / "transforms.json").read_text())
+    del tf["frames"][0]["mask_path"]
+    (rec / "transforms.json").write_text(json.dumps(tf))
+    pts, _ = v.points(v.mask)
+    lo, hi = pts.min(0), pts.max(0)
+    mid = (lo + hi) / 2
+    half = ImportOptions(bbox=np.array([lo - 0.01, [mid[0], hi[1] + 0.01, hi[2] + 0.01]]))
+    whole = read_recording(rec, "start", ImportOptions(bbox=np.array([lo - 0.01, hi + 0.01])))["train"][0]
+    part = read_recording(rec, "start", half)["train"][0]
+    assert np.array_equal(whole.mask, v.mask & (v.depth > 0))
+    assert 0.2 < part.mask.sum() / whole.mask.sum() < 0.8
+    kept, _ = part.points(part.mask)
+    assert (kept[:, 0] <= mid[0] + 1e-6).all()
+
+
+@pytest.mark.parametrize("edit, message", [
+    (lambda tf: tf["frames"][0].pop("depth_file_path"), "depth_file_path"),
+    (lambda tf: tf["frames"][0].update(file_path="../../outside.png"), "outside the recording folder"),
+    (lambda tf: tf["frames"][0].update(transform_matrix=(2 * np.eye(4)).tolist()), "not a rotation"),
+    (lambda tf: tf["frames"][0].update(camera_model="EQUIRECTANGULAR"), "camera_model"),
+    (lambda tf: [tf["frames"][0].pop(k) for k in ("fl_x", "fl_y")], "fl_x"),
+])
+def test_bad_recordings_are_refused_naming_file_and_field(recorded, tmp_path, capsys, edit, message):
+    from twin.app.cli import main
+
+    cap, root = recorded
+    rec = tmp_path / "bad"
+    write_recording(cap.train("start")[:1], rec)
+    tf = json.loads((rec / "transforms.json").read_text())
+    edit(tf)
+    (rec / "transforms.json").write_text(json.dumps(tf))
+    assert main(["import", str(rec), str(root / "end"), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert message in err and "transforms.json" in err and "Traceback" not in err
+    assert not (tmp_path / "out").exists()
+
+
+def test_import_cli_writes_a_capture_reconstruct_reads_and_refuses_bad_options(recorded, tmp_path, capsys):
+    from twin.app.cli import main
+
+    cap, root = recorded
+    out = tmp_path / "cap"
+    assert main(["import", str(root / "start"), str(root / "end"), "--out", str(out), "--test-every", "3", "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["views"]["start"] == {"train": 4, "test": 2}
+    assert len(load_capture(out).test("end")) == 2
+    for bad in (["--bbox", "1,2,3"], ["--bbox", "0,0,0,-1,1,1"], ["--max-depth", "-1"], ["--from", "polycam"]):
+        assert main(["import", str(root / "start"), str(root / "end"), "--out", str(tmp_path / "x"), *bad]) == 2
+        assert capsys.readouterr().err.strip()
+    assert main(["import", str(root / "start"), str(root / "end"), "--out", str(root / "start")]) == 2

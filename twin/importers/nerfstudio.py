@@ -1,0 +1,266 @@
+"""nerfstudio recordings in, and out: one ``transforms.json`` folder per state <-> a twin capture.
+
+The layout (docs.nerf.studio, "Data conventions"), which phone and RGB-D capture apps export and
+``ns-process-data`` writes::
+
+    RECORDING/
+      transforms.json      intrinsics at the top (shared) or in each frame, and ``frames``
+      images/...           8-bit RGB(A) PNG or JPEG (``file_path``)
+      depth/...            16-bit PNG, value x ``depth_unit_scale_factor`` = metres (default 0.001),
+                           or .npy float metres (``depth_file_path``)
+      masks/...            optional 8-bit PNG, > 127 = the object (``mask_path``)
+
+* intrinsics: ``fl_x``, ``fl_y``, ``cx``, ``cy`` (pixels, pixel-centre convention as ours), ``w``,
+  ``h``; ``camera_model`` ``OPENCV`` (``k1 k2 k3 p1 p2``) or ``OPENCV_FISHEYE`` (``k1..k4``):
+  distorted images are undistorted to the same pinhole intrinsics (colour bilinear, depth and mask
+  nearest). A frame's own values override the top-level ones.
+* ``transform_matrix``: 4x4 camera-to-world, OpenGL convention (camera looks down -Z, +Y up), metres.
+* depth smaller than the colour image (phone LiDAR: 256x192 beside 1920x1440) sets the capture's
+  resolution: colour and mask are resized to it and the intrinsics scaled.
+
+Without masks, the object is what lies inside ``bbox`` (world, metres) and nearer than
+``max_depth``; both also filter masked recordings. The two recordings must already share one world
+frame: registering two unrelated recordings is not built yet (the reader refuses nothing here; the
+reconstruction would see every part move).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from twin.camera import Camera, opencv_from_opengl, opengl_from_opencv
+from twin.capture import STATES, Capture, View, save_capture
+from twin.errors import CaptureError, is_number
+from twin.imageio import write_png
+from twin.atomic import confined
+
+INTRINSICS = ("fl_x", "fl_y", "cx", "cy", "w", "h")
+DISTORTION = {"OPENCV": ("k1", "k2", "p1", "p2", "k3"), "OPENCV_FISHEYE": ("k1", "k2", "k3", "k4")}
+DEFAULT_DEPTH_SCALE = 0.001  # nerfstudio's default: 16-bit depth PNGs in millimetres
+
+
+@dataclass
+class ImportOptions:
+    """How a recording becomes capture views.
+
+    Attributes:
+        depth_scale: metres per depth PNG unit; ``None``: the file's ``depth_unit_scale_factor``, else 0.001.
+        bbox: (2,3) world box (metres, min and max corner): only depth inside it is the object.
+        max_depth: depth beyond this (m) is dropped (sensors' far range is their noisiest).
+        test_every: every n-th frame goes to the test split (0: all train).
+    """
+
+    depth_scale: float | None = None
+    bbox: np.ndarray | None = None
+    max_depth: float | None = None
+    test_every: int = 0
+
+
+def _number(tf: Path, where: str, v: Any, positive: bool = False) -> float:
+    if not is_number(v) or not math.isfinite(v) or (positive and v <= 0):
+        raise CaptureError(tf, f"expected a {'positive ' if positive else ''}number, got {v!r}", where)
+    return float(v)
+
+
+def _read_image(tf: Path, path: Path, where: str, flags: int) -> np.ndarray:
+    import cv2
+
+    if not path.is_file():
+        raise CaptureError(path, f"listed in {tf.name} ({where}) but does not exist")
+    img = cv2.imread(str(path), flags)
+    if img is None:
+        raise CaptureError(path, "cannot be read as an image (PNG or JPEG expected)")
+    return img
+
+
+def _file(root: Path, tf: Path, where: str, rel: Any) -> Path:
+    if not isinstance(rel, str) or not rel:
+        raise CaptureError(tf, "expected a relative file path", where)
+    if Path(rel).is_absolute():
+        raise CaptureError(tf, f"{rel!r} is absolute; expected a path relative to the recording folder", where)
+    full = confined(root, Path(rel))
+    if full is None:
+        raise CaptureError(tf, f"{rel!r} leads outside the recording folder", where)
+    return full
+
+
+def _depth(root: Path, tf: Path, where: str, rel: Any, scale: float) -> np.ndarray:
+    path = _file(root, tf, where, rel)
+    if path.suffix.lower() == ".npy":
+        if not path.is_file():
+            raise CaptureError(path, f"listed in {tf.name} ({where}) but does not exist")
+        try:
+            d = np.load(path, allow_pickle=False)
+        except Exception as exc:  # noqa: BLE001 - numpy raises several types for corrupt files
+            raise CaptureError(path, f"cannot read depth: {exc}") from None
+        if d.ndim != 2 or not np.issubdtype(d.dtype, np.number):
+            raise CaptureError(path, f"expected a 2-D array of depths, got {d.dtype} {d.shape}")
+        d = d.astype(np.float64)
+    else:
+        import cv2
+
+        d = _read_image(tf, path, where, cv2.IMREAD_UNCHANGED)
+        if d.ndim != 2 or d.dtype != np.uint16:
+            raise CaptureError(path, f"expected a single-channel 16-bit depth PNG, got {d.dtype} {d.shape}")
+        d = d.astype(np.float64)
+    d = d * scale
+    d[~np.isfinite(d) | (d < 0)] = 0.0
+    return d
+
+
+def _undistort(K: np.ndarray, model: str, coeffs: np.ndarray, size: tuple[int, int], images: list[tuple[np.ndarray, int]]):
+    """Undistort (H,W[,C]) images to the pinhole ``K`` (interpolation per image: cv2 flag)."""
+    import cv2
+
+    if model == "OPENCV_FISHEYE":
+        m1, m2 = cv2.fisheye.initUndistortRectifyMap(K, coeffs[:4], np.eye(3), K, size, cv2.CV_32FC1)
+    else:
+        k1, k2, p1, p2, k3 = coeffs
+        m1, m2 = cv2.initUndistortRectifyMap(K, np.array([k1, k2, p1, p2, k3]), np.eye(3), K, size, cv2.CV_32FC1)
+    return [cv2.remap(img, m1, m2, interp, borderMode=cv2.BORDER_CONSTANT, borderValue=0) for img, interp in images]
+
+
+def read_recording(folder: str | Path, state: str, options: ImportOptions | None = None) -> dict[str, list[View]]:
+    """The views of one state's nerfstudio recording, per split (``train``, ``test``).
+
+    Every problem raises :class:`CaptureError` naming the file and field.
+    """
+    import cv2
+
+    opts = options or ImportOptions()
+    root = Path(folder)
+    tf = root / "transforms.json"
+    if not tf.is_file():
+        raise CaptureError(tf, "missing: a nerfstudio recording folder holds transforms.json")
+    try:
+        data = json.loads(tf.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise CaptureError(tf, f"not valid JSON: {exc}") from None
+    if not isinstance(data, dict) or not isinstance(data.get("frames"), list) or not data["frames"]:
+        raise CaptureError(tf, "expected a JSON object with a non-empty list of frames", "frames")
+    scale = opts.depth_scale if opts.depth_scale is not None else data.get("depth_unit_scale_factor", DEFAULT_DEPTH_SCALE)
+    scale = _number(tf, "depth_unit_scale_factor", scale, positive=True)
+    out: dict[str, list[View]] = {"train": [], "test": []}
+    for i, fr in enumerate(data["frames"]):
+        where = f"frames[{i}]"
+        if not isinstance(fr, dict):
+            raise CaptureError(tf, "expected an object", where)
+
+        def field(k, default=None):
+            return fr.get(k, data.get(k, default))
+
+        missing = [k for k in ("fl_x", "fl_y", "cx", "cy") if field(k) is None]
+        if missing:
+            raise CaptureError(tf, f"no {', '.join(missing)} (neither in the frame nor at the top)", where)
+        fx, fy, cx, cy = (_number(tf, f"{where}.{k}", field(k), positive=k.startswith("fl")) for k in ("fl_x", "fl_y", "cx", "cy"))
+        model = field("camera_model", "OPENCV")
+        if model not in DISTORTION:
+            raise CaptureError(tf, f"camera_model {model!r} is not supported; expected one of {sorted(DISTORTION)}",
+                               f"{where}.camera_model")
+        coeffs = np.array([_number(tf, f"{where}.{k}", field(k, 0.0)) for k in DISTORTION[model]])
+        try:
+            M = np.asarray(fr.get("transform_matrix"), dtype=np.float64)
+        except (TypeError, ValueError):
+            M = np.zeros(0)
+        if M.shape != (4, 4) or not np.all(np.isfinite(M)):
+            raise CaptureError(tf, "expected a 4x4 matrix of numbers", f"{where}.transform_matrix")
+        R = M[:3, :3]
+        if np.abs(R.T @ R - np.eye(3)).max() > 1e-4 or np.linalg.det(R) < 0:
+            raise CaptureError(tf, "the rotation part is not a rotation (no scale, shear or mirror: nerfstudio's "
+                                   "scaled or re-centred poses cannot be used, metres are needed)",
+                               f"{where}.transform_matrix")
+        bgr = _read_image(tf, _file(root, tf, f"{where}.file_path", fr.get("file_path")), f"{where}.file_path",
+                          cv2.IMREAD_COLOR)
+        if "depth_file_path" not in fr:
+            raise CaptureError(tf, "no depth_file_path: twin needs depth in every frame", where)
+        depth = _depth(root, tf, f"{where}.depth_file_path", fr["depth_file_path"], scale)
+        mask = None
+        if fr.get("mask_path") is not None:
+            m = _read_image(tf, _file(root, tf, f"{where}.mask_path", fr["mask_path"]), f"{where}.mask_path",
+                            cv2.IMREAD_GRAYSCALE)
+            mask = (m > 127).astype(np.uint8)
+        H, W = bgr.shape[:2]
+        if (field("w", W), field("h", H)) != (W, H):
+            raise CaptureError(tf, f"states {field('w')}x{field('h')} but the image is {W}x{H} (w x h)", where)
+        if mask is not None and mask.shape != (H, W):
+            raise CaptureError(tf, f"mask is {mask.shape[1]}x{mask.shape[0]}, the image {W}x{H}", f"{where}.mask_path")
+        K = np.array([[fx, 0, cx], [0, fy, cy], [0, 0, 1.0]])
+        if np.any(coeffs != 0):
+            imgs = [(bgr, cv2.INTER_LINEAR)] + ([(mask, cv2.INTER_NEAREST)] if mask is not None else [])
+            und = _undistort(K, model, coeffs, (W, H), imgs)
+            bgr, mask = und[0], (und[1] if mask is not None else None)
+            if depth.shape == (H, W):
+                depth = _undistort(K, model, coeffs, (W, H), [(depth.astype(np.float32), cv2.INTER_NEAREST)])[0]
+            else:
+                raise CaptureError(tf, "distorted images need depth at the colour image's size", f"{where}.depth_file_path")
+        dh, dw = depth.shape
+        if (dh, dw) != (H, W):
+            if abs(dw / W - dh / H) > 0.01:
+                raise CaptureError(tf, f"depth {dw}x{dh} has another aspect ratio than the image {W}x{H}",
+                                   f"{where}.depth_file_path")
+            sx, sy = dw / W, dh / H
+            K = np.array([[fx * sx, 0, cx * sx], [0, fy * sy, cy * sy], [0, 0, 1.0]])
+            bgr = cv2.resize(bgr, (dw, dh), interpolation=cv2.INTER_AREA)
+            if mask is not None:
+                mask = cv2.resize(mask, (dw, dh), interpolation=cv2.INTER_NEAREST)
+            H, W = dh, dw
+        cam = Camera(K=K, c2w=opencv_from_opengl(M), width=W, height=H)
+        depth = depth.astype(np.float32)
+        keep = depth > 0
+        if opts.max_depth is not None:
+            keep &= depth <= opts.max_depth
+        if opts.bbox is not None:
+            pts, pix = cam.backproject(depth, keep)
+            inside = np.all((pts >= opts.bbox[0]) & (pts <= opts.bbox[1]), axis=1)
+            keep = np.zeros_like(keep)
+            keep[pix[inside, 0], pix[inside, 1]] = True
+        alpha = (mask > 0) if mask is not None else keep.copy()
+        if opts.bbox is not None or opts.max_depth is not None:
+            alpha &= keep | (depth <= 0)  # a masked pixel without depth stays; one outside the box goes
+        depth[~keep | ~alpha] = 0.0
+        rgb = bgr[..., ::-1].astype(np.float32) / 255.0
+        split = "test" if opts.test_every and (i % opts.test_every == opts.test_every - 1) else "train"
+        out[split].append(View(name=f"{i:04d}", state=state, split=split, camera=cam, rgb=np.ascontiguousarray(rgb),
+                               alpha=alpha.astype(np.float32), depth=depth))
+    if not out["train"]:
+        raise CaptureError(tf, "no training frame (every frame went to the test split)", "frames")
+    if not any(((v.alpha >= 0.5) & (v.depth > 0)).any() for v in out["train"]):
+        raise CaptureError(tf, "no frame shows the object: no depth inside the masks (or the --bbox / --max-depth)")
+    return out
+
+
+def import_recordings(start: str | Path, end: str | Path, out: str | Path, options: ImportOptions | None = None) -> Capture:
+    """Read the start and end recordings and write them as a twin capture folder ``out`` (atomically)."""
+    views = {state: read_recording(folder, state, options) for state, folder in zip(STATES, (start, end))}
+    capture = Capture(views=views, meta={"imported_from": {"format": "nerfstudio", "start": str(start), "end": str(end)}})
+    save_capture(capture, out)
+    capture.root = Path(out)
+    return capture
+
+
+def write_recording(views: list[View], folder: str | Path, depth_scale: float = DEFAULT_DEPTH_SCALE) -> Path:
+    """Write views (one state) as a nerfstudio recording in an existing folder (for nerfstudio tools, and
+    tests); every frame carries its own intrinsics. Returns the ``transforms.json``."""
+    folder = Path(folder)
+    frames = []
+    for i, v in enumerate(views):
+        name = f"frame_{i:05d}.png"
+        rgb8 = np.clip(np.round(v.rgb * 255.0), 0, 255).astype(np.uint8)
+        write_png(folder / "images" / name, rgb8)
+        write_png(folder / "depth" / name, np.clip(np.round(v.depth / depth_scale), 0, 65535).astype(np.uint16))
+        write_png(folder / "masks" / name, ((v.alpha >= 0.5) * 255).astype(np.uint8))
+        K = v.camera.K
+        frames.append({"file_path": f"images/{name}", "depth_file_path": f"depth/{name}", "mask_path": f"masks/{name}",
+                       "fl_x": float(K[0, 0]), "fl_y": float(K[1, 1]), "cx": float(K[0, 2]), "cy": float(K[1, 2]),
+                       "w": v.camera.width, "h": v.camera.height,
+                       "transform_matrix": opengl_from_opencv(v.camera.c2w).tolist()})
+    tf = folder / "transforms.json"
+    tf.write_text(json.dumps({"camera_model": "OPENCV", "depth_unit_scale_factor": depth_scale, "frames": frames},
+                             indent=1) + "\n")
+    return tf
