@@ -141,7 +141,7 @@ class TieBreak:
        part and passes by another part's surface. A turn whose line passes further from every other
        part than the nearest-passing turn's by more than ``attach_margin`` x the part's size is
        dropped (a turn under ``min_turn_deg`` has no line to place and counts as attached);
-    3. colours, then the smallest motion (:func:`_pick`).
+    3. colours, then the smallest motion (:func:`pick_motion`).
 
     Attributes:
         mirrors: also try each part's mirror motions (:func:`half_turns` of the best fit).
@@ -252,13 +252,13 @@ def estimate_part_motion(clouds: dict[str, np.ndarray], canonical: str, other: s
     if tie.mirrors:
         results += [icp(src, dst, best @ F, max_dist, voxel) for F in half_turns(src)]
     gate = max(0.01, tie.match_gate * extent)
-    T, fit, rmse = _pick(results, src, dst, colours, canonical, other, max_dist, tie, matches, others, gate)
+    T, fit, rmse = pick_motion(results, src, dst, colours, canonical, other, max_dist, tie, matches, others, gate)
     t_fit, t_rmse, t_best = translation_fit(src, dst, T[:3, 3] + T[:3, :3] @ src.mean(0) - src.mean(0),
                                              max_dist, voxel)
     return PartMotion(T[:3, :3].copy(), T[:3, 3].copy(), fit, rmse, n_m, t_fit, t_rmse, t_best)
 
 
-def _pick(results, src, dst, colours, canonical, other, max_dist, tie: TieBreak = TieBreak(),
+def pick_motion(results, src, dst, colours, canonical, other, max_dist, tie: TieBreak = TieBreak(),
           matches: Matches | None = None, others: np.ndarray | None = None, gate: float = 0.01):
     """Best ICP result ``(T, fitness, rmse)``: the best fit to the geometry (highest fitness, then lowest
     RMSE); among results that tie with it, the order of evidence of :class:`TieBreak` (matches,

@@ -19,7 +19,7 @@ import torch
 from recon.data import TrainView, backproject
 from recon.gaussians import ArticulatedGaussians, rotmat_to_quat
 from recon.correspondence import Matches
-from recon.motion_init import TieBreak, _pick, half_turns, icp, translation_fit
+from recon.motion_init import TieBreak, pick_motion, half_turns, icp, translation_fit
 from twin.geometry import geodesic_angle
 from recon.rasterizer import rasterize
 
@@ -115,7 +115,7 @@ def _mirror_check(src: np.ndarray, dst: np.ndarray, T0: np.ndarray, others: np.n
     """
     md = 2 * voxel
     cands = [icp(src, dst, T0, md, voxel)] + [icp(src, dst, T0 @ F, md, voxel) for F in half_turns(src)]
-    T, fit, rmse = _pick(cands, src, dst, None, "", "", md, tie, matches, others, max(0.01, tie.match_gate * extent))
+    T, fit, rmse = pick_motion(cands, src, dst, None, "", "", md, tie, matches, others, max(0.01, tie.match_gate * extent))
     turned = np.degrees(geodesic_angle(T[:3, :3], cands[0][0][:3, :3]))
     if turned < 1.0:
         return T0, ""

@@ -7,7 +7,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from recon.correspondence import Matches
-from recon.motion_init import TieBreak, _pick, half_turns, hinge_reach
+from recon.motion_init import TieBreak, pick_motion, half_turns, hinge_reach
 from twin.geometry import geodesic_angle
 
 
@@ -65,10 +65,10 @@ def test_the_mirror_turn_of_a_one_colour_slab_loses_to_the_hinge_that_touches_th
     tied = [(mirror, 1.0, 0.004), (turn, 1.0, 0.004)]
     assert hinge_reach(turn, slab, body, 10.0) < 0.03
     assert hinge_reach(mirror, slab, body, 10.0) > 0.15
-    T, _, _ = _pick(tied, slab, dst, colours, "a", "b", 0.01, TieBreak(), None, body)
+    T, _, _ = pick_motion(tied, slab, dst, colours, "a", "b", 0.01, TieBreak(), None, body)
     assert np.allclose(T, turn)
     # Without the body's points the colours decide, and they pick the mirror: attachment is what decided.
-    T, _, _ = _pick(tied, slab, dst, colours, "a", "b", 0.01, TieBreak(), None, None)
+    T, _, _ = pick_motion(tied, slab, dst, colours, "a", "b", 0.01, TieBreak(), None, None)
     assert np.allclose(T, mirror)
 
 
@@ -84,18 +84,18 @@ def test_the_lifted_matches_decide_a_mirror_tie_before_anything_else():
 
     p, u = hinge_axis(mirror[:3, :3], mirror[:3, 3])
     decoy = p + np.linspace(0, 0.6, 200)[:, None] * u + [0.0, 0.03, 0.0]
-    T, _, _ = _pick(tied, slab, dst, None, "a", "b", 0.01, TieBreak(), good, decoy)
+    T, _, _ = pick_motion(tied, slab, dst, None, "a", "b", 0.01, TieBreak(), good, decoy)
     assert np.allclose(T, turn)
     # Few matches either way (fewer than the margin apart) do not decide.
     weak = good.subset(np.arange(5) < 2)
-    T, _, _ = _pick(tied, slab, dst, None, "a", "b", 0.01, TieBreak(), weak, decoy)
+    T, _, _ = pick_motion(tied, slab, dst, None, "a", "b", 0.01, TieBreak(), weak, decoy)
     assert np.allclose(T, mirror)
 
 
 def test_a_better_geometric_fit_wins_whatever_the_tie_evidence_says():
     rng = np.random.default_rng(3)
     slab, body, turn, mirror, dst = _slab_scene(rng)
-    T, _, _ = _pick([(mirror, 1.0, 0.004), (turn, 0.9, 0.004)], slab, dst, None, "a", "b", 0.01, TieBreak(), None, body)
+    T, _, _ = pick_motion([(mirror, 1.0, 0.004), (turn, 0.9, 0.004)], slab, dst, None, "a", "b", 0.01, TieBreak(), None, body)
     assert np.allclose(T, mirror)
 
 
@@ -152,8 +152,8 @@ def test_matches_overrule_a_mirror_that_fits_a_little_more_of_the_part():
     slab, body, turn, mirror, dst = _slab_scene(rng)
     idx = rng.choice(len(slab), 8, replace=False)
     good = Matches(slab[idx], dst[idx], np.ones(8, int), np.ones(8, int))
-    T, _, _ = _pick([(mirror, 0.998, 0.0032), (turn, 0.976, 0.0027)], slab, dst, None, "a", "b", 0.01, TieBreak(), good)
+    T, _, _ = pick_motion([(mirror, 0.998, 0.0032), (turn, 0.976, 0.0027)], slab, dst, None, "a", "b", 0.01, TieBreak(), good)
     assert np.allclose(T, turn)
     # A mirror that fits far more of the part (beyond match_fitness) is not overruled.
-    T, _, _ = _pick([(mirror, 0.998, 0.0032), (turn, 0.85, 0.0027)], slab, dst, None, "a", "b", 0.01, TieBreak(), good)
+    T, _, _ = pick_motion([(mirror, 0.998, 0.0032), (turn, 0.85, 0.0027)], slab, dst, None, "a", "b", 0.01, TieBreak(), good)
     assert np.allclose(T, mirror)

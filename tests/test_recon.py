@@ -229,7 +229,7 @@ def test_a_door_whose_mirror_motion_matches_the_colours_better_still_gets_its_tr
     between results that fit the geometry equally well."""
     from scipy.spatial.transform import Rotation
 
-    from recon.motion_init import _pick
+    from recon.motion_init import pick_motion
 
     rng = np.random.default_rng(0)
     slab = np.c_[rng.uniform(0, 0.4, 4000), rng.choice([-0.01, 0.01], 4000), rng.uniform(0, 0.6, 4000)]
@@ -244,8 +244,8 @@ def test_a_door_whose_mirror_motion_matches_the_colours_better_still_gets_its_tr
     colours = {"a": np.where(front[:, None], [0.9, 0.2, 0.2], [0.2, 0.2, 0.9]),
                "b": np.where(front[:, None], [0.2, 0.2, 0.9], [0.9, 0.2, 0.2])}  # the faces' shading swapped
     results = [(mirror, 0.987, 0.0077), (turn, 1.0, 0.0049)]
-    T, _, _ = _pick(results, slab, dst, colours, "a", "b", 0.01)
+    T, _, _ = pick_motion(results, slab, dst, colours, "a", "b", 0.01)
     assert np.allclose(T, turn)
     # Where the geometry cannot tell them apart, the colours do.
-    T, _, _ = _pick([(mirror, 0.999, 0.0049), (turn, 1.0, 0.0049)], slab, dst, colours, "a", "b", 0.01)
+    T, _, _ = pick_motion([(mirror, 0.999, 0.0049), (turn, 1.0, 0.0049)], slab, dst, colours, "a", "b", 0.01)
     assert np.allclose(T, mirror)

@@ -126,13 +126,104 @@ def _undistort(K: np.ndarray, model: str, coeffs: np.ndarray, size: tuple[int, i
     return [cv2.remap(img, m1, m2, interp, borderMode=cv2.BORDER_CONSTANT, borderValue=0) for img, interp in images]
 
 
+def _intrinsics(tf: Path, where: str, field) -> tuple[float, float, float, float, str, np.ndarray]:
+    """``fl_x, fl_y, cx, cy`` (pixels), the camera model and its distortion coefficients of a frame;
+    ``field(key, default)`` looks a key up in the frame, then at the top of the file."""
+    missing = [k for k in ("fl_x", "fl_y", "cx", "cy") if field(k) is None]
+    if missing:
+        raise CaptureError(tf, f"no {', '.join(missing)} (neither in the frame nor at the top)", where)
+    fx, fy, cx, cy = (_number(tf, f"{where}.{k}", field(k), positive=k.startswith("fl")) for k in ("fl_x", "fl_y", "cx", "cy"))
+    model = field("camera_model", "OPENCV")
+    if model not in DISTORTION:
+        raise CaptureError(tf, f"camera_model {model!r} is not supported; expected one of {sorted(DISTORTION)}",
+                           f"{where}.camera_model")
+    return fx, fy, cx, cy, model, np.array([_number(tf, f"{where}.{k}", field(k, 0.0)) for k in DISTORTION[model]])
+
+
+def _read_frame(root: Path, tf: Path, data: dict, i: int, scale: float, opts: ImportOptions, state: str,
+                split: str) -> View:
+    """Frame ``i`` of ``data`` (a parsed transforms.json) as a view (see the module docs)."""
+    import cv2
+
+    fr = data["frames"][i]
+    where = f"frames[{i}]"
+    if not isinstance(fr, dict):
+        raise CaptureError(tf, "expected an object", where)
+
+    def field(k, default=None):
+        return fr.get(k, data.get(k, default))
+
+    fx, fy, cx, cy, model, coeffs = _intrinsics(tf, where, field)
+    try:
+        M = np.asarray(fr.get("transform_matrix"), dtype=np.float64)
+    except (TypeError, ValueError):
+        M = np.zeros(0)
+    if M.shape != (4, 4) or not np.all(np.isfinite(M)):
+        raise CaptureError(tf, "expected a 4x4 matrix of numbers", f"{where}.transform_matrix")
+    R = M[:3, :3]
+    if np.abs(R.T @ R - np.eye(3)).max() > 1e-4 or np.linalg.det(R) < 0:
+        raise CaptureError(tf, "the rotation part is not a rotation (no scale, shear or mirror: nerfstudio's "
+                               "scaled or re-centred poses cannot be used, metres are needed)",
+                           f"{where}.transform_matrix")
+    bgr = _read_image(tf, _file(root, tf, f"{where}.file_path", fr.get("file_path")), f"{where}.file_path",
+                      cv2.IMREAD_COLOR)
+    if "depth_file_path" not in fr:
+        raise CaptureError(tf, "no depth_file_path: twin needs depth in every frame", where)
+    depth = _depth(root, tf, f"{where}.depth_file_path", fr["depth_file_path"], scale)
+    mask = None
+    if fr.get("mask_path") is not None:
+        m = _read_image(tf, _file(root, tf, f"{where}.mask_path", fr["mask_path"]), f"{where}.mask_path",
+                        cv2.IMREAD_GRAYSCALE)
+        mask = (m > 127).astype(np.uint8)
+    H, W = bgr.shape[:2]
+    if (field("w", W), field("h", H)) != (W, H):
+        raise CaptureError(tf, f"states {field('w')}x{field('h')} but the image is {W}x{H} (w x h)", where)
+    if mask is not None and mask.shape != (H, W):
+        raise CaptureError(tf, f"mask is {mask.shape[1]}x{mask.shape[0]}, the image {W}x{H}", f"{where}.mask_path")
+    K = np.array([[fx, 0, cx], [0, fy, cy], [0, 0, 1.0]])
+    if np.any(coeffs != 0):
+        imgs = [(bgr, cv2.INTER_LINEAR)] + ([(mask, cv2.INTER_NEAREST)] if mask is not None else [])
+        und = _undistort(K, model, coeffs, (W, H), imgs)
+        bgr, mask = und[0], (und[1] if mask is not None else None)
+        if depth.shape == (H, W):
+            depth = _undistort(K, model, coeffs, (W, H), [(depth.astype(np.float32), cv2.INTER_NEAREST)])[0]
+        else:
+            raise CaptureError(tf, "distorted images need depth at the colour image's size", f"{where}.depth_file_path")
+    dh, dw = depth.shape
+    if (dh, dw) != (H, W):
+        if abs(dw / W - dh / H) > 0.01:
+            raise CaptureError(tf, f"depth {dw}x{dh} has another aspect ratio than the image {W}x{H}",
+                               f"{where}.depth_file_path")
+        sx, sy = dw / W, dh / H
+        K = np.array([[fx * sx, 0, cx * sx], [0, fy * sy, cy * sy], [0, 0, 1.0]])
+        bgr = cv2.resize(bgr, (dw, dh), interpolation=cv2.INTER_AREA)
+        if mask is not None:
+            mask = cv2.resize(mask, (dw, dh), interpolation=cv2.INTER_NEAREST)
+        H, W = dh, dw
+    cam = Camera(K=K, c2w=opencv_from_opengl(M), width=W, height=H)
+    depth = depth.astype(np.float32)
+    keep = depth > 0
+    if opts.max_depth is not None:
+        keep &= depth <= opts.max_depth
+    if opts.bbox is not None:
+        pts, pix = cam.backproject(depth, keep)
+        inside = np.all((pts >= opts.bbox[0]) & (pts <= opts.bbox[1]), axis=1)
+        keep = np.zeros_like(keep)
+        keep[pix[inside, 0], pix[inside, 1]] = True
+    alpha = (mask > 0) if mask is not None else keep.copy()
+    if opts.bbox is not None or opts.max_depth is not None:
+        alpha &= keep | (depth <= 0)  # a masked pixel without depth stays; one outside the box goes
+    depth[~keep | ~alpha] = 0.0
+    rgb = bgr[..., ::-1].astype(np.float32) / 255.0
+    return View(name=f"{i:04d}", state=state, split=split, camera=cam, rgb=np.ascontiguousarray(rgb),
+                alpha=alpha.astype(np.float32), depth=depth)
+
+
 def read_recording(folder: str | Path, state: str, options: ImportOptions | None = None) -> dict[str, list[View]]:
     """The views of one state's nerfstudio recording, per split (``train``, ``test``).
 
     Every problem raises :class:`CaptureError` naming the file and field.
     """
-    import cv2
-
     opts = options or ImportOptions()
     root = Path(folder)
     tf = root / "transforms.json"
@@ -148,86 +239,8 @@ def read_recording(folder: str | Path, state: str, options: ImportOptions | None
     scale = _number(tf, "depth_unit_scale_factor", scale, positive=True)
     out: dict[str, list[View]] = {"train": [], "test": []}
     for i, fr in enumerate(data["frames"]):
-        where = f"frames[{i}]"
-        if not isinstance(fr, dict):
-            raise CaptureError(tf, "expected an object", where)
-
-        def field(k, default=None):
-            return fr.get(k, data.get(k, default))
-
-        missing = [k for k in ("fl_x", "fl_y", "cx", "cy") if field(k) is None]
-        if missing:
-            raise CaptureError(tf, f"no {', '.join(missing)} (neither in the frame nor at the top)", where)
-        fx, fy, cx, cy = (_number(tf, f"{where}.{k}", field(k), positive=k.startswith("fl")) for k in ("fl_x", "fl_y", "cx", "cy"))
-        model = field("camera_model", "OPENCV")
-        if model not in DISTORTION:
-            raise CaptureError(tf, f"camera_model {model!r} is not supported; expected one of {sorted(DISTORTION)}",
-                               f"{where}.camera_model")
-        coeffs = np.array([_number(tf, f"{where}.{k}", field(k, 0.0)) for k in DISTORTION[model]])
-        try:
-            M = np.asarray(fr.get("transform_matrix"), dtype=np.float64)
-        except (TypeError, ValueError):
-            M = np.zeros(0)
-        if M.shape != (4, 4) or not np.all(np.isfinite(M)):
-            raise CaptureError(tf, "expected a 4x4 matrix of numbers", f"{where}.transform_matrix")
-        R = M[:3, :3]
-        if np.abs(R.T @ R - np.eye(3)).max() > 1e-4 or np.linalg.det(R) < 0:
-            raise CaptureError(tf, "the rotation part is not a rotation (no scale, shear or mirror: nerfstudio's "
-                                   "scaled or re-centred poses cannot be used, metres are needed)",
-                               f"{where}.transform_matrix")
-        bgr = _read_image(tf, _file(root, tf, f"{where}.file_path", fr.get("file_path")), f"{where}.file_path",
-                          cv2.IMREAD_COLOR)
-        if "depth_file_path" not in fr:
-            raise CaptureError(tf, "no depth_file_path: twin needs depth in every frame", where)
-        depth = _depth(root, tf, f"{where}.depth_file_path", fr["depth_file_path"], scale)
-        mask = None
-        if fr.get("mask_path") is not None:
-            m = _read_image(tf, _file(root, tf, f"{where}.mask_path", fr["mask_path"]), f"{where}.mask_path",
-                            cv2.IMREAD_GRAYSCALE)
-            mask = (m > 127).astype(np.uint8)
-        H, W = bgr.shape[:2]
-        if (field("w", W), field("h", H)) != (W, H):
-            raise CaptureError(tf, f"states {field('w')}x{field('h')} but the image is {W}x{H} (w x h)", where)
-        if mask is not None and mask.shape != (H, W):
-            raise CaptureError(tf, f"mask is {mask.shape[1]}x{mask.shape[0]}, the image {W}x{H}", f"{where}.mask_path")
-        K = np.array([[fx, 0, cx], [0, fy, cy], [0, 0, 1.0]])
-        if np.any(coeffs != 0):
-            imgs = [(bgr, cv2.INTER_LINEAR)] + ([(mask, cv2.INTER_NEAREST)] if mask is not None else [])
-            und = _undistort(K, model, coeffs, (W, H), imgs)
-            bgr, mask = und[0], (und[1] if mask is not None else None)
-            if depth.shape == (H, W):
-                depth = _undistort(K, model, coeffs, (W, H), [(depth.astype(np.float32), cv2.INTER_NEAREST)])[0]
-            else:
-                raise CaptureError(tf, "distorted images need depth at the colour image's size", f"{where}.depth_file_path")
-        dh, dw = depth.shape
-        if (dh, dw) != (H, W):
-            if abs(dw / W - dh / H) > 0.01:
-                raise CaptureError(tf, f"depth {dw}x{dh} has another aspect ratio than the image {W}x{H}",
-                                   f"{where}.depth_file_path")
-            sx, sy = dw / W, dh / H
-            K = np.array([[fx * sx, 0, cx * sx], [0, fy * sy, cy * sy], [0, 0, 1.0]])
-            bgr = cv2.resize(bgr, (dw, dh), interpolation=cv2.INTER_AREA)
-            if mask is not None:
-                mask = cv2.resize(mask, (dw, dh), interpolation=cv2.INTER_NEAREST)
-            H, W = dh, dw
-        cam = Camera(K=K, c2w=opencv_from_opengl(M), width=W, height=H)
-        depth = depth.astype(np.float32)
-        keep = depth > 0
-        if opts.max_depth is not None:
-            keep &= depth <= opts.max_depth
-        if opts.bbox is not None:
-            pts, pix = cam.backproject(depth, keep)
-            inside = np.all((pts >= opts.bbox[0]) & (pts <= opts.bbox[1]), axis=1)
-            keep = np.zeros_like(keep)
-            keep[pix[inside, 0], pix[inside, 1]] = True
-        alpha = (mask > 0) if mask is not None else keep.copy()
-        if opts.bbox is not None or opts.max_depth is not None:
-            alpha &= keep | (depth <= 0)  # a masked pixel without depth stays; one outside the box goes
-        depth[~keep | ~alpha] = 0.0
-        rgb = bgr[..., ::-1].astype(np.float32) / 255.0
         split = "test" if opts.test_every and (i % opts.test_every == opts.test_every - 1) else "train"
-        out[split].append(View(name=f"{i:04d}", state=state, split=split, camera=cam, rgb=np.ascontiguousarray(rgb),
-                               alpha=alpha.astype(np.float32), depth=depth))
+        out[split].append(_read_frame(root, tf, data, i, scale, opts, state, split))
     if not out["train"]:
         raise CaptureError(tf, "no training frame (every frame went to the test split)", "frames")
     if not any(((v.alpha >= 0.5) & (v.depth > 0)).any() for v in out["train"]):
