@@ -33,6 +33,8 @@ class ReconConfig:
     tie_match_gate: float = 0.01  # x extent (at least 1 cm): a match agrees with a motion within this
     tie_match_margin: int = 3  # a motion agreeing with this many fewer matches (and at most half) is dropped
     tie_match_fitness: float = 0.1  # ... even where it fits this much more of the part's points
+    tie_sweep_steps: int = 5  # poses sampled along a motion's path between the states
+    tie_sweep_margin: float = 0.15  # a path with this larger a fraction never seen empty than the best's is dropped
     tie_attach_margin: float = 0.1  # x part size: a turn's line further than this beyond the nearest-passing one's is dropped
     tie_min_turn_deg: float = 10.0  # a smaller turn has no line to place
     # ------------------------------------------------------------------ camera poses (recon/poses.py)
@@ -179,7 +181,8 @@ class ReconConfig:
         from recon.motion_init import TieBreak
 
         return TieBreak(self.tie_mirrors, self.tie_fitness, self.tie_rmse, self.tie_match_gate, self.tie_match_margin,
-                        self.tie_match_fitness, self.tie_attach_margin, self.tie_min_turn_deg)
+                        self.tie_match_fitness, self.tie_sweep_steps, self.tie_sweep_margin, self.tie_attach_margin,
+                        self.tie_min_turn_deg)
 
     def to_json(self) -> dict:
         return asdict(self)

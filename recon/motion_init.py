@@ -135,13 +135,18 @@ class TieBreak:
     1. the lifted feature matches of the part: a motion that agrees with clearly fewer of them
        (``match_margin`` fewer and at most half as many as the best, each within ``match_gate`` x
        object extent, at least 1 cm) is dropped, even where it fits up to ``match_fitness`` more of
-       the part's points than the motion the matches prefer: the views see a symmetric part's two
-       ends unequally, so its flips fit a little differently;
-    2. attachment: a part turns about a hinge that sits on the object -- the line of a turn spans the
+       the part's points than the motion the matches prefer (the views see a symmetric part's two
+       ends unequally, so its flips fit a little differently; the same band holds for 2.);
+    2. free space: the part's path from one state to the other, sampled at ``sweep_steps`` poses
+       along the motion's screw, must run where the capture saw empty space (:class:`FreeSpace`);
+       a motion with a larger fraction of its path never seen empty -- inside another part, as a
+       mirror door that swings half of itself into the cabinet -- than the best by more than
+       ``sweep_margin`` is dropped;
+    3. attachment: a part turns about a hinge that sits on the object -- the line of a turn spans the
        part and passes by another part's surface. A turn whose line passes further from every other
        part than the nearest-passing turn's by more than ``attach_margin`` x the part's size is
        dropped (a turn under ``min_turn_deg`` has no line to place and counts as attached);
-    3. colours, then the smallest motion (:func:`pick_motion`).
+    4. colours, then the smallest motion (:func:`pick_motion`).
 
     Attributes:
         mirrors: also try each part's mirror motions (:func:`half_turns` of the best fit).
@@ -156,6 +161,8 @@ class TieBreak:
     match_gate: float = 0.01
     match_margin: int = 3
     match_fitness: float = 0.1
+    sweep_steps: int = 5
+    sweep_margin: float = 0.15
     attach_margin: float = 0.1
     min_turn_deg: float = 10.0
 
@@ -195,17 +202,70 @@ def hinge_reach(T: np.ndarray, part: np.ndarray, others: np.ndarray, min_turn_de
     return float(cKDTree(others).query(line)[0].min())
 
 
+class FreeSpace:
+    """Where the capture saw empty space: in front of a view's measured depth by more than ``margin``
+    (m), or over its background (outside the object mask), in any of the ``views``."""
+
+    def __init__(self, views: list[TrainView], margin: float):
+        self.cams = [v.camera for v in views]
+        self.depth = [v.depth.cpu().numpy() for v in views]
+        self.mask = [v.mask.cpu().numpy() for v in views]
+        self.margin = float(margin)
+
+    def seen_free(self, x: np.ndarray) -> np.ndarray:
+        """(N,) bool: the (N,3) world points (m) that some view saw as empty."""
+        free = np.zeros(len(x), bool)
+        for cam, depth, mask in zip(self.cams, self.depth, self.mask):
+            uv, z = cam.project(x)
+            col, row = np.floor(uv[:, 0]), np.floor(uv[:, 1])
+            ok = (z > 0) & (col >= 0) & (col < cam.width) & (row >= 0) & (row < cam.height)
+            r, c = row[ok].astype(np.int64), col[ok].astype(np.int64)
+            d = depth[r, c]
+            free[np.nonzero(ok)[0]] |= ~mask[r, c] | ((d > 0) & (z[ok] < d - self.margin))
+        return free
+
+
+def free_space_margin(extent: float) -> float:
+    """How far (m) in front of measured depth a point must be to count as seen empty: four of the
+    registration's voxels (extent / 200, at least 3 mm), past the depth's quantisation and a
+    surface's thickness in the samples."""
+    return 4 * max(extent / 200.0, 0.003)
+
+
+def motion_path(T: np.ndarray, steps: int) -> list[np.ndarray]:
+    """(4,4) poses at ``steps`` evenly spaced fractions strictly between the identity and the rigid
+    motion ``T``, along its screw (the turn and the slide along the axis grow together)."""
+    from twin.geometry import rotation_about_axis, screw_from_motion
+
+    d, o, angle, along = screw_from_motion(T)
+    out = []
+    for f in np.arange(1, steps + 1) / (steps + 1):
+        R = rotation_about_axis(d, f * angle) if angle > 1e-9 else np.eye(3)
+        M = np.eye(4)
+        M[:3, :3], M[:3, 3] = R, o - R @ o + f * along * d
+        out.append(M)
+    return out
+
+
+def unseen_path(T: np.ndarray, part: np.ndarray, space: FreeSpace, steps: int, max_points: int = 1500) -> float:
+    """Fraction of the (N,3) ``part`` points' positions along the motion ``T`` (:func:`motion_path`)
+    that no view saw empty (0 when the path is all where the capture saw nothing)."""
+    pts = part[:: max(1, len(part) // max_points)]
+    swept = np.vstack([pts @ M[:3, :3].T + M[:3, 3] for M in motion_path(T, steps)])
+    return float(1.0 - space.seen_free(swept).mean())
+
+
 def estimate_part_motion(clouds: dict[str, np.ndarray], canonical: str, other: str, matches: Matches | None,
                          extent: float, rng: np.random.Generator | None = None,
                          colours: dict[str, np.ndarray] | None = None, tie: TieBreak = TieBreak(),
-                         others: np.ndarray | None = None) -> PartMotion:
+                         others: np.ndarray | None = None, space: FreeSpace | None = None) -> PartMotion:
     """Rigid motion of one part from the canonical to the other state.
 
     Args:
         clouds: the part's points per state; matches: lifted matches canonical -> other that fall
             on this part in both states (may be empty); extent: object size (m) for thresholds.
         colours: the points' colours per state; others: (K,3) the other parts' points in the
-            canonical state (m). The best ICP result and its half turns (:func:`half_turns`: the
+            canonical state (m); space: where the capture saw empty space. The best ICP result and its half turns (:func:`half_turns`: the
             mirror motions of a symmetric part) are all tried; among the results that fit the
             geometry equally well, :class:`TieBreak` says what decides. A start that fits the
             geometry better wins whatever the rest says.
@@ -248,29 +308,41 @@ def estimate_part_motion(clouds: dict[str, np.ndarray], canonical: str, other: s
         coarse.sort(key=lambda r: -r[0][1])
         inits = [r[0][0] for r in coarse[:4]]
     results = [icp(src, dst, T0, max_dist, voxel) for T0 in inits]
-    best = max(results, key=lambda r: (r[1], -r[2]))[0]
     if tie.mirrors:
-        results += [icp(src, dst, best @ F, max_dist, voxel) for F in half_turns(src)]
+        # The half turns of the best fit, and of the best again while a half turn fits better: the
+        # mirror of a poor fit can be the better fit, and the true motion is then its own half turn.
+        tried: list[np.ndarray] = []
+        for _ in range(3):
+            best = max(results, key=lambda r: (r[1], -r[2]))[0]
+            if any(np.allclose(best, T, atol=1e-9) for T in tried):
+                break
+            tried.append(best)
+            results += [icp(src, dst, best @ F, max_dist, voxel) for F in half_turns(src)]
     gate = max(0.01, tie.match_gate * extent)
-    T, fit, rmse = pick_motion(results, src, dst, colours, canonical, other, max_dist, tie, matches, others, gate)
+    T, fit, rmse = pick_motion(results, src, dst, colours, canonical, other, max_dist, tie, matches, others, gate, space)
     t_fit, t_rmse, t_best = translation_fit(src, dst, T[:3, 3] + T[:3, :3] @ src.mean(0) - src.mean(0),
                                              max_dist, voxel)
     return PartMotion(T[:3, :3].copy(), T[:3, 3].copy(), fit, rmse, n_m, t_fit, t_rmse, t_best)
 
 
 def pick_motion(results, src, dst, colours, canonical, other, max_dist, tie: TieBreak = TieBreak(),
-          matches: Matches | None = None, others: np.ndarray | None = None, gate: float = 0.01):
+                matches: Matches | None = None, others: np.ndarray | None = None, gate: float = 0.01,
+                space: FreeSpace | None = None):
     """Best ICP result ``(T, fitness, rmse)``: the best fit to the geometry (highest fitness, then lowest
     RMSE); among results that tie with it, the order of evidence of :class:`TieBreak` (matches,
-    attachment, texture), then the smallest motion."""
+    free space along the path, attachment, texture), then the smallest motion."""
     best = max(results, key=lambda r: (r[1], -r[2]))
-    if matches is not None and len(matches):
-        band = [r for r in results if r[1] >= best[1] - tie.match_fitness]
+    # Observations -- the matches, the free space along the path -- may overrule a slightly better fit.
+    band = [r for r in results if r[1] >= best[1] - tie.match_fitness]
+    if len(band) > 1 and matches is not None and len(matches):
         support = [match_support(r[0], matches, gate) for r in band]
         top = max(support)
-        results = [r for r, n in zip(band, support) if not (n <= top - tie.match_margin and n <= top / 2)]
-        best = max(results, key=lambda r: (r[1], -r[2]))
-    near = [r for r in results if r[1] >= best[1] - tie.fitness and r[2] <= best[2] * (1 + tie.rmse) + 1e-9]
+        band = [r for r, n in zip(band, support) if not (n <= top - tie.match_margin and n <= top / 2)]
+    if len(band) > 1 and space is not None:
+        unseen = [unseen_path(r[0], src, space, tie.sweep_steps) for r in band]
+        band = [r for r, u in zip(band, unseen) if u <= min(unseen) + tie.sweep_margin]
+    best = max(band, key=lambda r: (r[1], -r[2]))
+    near = [r for r in band if r[1] >= best[1] - tie.fitness and r[2] <= best[2] * (1 + tie.rmse) + 1e-9]
     if len(near) > 1 and others is not None and len(others):
         size = float(np.ptp(src, axis=0).max())
         reach = [hinge_reach(r[0], src, others, tie.min_turn_deg) for r in near]

@@ -19,7 +19,7 @@ import torch
 from recon.data import TrainView, backproject
 from recon.gaussians import ArticulatedGaussians, rotmat_to_quat
 from recon.correspondence import Matches
-from recon.motion_init import TieBreak, pick_motion, half_turns, icp, translation_fit
+from recon.motion_init import FreeSpace, TieBreak, half_turns, icp, pick_motion, translation_fit
 from twin.geometry import geodesic_angle
 from recon.rasterizer import rasterize
 
@@ -43,12 +43,13 @@ def rendered_labels(model: ArticulatedGaussians, views: dict[str, list[TrainView
 
 
 def refine_motions(model: ArticulatedGaussians, views: dict[str, list[TrainView]], canonical: str, other: str,
-                   extent: float, matches: Matches | None = None, tie: TieBreak | None = None) -> list[str]:
+                   extent: float, matches: Matches | None = None, tie: TieBreak | None = None,
+                   space: FreeSpace | None = None) -> list[str]:
     """Refine every movable part's motion in place; returns what was done, for the log.
 
     ``matches``: the lifted matches canonical -> other (all of them, not only those that agree with
     the initial motions); with ``tie``, a turning part whose mirror motion the evidence prefers
-    takes it (:func:`_mirror_check`).
+    (with ``space``, where the capture saw empty space) takes it (:func:`_mirror_check`).
     """
     labels = rendered_labels(model, views, canonical)
     R, T = model.part_motion()
@@ -72,7 +73,7 @@ def refine_motions(model: ArticulatedGaussians, views: dict[str, list[TrainView]
             others = [backproject(v, torch.as_tensor((lab >= 0) & (lab != k)))[0]
                       for v, lab in zip(views[canonical], labels[canonical])]
             mk = matches.subset(matches.label_p == k) if matches is not None and len(matches) else None
-            T0, note = _mirror_check(src, dst, T0, np.vstack([np.zeros((0, 3))] + others), mk, extent, voxel, tie)
+            T0, note = _mirror_check(src, dst, T0, np.vstack([np.zeros((0, 3))] + others), mk, extent, voxel, tie, space)
             if note:
                 notes.append(f"part {k}: {note}")
         T1, accepted = T0, []
@@ -107,7 +108,7 @@ def refine_motions(model: ArticulatedGaussians, views: dict[str, list[TrainView]
 
 
 def _mirror_check(src: np.ndarray, dst: np.ndarray, T0: np.ndarray, others: np.ndarray, matches: Matches | None,
-                  extent: float, voxel: float, tie: TieBreak) -> tuple[np.ndarray, str]:
+                  extent: float, voxel: float, tie: TieBreak, space: FreeSpace | None = None) -> tuple[np.ndarray, str]:
     """The (4,4) motion of a part -- ``T0`` or one of its mirror motions -- that the evidence prefers.
 
     ``src``/``dst``: (N,3) the part's depth points in the canonical / other state (m); ``others``:
@@ -115,13 +116,14 @@ def _mirror_check(src: np.ndarray, dst: np.ndarray, T0: np.ndarray, others: np.n
     """
     md = 2 * voxel
     cands = [icp(src, dst, T0, md, voxel)] + [icp(src, dst, T0 @ F, md, voxel) for F in half_turns(src)]
-    T, fit, rmse = pick_motion(cands, src, dst, None, "", "", md, tie, matches, others, max(0.01, tie.match_gate * extent))
+    T, fit, rmse = pick_motion(cands, src, dst, None, "", "", md, tie, matches, others, max(0.01, tie.match_gate * extent),
+                               space)
     turned = np.degrees(geodesic_angle(T[:3, :3], cands[0][0][:3, :3]))
     if turned < 1.0:
         return T0, ""
     a0, a1 = (np.degrees(geodesic_angle(M[:3, :3], np.eye(3))) for M in (T0, T))
     return T, (f"learned motion ({a0:.1f} deg) replaced by its mirror ({a1:.1f} deg, ICP fitness {fit:.3f}): "
-               f"the matches or the hinge's attachment contradict it")
+               f"the matches, the free space along its path or the hinge's attachment contradict it")
 
 
 def _fitness(src: np.ndarray, dst: np.ndarray, T: np.ndarray, max_dist: float, voxel: float) -> tuple[float, float]:

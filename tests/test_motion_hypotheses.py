@@ -157,3 +157,35 @@ def test_matches_overrule_a_mirror_that_fits_a_little_more_of_the_part():
     # A mirror that fits far more of the part (beyond match_fitness) is not overruled.
     T, _, _ = pick_motion([(mirror, 0.998, 0.0032), (turn, 0.85, 0.0027)], slab, dst, None, "a", "b", 0.01, TieBreak(), good)
     assert np.allclose(T, mirror)
+
+
+def test_a_path_through_space_the_capture_never_saw_empty_loses():
+    """Free space: a camera sees a wall 1 m ahead. A part that slides across in front of it is seen
+    empty all the way; one that turns half a turn about a line near the wall passes behind it."""
+    from types import SimpleNamespace
+
+    import torch
+
+    from recon.motion_init import FreeSpace, unseen_path
+    from twin.camera import Camera
+
+    K = np.array([[100.0, 0, 64], [0, 100.0, 64], [0, 0, 1]])
+    view = SimpleNamespace(camera=Camera(K=K, c2w=np.eye(4), width=128, height=128),
+                           depth=torch.ones(128, 128), mask=torch.ones(128, 128, dtype=torch.bool))
+    space = FreeSpace([view], margin=0.02)
+    rng = np.random.default_rng(6)
+    part = np.c_[rng.uniform(-0.1, 0.1, 2000), rng.uniform(-0.1, 0.1, 2000), np.full(2000, 0.5)]
+    slide = np.eye(4)
+    slide[0, 3] = 0.1
+    flip = np.eye(4)  # half a turn about the line x-axis through (0, 0, 0.9)
+    flip[:3, :3] = Rotation.from_rotvec([np.pi * 0.999, 0, 0]).as_matrix()
+    flip[:3, 3] = np.array([0, 0, 0.9]) - flip[:3, :3] @ [0, 0, 0.9]
+    assert unseen_path(slide, part, space, 5) < 0.01
+    assert unseen_path(flip, part, space, 5) > 0.3
+    dst = part @ slide[:3, :3].T + slide[:3, 3]
+    # The flip fits a little better and turns less? Free space still decides (no matches, no others).
+    T, _, _ = pick_motion([(flip, 1.0, 0.003), (slide, 0.97, 0.003)], part, dst, None, "a", "b", 0.01, TieBreak(),
+                          None, None, 0.01, space)
+    assert np.allclose(T, slide)
+    T, _, _ = pick_motion([(flip, 1.0, 0.003), (slide, 0.97, 0.003)], part, dst, None, "a", "b", 0.01, TieBreak())
+    assert np.allclose(T, flip)
