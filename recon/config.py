@@ -28,11 +28,11 @@ class ReconConfig:
     # When motions fit a part's geometry alike (a symmetric slab's turn and its mirror), what decides:
     # recon.motion_init.TieBreak (matches, then the hinge's attachment, then colours).
     tie_mirrors: bool = True  # also try each part's mirror motions (half turns about its principal axes)
-    tie_fitness: float = 0.02  # ICP fitness within this of the best's ties
-    tie_rmse: float = 0.25  # ... and inlier RMSE within this fraction of the best's
+    tie_cost: float = 0.02  # two fits tie when their truncated least-squares costs differ by this ...
+    tie_cost_relative: float = 0.25  # ... plus this fraction of the better one's
     tie_match_gate: float = 0.01  # x extent (at least 1 cm): a match agrees with a motion within this
     tie_match_margin: int = 3  # a motion agreeing with this many fewer matches (and at most half) is dropped
-    tie_match_fitness: float = 0.1  # ... even where it fits this much more of the part's points
+    tie_evidence_band: float = 0.2  # matches and free space choose among fits within this cost of the best
     tie_sweep_steps: int = 5  # poses sampled along a motion's path between the states
     tie_sweep_margin: float = 0.15  # a path with this larger a fraction never seen empty than the best's is dropped
     tie_attach_margin: float = 0.1  # x part size: a turn's line further than this beyond the nearest-passing one's is dropped
@@ -180,9 +180,9 @@ class ReconConfig:
         """The :class:`recon.motion_init.TieBreak` of these fields."""
         from recon.motion_init import TieBreak
 
-        return TieBreak(self.tie_mirrors, self.tie_fitness, self.tie_rmse, self.tie_match_gate, self.tie_match_margin,
-                        self.tie_match_fitness, self.tie_sweep_steps, self.tie_sweep_margin, self.tie_attach_margin,
-                        self.tie_min_turn_deg)
+        return TieBreak(self.tie_mirrors, self.tie_cost, self.tie_cost_relative, self.tie_match_gate,
+                        self.tie_match_margin, self.tie_evidence_band, self.tie_sweep_steps, self.tie_sweep_margin,
+                        self.tie_attach_margin, self.tie_min_turn_deg)
 
     def to_json(self) -> dict:
         return asdict(self)

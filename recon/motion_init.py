@@ -134,9 +134,9 @@ class TieBreak:
 
     1. the lifted feature matches of the part: a motion that agrees with clearly fewer of them
        (``match_margin`` fewer and at most half as many as the best, each within ``match_gate`` x
-       object extent, at least 1 cm) is dropped, even where it fits up to ``match_fitness`` more of
-       the part's points than the motion the matches prefer (the views see a symmetric part's two
-       ends unequally, so its flips fit a little differently; the same band holds for 2.);
+       object extent, at least 1 cm) is dropped, even where it fits the geometry better, within
+       ``evidence_band`` (the views see a symmetric part's two ends unequally, so its flips fit
+       differently; the same band holds for 2.);
     2. free space: the part's path from one state to the other, sampled at ``sweep_steps`` poses
        along the motion's screw, must run where the capture saw empty space (:class:`FreeSpace`);
        a motion with a larger fraction of its path never seen empty -- inside another part, as a
@@ -148,23 +148,35 @@ class TieBreak:
        dropped (a turn under ``min_turn_deg`` has no line to place and counts as attached);
     4. colours, then the smallest motion (:func:`pick_motion`).
 
+    How well a motion fits the geometry is its :func:`fit_cost` (truncated least squares: a motion
+    that fits more points loosely does not beat one that fits most of them tightly).
+
     Attributes:
         mirrors: also try each part's mirror motions (:func:`half_turns` of the best fit).
-        fitness, rmse: two ICP results tie when their fitness differs by at most ``fitness`` and the
-            inlier RMSE by at most ``rmse`` (relative) of the best's: sampling moves those figures by
-            far less.
+        cost, cost_relative: two ICP results tie when their costs differ by at most ``cost`` plus
+            ``cost_relative`` of the best's: sampling moves the cost by far less.
+        evidence_band: the observations (1. and 2.) choose among the results whose cost is within
+            this of the best's.
     """
 
     mirrors: bool = True
-    fitness: float = 0.02
-    rmse: float = 0.25
+    cost: float = 0.02
+    cost_relative: float = 0.25
     match_gate: float = 0.01
     match_margin: int = 3
-    match_fitness: float = 0.1
+    evidence_band: float = 0.2
     sweep_steps: int = 5
     sweep_margin: float = 0.15
     attach_margin: float = 0.1
     min_turn_deg: float = 10.0
+
+
+def fit_cost(fitness: float, rmse: float, gate: float) -> float:
+    """Truncated least-squares cost of an ICP result, in [0, 1]: the mean over the part's points of
+    min(d, gate)^2 / gate^2, from its fitness (fraction within ``gate``, m) and inlier RMSE (m)."""
+    if not np.isfinite(rmse):
+        return 1.0
+    return float((1.0 - fitness) + fitness * min(rmse / gate, 1.0) ** 2)
 
 
 def half_turns(points: np.ndarray) -> list[np.ndarray]:
@@ -305,7 +317,7 @@ def estimate_part_motion(clouds: dict[str, np.ndarray], canonical: str, other: s
     if len(inits) > 3:
         # Many starts: a coarse pass for all, then the full-resolution pass for the best few.
         coarse = [(icp(src, dst, T0, 2 * max_dist, 2 * voxel, iterations=20), T0) for T0 in inits]
-        coarse.sort(key=lambda r: -r[0][1])
+        coarse.sort(key=lambda r: fit_cost(r[0][1], r[0][2], 2 * max_dist))
         inits = [r[0][0] for r in coarse[:4]]
     results = [icp(src, dst, T0, max_dist, voxel) for T0 in inits]
     if tie.mirrors:
@@ -313,7 +325,7 @@ def estimate_part_motion(clouds: dict[str, np.ndarray], canonical: str, other: s
         # mirror of a poor fit can be the better fit, and the true motion is then its own half turn.
         tried: list[np.ndarray] = []
         for _ in range(3):
-            best = max(results, key=lambda r: (r[1], -r[2]))[0]
+            best = min(results, key=lambda r: fit_cost(r[1], r[2], max_dist))[0]
             if any(np.allclose(best, T, atol=1e-9) for T in tried):
                 break
             tried.append(best)
@@ -328,12 +340,17 @@ def estimate_part_motion(clouds: dict[str, np.ndarray], canonical: str, other: s
 def pick_motion(results, src, dst, colours, canonical, other, max_dist, tie: TieBreak = TieBreak(),
                 matches: Matches | None = None, others: np.ndarray | None = None, gate: float = 0.01,
                 space: FreeSpace | None = None):
-    """Best ICP result ``(T, fitness, rmse)``: the best fit to the geometry (highest fitness, then lowest
-    RMSE); among results that tie with it, the order of evidence of :class:`TieBreak` (matches,
-    free space along the path, attachment, texture), then the smallest motion."""
-    best = max(results, key=lambda r: (r[1], -r[2]))
-    # Observations -- the matches, the free space along the path -- may overrule a slightly better fit.
-    band = [r for r in results if r[1] >= best[1] - tie.match_fitness]
+    """Best ICP result ``(T, fitness, rmse)`` (``max_dist``: the ICP's gate, m): the best fit to the
+    geometry (lowest :func:`fit_cost`); the observations may overrule it within the evidence band;
+    among the results that then tie with the best, attachment, texture, then the smallest motion
+    (:class:`TieBreak`)."""
+    def cost(r):
+        return fit_cost(r[1], r[2], max_dist)
+
+    best = min(results, key=cost)
+    if cost(best) >= 1.0:  # no result fits a single point: the geometry says nothing, keep the smallest motion
+        return min(results, key=lambda r: geodesic_angle(r[0][:3, :3], np.eye(3)))
+    band = [r for r in results if cost(r) <= cost(best) + tie.evidence_band]
     if len(band) > 1 and matches is not None and len(matches):
         support = [match_support(r[0], matches, gate) for r in band]
         top = max(support)
@@ -341,8 +358,8 @@ def pick_motion(results, src, dst, colours, canonical, other, max_dist, tie: Tie
     if len(band) > 1 and space is not None:
         unseen = [unseen_path(r[0], src, space, tie.sweep_steps) for r in band]
         band = [r for r, u in zip(band, unseen) if u <= min(unseen) + tie.sweep_margin]
-    best = max(band, key=lambda r: (r[1], -r[2]))
-    near = [r for r in band if r[1] >= best[1] - tie.fitness and r[2] <= best[2] * (1 + tie.rmse) + 1e-9]
+    best = min(band, key=cost)
+    near = [r for r in band if cost(r) <= cost(best) * (1 + tie.cost_relative) + tie.cost]
     if len(near) > 1 and others is not None and len(others):
         size = float(np.ptp(src, axis=0).max())
         reach = [hinge_reach(r[0], src, others, tie.min_turn_deg) for r in near]

@@ -154,8 +154,8 @@ def test_matches_overrule_a_mirror_that_fits_a_little_more_of_the_part():
     good = Matches(slab[idx], dst[idx], np.ones(8, int), np.ones(8, int))
     T, _, _ = pick_motion([(mirror, 0.998, 0.0032), (turn, 0.976, 0.0027)], slab, dst, None, "a", "b", 0.01, TieBreak(), good)
     assert np.allclose(T, turn)
-    # A mirror that fits far more of the part (beyond match_fitness) is not overruled.
-    T, _, _ = pick_motion([(mirror, 0.998, 0.0032), (turn, 0.85, 0.0027)], slab, dst, None, "a", "b", 0.01, TieBreak(), good)
+    # A mirror that fits the geometry far better (beyond the evidence band) is not overruled.
+    T, _, _ = pick_motion([(mirror, 0.998, 0.0032), (turn, 0.6, 0.0027)], slab, dst, None, "a", "b", 0.01, TieBreak(), good)
     assert np.allclose(T, mirror)
 
 
@@ -183,9 +183,9 @@ def test_a_path_through_space_the_capture_never_saw_empty_loses():
     assert unseen_path(slide, part, space, 5) < 0.01
     assert unseen_path(flip, part, space, 5) > 0.3
     dst = part @ slide[:3, :3].T + slide[:3, 3]
-    # The flip fits a little better and turns less? Free space still decides (no matches, no others).
-    T, _, _ = pick_motion([(flip, 1.0, 0.003), (slide, 0.97, 0.003)], part, dst, None, "a", "b", 0.01, TieBreak(),
+    # The flip fits the geometry better (not a tie); free space still decides (no matches, no others).
+    T, _, _ = pick_motion([(flip, 1.0, 0.003), (slide, 0.9, 0.003)], part, dst, None, "a", "b", 0.01, TieBreak(),
                           None, None, 0.01, space)
     assert np.allclose(T, slide)
-    T, _, _ = pick_motion([(flip, 1.0, 0.003), (slide, 0.97, 0.003)], part, dst, None, "a", "b", 0.01, TieBreak())
+    T, _, _ = pick_motion([(flip, 1.0, 0.003), (slide, 0.9, 0.003)], part, dst, None, "a", "b", 0.01, TieBreak())
     assert np.allclose(T, flip)
