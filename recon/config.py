@@ -35,7 +35,7 @@ class ReconConfig:
     tie_evidence_band: float = 0.2  # matches and free space choose among fits within this cost of the best
     tie_sweep_steps: int = 5  # poses sampled along a motion's path between the states
     tie_sweep_margin: float = 0.15  # a path with this larger a fraction never seen empty than the best's is dropped
-    tie_attach_margin: float = 0.1  # x part size: a turn's line further than this beyond the nearest-passing one's is dropped
+    tie_attach_margin: float = 0.1  # x swing radius: a turn's line further off the object than the nearest-passing one's by this is dropped
     tie_min_turn_deg: float = 10.0  # a smaller turn has no line to place
     # ------------------------------------------------------------------ camera poses (recon/poses.py)
     # The poses are refined only when the capture states them uncertain (pose_sigma_deg / _mm > 0,

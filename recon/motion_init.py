@@ -136,16 +136,18 @@ class TieBreak:
        (``match_margin`` fewer and at most half as many as the best, each within ``match_gate`` x
        object extent, at least 1 cm) is dropped, even where it fits the geometry better, within
        ``evidence_band`` (the views see a symmetric part's two ends unequally, so its flips fit
-       differently; the same band holds for 2.);
+       differently; the same band holds for 2. and 3.);
     2. free space: the part's path from one state to the other, sampled at ``sweep_steps`` poses
        along the motion's screw, must run where the capture saw empty space (:class:`FreeSpace`);
-       a motion with a larger fraction of its path never seen empty -- inside another part, as a
-       mirror door that swings half of itself into the cabinet -- than the best by more than
-       ``sweep_margin`` is dropped;
+       a turn with a larger fraction of its path never seen empty -- inside another part, as a
+       mirror door that swings half of itself into the cabinet -- than the best turn's by more than
+       ``sweep_margin`` is dropped (turns are compared with turns: a drawer's slide runs into the
+       cabinet's hidden cavity by design);
     3. attachment: a part turns about a hinge that sits on the object -- the line of a turn spans the
-       part and passes by another part's surface. A turn whose line passes further from every other
-       part than the nearest-passing turn's by more than ``attach_margin`` x the part's size is
-       dropped (a turn under ``min_turn_deg`` has no line to place and counts as attached);
+       part and runs along another part's surface (:func:`hinge_reach`: its median distance over
+       the part's swing radius). A turn whose line passes further off than the nearest-passing turn's by more
+       than ``attach_margin`` is dropped (a turn under ``min_turn_deg`` has no line to place and
+       counts as attached);
     4. colours, then the smallest motion (:func:`pick_motion`).
 
     How well a motion fits the geometry is its :func:`fit_cost` (truncated least squares: a motion
@@ -155,8 +157,8 @@ class TieBreak:
         mirrors: also try each part's mirror motions (:func:`half_turns` of the best fit).
         cost, cost_relative: two ICP results tie when their costs differ by at most ``cost`` plus
             ``cost_relative`` of the best's: sampling moves the cost by far less.
-        evidence_band: the observations (1. and 2.) choose among the results whose cost is within
-            this of the best's.
+        evidence_band: the evidence (1. to 3.) chooses among the results whose cost is within this
+            of the best's.
     """
 
     mirrors: bool = True
@@ -201,17 +203,18 @@ def match_support(T: np.ndarray, matches: Matches | None, gate: float) -> int:
 
 
 def hinge_reach(T: np.ndarray, part: np.ndarray, others: np.ndarray, min_turn_deg: float) -> float:
-    """Distance (m) from the line a (4,4) motion ``T`` turns the (N,3) ``part`` points about, where the
-    line spans the part, to the nearest of the (K,3) ``others`` points (the other parts, same state);
-    0 for a turn under ``min_turn_deg``."""
-    from scipy.spatial import cKDTree
+    """How far off the object the line is that a (4,4) motion ``T`` turns the (N,3) ``part`` points
+    about: its median distance, where it spans the part, to the (K,3) ``others`` points (the other
+    parts, same state), over the part's swing radius (:func:`twin.geometry.hinge_line_reach`): ~0
+    for a hinge along the part's edge by the body, ~1 for a line through the part's middle away from
+    it (or across the part, by the body at one end only); 0 for a turn under ``min_turn_deg``."""
+    from twin.geometry import hinge_line_reach
 
     if np.degrees(geodesic_angle(T[:3, :3], np.eye(3))) < min_turn_deg or len(others) == 0:
         return 0.0
     p, u = hinge_axis(T[:3, :3], T[:3, 3])
-    s = (part - p) @ u
-    line = p + np.linspace(s.min(), s.max(), 64)[:, None] * u
-    return float(cKDTree(others).query(line)[0].min())
+    reach, radius = hinge_line_reach(p, u, part, others, along="median")
+    return reach / max(radius, 1e-9)
 
 
 class FreeSpace:
@@ -341,9 +344,9 @@ def pick_motion(results, src, dst, colours, canonical, other, max_dist, tie: Tie
                 matches: Matches | None = None, others: np.ndarray | None = None, gate: float = 0.01,
                 space: FreeSpace | None = None):
     """Best ICP result ``(T, fitness, rmse)`` (``max_dist``: the ICP's gate, m): the best fit to the
-    geometry (lowest :func:`fit_cost`); the observations may overrule it within the evidence band;
-    among the results that then tie with the best, attachment, texture, then the smallest motion
-    (:class:`TieBreak`)."""
+    geometry (lowest :func:`fit_cost`); the evidence (matches, free space, attachment) may overrule
+    it within the evidence band; among the results that then tie with the best fit left, texture,
+    then the smallest motion (:class:`TieBreak`)."""
     def cost(r):
         return fit_cost(r[1], r[2], max_dist)
 
@@ -355,15 +358,17 @@ def pick_motion(results, src, dst, colours, canonical, other, max_dist, tie: Tie
         support = [match_support(r[0], matches, gate) for r in band]
         top = max(support)
         band = [r for r, n in zip(band, support) if not (n <= top - tie.match_margin and n <= top / 2)]
-    if len(band) > 1 and space is not None:
-        unseen = [unseen_path(r[0], src, space, tie.sweep_steps) for r in band]
-        band = [r for r, u in zip(band, unseen) if u <= min(unseen) + tie.sweep_margin]
+    turning = [r for r in band if np.degrees(geodesic_angle(r[0][:3, :3], np.eye(3))) >= tie.min_turn_deg]
+    if len(turning) > 1 and space is not None:
+        # Turns against turns only: a slide runs into the cabinet's hidden cavity by design.
+        unseen = {id(r): unseen_path(r[0], src, space, tie.sweep_steps) for r in turning}
+        least = min(unseen.values())
+        band = [r for r in band if unseen.get(id(r), least) <= least + tie.sweep_margin]
+    if len(band) > 1 and others is not None and len(others):
+        reach = [hinge_reach(r[0], src, others, tie.min_turn_deg) for r in band]
+        band = [r for r, d in zip(band, reach) if d <= min(reach) + tie.attach_margin]
     best = min(band, key=cost)
     near = [r for r in band if cost(r) <= cost(best) * (1 + tie.cost_relative) + tie.cost]
-    if len(near) > 1 and others is not None and len(others):
-        size = float(np.ptp(src, axis=0).max())
-        reach = [hinge_reach(r[0], src, others, tie.min_turn_deg) for r in near]
-        near = [r for r, d in zip(near, reach) if d <= min(reach) + tie.attach_margin * size]
     if len(near) == 1:
         return near[0]
     if colours is not None and len(colours.get(canonical, [])) == len(src):

@@ -350,8 +350,9 @@ def hinge_reaches(sim, samples: int = 5000, seed: int = 0) -> dict[str, tuple[fl
     """Per revolute joint with a known anchor: (distance (m) from its line, where the line spans the
     child's surface, to the parent's surface; the child's swing radius (m), its furthest surface
     point from the line), at q = 0 from the visual meshes."""
-    from scipy.spatial import cKDTree
     import trimesh
+
+    from twin.geometry import hinge_line_reach
 
     meshes: dict[str, list] = {}
     for body, m in sim.body_visual_meshes({}):
@@ -371,11 +372,7 @@ def hinge_reaches(sim, samples: int = 5000, seed: int = 0) -> dict[str, tuple[fl
         child, parent = surface(j.child), surface(j.parent)
         if not len(child) or not len(parent):
             continue
-        u = np.asarray(j.axis, float) / np.linalg.norm(j.axis)
-        s = (child - j.anchor) @ u
-        radius = float(np.linalg.norm((child - j.anchor) - np.outer(s, u), axis=1).max())
-        line = j.anchor + np.linspace(s.min(), s.max(), 64)[:, None] * u
-        out[j.name] = (float(cKDTree(parent).query(line)[0].min()), radius)
+        out[j.name] = hinge_line_reach(j.anchor, j.axis, child, parent)
     return out
 
 

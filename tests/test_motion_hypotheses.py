@@ -63,8 +63,8 @@ def test_the_mirror_turn_of_a_one_colour_slab_loses_to_the_hinge_that_touches_th
     colours = {"a": np.where(front[:, None], 0.8, 0.3) * np.ones((1, 3)),
                "b": np.where(front[:, None], 0.3, 0.8) * np.ones((1, 3))}  # the faces' shading swapped
     tied = [(mirror, 1.0, 0.004), (turn, 1.0, 0.004)]
-    assert hinge_reach(turn, slab, body, 10.0) < 0.03
-    assert hinge_reach(mirror, slab, body, 10.0) > 0.15
+    assert hinge_reach(turn, slab, body, 10.0) < 0.1  # 2.2 cm off, the slab swings 40 cm about it
+    assert hinge_reach(mirror, slab, body, 10.0) > 0.5  # through the slab's middle, 20 cm off
     T, _, _ = pick_motion(tied, slab, dst, colours, "a", "b", 0.01, TieBreak(), None, body)
     assert np.allclose(T, turn)
     # Without the body's points the colours decide, and they pick the mirror: attachment is what decided.
@@ -83,7 +83,7 @@ def test_the_lifted_matches_decide_a_mirror_tie_before_anything_else():
     from recon.motion_init import hinge_axis
 
     p, u = hinge_axis(mirror[:3, :3], mirror[:3, 3])
-    decoy = p + np.linspace(0, 0.6, 200)[:, None] * u + [0.0, 0.03, 0.0]
+    decoy = p + np.linspace(-0.7, 0.7, 400)[:, None] * u + [0.0, 0.03, 0.0]
     T, _, _ = pick_motion(tied, slab, dst, None, "a", "b", 0.01, TieBreak(), good, decoy)
     assert np.allclose(T, turn)
     # Few matches either way (fewer than the margin apart) do not decide.
@@ -92,11 +92,13 @@ def test_the_lifted_matches_decide_a_mirror_tie_before_anything_else():
     assert np.allclose(T, mirror)
 
 
-def test_a_better_geometric_fit_wins_whatever_the_tie_evidence_says():
+def test_a_far_better_geometric_fit_wins_whatever_the_evidence_says():
     rng = np.random.default_rng(3)
     slab, body, turn, mirror, dst = _slab_scene(rng)
+    T, _, _ = pick_motion([(mirror, 1.0, 0.004), (turn, 0.6, 0.004)], slab, dst, None, "a", "b", 0.01, TieBreak(), None, body)
+    assert np.allclose(T, mirror)  # beyond the evidence band
     T, _, _ = pick_motion([(mirror, 1.0, 0.004), (turn, 0.9, 0.004)], slab, dst, None, "a", "b", 0.01, TieBreak(), None, body)
-    assert np.allclose(T, mirror)
+    assert np.allclose(T, turn)  # within it, the hinge by the body wins
 
 
 def test_a_learned_mirror_motion_is_replaced_after_training():
@@ -160,8 +162,9 @@ def test_matches_overrule_a_mirror_that_fits_a_little_more_of_the_part():
 
 
 def test_a_path_through_space_the_capture_never_saw_empty_loses():
-    """Free space: a camera sees a wall 1 m ahead. A part that slides across in front of it is seen
-    empty all the way; one that turns half a turn about a line near the wall passes behind it."""
+    """Free space: a camera sees a wall 1 m ahead. A part that turns about its own centre line stays
+    in front of the wall all the way; one that turns half a turn about a line near the wall passes
+    behind it, where the capture never saw empty space."""
     from types import SimpleNamespace
 
     import torch
@@ -175,17 +178,28 @@ def test_a_path_through_space_the_capture_never_saw_empty_loses():
     space = FreeSpace([view], margin=0.02)
     rng = np.random.default_rng(6)
     part = np.c_[rng.uniform(-0.1, 0.1, 2000), rng.uniform(-0.1, 0.1, 2000), np.full(2000, 0.5)]
-    slide = np.eye(4)
-    slide[0, 3] = 0.1
-    flip = np.eye(4)  # half a turn about the line x-axis through (0, 0, 0.9)
-    flip[:3, :3] = Rotation.from_rotvec([np.pi * 0.999, 0, 0]).as_matrix()
-    flip[:3, 3] = np.array([0, 0, 0.9]) - flip[:3, :3] @ [0, 0, 0.9]
-    assert unseen_path(slide, part, space, 5) < 0.01
+
+    def turn(axis, angle, through):
+        T = np.eye(4)
+        T[:3, :3] = Rotation.from_rotvec(np.asarray(axis, float) * angle).as_matrix()
+        T[:3, 3] = np.asarray(through) - T[:3, :3] @ through
+        return T
+
+    stays = turn([0, 1, 0], np.radians(40), [0, 0, 0.5])
+    flip = turn([1, 0, 0], np.pi * 0.999, [0, 0, 0.9])
+    assert unseen_path(stays, part, space, 5) < 0.01
     assert unseen_path(flip, part, space, 5) > 0.3
-    dst = part @ slide[:3, :3].T + slide[:3, 3]
+    dst = part @ stays[:3, :3].T + stays[:3, 3]
     # The flip fits the geometry better (not a tie); free space still decides (no matches, no others).
-    T, _, _ = pick_motion([(flip, 1.0, 0.003), (slide, 0.9, 0.003)], part, dst, None, "a", "b", 0.01, TieBreak(),
+    T, _, _ = pick_motion([(flip, 1.0, 0.003), (stays, 0.9, 0.003)], part, dst, None, "a", "b", 0.01, TieBreak(),
                           None, None, 0.01, space)
-    assert np.allclose(T, slide)
-    T, _, _ = pick_motion([(flip, 1.0, 0.003), (slide, 0.9, 0.003)], part, dst, None, "a", "b", 0.01, TieBreak())
+    assert np.allclose(T, stays)
+    T, _, _ = pick_motion([(flip, 1.0, 0.003), (stays, 0.9, 0.003)], part, dst, None, "a", "b", 0.01, TieBreak())
     assert np.allclose(T, flip)
+    # A slide is not held to free space (a drawer runs into its cabinet's hidden cavity).
+    slide = np.eye(4)
+    slide[2, 3] = 0.6
+    assert unseen_path(slide, part, space, 5) > 0.15  # its last steps lie behind the wall
+    T, _, _ = pick_motion([(flip, 1.0, 0.003), (slide, 1.0, 0.003)], part, part + [0, 0, 0.6], None, "a", "b", 0.01,
+                          TieBreak(), None, None, 0.01, space)
+    assert np.allclose(T, slide)

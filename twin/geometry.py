@@ -107,3 +107,21 @@ def geodesic_angle(Ra: np.ndarray, Rb: np.ndarray) -> float:
     """Angle in radians of the relative rotation ``Ra Rb^T`` (0..pi)."""
     c = (np.trace(Ra @ Rb.T) - 1.0) / 2.0
     return float(np.arccos(np.clip(c, -1.0, 1.0)))
+
+
+def hinge_line_reach(point: np.ndarray, direction: np.ndarray, child: np.ndarray, parent: np.ndarray,
+                     samples: int = 64, along: str = "nearest") -> tuple[float, float]:
+    """How a turn's line sits on an object: (distance (m) from the line, where it spans the (N,3)
+    ``child`` points, to the (K,3) ``parent`` points -- at the line's nearest point (``along="nearest"``:
+    attached somewhere) or the median over its length (``"median"``: attached along it, as a hinge
+    is); the child's swing radius (m), its furthest point from the line). The line passes through
+    ``point`` along ``direction``."""
+    from scipy.spatial import cKDTree
+
+    u = np.asarray(direction, float) / np.linalg.norm(direction)
+    rel = np.asarray(child, float) - point
+    s = rel @ u
+    radius = float(np.linalg.norm(rel - np.outer(s, u), axis=1).max())
+    line = point + np.linspace(s.min(), s.max(), samples)[:, None] * u
+    d = cKDTree(parent).query(line)[0]
+    return float(d.min() if along == "nearest" else np.median(d)), radius
