@@ -203,3 +203,17 @@ def test_a_path_through_space_the_capture_never_saw_empty_loses():
     T, _, _ = pick_motion([(flip, 1.0, 0.003), (slide, 1.0, 0.003)], part, part + [0, 0, 0.6], None, "a", "b", 0.01,
                           TieBreak(), None, None, 0.01, space)
     assert np.allclose(T, slide)
+
+
+def test_a_loose_fit_of_more_points_does_not_beat_a_tight_fit_of_most():
+    """storage 7p seed 320 (held-out pool B, development run): a door's true 28.6-degree turn fitted
+    85.9 % of its points at 4.6 mm RMSE, its mirror 90.1 % at 8.1 mm (ICP gate 15 mm); ranked by
+    fitness first, the mirror won. The truncated least-squares cost ranks the tight fit first."""
+    from recon.motion_init import fit_cost
+
+    rng = np.random.default_rng(7)
+    slab, body, turn, mirror, dst = _slab_scene(rng)
+    assert fit_cost(0.859, 0.0046, 0.015) < fit_cost(0.901, 0.0081, 0.015)
+    T, _, _ = pick_motion([(mirror, 0.901, 0.0081), (turn, 0.859, 0.0046)], slab, dst, None, "a", "b", 0.015)
+    assert np.allclose(T, turn)
+    assert fit_cost(1.0, 0.0, 0.01) == 0.0 and fit_cost(0.0, 0.0, 0.01) == 1.0 and fit_cost(0.5, 1.0, 0.01) == 1.0
