@@ -4,8 +4,10 @@ The paper's stated failure case is a large motion (fully open to fully closed): 
 motion base at the identity leaves the optimiser far from the answer. Here each part's motion from
 the canonical state to the other state is estimated before training: a RANSAC rigid fit on the
 part's lifted feature matches, refined by point-to-plane ICP between the part's back-projected
-depth in the two states (several starts when the matches are too few). The static part is the one
-whose motion is closest to the identity.
+depth in the two states (several starts when the matches are too few). A symmetric part also fits
+its mirror motions (a door slab turned the other way about its own centre line); those are tried
+and decided between by the evidence :class:`TieBreak` lists (docs/heldout.md). The static part is
+the one whose motion is closest to the identity.
 """
 
 from __future__ import annotations
