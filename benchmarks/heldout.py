@@ -67,16 +67,13 @@ def report_pool(n_procedural: int = 60, n_oblique: int = 6, start: int = REPORT_
 
 def make_twin(item: PoolItem, work: Path):
     """The item's ground-truth twin with its two states drawn (an oblique door's URDF goes under ``work``)."""
-    from twin.synth.objects import draw_states, make_object
+    from twin.synth.objects import make_object, urdf_object
 
     if item.category != "oblique_door":
         return make_object(item.category, item.parts, item.seed)
     from twin.synth.oblique import write_oblique_door
-    from twin.urdf_import import load_urdf
 
-    twin = load_urdf(write_oblique_door(work / "models" / item.name, item.tilt_deg))
-    draw_states(twin, np.random.default_rng([item.seed, 3]))  # as `twin synth --urdf` does
-    return twin
+    return urdf_object(write_oblique_door(work / "models" / item.name, item.tilt_deg), item.seed)
 
 
 def synthesize_item(item: PoolItem, folder: Path, work: Path, **options) -> Path:

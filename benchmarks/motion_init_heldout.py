@@ -5,7 +5,8 @@ oblique doors), renders a `twin synth` capture (128 px, 32 views per state, capt
 generator's *perfect* labels -- noise-free depth, exact poses), runs the motion initialisation
 (:func:`recon.pipeline.initial_motions`, canonical state ``start``) twice on the same capture --
 with the mirror test (the default :class:`recon.motion_init.TieBreak`) and without it (no half
-turns tried, ties decided by colours only: the code before the mirror test) -- and compares each
+turns tried, no match or attachment test; the truncated-cost ranking and the free-space test on the
+multi-start's own candidates stay) -- and compares each
 moving part's motion with the ground truth: rotation error (deg), the part's points moved wrong by
 (mean, mm), and a *mirror* when the rotation is more than 90 degrees off.
 

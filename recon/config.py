@@ -26,13 +26,13 @@ class ReconConfig:
     motion_init: bool = True  # register each part's points between the states before training
     refine_motion: bool = True  # after training, register each part's depth between the states from the learned motion
     # When motions fit a part's geometry alike (a symmetric slab's turn and its mirror), what decides:
-    # recon.motion_init.TieBreak (matches, then the hinge's attachment, then colours).
+    # recon.motion_init.TieBreak (matches, free space along the path, the hinge's attachment, colours).
     tie_mirrors: bool = True  # also try each part's mirror motions (half turns about its principal axes)
     tie_cost: float = 0.02  # two fits tie when their truncated least-squares costs differ by this ...
     tie_cost_relative: float = 0.25  # ... plus this fraction of the better one's
     tie_match_gate: float = 0.01  # x extent (at least 1 cm): a match agrees with a motion within this
     tie_match_margin: int = 3  # a motion agreeing with this many fewer matches (and at most half) is dropped
-    tie_evidence_band: float = 0.2  # matches and free space choose among fits within this cost of the best
+    tie_evidence_band: float = 0.2  # matches, free space and attachment choose among fits within this cost of the best
     tie_sweep_steps: int = 5  # poses sampled along a motion's path between the states
     tie_sweep_margin: float = 0.15  # a path with this larger a fraction never seen empty than the best's is dropped
     tie_attach_margin: float = 0.1  # x swing radius: a turn's line further off the object than the nearest-passing one's by this is dropped

@@ -53,7 +53,7 @@ class PartMotion:
 
     @property
     def angle_deg(self) -> float:
-        return float(np.degrees(geodesic_angle(self.R, np.eye(3))))
+        return turn_deg(self.R)
 
 
 def kabsch(p: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -147,7 +147,7 @@ class TieBreak:
        cabinet's hidden cavity by design);
     3. attachment: a part turns about a hinge that sits on the object -- the line of a turn spans the
        part and runs along another part's surface (:func:`hinge_reach`: its median distance over
-       the part's swing radius). A turn whose line passes further off than the nearest-passing turn's by more
+       the part's swing radius). A turn whose line runs further off than the nearest one's by more
        than ``attach_margin`` is dropped (a turn under ``min_turn_deg`` has no line to place and
        counts as attached);
     4. colours, then the smallest motion (:func:`pick_motion`).
@@ -173,6 +173,15 @@ class TieBreak:
     sweep_margin: float = 0.15
     attach_margin: float = 0.1
     min_turn_deg: float = 10.0
+
+    def match_gate_m(self, extent: float) -> float:
+        """The match gate (m) for an object ``extent`` (m) across: ``match_gate`` x extent, at least 1 cm."""
+        return max(0.01, self.match_gate * extent)
+
+
+def turn_deg(T: np.ndarray) -> float:
+    """How far the rotation of a (4,4) or (3,3) rigid motion turns (deg)."""
+    return float(np.degrees(geodesic_angle(T[:3, :3], np.eye(3))))
 
 
 def fit_cost(fitness: float, rmse: float, gate: float) -> float:
@@ -212,7 +221,7 @@ def hinge_reach(T: np.ndarray, part: np.ndarray, others: np.ndarray, min_turn_de
     it (or across the part, by the body at one end only); 0 for a turn under ``min_turn_deg``."""
     from twin.geometry import hinge_line_reach
 
-    if np.degrees(geodesic_angle(T[:3, :3], np.eye(3))) < min_turn_deg or len(others) == 0:
+    if turn_deg(T) < min_turn_deg or len(others) == 0:
         return 0.0
     p, u = hinge_axis(T[:3, :3], T[:3, 3])
     reach, radius = hinge_line_reach(p, u, part, others, along="median")
@@ -228,6 +237,11 @@ class FreeSpace:
         self.depth = [v.depth.cpu().numpy() for v in views]
         self.mask = [v.mask.cpu().numpy() for v in views]
         self.margin = float(margin)
+
+    @classmethod
+    def of(cls, views: list[TrainView], extent: float) -> "FreeSpace":
+        """The free space of ``views`` with the margin of an object ``extent`` (m) across (:func:`free_space_margin`)."""
+        return cls(views, free_space_margin(extent))
 
     def seen_free(self, x: np.ndarray) -> np.ndarray:
         """(N,) bool: the (N,3) world points (m) that some view saw as empty."""
@@ -282,10 +296,10 @@ def estimate_part_motion(clouds: dict[str, np.ndarray], canonical: str, other: s
         clouds: the part's points per state; matches: lifted matches canonical -> other that fall
             on this part in both states (may be empty); extent: object size (m) for thresholds.
         colours: the points' colours per state; others: (K,3) the other parts' points in the
-            canonical state (m); space: where the capture saw empty space. The best ICP result and its half turns (:func:`half_turns`: the
-            mirror motions of a symmetric part) are all tried; among the results that fit the
-            geometry equally well, :class:`TieBreak` says what decides. A start that fits the
-            geometry better wins whatever the rest says.
+            canonical state (m); space: where the capture saw empty space. The best ICP result and
+            its half turns (:func:`half_turns`: the mirror motions of a symmetric part) are all tried
+            and :func:`pick_motion` chooses: the best fit to the geometry, unless the evidence of
+            :class:`TieBreak` overrules it within its band.
     """
     rng = rng or np.random.default_rng(0)
     src, dst = clouds[canonical], clouds[other]
@@ -335,8 +349,8 @@ def estimate_part_motion(clouds: dict[str, np.ndarray], canonical: str, other: s
                 break
             tried.append(best)
             results += [icp(src, dst, best @ F, max_dist, voxel) for F in half_turns(src)]
-    gate = max(0.01, tie.match_gate * extent)
-    T, fit, rmse = pick_motion(results, src, dst, colours, canonical, other, max_dist, tie, matches, others, gate, space)
+    T, fit, rmse = pick_motion(results, src, dst, colours, canonical, other, max_dist, tie, matches, others,
+                               tie.match_gate_m(extent), space)
     t_fit, t_rmse, t_best = translation_fit(src, dst, T[:3, 3] + T[:3, :3] @ src.mean(0) - src.mean(0),
                                              max_dist, voxel)
     return PartMotion(T[:3, :3].copy(), T[:3, 3].copy(), fit, rmse, n_m, t_fit, t_rmse, t_best)
@@ -360,7 +374,7 @@ def pick_motion(results, src, dst, colours, canonical, other, max_dist, tie: Tie
         support = [match_support(r[0], matches, gate) for r in band]
         top = max(support)
         band = [r for r, n in zip(band, support) if not (n <= top - tie.match_margin and n <= top / 2)]
-    turning = [r for r in band if np.degrees(geodesic_angle(r[0][:3, :3], np.eye(3))) >= tie.min_turn_deg]
+    turning = [r for r in band if turn_deg(r[0]) >= tie.min_turn_deg]
     if len(turning) > 1 and space is not None:
         # Turns against turns only: a slide runs into the cabinet's hidden cavity by design.
         unseen = {id(r): unseen_path(r[0], src, space, tie.sweep_steps) for r in turning}

@@ -24,7 +24,7 @@ from recon.joints import extract_joint, observed_limits
 from recon.labels import PartLabels, labels_from_capture
 from recon.mesh import fuse_part_meshes, observed_surface
 from recon.poses import correction_size
-from recon.motion_init import FreeSpace, PartMotion, choose_static, estimate_part_motion, free_space_margin, part_clouds
+from recon.motion_init import FreeSpace, PartMotion, choose_static, estimate_part_motion, part_clouds
 from recon.refine import refine_motions
 from recon.train import Trainer
 from twin.capture import STATES, Capture
@@ -206,12 +206,12 @@ def initial_motions(views: dict[str, list[TrainView]], labels: PartLabels, cfg: 
     base = int(rng.integers(1 << 31))
     part_rngs = [np.random.default_rng([base, k]) for k in range(labels.n_parts)]  # one stream per part
     per_part = [part_clouds(views, k, rng=part_rngs[k]) for k in range(labels.n_parts)]
-    space = FreeSpace(views[canonical] + views[other], free_space_margin(extent))
+    space, tie = FreeSpace.of(views[canonical] + views[other], extent), cfg.tie_break()
     for k, (clouds, colours) in enumerate(per_part):
         mk = filtered.subset(filtered.label_p == k) if len(filtered) else None
         if cfg.motion_init:
             others = np.vstack([np.zeros((0, 3))] + [c[canonical] for i, (c, _) in enumerate(per_part) if i != k])
-            motions.append(estimate_part_motion(clouds, canonical, other, mk, extent, part_rngs[k], colours, cfg.tie_break(),
+            motions.append(estimate_part_motion(clouds, canonical, other, mk, extent, part_rngs[k], colours, tie,
                                                 others, space))
         else:
             motions.append(PartMotion(np.eye(3), np.zeros(3), 0.0, float("nan"), 0 if mk is None else len(mk)))
@@ -302,7 +302,7 @@ def reconstruct(capture: Capture, labels: PartLabels | None = None, cfg: ReconCo
     if cfg.refine_motion:
         t0 = time.perf_counter()
         events += refine_motions(model, views, canonical, other, extent, matches, cfg.tie_break(),
-                                 FreeSpace(views[canonical] + views[other], free_space_margin(extent)))
+                                 FreeSpace.of(views[canonical] + views[other], extent))
         timings["refine_motion"] = time.perf_counter() - t0
     fit = render_fit(model, views, canonical)
     events.append("fit to the training views: " + ", ".join(f"{k} {v:.4g}" for k, v in fit.items()))

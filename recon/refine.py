@@ -19,7 +19,7 @@ import torch
 from recon.data import TrainView, backproject
 from recon.gaussians import ArticulatedGaussians, rotmat_to_quat
 from recon.correspondence import Matches
-from recon.motion_init import FreeSpace, TieBreak, half_turns, icp, pick_motion, translation_fit
+from recon.motion_init import FreeSpace, TieBreak, half_turns, icp, pick_motion, translation_fit, turn_deg
 from twin.geometry import geodesic_angle
 from recon.rasterizer import rasterize
 
@@ -116,12 +116,10 @@ def _mirror_check(src: np.ndarray, dst: np.ndarray, T0: np.ndarray, others: np.n
     """
     md = 2 * voxel
     cands = [icp(src, dst, T0, md, voxel)] + [icp(src, dst, T0 @ F, md, voxel) for F in half_turns(src)]
-    T, fit, rmse = pick_motion(cands, src, dst, None, "", "", md, tie, matches, others, max(0.01, tie.match_gate * extent),
-                               space)
-    turned = np.degrees(geodesic_angle(T[:3, :3], cands[0][0][:3, :3]))
-    if turned < 1.0:
+    T, fit, rmse = pick_motion(cands, src, dst, None, "", "", md, tie, matches, others, tie.match_gate_m(extent), space)
+    if np.degrees(geodesic_angle(T[:3, :3], cands[0][0][:3, :3])) < 1.0:
         return T0, ""
-    a0, a1 = (np.degrees(geodesic_angle(M[:3, :3], np.eye(3))) for M in (T0, T))
+    a0, a1 = turn_deg(T0), turn_deg(T)
     return T, (f"learned motion ({a0:.1f} deg) replaced by its mirror ({a1:.1f} deg, ICP fitness {fit:.3f}): "
                f"the matches, the free space along its path or the hinge's attachment contradict it")
 

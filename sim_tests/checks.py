@@ -358,12 +358,16 @@ def hinge_reaches(sim, samples: int = 5000, seed: int = 0) -> dict[str, tuple[fl
     for body, m in sim.body_visual_meshes({}):
         meshes.setdefault(body, []).append(m)
 
-    def surface(body):
-        ms = meshes.get(body, [])
-        if not ms:
-            return np.zeros((0, 3))
-        merged = trimesh.util.concatenate(ms)
-        return np.asarray(trimesh.sample.sample_surface(merged, samples, seed=seed)[0]) if merged.area > 0 else merged.vertices
+    sampled: dict[str, np.ndarray] = {}
+
+    def surface(body):  # sampled once per body: a base is the parent of every joint
+        if body not in sampled:
+            ms = meshes.get(body, [])
+            merged = trimesh.util.concatenate(ms) if ms else None
+            sampled[body] = (np.zeros((0, 3)) if merged is None else
+                             np.asarray(trimesh.sample.sample_surface(merged, samples, seed=seed)[0]) if merged.area > 0
+                             else merged.vertices)
+        return sampled[body]
 
     out = {}
     for j in sim.joints():

@@ -33,9 +33,9 @@ from typing import Callable
 
 import numpy as np
 
-from sim_tests.checks import (DEFAULT, Reference, Thresholds, check_contacts, check_depth, check_geometry, check_mass,
-                              check_hinges, check_part_depth, check_push, check_ranges, check_render, check_replay, check_stability, check_structure,
-                              check_sweep, norm, report_collision_pieces)
+from sim_tests.checks import (DEFAULT, Reference, Thresholds, check_contacts, check_depth, check_geometry, check_hinges,
+                              check_mass, check_part_depth, check_push, check_ranges, check_render, check_replay,
+                              check_stability, check_structure, check_sweep, norm, report_collision_pieces)
 from sim_tests.report import Check, Report, measured
 from sim_tests.simulator import Simulator
 from twin.errors import InputError

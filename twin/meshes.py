@@ -45,3 +45,8 @@ def repaired(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
     m.remove_unreferenced_vertices()
     trimesh.repair.fix_normals(m, multibody=True)
     return m
+
+
+def paint(mesh, colour) -> None:
+    """Give every vertex of the trimesh ``mesh`` the RGB ``colour`` (floats in [0, 1]), opaque."""
+    mesh.visual.vertex_colors = np.tile(np.array([*colour, 1.0]) * 255, (len(mesh.vertices), 1)).astype(np.uint8)

@@ -118,7 +118,7 @@ def synth(
     as_json: bool = typer.Option(False, "--json", help="Print a JSON summary."),
 ) -> None:
     """Generate a two-state RGB-D capture of an articulated object, with exact ground truth (gt/)."""
-    from twin.synth.objects import category_names, draw_states, make_object
+    from twin.synth.objects import category_names, make_object, urdf_object
     from twin.synth.synthesize import SynthOptions, synthesize
 
     if list_:
@@ -141,16 +141,11 @@ def synth(
         raise TwinError("noise options must be >= 0 and --depth-holes below 1")
     t0 = time.perf_counter()
     if urdf is not None:
-        from twin.urdf_import import load_urdf
-        import numpy as np
-
-        twin = load_urdf(urdf, scale)
+        twin = urdf_object(urdf, seed, scale)
         if parts is not None and parts != len(twin.parts):
             raise TwinError(f"--parts {parts}: the URDF {urdf} has {len(twin.parts)} parts")
         if not twin.movable_joints:
             raise TwinError(f"{urdf}: the URDF has no movable joint to articulate")
-        draw_states(twin, np.random.default_rng([seed, 3]))
-        twin.provenance.update({"seed": seed})
     else:
         if scale != 1.0:
             raise TwinError("--scale applies to --urdf models only")

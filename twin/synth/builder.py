@@ -15,6 +15,7 @@ import numpy as np
 import trimesh
 
 from twin.geometry import make_transform, rotation_about_axis, transform_points
+from twin.meshes import paint
 from twin.model import Joint, Part, Twin
 from twin.synth.shapes import Solid
 
@@ -91,7 +92,7 @@ class ObjectBuilder:
             m = mesh.copy()
             m.apply_transform(T)
             col = self.colour(i)
-            m.visual.vertex_colors = np.tile(np.array([*col, 1.0]) * 255, (len(m.vertices), 1)).astype(np.uint8)
+            paint(m, col)
             parts.append(Part(name=pname, mesh=f"meshes/{pname}.ply", color=col, label=i, trimesh=m))
         joints = []
         for j in self.joints:

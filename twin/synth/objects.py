@@ -53,3 +53,14 @@ def draw_states(twin: Twin, rng: np.random.Generator) -> None:
         span = j.upper - j.lower
         j.states = {"start": j.lower + span * rng.uniform(*START_RANGE),
                     "end": j.lower + span * rng.uniform(*END_RANGE)}
+
+
+def urdf_object(path, seed: int, scale: float = 1.0) -> Twin:
+    """The URDF at ``path`` as a ground-truth twin (lengths x ``scale``), its states drawn from ``seed``
+    (what ``twin synth --urdf`` renders)."""
+    from twin.urdf_import import load_urdf
+
+    twin = load_urdf(path, scale)
+    draw_states(twin, np.random.default_rng([seed, 3]))
+    twin.provenance.update({"seed": seed})
+    return twin

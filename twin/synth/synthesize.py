@@ -260,12 +260,14 @@ def one_coloured(twin: Twin) -> Twin:
     """A copy of ``twin`` whose parts all have its first part's colour (part colour and vertex colours)."""
     import copy
 
+    from twin.meshes import paint
+
     out = copy.deepcopy(twin)
     colour = tuple(out.parts[0].color)
     for p in out.parts:
         p.color = colour
         if p.trimesh is not None:
-            p.trimesh.visual.vertex_colors = np.tile(np.array([*colour, 1.0]) * 255, (len(p.trimesh.vertices), 1)).astype(np.uint8)
+            paint(p.trimesh, colour)
     return out
 
 
