@@ -37,6 +37,16 @@ class ReconConfig:
     tie_sweep_margin: float = 0.15  # a path with this larger a fraction never seen empty than the best's is dropped
     tie_attach_margin: float = 0.1  # x swing radius: a turn's line further off the object than the nearest-passing one's by this is dropped
     tie_min_turn_deg: float = 10.0  # a smaller turn has no line to place
+    # ------------------------------------------------------------------ two recordings (recon/recordings.py)
+    # A capture whose states come from two recordings in unrelated frames (capture.json state_frames
+    # "separate", `twin reconstruct --unregistered`) has its end recording registered to the start one.
+    recordings_voxel: float = 0.02  # x object extent: voxel of the global (FPFH + RANSAC) stage
+    recordings_fine_voxel: float = 0.004  # x object extent: voxel of the final ICP
+    recordings_inlier: float = 0.01  # x object extent: a point this close to the other recording's surface overlaps it
+    recordings_hypotheses: int = 4  # seeded RANSAC runs (the identity is always tried too)
+    recordings_tie: float = 0.05  # hypotheses whose overlap is within this of the best are told apart by colour
+    recordings_min_overlap: float = 0.45  # below this share of the end surface on the start's, the registration is refused
+
     # ------------------------------------------------------------------ camera poses (recon/poses.py)
     # The poses are refined only when the capture states them uncertain (pose_sigma_deg / _mm > 0,
     # `twin reconstruct --pose-noise-deg/--pose-noise-mm`): refining exact poses only adds error.

@@ -393,4 +393,4 @@ def register_capture(capture: Capture, cfg, seed: int = 0) -> tuple[Capture, Pos
         views["end"]["train"] = [corrected(v, b["correction"]) for v in views["end"]["train"]]
         report.corrections["end"] = np.stack([b["correction"] @ c for c in report.corrections["end"]])
         report.between_states = b
-    return Capture(views=views, root=capture.root, meta=capture.meta), report
+    return Capture(views=views, root=capture.root, meta=capture.meta, state_frames=capture.state_frames), report

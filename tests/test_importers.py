@@ -151,7 +151,8 @@ def test_import_cli_writes_a_capture_reconstruct_reads_and_refuses_bad_options(r
 def test_a_round_trip_through_polycam_keeps_cameras_and_depth_and_drops_low_confidence(recorded, tmp_path):
     """A capture written as two Polycam raw-data exports (JPEG colour, millimetre depth, ARKit poses
     as t_ij, a confidence map) reads back with the same cameras and depth; depth below medium
-    confidence goes, and without masks the object is the depth that is left."""
+    confidence goes, and without masks or crop the object is the depth that is left; the two
+    recordings are marked as separate frames."""
     from twin.importers import polycam
 
     cap, _ = recorded
@@ -164,9 +165,11 @@ def test_a_round_trip_through_polycam_keeps_cameras_and_depth_and_drops_low_conf
             c[: v.depth.shape[0] // 4] = 127  # a medium one along the top
             conf[s].append(c)
         polycam.write_recording(cap.train(s), tmp_path / s, conf[s])
-    imported = polycam.import_recordings(tmp_path / "start", tmp_path / "end", tmp_path / "capture")
+    imported = polycam.import_recordings(tmp_path / "start", tmp_path / "end", tmp_path / "capture",
+                                         ImportOptions(crop="none"))
     assert imported.meta["imported_from"]["format"] == "polycam"
     back = load_capture(tmp_path / "capture", splits=("train",))
+    assert back.state_frames == "separate"
     for s in ("start", "end"):
         assert len(back.train(s)) == len(cap.train(s))
         for a, b, c in zip(cap.train(s), back.train(s), conf[s]):
@@ -238,7 +241,7 @@ def test_a_round_trip_through_record3d_keeps_cameras_and_depth_and_drops_low_con
         conf[s] = [np.where(np.arange(v.depth.shape[1])[None, :] < 8, 0, 2).repeat(v.depth.shape[0], 0).astype(np.uint8)
                    for v in cap.train(s)]
         record3d.write_recording(cap.train(s), tmp_path / f"{s}.r3d", conf[s])
-    record3d.import_recordings(tmp_path / "start.r3d", tmp_path / "end.r3d", tmp_path / "capture")
+    record3d.import_recordings(tmp_path / "start.r3d", tmp_path / "end.r3d", tmp_path / "capture", ImportOptions(crop="none"))
     back = load_capture(tmp_path / "capture", splits=("train",))
     for s in ("start", "end"):
         for a, b, c in zip(cap.train(s), back.train(s), conf[s]):

@@ -6,6 +6,11 @@ Layout (``../shared/docs/FORMATS.md``)::
     OBJECT/{start,end}/{train,test}/rgba/0000.png       8-bit RGBA, alpha = object mask
     OBJECT/{start,end}/{train,test}/depth/0000.png      16-bit z-depth in millimetres, 0 = none
     OBJECT/{start,end}/{train,test}/semantic/0000.npy   optional int H x W part labels, -1 = background
+    OBJECT/capture.json                                 optional {"state_frames": "shared" | "separate"}
+
+``state_frames`` says whether the two states' camera poses share one world frame (the default: one
+recording, or two already registered) or come from two recordings whose frames are unrelated (a phone
+recording each state): then ``twin reconstruct`` registers the end recording to the start one first.
 
 Cameras are returned in twin's convention (OpenCV camera-to-world, see :mod:`twin.camera`).
 """
@@ -28,6 +33,8 @@ from twin.imageio import read_png, write_png
 STATES = ("start", "end")
 SPLITS = ("train", "test")
 STATE_TIME = {"start": 0.0, "end": 1.0}
+STATE_FRAMES = ("shared", "separate")
+CAPTURE_INFO = "capture.json"
 ROTATION_TOL = 1e-3  # max |R^T R - I| entry (and last-row error) of a camera-to-world matrix: float32-written poses pass
 
 
@@ -71,11 +78,14 @@ class Capture:
             ``split`` in train/test; a split may be empty).
         root: the folder it was read from, if any.
         meta: extra fields kept from the transforms files.
+        state_frames: ``shared`` (both states' poses in one world frame) or ``separate`` (two
+            recordings, frames unrelated: the end state must be registered to the start state).
     """
 
     views: dict[str, dict[str, list[View]]]
     root: Path | None = None
     meta: dict[str, Any] = field(default_factory=dict)
+    state_frames: str = "shared"
 
     def train(self, state: str) -> list[View]:
         return self.views[state]["train"]
@@ -127,7 +137,18 @@ def load_capture(root: str | Path, splits: tuple[str, ...] = SPLITS, labels: boo
                 raise CaptureError(tf, "no view shows the object: every image's alpha (object mask) is below 0.5, or "
                                        "there is no depth inside it")
     _check_labels_everywhere(views)
-    return Capture(views=views, root=root)
+    return Capture(views=views, root=root, state_frames=_read_state_frames(root))
+
+
+def _read_state_frames(root: Path) -> str:
+    info = root / CAPTURE_INFO
+    if not info.exists():
+        return "shared"
+    data = read_json(info, CaptureError)
+    frames = data.get("state_frames", "shared") if isinstance(data, dict) else None
+    if frames not in STATE_FRAMES:
+        raise CaptureError(info, f"expected one of {', '.join(STATE_FRAMES)}, got {frames!r}", "state_frames")
+    return frames
 
 
 def _read_transforms(root: Path, tf: Path, state: str, split: str, labels: bool) -> list[View]:
@@ -274,7 +295,10 @@ def _check_labels_everywhere(views: dict[str, dict[str, list[View]]]) -> None:
 
 # ------------------------------------------------------------------------------------------ writing
 def write_capture_into(capture: Capture, folder: Path) -> None:
-    """Write every view of ``capture`` into an existing (empty) folder, in the peer layout."""
+    """Write every view of ``capture`` into an existing (empty) folder, in the peer layout (and
+    ``capture.json`` where its states' frames are separate)."""
+    if capture.state_frames != "shared":
+        (folder / CAPTURE_INFO).write_text(json.dumps({"state_frames": capture.state_frames}) + "\n")
     for state, splits in capture.views.items():
         for split, views in splits.items():
             if not views:

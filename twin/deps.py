@@ -32,7 +32,10 @@ def require(module: str) -> ModuleType:
 
 
 def open3d() -> ModuleType:
-    return require("open3d")
+    """open3d, its own log (RANSAC's fallback notices and the like) limited to errors: our messages say what happened."""
+    o3d = require("open3d")
+    o3d.utility.set_verbosity_level(o3d.utility.VerbosityLevel.Error)
+    return o3d
 
 
 def ray() -> ModuleType:

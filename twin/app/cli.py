@@ -114,6 +114,8 @@ def synth(
     pose_noise_deg: float = typer.Option(0.0, "--pose-noise-deg", help="Camera rotation error std written to the capture (deg)."),
     pose_noise_mm: float = typer.Option(0.0, "--pose-noise-mm", help="Camera position error std written to the capture (mm)."),
     pose_drift: bool = typer.Option(False, "--pose-drift", help="The pose error drifts along the camera path (a random walk reaching the stds at the last view), as SLAM does; otherwise independent per view."),
+    unregistered: bool = typer.Option(False, "--unregistered", help="Write the end state as a second recording in its own frame (its cameras moved by one random rigid transform), as two phone recordings are."),
+    scene: bool = typer.Option(False, "--scene", help="The object stands on a floor with a box beside it (colour and depth show them; alpha stays the object's mask): input for the crop of `twin import`."),
     one_colour: bool = typer.Option(False, "--one-colour", help="Paint every part the first part's colour (no part-coded hue; textures stay)."),
     paper: bool = typer.Option(False, "--paper", help="The MPArt-90 protocol: 800x800, 100 train + 20 test views per state."),
     scale: float = typer.Option(1.0, "--scale", help="The URDF's lengths times this, to metres (dataset models are size-normalised)."),
@@ -137,7 +139,8 @@ def synth(
     opts = SynthOptions(views=views or base.views, test_views=base.test_views if test_views is None else test_views,
                         resolution=resolution or base.resolution, masks=masks, depth_noise_mm=depth_noise,
                         depth_holes=depth_holes, flying_pixels=flying_pixels, depth_step_mm=depth_step, exposure_change=exposure_change,
-                        pose_noise_deg=pose_noise_deg, pose_noise_mm=pose_noise_mm, pose_drift=pose_drift, one_colour=one_colour, seed=seed)
+                        pose_noise_deg=pose_noise_deg, pose_noise_mm=pose_noise_mm, pose_drift=pose_drift, unregistered=unregistered,
+                        scene=scene, one_colour=one_colour, seed=seed)
     for name, val, lo in (("--views", opts.views, 1), ("--test-views", opts.test_views, 0), ("--resolution", opts.resolution, 16)):
         if val < lo:
             raise TwinError(f"{name}: got {val}; expected at least {lo}")
@@ -174,7 +177,7 @@ def synth(
 @app.command("import")
 def import_(
     start: Path = typer.Argument(..., help="The start state's recording (folder, or .r3d file)."),
-    end: Path = typer.Argument(..., help="The end state's recording (same world frame as the start's)."),
+    end: Path = typer.Argument(..., help="The end state's recording (its own frame or the start's: see --frames)."),
     out: Path = typer.Option(..., "--out", help="Capture folder to write (replaced whole)."),
     fmt: str = typer.Option("nerfstudio", "--from", help="Recording format: nerfstudio (transforms.json with depth), polycam (a raw-data export's folder) or record3d (an .r3d file). docs/importing.md"),
     depth_scale: Optional[float] = typer.Option(None, "--depth-scale", help="Metres per depth PNG unit [default: the file's depth_unit_scale_factor, else 0.001]."),
@@ -182,6 +185,8 @@ def import_(
     max_depth: Optional[float] = typer.Option(None, "--max-depth", help="Drop depth beyond this (m)."),
     test_every: int = typer.Option(0, "--test-every", help="Every n-th frame goes to the test split (0: none)."),
     min_confidence: str = typer.Option("medium", "--min-confidence", help="Drop depth below this confidence where the recording has it: low, medium or high."),
+    crop: str = typer.Option("auto", "--crop", help="auto: a recording without masks (and no --bbox) is cropped to the object on its support plane; none: all its depth is the object."),
+    frames: Optional[str] = typer.Option(None, "--frames", help="separate (two recordings, unrelated frames: reconstruct registers them) or shared [default: separate for polycam and record3d, shared for nerfstudio]."),
     as_json: bool = typer.Option(False, "--json", help="Print a JSON summary."),
 ) -> None:
     """Turn two recordings (one per state) into a capture `twin reconstruct` reads."""
@@ -193,6 +198,10 @@ def import_(
         raise TwinError(f"--from {fmt!r}: the formats read are: {', '.join(FORMATS)}")
     if min_confidence not in CONFIDENCE_LEVELS:
         raise TwinError(f"--min-confidence {min_confidence!r}: expected one of {', '.join(CONFIDENCE_LEVELS)}")
+    if crop not in ("auto", "none"):
+        raise TwinError(f"--crop {crop!r}: expected auto or none")
+    if frames not in (None, "shared", "separate"):
+        raise TwinError(f"--frames {frames!r}: expected shared or separate")
     box = None
     if bbox is not None:
         try:
@@ -210,13 +219,19 @@ def import_(
     check_out(out, start, end)
     t0 = time.perf_counter()
     with _status(f"reading the {fmt} recordings"):
-        cap = import_recordings(fmt, start, end, out, ImportOptions(depth_scale, box, max_depth, test_every, min_confidence))
+        cap = import_recordings(fmt, start, end, out, ImportOptions(depth_scale, box, max_depth, test_every, min_confidence,
+                                                                   crop, frames))
     n = {s: {k: len(v) for k, v in cap.views[s].items()} for s in cap.views}
     res = cap.train("start")[0].camera
+    crops = cap.meta.get("crop", {})
     _emit({"out": str(out), "format": fmt, "views": n, "resolution": [res.width, res.height],
-           "seconds": round(time.perf_counter() - t0, 2)}, as_json,
+           "state_frames": cap.state_frames, "crop": crops, "seconds": round(time.perf_counter() - t0, 2)}, as_json,
           [f"wrote {out}: " + ", ".join(f"{s} {v['train']} train + {v['test']} test views" for s, v in n.items())
-           + f" at {res.width}x{res.height} from {fmt} recordings"])
+           + f" at {res.width}x{res.height} from {fmt} recordings"
+           + ("; the states are separate recordings (reconstruct registers them)" if cap.state_frames == "separate" else "")]
+          + [f"  {s}: cropped to the object on its support plane, {100 * c['kept_depth_share']:.0f} % of the depth kept"
+             if c["support_plane"] else f"  {s}: no support plane found; the object is all depth near the cameras' gaze"
+             for s, c in crops.items()])
 
 
 # ----------------------------------------------------------------------------------------- reconstruct
@@ -235,6 +250,7 @@ def reconstruct(
     no_motion_init: bool = typer.Option(False, "--no-motion-init", help="Ablation: every motion base starts at the identity."),
     pose_noise_deg: float = typer.Option(0.0, "--pose-noise-deg", help="How far the capture's camera rotations may be off (std, deg): above 0 each view's pose is refined with the Gaussians (docs/robustness.md)."),
     pose_noise_mm: float = typer.Option(0.0, "--pose-noise-mm", help="How far the capture's camera positions may be off (std, mm): above 0 each view's pose is refined with the Gaussians."),
+    unregistered: bool = typer.Option(False, "--unregistered", help="The two states are separate recordings whose frames are unrelated: register the end recording to the start one first (also done when the capture's capture.json says state_frames separate, as `twin import` writes for phone recordings)."),
     corrected_capture: Optional[Path] = typer.Option(None, "--corrected-capture", help="Also write the training views with the refined camera poses here, as a capture (replaced whole)."),
     as_json: bool = typer.Option(False, "--json", help="Print a JSON summary."),
 ) -> None:
@@ -256,8 +272,11 @@ def reconstruct(
     if corrected_capture is not None:
         pipeline.check_out(corrected_capture, capture, masks, out)
     cap = pipeline.load_capture(capture)  # test views and gt/ are never read here
-    if cfg.registers_views:
-        with _status("registering the camera poses"):
+    if unregistered:
+        cap.state_frames = "separate"
+    if cfg.registers_views or cap.state_frames == "separate":
+        with _status("registering the camera poses" if cap.state_frames == "shared" else
+                     "registering the end recording to the start recording"):
             cap = pipeline.register_poses(cap, cfg, seed)
     with _status("finding the part labels"):
         part_labels = pipeline.find_labels(cap, labels, masks)

@@ -61,20 +61,33 @@ def load_capture(path: str | Path | None = None, splits: tuple[str, ...] = ("tra
 
 
 def register_poses(capture: Capture, config=None, seed: int = 0) -> Capture:
-    """The capture with its training views' camera poses registered to each other's depth (within each
-    state, then the end state to the start state): :func:`recon.poses.register_capture`. What it did is
-    kept in ``capture.meta["pose_registration"]`` (the reconstruction writes it to ``train_log.json``)."""
+    """The capture with its training views' camera poses registered: a capture from two recordings in
+    unrelated frames (``state_frames == "separate"``) first has its end recording moved into the start
+    one's frame (:func:`recon.recordings.registered_capture`); then, where the config asks, every view
+    to the other views' depth (:func:`recon.poses.register_capture`). What they did is kept in
+    ``capture.meta["pose_registration"]`` (the reconstruction writes it to ``train_log.json``)."""
     from recon.poses import register_capture
+    from recon.recordings import registered_capture
 
-    cap, report = register_capture(capture, config or recon_config(), seed)
-    cap.meta = {**cap.meta, "pose_registration": report.summary(), "pose_registration_events": report.events()}
+    cfg = config or recon_config()
+    cap, found = registered_capture(capture, cfg, seed)
+    cap, report = register_capture(cap, cfg, seed)
+    summary, events = report.summary(), report.events()
+    if found:
+        summary["between_recordings"] = {k: (np.round(v, 7).tolist() if isinstance(v, np.ndarray) else v)
+                                         for k, v in found.items()}
+        events.insert(0, f"end recording registered to the start recording: {found['rotation_deg']:.1f} deg / "
+                         f"{found['translation_mm']:.0f} mm, {100 * found['overlap']:.0f} % of its surface on the start's "
+                         f"(best other fit {100 * found['runner_up']:.0f} %)")
+    cap.meta = {**cap.meta, "pose_registration": summary, "pose_registration_events": events}
     return cap
 
 
 def write_corrected_capture(capture: Capture, log: dict, out: str | Path) -> Path:
     """Write ``capture``'s training views with the camera poses a reconstruction ended with (its
-    ``train_log.json`` ``pose_refinement``: registration and refinement together) into ``out``
-    (replaced whole, atomically), in the capture layout; other splits are not written."""
+    ``train_log.json`` ``pose_refinement``: registration and refinement together; without refinement
+    the registered poses ``capture`` holds) into ``out`` (replaced whole, atomically), in the capture
+    layout, both states in one frame; other splits are not written."""
     from recon.poses import corrected
     from twin.atomic import atomic_directory
     from twin.capture import write_capture_into
@@ -83,7 +96,7 @@ def write_corrected_capture(capture: Capture, log: dict, out: str | Path) -> Pat
     views = {}
     for state, splits in capture.views.items():
         train = splits.get("train", [])
-        poses = refined.get(state, {}).get("camera_to_world")
+        poses = refined.get(state, {}).get("camera_to_world") if refined else [v.camera.c2w for v in train]
         if poses is None or len(poses) != len(train):
             raise InputError(None, f"the reconstruction logged no refined poses for the {state} state's "
                              f"{len(train)} training views", "pose_refinement")

@@ -36,6 +36,10 @@ class ImportOptions:
         test_every: every n-th frame goes to the test split (0: all train).
         min_confidence: where a recording has per-pixel depth confidence (Record3D, Polycam), depth
             below this level (``low`` < ``medium`` < ``high``) is dropped.
+        crop: ``auto``: a recording without masks (and without ``bbox``) is cropped to the object
+            standing on its support plane (:mod:`twin.importers.crop`); ``none``: all its depth is the object.
+        state_frames: ``separate`` (two recordings, unrelated frames: `twin reconstruct` registers them),
+            ``shared`` (one frame already), or ``None``: the format's own (phone apps: separate).
     """
 
     depth_scale: float | None = None
@@ -43,6 +47,8 @@ class ImportOptions:
     max_depth: float | None = None
     test_every: int = 0
     min_confidence: str = "medium"
+    crop: str = "auto"
+    state_frames: str | None = None
 
 
 def number(file: Path, where: str, v: Any, positive: bool = False) -> float:
@@ -167,12 +173,24 @@ def checked_views(file: Path, out: dict[str, list[View]]) -> dict[str, list[View
 
 def import_recordings(read: Callable[[Path, str, ImportOptions], dict[str, list[View]]], fmt: str,
                       start: str | Path, end: str | Path, out: str | Path,
-                      options: ImportOptions | None = None) -> Capture:
-    """Read the start and end recordings with ``read(folder, state, options)`` and write them as a twin
-    capture folder ``out`` (atomically)."""
+                      options: ImportOptions | None = None, frames: str = "separate",
+                      masked: Callable[[Path], bool] = lambda folder: False) -> Capture:
+    """Read the start and end recordings with ``read(folder, state, options)``, crop those without masks
+    (``masked(folder)`` false) to the object, and write them as a twin capture folder ``out``
+    (atomically). ``frames``: the format's ``state_frames`` where the options give none."""
+    from twin.importers.crop import crop_views
+
     opts = options or ImportOptions()
-    views = {state: read(Path(folder), state, opts) for state, folder in zip(STATES, (start, end))}
-    capture = Capture(views=views, meta={"imported_from": {"format": fmt, "start": str(start), "end": str(end)}})
+    views, crops = {}, {}
+    for state, folder in zip(STATES, (start, end)):
+        views[state] = read(Path(folder), state, opts)
+        if opts.crop == "auto" and opts.bbox is None and not masked(Path(folder)):
+            both, report = crop_views(views[state]["train"] + views[state]["test"], file=Path(folder))
+            n = len(views[state]["train"])
+            views[state] = checked_views(Path(folder), {"train": both[:n], "test": both[n:]})
+            crops[state] = report.summary()
+    meta = {"imported_from": {"format": fmt, "start": str(start), "end": str(end)}, "crop": crops}
+    capture = Capture(views=views, meta=meta, state_frames=opts.state_frames or frames)
     save_capture(capture, out)
     capture.root = Path(out)
     return capture

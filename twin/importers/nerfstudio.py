@@ -160,7 +160,17 @@ def read_recording(folder: str | Path, state: str, options: ImportOptions | None
 
 def import_recordings(start: str | Path, end: str | Path, out: str | Path, options: ImportOptions | None = None) -> Capture:
     """Read the start and end recordings and write them as a twin capture folder ``out`` (atomically)."""
-    return _import(read_recording, "nerfstudio", start, end, out, options)
+    return _import(read_recording, "nerfstudio", start, end, out, options, frames="shared", masked=has_masks)
+
+
+def has_masks(folder: Path) -> bool:
+    """Whether the recording's frames name object masks (``mask_path``): then it needs no crop."""
+    try:
+        data = json.loads((Path(folder) / "transforms.json").read_text())
+    except (OSError, ValueError):
+        return False
+    frames = data.get("frames") if isinstance(data, dict) else None
+    return isinstance(frames, list) and any(isinstance(f, dict) and f.get("mask_path") for f in frames)
 
 
 def write_recording(views: list[View], folder: str | Path, depth_scale: float = DEFAULT_DEPTH_SCALE) -> Path:

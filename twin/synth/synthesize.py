@@ -21,6 +21,7 @@ from twin.capture import STATES, Capture, View, write_capture_into
 from twin.geometry import invert, rotation_about_axis, screw_from_motion
 from twin.model import Twin
 from twin.synth.render import Renderer, sample_cameras, textured
+from twin.synth.scene import add_scene, make_scene
 
 MaskMode = Literal["consistent", "inconsistent", "none"]
 
@@ -50,6 +51,12 @@ class SynthOptions:
         pose_drift: the pose error is a random walk along the camera path (views ordered by azimuth
             around the object, as a hand-held scan goes round it; the first is exact), as SLAM and
             visual odometry drift, reaching the stds at the last view; otherwise independent per view.
+        unregistered: the end state is written as a second recording in its own frame: every end
+            camera (train and test) moved by one random rigid transform (a rotation uniform over all
+            directions and angles, a shift of 0.3-1 m), ``state_frames = separate``.
+        scene: the object stands on a floor with a box beside it (:mod:`twin.synth.scene`): colour and
+            depth show them, alpha stays the object's silhouette, and the cameras stay 10-70 deg above
+            the object's centre (never under the floor).
         one_colour: every part painted the first part's colour (each keeps its own texture): no
             part-coded hue separates the parts, as on a real object made of one material.
         merge_p, split_p: per-view probability that an inconsistent mask merges two parts / splits one.
@@ -68,6 +75,8 @@ class SynthOptions:
     pose_noise_deg: float = 0.0
     pose_noise_mm: float = 0.0
     pose_drift: bool = False
+    unregistered: bool = False
+    scene: bool = False
     one_colour: bool = False
     merge_p: float = 0.15
     split_p: float = 0.15
@@ -99,8 +108,11 @@ def render_capture(twin: Twin, opts: SynthOptions, progress: Callable[[int, int]
     rng_masks = np.random.default_rng([opts.seed, 9])
     rng_drift = np.random.default_rng([opts.seed, 10])
     gains = exposure_gains(opts, np.random.default_rng([opts.seed, 11]))
+    end_frame = recording_frame(np.random.default_rng([opts.seed, 12])) if opts.unregistered else np.eye(4)
     renderer = Renderer(twin, texture_seed=opts.seed)
     center, hull_points = object_extent(twin)
+    scene = make_scene(hull_points, np.random.default_rng([opts.seed, 13])) if opts.scene else None
+    elevation = (10.0, 70.0) if opts.scene else (-10.0, 70.0)
     views: dict[str, dict[str, list[View]]] = {}
     total = 2 * (opts.views + opts.test_views)
     done = 0
@@ -108,22 +120,45 @@ def render_capture(twin: Twin, opts: SynthOptions, progress: Callable[[int, int]
         cfg = twin.state_config(state)
         views[state] = {}
         for split, count in (("train", opts.views), ("test", opts.test_views)):
-            cams = sample_cameras(rng, count, center, hull_points, opts.resolution, opts.angle_x)
+            cams = sample_cameras(rng, count, center, hull_points, opts.resolution, opts.angle_x, elevation)
             drift = drift_errors(cams, center, opts, rng_drift) if opts.pose_drift else None
             out = []
             for i, cam in enumerate(cams):
                 r = renderer.render(cam, cfg)
-                depth = _noisy_depth(r.depth, r.alpha > 0.5, opts, rng_noise)
+                rgb, alpha, depth = r.rgb, r.alpha, r.depth
+                if scene is not None:
+                    rgb, alpha, depth = add_scene(scene, cam, rgb, alpha, depth)
+                depth = _noisy_depth(depth, (alpha > 0.5) if scene is None else depth > 0, opts, rng_noise)
                 labels = _labels(r.labels, opts, rng_masks)
                 written_cam = _perturbed(cam, opts, rng_noise) if drift is None else _moved(cam, *drift[i])
-                rgb = r.rgb if state == STATES[0] else np.clip(r.rgb * gains, 0.0, 1.0).astype(np.float32)
+                if state != STATES[0]:
+                    written_cam = written_cam.moved(end_frame)
+                rgb = rgb if state == STATES[0] else np.clip(rgb * gains, 0.0, 1.0).astype(np.float32)
+                if labels is not None and scene is not None:
+                    labels = np.where(alpha >= 0.5, labels, -1).astype(labels.dtype)
                 out.append(View(name=f"{i:04d}", state=state, split=split, camera=written_cam, rgb=rgb,
-                                alpha=r.alpha, depth=depth, labels=labels))
+                                alpha=alpha, depth=depth, labels=labels))
                 done += 1
                 if progress:
                     progress(done, total)
             views[state][split] = out
-    return Capture(views=views)
+    meta = {"end_recording_frame": end_frame.tolist()} if opts.unregistered else {}
+    return Capture(views=views, meta=meta, state_frames="separate" if opts.unregistered else "shared")
+
+
+def recording_frame(rng: np.random.Generator) -> np.ndarray:
+    """(4,4) a random rigid transform from the object's world to a second recording's frame: a rotation
+    uniform over SO(3) (a random unit quaternion) and a shift of 0.3-1 m in a uniform direction."""
+    q = rng.normal(size=4)
+    q /= np.linalg.norm(q)
+    w, x, y, z = q
+    T = np.eye(4)
+    T[:3, :3] = [[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                 [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                 [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]]
+    d = rng.normal(size=3)
+    T[:3, 3] = d / np.linalg.norm(d) * rng.uniform(0.3, 1.0)
+    return T
 
 
 def _noisy_depth(depth: np.ndarray, mask: np.ndarray, opts: SynthOptions, rng: np.random.Generator) -> np.ndarray:
@@ -328,6 +363,6 @@ def synthesize(twin: Twin, out: str | Path, opts: SynthOptions, overwrite: bool 
         write_capture_into(capture, tmp)
         write_ground_truth(textured(twin, opts.seed), tmp / "gt")
         meta = {"generator": "twin synth", "object": twin.provenance, "masks": opts.masks,
-                "options": {k: getattr(opts, k) for k in SynthOptions.__dataclass_fields__}}
+                "options": {k: getattr(opts, k) for k in SynthOptions.__dataclass_fields__}, **capture.meta}
         (tmp / "gt" / "synth.json").write_text(json.dumps(meta, indent=2) + "\n")
     return Path(out)

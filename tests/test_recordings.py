@@ -1,0 +1,147 @@
+"""Own captures: two recordings in two frames registered into one (recon/recordings.py), objects cropped
+out of their scene (twin/importers/crop.py), and the synth options that make such captures."""
+
+import json
+
+import numpy as np
+import pytest
+
+from recon.config import ReconConfig
+from recon.poses import correction_size
+from recon.recordings import RegistrationError, register_recordings, registered_capture
+from twin.capture import View, load_capture, save_capture
+from twin.errors import CaptureError, InputError
+from twin.importers.crop import crop_views
+from twin.synth.objects import make_object
+from twin.synth.synthesize import SynthOptions, render_capture
+
+
+def _render(category, parts, seed, **kw):
+    opts = dict(views=12, test_views=2, resolution=96, seed=seed)
+    return render_capture(make_object(category, parts, seed), SynthOptions(**{**opts, **kw}))
+
+
+@pytest.fixture(scope="module")
+def storage():
+    """The same storage unit and cameras, once in one frame and once with the end state a second recording."""
+    return _render("storage", 3, 7), _render("storage", 3, 7, unregistered=True)
+
+
+def test_unregistered_moves_only_the_end_cameras_by_one_rigid_transform(storage):
+    shared, apart = storage
+    T = np.array(apart.meta["end_recording_frame"])
+    assert apart.state_frames == "separate" and shared.state_frames == "shared"
+    assert correction_size(T, np.zeros(3))[0] > 1.0  # a real transform, not the identity
+    for split in ("train", "test"):
+        for a, b in zip(shared.views["start"][split], apart.views["start"][split]):
+            assert np.array_equal(a.camera.c2w, b.camera.c2w) and np.array_equal(a.rgb, b.rgb)
+        for a, b in zip(shared.views["end"][split], apart.views["end"][split]):
+            assert np.allclose(T @ a.camera.c2w, b.camera.c2w) and np.array_equal(a.depth, b.depth)
+
+
+def test_the_end_recording_is_registered_back_into_the_start_frame(storage):
+    shared, apart = storage
+    back, found = registered_capture(apart, ReconConfig.cpu())
+    centre = np.vstack([v.points()[0] for v in shared.train("start")]).mean(0)
+    assert back.state_frames == "shared" and found["overlap"] > 0.5
+    for split in ("train", "test"):  # the test views follow the correction found on the train views
+        for a, b in zip(shared.views["end"][split], back.views["end"][split]):
+            ang, mm = correction_size(b.camera.c2w @ np.linalg.inv(a.camera.c2w), centre)
+            assert ang < 0.05 and mm < 1.0
+
+
+def test_recordings_that_share_a_frame_come_back_unchanged_and_are_found_so(storage):
+    shared, _ = storage
+    same, found = registered_capture(shared, ReconConfig.cpu())
+    assert same is shared and found == {}
+    r = register_recordings(shared.train("start"), shared.train("end"), ReconConfig.cpu())
+    centre = np.vstack([v.points()[0] for v in shared.train("start")]).mean(0)
+    ang, mm = correction_size(r["correction"], centre)
+    assert ang < 0.05 and mm < 1.0
+
+
+def test_a_recording_of_another_object_is_refused(storage):
+    shared, _ = storage
+    other = _render("table", 4, 8, unregistered=True)
+    with pytest.raises(RegistrationError, match="cannot be registered"):
+        register_recordings(shared.train("start"), other.train("end"), ReconConfig.cpu())
+
+
+def test_reconstruction_refuses_states_in_separate_frames_that_were_not_registered(storage, tmp_path):
+    from recon.pipeline import reconstruct
+    from twin.app import pipeline
+
+    _, apart = storage
+    save_capture(apart, tmp_path / "cap")
+    cap = load_capture(tmp_path / "cap")
+    assert cap.state_frames == "separate"  # capture.json round trip
+    labels = pipeline.find_labels(cap, "capture")
+    with pytest.raises(InputError, match="separate recordings"):
+        reconstruct(cap, labels, ReconConfig.tiny())
+    registered = pipeline.register_poses(cap, ReconConfig.tiny())
+    assert registered.state_frames == "shared"
+    assert "between_recordings" in registered.meta["pose_registration"]
+
+
+def test_a_bad_state_frames_value_names_the_file_and_field(storage, tmp_path):
+    shared, _ = storage
+    save_capture(shared, tmp_path / "cap")
+    (tmp_path / "cap" / "capture.json").write_text(json.dumps({"state_frames": "elsewhere"}))
+    with pytest.raises(CaptureError, match="state_frames") as e:
+        load_capture(tmp_path / "cap")
+    assert "capture.json" in str(e.value)
+
+
+# ------------------------------------------------------------------------------------------ crop
+def _raw(views):
+    """The views as a recording without masks shows them: every depth pixel (scene included) is kept."""
+    return [View(v.name, v.state, v.split, v.camera, v.rgb, (v.depth > 0).astype(np.float32), v.depth) for v in views]
+
+
+def _ious(cropped, truth):
+    return [((a.alpha >= 0.5) & b.mask).sum() / max(1, ((a.alpha >= 0.5) | b.mask).sum()) for a, b in zip(cropped, truth)]
+
+
+@pytest.mark.parametrize("category,parts,seed", [("storage", 3, 21), ("table", 4, 22)])
+def test_the_crop_finds_the_object_on_its_floor_beside_a_box(category, parts, seed):
+    cap = _render(category, parts, seed, scene=True)
+    views = cap.train("start")
+    assert all((v.depth > 0).sum() > v.mask.sum() * 1.3 for v in views)  # the floor and the box are in the depth
+    cropped, report = crop_views(_raw(views))
+    assert report.plane is not None and abs(report.plane[0][2]) > 0.99  # the floor, level
+    ious = _ious(cropped, views)
+    assert np.median(ious) > 0.98 and min(ious) > 0.9
+    assert all(not (c.depth[~v.mask] > 0).any() or (c.depth[~v.mask] > 0).mean() < 0.01 for c, v in zip(cropped, views))
+
+
+def test_depth_already_cropped_to_the_object_is_kept_whole():
+    cap = _render("oven", 2, 23)
+    cropped, report = crop_views(_raw(cap.train("start")))
+    assert report.plane is None  # the object's own level faces are not a support plane
+    assert min(_ious(cropped, cap.train("start"))) > 0.98
+
+
+def test_a_recording_of_nothing_where_the_cameras_look_is_refused():
+    cap = _render("oven", 2, 24, scene=True)
+    floor_only = [View(v.name, v.state, v.split, v.camera, v.rgb, (v.depth > 0).astype(np.float32),
+                       np.where(v.mask, 0.0, v.depth).astype(np.float32)) for v in cap.train("start")]
+    for v in floor_only:  # the box beside the object goes too
+        pts, pix = v.points()
+        high = pts[:, 2] > 0.02
+        v.depth[pix[high, 0], pix[high, 1]] = 0.0
+    with pytest.raises(CaptureError, match="no object found"):
+        crop_views(floor_only)
+
+
+def test_import_crops_a_polycam_recording_and_marks_the_frames_separate(tmp_path):
+    from twin.importers import polycam
+    from twin.importers.common import ImportOptions
+
+    cap = _render("storage", 2, 25, scene=True, unregistered=True)
+    for s in ("start", "end"):
+        polycam.write_recording(_raw(cap.train(s)), tmp_path / s)
+    polycam.import_recordings(tmp_path / "start", tmp_path / "end", tmp_path / "capture", ImportOptions())
+    back = load_capture(tmp_path / "capture", splits=("train",))
+    assert back.state_frames == "separate"
+    for s in ("start", "end"):
+        assert np.median(_ious(back.train(s), cap.train(s))) > 0.97
