@@ -1,14 +1,17 @@
-"""Joint accuracy against camera-pose error (and depth noise), with and without pose refinement.
+"""Joint accuracy against each sensor nuisance, one at a time and all together, with and without pose refinement.
 
 For each object and nuisance, renders a `twin synth` capture (the cameras do not depend on the noise,
-so every nuisance sees the same views), reconstructs it with the given labels, and scores it with
-`twin eval`. "refinement" is `recon/poses.py` (depth registration) plus the per-view corrections learned
+so every nuisance sees the same views), reconstructs it with the given labels (the capture's perfect
+labels, inconsistent per-view masks, or none: motion discovery), and scores it with `twin eval`.
+"unregistered" captures have the end state as a second recording in its own frame; the
+reconstruction registers it back first (recon/recordings.py) and "pose error left" includes that. "refinement" is `recon/poses.py` (depth registration) plus the per-view corrections learned
 with the Gaussians (`recon/camera_pose.py`), run by stating the poses uncertain (0.5 deg / 5 mm, as
 `twin reconstruct --pose-noise-deg 0.5 --pose-noise-mm 5`); "without" states them exact (the default). The pose error left after
 refinement is measured against the exact cameras (the capture without pose noise).
 
     python benchmarks/robustness.py --out bench_out/robustness [--objects storage:3:23,...]
-        [--nuisances none,pose,drift,pose+depth] [--labels capture]
+        [--nuisances none,depth,holes,flying,step,exposure,pose,drift,unregistered,all]
+        [--labels capture|inconsistent|none] [--refinement both|on|off]
 
 Writes ``results.jsonl`` (one row per run, appended as each finishes) and prints a Markdown table.
 """
@@ -29,10 +32,21 @@ import common  # noqa: E402
 
 NUISANCES = {
     "none": {},
+    "depth": {"depth_noise_mm": 2.0},  # 2 mm at 1 m, growing with depth squared
+    "holes": {"depth_holes": 0.05},
+    "flying": {"flying_pixels": 0.5},
+    "step": {"depth_step_mm": 1.0},
+    "exposure": {"exposure_change": 0.1},
     "pose": {"pose_noise_deg": 0.5, "pose_noise_mm": 5.0},
     "drift": {"pose_noise_deg": 0.5, "pose_noise_mm": 5.0, "pose_drift": True},
+    "unregistered": {"unregistered": True},
     "pose+depth": {"pose_noise_deg": 0.5, "pose_noise_mm": 5.0, "depth_noise_mm": 2.0, "depth_holes": 0.05},
+    # issue 25's acceptance: all of them at once
+    "all": {"depth_noise_mm": 2.0, "depth_holes": 0.05, "flying_pixels": 0.5, "pose_noise_deg": 0.5,
+            "pose_noise_mm": 5.0, "unregistered": True},
 }
+MASKS = {"capture": "consistent", "inconsistent": "inconsistent", "none": "none"}
+LABELS = {"capture": "capture", "inconsistent": "auto", "none": "motion"}
 # Refinement on: the capture's poses are stated as uncertain as the nuisance makes them (0.5 deg /
 # 5 mm; also on the exact captures, which measures what refining exact poses costs).
 STATED = {"pose_sigma_deg": 0.5, "pose_sigma_mm": 5.0}
@@ -52,12 +66,13 @@ def pose_error(refined: dict | None, registered, exact) -> dict:
     return out
 
 
-def run(category: str, parts: int, seed: int, nuisance: str, refine: bool, labels: str, work: Path) -> dict:
+def run(category: str, parts: int, seed: int, nuisance: str, refine: bool, labels: str, work: Path,
+        separate: bool = False) -> dict:
     from recon.evaluate import evaluate
     from twin.app import pipeline
     from twin.capture import load_capture
 
-    masks = "consistent" if labels == "capture" else "inconsistent"
+    masks = MASKS[labels]
     base = work / "captures" / f"{category}{parts}_s{seed}"
     cap_dir = common.ensure_capture(category, parts, seed, base.with_name(base.name + f"_{nuisance}_{masks}"),
                                     masks=masks, **NUISANCES[nuisance])
@@ -65,15 +80,21 @@ def run(category: str, parts: int, seed: int, nuisance: str, refine: bool, label
                          splits=("train",))
     cfg = pipeline.recon_config("cpu", **(STATED if refine else {}))
     t0 = time.perf_counter()
-    row = {"object": f"{category}:{parts}:{seed}", "nuisance": nuisance, "refinement": refine, "labels": labels}
+    row = {"object": f"{category}:{parts}:{seed}", "nuisance": nuisance + (" (as two recordings)" if separate else ""),
+           "refinement": refine, "labels": labels}
     try:
-        cap = pipeline.register_poses(pipeline.load_capture(cap_dir), cfg, seed)
-        part_labels = pipeline.find_labels(cap, labels)
+        cap = pipeline.load_capture(cap_dir)
+        if separate:  # as `twin reconstruct --unregistered`: the states aligned on the static part first
+            cap.state_frames = "separate"
+        cap = pipeline.register_poses(cap, cfg, seed)
+        part_labels = pipeline.find_labels(cap, LABELS[labels])
         rec = pipeline.run_reconstruction(cap, part_labels, cfg, seed=seed)
         res = evaluate(rec.twin, cap_dir)
         row.update({"metrics": res["mean"], "types_correct": res["types_correct"],
                     "parts_found": len(rec.twin.parts), "pose_error": pose_error(rec.log.get("pose_refinement"), cap, exact),
-                    "given_pose_error": pose_error(None, load_capture(cap_dir, splits=("train",)), exact)})
+                    "given_pose_error": pose_error(None, load_capture(cap_dir, splits=("train",)), exact),
+                    "between_recordings": {k: v for k, v in cap.meta["pose_registration"].get("between_recordings", {}).items()
+                                           if k != "correction"}})
     except Exception as exc:  # a refusal (e.g. labels collapsed) is a result of the benchmark
         row["error"] = f"{type(exc).__name__}: {exc}"
     row["seconds"] = round(time.perf_counter() - t0, 1)
@@ -101,8 +122,12 @@ def main() -> None:
     ap.add_argument("--out", type=Path, default=Path("bench_out/robustness"))
     ap.add_argument("--objects", default="storage:3:23", help="category:parts:seed, comma-separated")
     ap.add_argument("--nuisances", default="none,pose", help=f"comma-separated of {', '.join(NUISANCES)}")
-    ap.add_argument("--labels", default="capture", help="capture (the synth's perfect labels) or auto (inconsistent masks)")
+    ap.add_argument("--labels", default="capture", choices=tuple(MASKS),
+                    help="capture (the synth's perfect labels), inconsistent (per-view masks) or none (motion discovery)")
     ap.add_argument("--refinement", default="both", choices=("both", "on", "off"))
+    ap.add_argument("--as-separate", action="store_true",
+                    help="reconstruct every capture as two recordings (`twin reconstruct --unregistered`): the end "
+                         "state registered to the start one on the static part, also where they share a frame")
     a = ap.parse_args()
     a.out.mkdir(parents=True, exist_ok=True)
     objects = [(c, int(p), int(s)) for c, p, s in (o.split(":") for o in a.objects.split(","))]
@@ -112,7 +137,7 @@ def main() -> None:
     for (cat, parts, seed) in objects:
         for nuisance in a.nuisances.split(","):
             for refine in modes:
-                row = run(cat, parts, seed, nuisance, refine, a.labels, a.out)
+                row = run(cat, parts, seed, nuisance, refine, a.labels, a.out, a.as_separate)
                 rows.append(row)
                 with open(a.out / "results.jsonl", "a") as f:
                     f.write(json.dumps(row, default=float) + "\n")

@@ -171,10 +171,17 @@ def compare(views, renders) -> tuple[float, float, float]:
 
 
 def as_capture(capture) -> "object":
-    """``capture``: a ``twin.capture.Capture`` as it is, or its folder read (colour, depth, masks; no labels)."""
-    from twin.capture import Capture, load_capture
+    """``capture``: a ``twin.capture.Capture`` as it is, or its folder read (colour, depth, masks; no labels).
+    A capture of two recordings in separate frames is refused: a twin lives in the start recording's frame."""
+    from twin.capture import CAPTURE_INFO, Capture, load_capture
+    from twin.errors import CaptureError
 
-    return capture if isinstance(capture, Capture) else load_capture(capture, labels=False)
+    cap = capture if isinstance(capture, Capture) else load_capture(capture, labels=False)
+    if cap.state_frames != "shared":
+        raise CaptureError((cap.root / CAPTURE_INFO) if cap.root else None,
+                           "the states are two recordings in separate frames; compare against the registered capture "
+                           "`twin reconstruct --corrected-capture DIR` writes", "state_frames")
+    return cap
 
 
 def replay(asset: str | Path, capture, states: dict[str, dict[str, float]],

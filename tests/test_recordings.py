@@ -145,3 +145,46 @@ def test_import_crops_a_polycam_recording_and_marks_the_frames_separate(tmp_path
     assert back.state_frames == "separate"
     for s in ("start", "end"):
         assert np.median(_ious(back.train(s), cap.train(s))) > 0.97
+
+
+def test_reconstruct_registers_two_recordings_and_writes_them_as_one_frame(storage, tmp_path, capsys):
+    """`twin reconstruct` on a capture whose capture.json says separate frames: the end recording is
+    registered (reported in the train log), the corrected capture is in one frame with the end cameras
+    where they belong, and `twin validate` refuses the unregistered capture itself, naming the field."""
+    from sim_tests.render import as_capture
+    from twin.app.cli import main
+
+    shared, apart = storage
+    save_capture(apart, tmp_path / "cap")
+    args = ["reconstruct", str(tmp_path / "cap"), "--profile", "tiny", "--labels", "capture", "--out", str(tmp_path / "twin"),
+            "--corrected-capture", str(tmp_path / "fixed"), "--json"]
+    assert main(args) == 0
+    log = json.loads((tmp_path / "twin" / "train_log.json").read_text())
+    assert log["pose_registration"]["between_recordings"]["overlap"] > 0.5
+    fixed = load_capture(tmp_path / "fixed", splits=("train",))
+    assert fixed.state_frames == "shared" and not (tmp_path / "fixed" / "capture.json").exists()
+    centre = np.vstack([v.points()[0] for v in shared.train("start")]).mean(0)
+    for a, b in zip(shared.train("end"), fixed.train("end")):
+        ang, mm = correction_size(b.camera.c2w @ np.linalg.inv(a.camera.c2w), centre)
+        assert ang < 0.05 and mm < 1.0
+    with pytest.raises(CaptureError, match="separate frames") as e:
+        as_capture(tmp_path / "cap")
+    assert "state_frames" in str(e.value)
+
+
+def test_import_cli_frames_and_crop_options(storage, tmp_path, capsys):
+    from twin.app.cli import main
+    from twin.importers import polycam
+
+    shared, _ = storage
+    for s in ("start", "end"):
+        polycam.write_recording(_raw(shared.train(s)), tmp_path / s)
+    rec = [str(tmp_path / "start"), str(tmp_path / "end"), "--from", "polycam"]
+    assert main(["import", *rec, "--out", str(tmp_path / "a"), "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["state_frames"] == "separate" and set(out["crop"]) == {"start", "end"}
+    assert main(["import", *rec, "--out", str(tmp_path / "b"), "--frames", "shared", "--crop", "none"]) == 0
+    assert load_capture(tmp_path / "b", splits=("train",)).state_frames == "shared"
+    for bad in (["--crop", "maybe"], ["--frames", "both"]):
+        assert main(["import", *rec, "--out", str(tmp_path / "c"), *bad]) == 2
+        assert not (tmp_path / "c").exists()
