@@ -60,7 +60,7 @@ def end_to_end(objects: list[tuple[str, int]], work: Path) -> list[str]:
         for mode in ("consistent", "inconsistent", "none"):
             d = common.ensure_capture(cat, n, 0, work / f"{cat}{n}_{mode}", masks=mode)
             t0 = time.perf_counter()
-            cap = pipeline.register_poses(pipeline.load_capture(d))
+            cap = pipeline.prepare_capture(pipeline.load_capture(d))
             labels = pipeline.find_labels(cap, "capture" if mode == "consistent" else "auto")
             t1 = time.perf_counter()
             rec = pipeline.run_reconstruction(cap, labels, pipeline.recon_config("cpu"), seed=0)

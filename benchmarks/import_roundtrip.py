@@ -4,8 +4,10 @@ Renders a `twin synth` capture, writes each state's training views as a recordin
 (nerfstudio, Polycam, Record3D: each reader module's `write_recording`), reads both back with the
 format's `twin import` reader, reconstructs the original and every imported capture with the same
 seed and the same label source (default: mask-free discovery, as the formats carry no part labels) and compares their joints (axis direction and the two states' joint values) and their scores
-against the ground truth. Polycam and Record3D carry no masks: the object is the depth (the
-synthetic capture has depth on the object only); their colour goes through JPEG.
+against the ground truth. Polycam and Record3D carry no masks: they go through the crop (the
+synthetic capture has depth on the object only, so it should keep it whole), their colour through
+JPEG, and they are imported as two recordings in separate frames, so the end state goes through the
+registration to the start state (recon/recordings.py) before the reconstruction.
 
     python benchmarks/import_roundtrip.py --out bench_out/import_roundtrip [--object storage:3:140]
         [--formats nerfstudio,polycam,record3d]
@@ -55,10 +57,15 @@ def main() -> None:
     print(f"# {platform.node()} {platform.machine()}, {time.strftime('%Y-%m-%d %H:%M')}, {a.object}", flush=True)
     joints, scores = {}, {}
     for name in ["original"] + [f"imported_{f}" for f in formats]:
-        c = pipeline.load_capture(a.out / name)
-        rec = pipeline.run_reconstruction(c, pipeline.find_labels(c, a.labels), pipeline.recon_config("cpu"), seed=0)
+        cfg = pipeline.recon_config("cpu")
+        c = pipeline.prepare_capture(pipeline.load_capture(a.out / name), cfg, 0)  # Polycam / Record3D: two recordings
+        rec = pipeline.run_reconstruction(c, pipeline.find_labels(c, a.labels), cfg, seed=0)
         joints[name] = {j.name: (np.asarray(j.axis), j.states, j.type) for j in rec.twin.movable_joints}
         scores[name] = evaluate(rec.twin, orig)["mean"]
+        between = c.meta.get("pose_registration", {}).get("between_recordings")
+        if between:
+            print(name, "end recording registered:", json.dumps({k: round(v, 5) for k, v in between.items()
+                                                                 if isinstance(v, float)}), flush=True)
         print(name, rec.twin.provenance.get("part_labels"), json.dumps({m: round(v, 4) for m, v in scores[name].items()
                                                                       if v is not None}), flush=True)
     print("| format | joint | axis direction apart (deg) | joint values apart, start / end (deg or mm) |\n|---|---|---|---|")

@@ -61,7 +61,7 @@ def run_one(category: str, parts: int, seed: int, profile: str, work: Path, over
 
     cap_dir = ensure_capture(category, parts, seed, work)
     cfg = pipeline.recon_config(profile, **overrides)
-    cap = pipeline.register_poses(pipeline.load_capture(cap_dir), cfg, seed)
+    cap = pipeline.prepare_capture(pipeline.load_capture(cap_dir), cfg, seed)
     out_dir = work / "twins" / f"{cap_dir.name}_{'_'.join(f'{k}{v}' for k, v in overrides.items()) or 'full'}"
     rec = pipeline.run_reconstruction(cap, pipeline.find_labels(cap, "capture"), cfg, seed=seed, out=out_dir)
     wall = rec.seconds

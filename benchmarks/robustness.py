@@ -86,7 +86,7 @@ def run(category: str, parts: int, seed: int, nuisance: str, refine: bool, label
         cap = pipeline.load_capture(cap_dir)
         if separate:  # as `twin reconstruct --unregistered`: the states aligned on the static part first
             cap.state_frames = "separate"
-        cap = pipeline.register_poses(cap, cfg, seed)
+        cap = pipeline.prepare_capture(cap, cfg, seed)
         part_labels = pipeline.find_labels(cap, LABELS[labels])
         rec = pipeline.run_reconstruction(cap, part_labels, cfg, seed=seed)
         res = evaluate(rec.twin, cap_dir)

@@ -37,6 +37,10 @@ class ReconConfig:
     tie_sweep_margin: float = 0.15  # a path with this larger a fraction never seen empty than the best's is dropped
     tie_attach_margin: float = 0.1  # x swing radius: a turn's line further off the object than the nearest-passing one's by this is dropped
     tie_min_turn_deg: float = 10.0  # a smaller turn has no line to place
+    # Depth pixels that agree with none of their inner neighbours to this x their depth are mixed
+    # pixels at depth edges and are dropped before anything reads the depth (recon.data.flying_pixels); 0: keep all.
+    flying_rel: float = 0.02
+
     # ------------------------------------------------------------------ two recordings (recon/recordings.py)
     # A capture whose states come from two recordings in unrelated frames (capture.json state_frames
     # "separate", `twin reconstruct --unregistered`) has its end recording registered to the start one.

@@ -105,6 +105,47 @@ def backproject(view: TrainView, mask: torch.Tensor | None = None) -> tuple[np.n
     return view.camera.backproject(depth, m)
 
 
+def flying_pixels(depth: np.ndarray, rel: float) -> np.ndarray:
+    """(H,W) bool: depth pixels (H,W, m, 0 = none) that agree with none of their measured 8-neighbours
+    to within ``rel`` x their depth: the mixed pixels at depth edges that time-of-flight and stereo
+    sensors return (a blend of the two surfaces, whose mix changes along the edge), and lone specks.
+    A real surface pixel agrees with a neighbour on the surface it belongs to; a one-pixel-wide
+    structure still has neighbours along it. A blend within ``rel`` of a neighbour stays (its error
+    is at most that), and so does a run of blends of one depth (nothing tells it from a thin ledge).
+    """
+    d = np.asarray(depth, np.float32)
+    H, W = d.shape
+    pad = np.pad(d, 1)
+    agrees = np.zeros((H, W), bool)
+    has = np.zeros((H, W), bool)
+    for di in (0, 1, 2):
+        for dj in (0, 1, 2):
+            if di == dj == 1:
+                continue
+            nb = pad[di:di + H, dj:dj + W]
+            has |= nb > 0
+            agrees |= (nb > 0) & (np.abs(nb - d) <= rel * d)
+    return (d > 0) & has & ~agrees
+
+
+def without_flying_pixels(capture: Capture, rel: float) -> tuple[Capture, int]:
+    """The capture with :func:`flying_pixels` (``rel`` > 0) dropped from every view's depth, and how
+    many went. Views are copied, not changed in place."""
+    if rel <= 0:
+        return capture, 0
+    views, dropped = {}, 0
+    for state, splits in capture.views.items():
+        views[state] = {}
+        for split, vs in splits.items():
+            out = []
+            for v in vs:
+                bad = flying_pixels(v.depth, rel)
+                dropped += int(bad.sum())
+                out.append(replace(v, depth=np.where(bad, 0.0, v.depth).astype(np.float32)) if bad.any() else v)
+            views[state][split] = out
+    return replace(capture, views=views), dropped
+
+
 def camera_normals(depth: np.ndarray, K: np.ndarray) -> np.ndarray:
     """(H,W,3) unit surface normals of a depth map (H,W) in metres, in the camera frame (OpenCV), facing
     the camera; 0 where unknown (no depth, an image border, or a neighbour across an occlusion edge).

@@ -271,7 +271,7 @@ def reconstruct(capture: Capture, labels: PartLabels | None = None, cfg: ReconCo
         raise InputError(capture.root, "the part labels hold fewer than 2 parts: nothing articulates")
     if capture.state_frames != "shared":
         raise InputError(capture.root, "the two states are separate recordings in unrelated frames: register the "
-                                       "end recording first (twin.app.pipeline.register_poses)", "state_frames")
+                                       "end recording first (twin.app.pipeline.prepare_capture)", "state_frames")
     dev = torch.device(device)
     if dev.type == "cuda" and not torch.cuda.is_available():
         raise InputError(None, "CUDA is not available on this machine; use --device cpu", "--device")

@@ -78,7 +78,7 @@ def test_reconstruction_refuses_states_in_separate_frames_that_were_not_register
     labels = pipeline.find_labels(cap, "capture")
     with pytest.raises(InputError, match="separate recordings"):
         reconstruct(cap, labels, ReconConfig.tiny())
-    registered = pipeline.register_poses(cap, ReconConfig.tiny())
+    registered = pipeline.prepare_capture(cap, ReconConfig.tiny())
     assert registered.state_frames == "shared"
     assert "between_recordings" in registered.meta["pose_registration"]
 
@@ -188,3 +188,41 @@ def test_import_cli_frames_and_crop_options(storage, tmp_path, capsys):
     for bad in (["--crop", "maybe"], ["--frames", "both"]):
         assert main(["import", *rec, "--out", str(tmp_path / "c"), *bad]) == 2
         assert not (tmp_path / "c").exists()
+
+
+# ------------------------------------------------------------------------------------------ flying pixels
+def test_flying_pixels_are_the_blends_at_depth_edges_not_the_edges_themselves():
+    from recon.data import flying_pixels
+
+    H, W = 40, 60
+    jj = np.arange(W)[None, :].repeat(H, 0)
+    depth = np.where(jj < 30, 1.0, 1.5).astype(np.float32)  # a near face beside a far one
+    depth[:, 45:] += (jj[:, 45:] - 45) * 0.03  # the far face turns away steeply (3 % of depth per pixel)
+    depth[:5] = 0.0  # no depth above: a silhouette edge
+    mixed = depth.copy()
+    rows = np.arange(8, 36, 3)
+    mixed[rows, 30] = 1.2  # blends of the two faces on the step edge
+    mixed[5, 10:20] = [1.04, 1.12, 1.06, 1.15, 1.09, 1.18, 1.05, 1.13, 1.08, 1.16]  # blends with what lies behind the silhouette
+    bad = flying_pixels(mixed, 0.02)
+    assert bad[rows, 30].all() and bad[5, 10:20].all()
+    expected = np.zeros_like(bad)
+    expected[rows, 30] = True
+    expected[5, 10:20] = True
+    assert not (bad & ~expected).any()  # real edge pixels (both sides of the step, the silhouette, the steep face) stay
+    assert not flying_pixels(depth, 0.02).any()
+
+
+def test_prepare_capture_drops_flying_pixels_and_says_so(storage):
+    from twin.app import pipeline
+
+    shared, _ = storage
+    noisy = _render("storage", 3, 7, flying_pixels=0.5)
+    cfg = ReconConfig.tiny()
+    clean = pipeline.prepare_capture(shared, cfg)
+    out = pipeline.prepare_capture(noisy, cfg)
+    err = lambda cap: np.mean([np.abs(a.depth - b.depth)[(a.depth > 0) & (b.depth > 0) & a.mask].mean()
+                               for a, b in zip(cap.train("start"), shared.train("start"))])
+    assert err(out) < 0.7 * err(noisy)
+    assert any("flying pixels" in e for e in out.meta["pose_registration_events"])
+    kept = np.mean([(b.depth > 0).sum() / max(1, (a.depth > 0).sum()) for a, b in zip(shared.train("start"), clean.train("start"))])
+    assert kept > 0.98  # a clean capture loses little

@@ -92,7 +92,7 @@ def run_item(item: BenchItem, out: Path, profile: str, threads: int) -> dict:
         twin_dir = out / "twins" / f"{item.name}_r{item.run_seed}"
         t1 = time.perf_counter()
         cfg = pipeline.recon_config(profile)
-        cap = pipeline.register_poses(pipeline.load_capture(cap_dir), cfg, item.run_seed)
+        cap = pipeline.prepare_capture(pipeline.load_capture(cap_dir), cfg, item.run_seed)
         rec = pipeline.run_reconstruction(cap, pipeline.find_labels(cap), cfg,
                                           seed=item.run_seed, out=twin_dir)
         row["reconstruct_s"] = round(time.perf_counter() - t1, 1)

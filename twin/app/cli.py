@@ -274,10 +274,9 @@ def reconstruct(
     cap = pipeline.load_capture(capture)  # test views and gt/ are never read here
     if unregistered:
         cap.state_frames = "separate"
-    if cfg.registers_views or cap.state_frames == "separate":
-        with _status("registering the camera poses" if cap.state_frames == "shared" else
-                     "registering the end recording to the start recording"):
-            cap = pipeline.register_poses(cap, cfg, seed)
+    with _status("registering the end recording to the start recording" if cap.state_frames == "separate" else
+                 "registering the camera poses" if cfg.registers_views else "reading the depth"):
+        cap = pipeline.prepare_capture(cap, cfg, seed)
     with _status("finding the part labels"):
         part_labels = pipeline.find_labels(cap, labels, masks)
     with _progress() as prog:
@@ -482,7 +481,7 @@ def demo(
     pipeline.check_out(out, capture)
     t0 = time.perf_counter()
     cfg = pipeline.recon_config(profile)
-    cap = pipeline.register_poses(pipeline.load_capture(capture), cfg)
+    cap = pipeline.prepare_capture(pipeline.load_capture(capture), cfg)
     labels = pipeline.find_labels(cap)
     with atomic_directory(out, command="twin demo") as tmp:  # the whole folder appears at the end, or nothing
 

@@ -22,7 +22,7 @@ from twin.capture import Capture
 from twin.errors import InputError
 from twin.model import Twin
 
-__all__ = ["Scene", "default_export_dir", "export", "find_labels", "load", "load_capture", "reconstruct", "register_poses",
+__all__ = ["Scene", "default_export_dir", "export", "find_labels", "load", "load_capture", "reconstruct", "prepare_capture",
            "recon_config", "run_reconstruction", "validate"]
 
 BUNDLED_CAPTURE = Path(__file__).resolve().parents[2] / "assets" / "demo_capture"
@@ -60,17 +60,22 @@ def load_capture(path: str | Path | None = None, splits: tuple[str, ...] = ("tra
     return read(Path(path) if path is not None else BUNDLED_CAPTURE, splits=splits)
 
 
-def register_poses(capture: Capture, config=None, seed: int = 0) -> Capture:
-    """The capture with its training views' camera poses registered: a capture from two recordings in
-    unrelated frames (``state_frames == "separate"``) first has its end recording moved into the start
-    one's frame (:func:`recon.recordings.registered_capture`); then, where the config asks, every view
-    to the other views' depth (:func:`recon.poses.register_capture`). What they did is kept in
-    ``capture.meta["pose_registration"]`` (the reconstruction writes it to ``train_log.json``)."""
+def prepare_capture(capture: Capture, config=None, seed: int = 0) -> Capture:
+    """The capture as the reconstruction reads it: mixed depth pixels at depth edges dropped
+    (:func:`recon.data.without_flying_pixels`, ``flying_rel``); a capture from two recordings in
+    unrelated frames (``state_frames == "separate"``) with its end recording moved into the start
+    one's frame (:func:`recon.recordings.registered_capture`); then, where the config asks, every
+    view's pose registered to the other views' depth (:func:`recon.poses.register_capture`). What was
+    done is kept in ``capture.meta["pose_registration"]`` and its events (the reconstruction writes
+    them to ``train_log.json``)."""
     from recon.poses import register_capture
     from recon.recordings import registered_capture
 
+    from recon.data import without_flying_pixels
+
     cfg = config or recon_config()
-    cap, found = registered_capture(capture, cfg, seed)
+    cap, dropped = without_flying_pixels(capture, cfg.flying_rel)
+    cap, found = registered_capture(cap, cfg, seed)
     cap, report = register_capture(cap, cfg, seed)
     summary, events = report.summary(), report.events()
     if found:
@@ -79,6 +84,8 @@ def register_poses(capture: Capture, config=None, seed: int = 0) -> Capture:
         events.insert(0, f"end recording registered to the start recording: {found['rotation_deg']:.1f} deg / "
                          f"{found['translation_mm']:.0f} mm, {100 * found['overlap']:.0f} % of its surface on the start's "
                          f"(best other fit {100 * found['runner_up']:.0f} %)")
+    if dropped:
+        events.insert(0, f"{dropped} mixed depth pixels at depth edges dropped (flying pixels)")
     cap.meta = {**cap.meta, "pose_registration": summary, "pose_registration_events": events}
     return cap
 
@@ -184,7 +191,7 @@ def reconstruct(capture: Capture | str | Path | None = None, labels: str = DEFAU
     source = None if isinstance(capture, Capture) else Path(capture) if capture is not None else BUNDLED_CAPTURE
     if out is not None:
         check_out(out, source, masks)
-    cap = register_poses(capture if isinstance(capture, Capture) else load_capture(source), cfg, seed)
+    cap = prepare_capture(capture if isinstance(capture, Capture) else load_capture(source), cfg, seed)
     return run_reconstruction(cap, find_labels(cap, labels, masks), cfg, device, seed, progress, out).twin
 
 

@@ -19,9 +19,10 @@ The layout (docs.nerf.studio, "Data conventions"), which phone and RGB-D capture
   resolution: colour and mask are resized to it and the intrinsics scaled.
 
 Without masks, the object is what lies inside ``bbox`` (world, metres) and nearer than
-``max_depth``; both also filter masked recordings. The two recordings must already share one world
-frame: registering two unrelated recordings is not built yet (the reader refuses nothing here; the
-reconstruction would see every part move).
+``max_depth`` (both also filter masked recordings), or else what the crop finds standing on the support
+plane (:mod:`twin.importers.crop`). Two nerfstudio recordings are taken to share one world frame (one
+COLMAP / SLAM run over both); ``ImportOptions.state_frames = "separate"`` (``--frames separate``) marks
+them as unrelated, and the reconstruction registers them (:mod:`recon.recordings`).
 """
 
 from __future__ import annotations
