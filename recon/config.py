@@ -47,6 +47,7 @@ class ReconConfig:
     recordings_voxel: float = 0.02  # x object extent: voxel of the global (FPFH + RANSAC) stage
     recordings_fine_voxel: float = 0.004  # x object extent: voxel of the final ICP
     recordings_inlier: float = 0.01  # x object extent: a point this close to the other recording's surface overlaps it
+    recordings_noise_gate: float = 3.0  # ... or this x the surfaces' thickness std, where noise makes them thicker
     recordings_hypotheses: int = 4  # seeded RANSAC runs (the identity is always tried too)
     recordings_tie: float = 0.05  # hypotheses whose overlap is within this of the best are told apart by colour
     recordings_min_overlap: float = 0.45  # below this share of the end surface on the start's, the registration is refused

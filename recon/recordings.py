@@ -12,8 +12,10 @@ surface the two recordings share: the static part. The moved parts are outliers 
    extent, matched by RANSAC (open3d), ``recordings_hypotheses`` seeded runs; plus the identity (two
    recordings that share a frame after all).
 3. Each hypothesis is refined by robust point-to-plane ICP (Tukey loss), coarse to fine, and scored by
-   its overlap: the share of the end cloud within ``recordings_inlier`` x extent of the start cloud
-   (the static part's share of the surface, plus any part that did not move far).
+   its overlap: the share of the end cloud within a gate of the start cloud -- ``recordings_inlier`` x
+   extent, or ``recordings_noise_gate`` x the clouds' surface thickness (:func:`surface_noise`) where
+   depth noise and pose error make them thicker -- (the static part's share of the surface, plus any
+   part that did not move far).
 4. Geometry decides; colour breaks near ties: among the hypotheses whose overlap is within
    ``recordings_tie`` of the best, the one whose paired points agree best in colour (after one gain per
    channel, which absorbs an exposure / white-balance change between the recordings) is kept. A
@@ -134,6 +136,21 @@ def score(src, dst, T: np.ndarray, gate: float) -> tuple[float, float]:
     return float(res.fitness), float(np.abs(a * gain - b).mean())
 
 
+def surface_noise(pc) -> float:
+    """Std (m) of an open3d cloud's surface thickness: the median distance of its points to the plane of
+    their 10 nearest neighbours (x 1.48, a robust std). Depth noise and pose error thicken a fused
+    surface; this measures it from one recording alone, whatever the other shows."""
+    from scipy.spatial import cKDTree
+
+    P = np.asarray(pc.points)
+    if len(P) < 20:
+        return 0.0
+    _, idx = cKDTree(P).query(P, k=10)
+    Q = P[idx] - P[idx].mean(1, keepdims=True)
+    lam = np.linalg.eigvalsh(np.einsum("nki,nkj->nij", Q, Q) / 10)[:, 0]
+    return float(1.4826 * np.median(np.sqrt(np.maximum(lam, 0.0))))
+
+
 def register_recordings(start: list[View], end: list[View], cfg, seed: int = 0) -> dict:
     """The world-side transform (4,4) taking the end recording's frame onto the start recording's.
 
@@ -151,9 +168,10 @@ def register_recordings(start: list[View], end: list[View], cfg, seed: int = 0) 
     extent = extent_of(a.points)
     coarse = cfg.recordings_voxel * extent
     fine = cfg.recordings_fine_voxel * extent
-    gate = cfg.recordings_inlier * extent
     sa, sb = _o3d_cloud(a, coarse), _o3d_cloud(b, coarse)
     fa, fb = _o3d_cloud(a, fine), _o3d_cloud(b, fine)
+    noise = max(surface_noise(fa), surface_noise(fb))
+    gate = max(cfg.recordings_inlier * extent, cfg.recordings_noise_gate * noise)
     fits = []
     for T in global_hypotheses(sb, sa, coarse, cfg.recordings_hypotheses, seed):
         T = refine(sb, sa, T, [3 * coarse, 1.5 * coarse])
@@ -166,7 +184,7 @@ def register_recordings(start: list[View], end: list[View], cfg, seed: int = 0) 
     others = [f[1] for f in fits if _apart(f[0], T, centre, extent)]
     ang, mm = correction_size(T, centre)
     out = {"correction": T, "overlap": overlap, "colour_error": colour, "rotation_deg": ang, "translation_mm": mm,
-           "hypotheses": len(fits), "runner_up": max(others) if others else 0.0}
+           "hypotheses": len(fits), "runner_up": max(others) if others else 0.0, "gate_mm": 1000 * gate}
     if overlap < cfg.recordings_min_overlap:
         raise RegistrationError(
             f"the end recording cannot be registered to the start recording: the best rigid fit puts only "
