@@ -60,8 +60,7 @@ class PoseRegistration:
                       "min_fitness": float(np.min(self.fitness[s])), "refused_views": self.refused[s],
                       "corrections": np.round(self.corrections[s], 7).tolist()}
         if self.between_states:
-            out["between_states"] = {k: (np.round(v, 7).tolist() if isinstance(v, np.ndarray) else v)
-                                     for k, v in self.between_states.items()}
+            out["between_states"] = json_ready(self.between_states)
         return out
 
     def events(self) -> list[str]:
@@ -77,6 +76,11 @@ class PoseRegistration:
             lines.append(f"end state registered to the start state: {b['rotation_deg']:.2f} deg / {b['translation_mm']:.1f} mm "
                          f"(fitness {b['fitness']:.2f}{'; not applied: beyond the limits or too little depth' if b.get('refused') else ''})")
         return lines
+
+
+def json_ready(d: dict) -> dict:
+    """``d`` with its arrays as nested lists rounded to 7 decimals (for the train log)."""
+    return {k: (np.round(v, 7).tolist() if isinstance(v, np.ndarray) else v) for k, v in d.items()}
 
 
 # ------------------------------------------------------------------------------------------ geometry
@@ -244,15 +248,21 @@ def neighbours(c2w: np.ndarray, centre: np.ndarray, k: int, others: np.ndarray |
     return [np.argsort(-row)[:k] for row in cos]
 
 
-def _sources(dv: DepthView, pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def world_samples(dv: DepthView, pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(N,3) points and (N,3) normals of the view's sampled pixels, moved by the camera-to-world ``pose`` (4,4)."""
     ii, jj = dv.samples[:, 0], dv.samples[:, 1]
     return _apply(pose, dv.points[ii, jj]), _apply(pose, dv.normals[ii, jj], normals=True)
 
 
-def _extent_of(dvs: list[DepthView]) -> tuple[float, np.ndarray]:
-    pts = np.vstack([_sources(dv, dv.c2w)[0] for dv in dvs])
-    lo, hi = np.percentile(pts, 1, axis=0), np.percentile(pts, 99, axis=0)
+def box_extent(points: np.ndarray) -> tuple[float, np.ndarray]:
+    """Diagonal (m) and centre (3,) of the 1st-99th percentile box of ``points`` (N,3): a few stray
+    pixels do not set it."""
+    lo, hi = np.percentile(points, 1, axis=0), np.percentile(points, 99, axis=0)
     return float(np.linalg.norm(hi - lo)), (lo + hi) / 2
+
+
+def _extent_of(dvs: list[DepthView]) -> tuple[float, np.ndarray]:
+    return box_extent(np.vstack([world_samples(dv, dv.c2w)[0] for dv in dvs]))
 
 
 # Fewer flat, edge-free depth pixels than this in a state (tiny images, thin parts) register nothing:
@@ -299,7 +309,7 @@ def register_state(views: list[View], cfg, rng: np.random.Generator):
         for i in range(V):
             if i in refused or len(dvs[i].samples) < 50:
                 continue
-            src, src_n = _sources(dvs[i], poses[i])
+            src, src_n = world_samples(dvs[i], poses[i])
             pairs = [associate(src, src_n, dvs[j], poses[j], gate, cfg.register_min_cos) for j in nbrs[i]]
             idx = np.concatenate([p[0] for p in pairs])
             if len(idx) < 50:
@@ -343,7 +353,7 @@ def align_states(start: list[View], end: list[View], cfg, rng: np.random.Generat
     for _ in range(cfg.register_rounds):
         S, Q, Nn = [], [], []
         for i, dv in enumerate(b):
-            src, src_n = _sources(dv, C @ dv.c2w)
+            src, src_n = world_samples(dv, C @ dv.c2w)
             for j in nbrs[i]:
                 idx, q, n = associate(src, src_n, a[j], pa[j], gate, cfg.register_min_cos)
                 S.append(src[idx]), Q.append(q), Nn.append(n)

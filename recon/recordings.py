@@ -34,7 +34,7 @@ import numpy as np
 from twin.capture import STATES, Capture, View
 from twin.deps import open3d
 from twin.errors import TwinError
-from recon.poses import correction_size, corrected, depth_view
+from recon.poses import box_extent, correction_size, corrected, depth_view, world_samples
 
 
 class RegistrationError(TwinError):
@@ -61,20 +61,11 @@ def state_cloud(views: list[View], cfg, rng: np.random.Generator) -> Cloud:
         dv = depth_view(v, cfg.register_points, rng, cfg.register_flat_cos)
         if not len(dv.samples):
             continue
-        ii, jj = dv.samples[:, 0], dv.samples[:, 1]
-        R, t = dv.c2w[:3, :3], dv.c2w[:3, 3]
-        P.append(dv.points[ii, jj] @ R.T + t)
-        N.append(dv.normals[ii, jj] @ R.T)
-        C.append(v.rgb[ii, jj])
+        p, n = world_samples(dv, dv.c2w)
+        P.append(p), N.append(n), C.append(v.rgb[dv.samples[:, 0], dv.samples[:, 1]])
     if not P:
         return Cloud(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 3)))
     return Cloud(np.vstack(P), np.vstack(N), np.vstack(C).astype(np.float64))
-
-
-def extent_of(points: np.ndarray) -> float:
-    """Diagonal (m) of the 1st-99th percentile box of ``points`` (N,3): a few stray pixels do not set it."""
-    lo, hi = np.percentile(points, [1, 99], axis=0)
-    return float(np.linalg.norm(hi - lo))
 
 
 def _o3d_cloud(cloud: Cloud, voxel: float):
@@ -165,7 +156,7 @@ def register_recordings(start: list[View], end: list[View], cfg, seed: int = 0) 
     if min(len(a.points), len(b.points)) < 500:
         raise RegistrationError("the end recording cannot be registered to the start recording: too little "
                                 f"smooth depth on the object ({len(a.points)} / {len(b.points)} points; at least 500 each)")
-    extent = extent_of(a.points)
+    extent = box_extent(a.points)[0]
     coarse = cfg.recordings_voxel * extent
     fine = cfg.recordings_fine_voxel * extent
     sa, sb = _o3d_cloud(a, coarse), _o3d_cloud(b, coarse)

@@ -20,13 +20,13 @@ def _errors(cap, exact, state, centre):
 
 def _residual(cap, state, i):
     """Median point-to-plane distance (m) of view ``i``'s depth to its neighbours' at the capture's poses."""
-    from recon.poses import _extent_of, _sources, associate, depth_view, neighbours
+    from recon.poses import _extent_of, world_samples, associate, depth_view, neighbours
 
     rng = np.random.default_rng(0)
     dvs = [depth_view(v, 3000, rng) for v in cap.train(state)]
     extent, centre = _extent_of(dvs)
     c2w = np.stack([d.c2w for d in dvs])
-    src, src_n = _sources(dvs[i], c2w[i])
+    src, src_n = world_samples(dvs[i], c2w[i])
     r = []
     for j in neighbours(c2w, centre, 6)[i]:
         idx, q, n = associate(src, src_n, dvs[j], c2w[j], 0.1 * extent, 0.7)

@@ -68,10 +68,9 @@ def prepare_capture(capture: Capture, config=None, seed: int = 0) -> Capture:
     view's pose registered to the other views' depth (:func:`recon.poses.register_capture`). What was
     done is kept in ``capture.meta["pose_registration"]`` and its events (the reconstruction writes
     them to ``train_log.json``)."""
-    from recon.poses import register_capture
-    from recon.recordings import registered_capture
-
     from recon.data import without_flying_pixels
+    from recon.poses import json_ready, register_capture
+    from recon.recordings import registered_capture
 
     cfg = config or recon_config()
     cap, dropped = without_flying_pixels(capture, cfg.flying_rel)
@@ -79,8 +78,7 @@ def prepare_capture(capture: Capture, config=None, seed: int = 0) -> Capture:
     cap, report = register_capture(cap, cfg, seed)
     summary, events = report.summary(), report.events()
     if found:
-        summary["between_recordings"] = {k: (np.round(v, 7).tolist() if isinstance(v, np.ndarray) else v)
-                                         for k, v in found.items()}
+        summary["between_recordings"] = json_ready(found)
         events.insert(0, f"end recording registered to the start recording: {found['rotation_deg']:.1f} deg / "
                          f"{found['translation_mm']:.0f} mm, {100 * found['overlap']:.0f} % of its surface on the start's "
                          f"(best other fit {100 * found['runner_up']:.0f} %)")

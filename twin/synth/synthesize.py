@@ -149,13 +149,12 @@ def render_capture(twin: Twin, opts: SynthOptions, progress: Callable[[int, int]
 def recording_frame(rng: np.random.Generator) -> np.ndarray:
     """(4,4) a random rigid transform from the object's world to a second recording's frame: a rotation
     uniform over SO(3) (a random unit quaternion) and a shift of 0.3-1 m in a uniform direction."""
+    from scipy.spatial.transform import Rotation
+
     q = rng.normal(size=4)
     q /= np.linalg.norm(q)
-    w, x, y, z = q
     T = np.eye(4)
-    T[:3, :3] = [[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                 [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                 [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]]
+    T[:3, :3] = Rotation.from_quat(q[[1, 2, 3, 0]]).as_matrix()  # q is (w, x, y, z); scipy takes (x, y, z, w)
     d = rng.normal(size=3)
     T[:3, 3] = d / np.linalg.norm(d) * rng.uniform(0.3, 1.0)
     return T
