@@ -8,7 +8,9 @@ Python API::
 
 Each format goes into its own self-contained folder (the asset file, its meshes, and
 ``twin_export.json`` recording the observed states and link frames). ``export_twin`` writes the
-output folder whole -- every format and ``export.json`` -- or, interrupted or failing, nothing.
+output folder whole -- every format and ``export.json`` -- or, interrupted or failing, nothing. An
+export of an unchanged twin folder with unchanged options is copied from the cache
+(:mod:`export.result_cache`).
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ from typing import Callable, Iterable
 
 import numpy as np
 
+from export import result_cache
 from export.asset import Asset, build_asset
 from export.collision import Decomposition
 from export.options import CollisionOptions, ExportOptions, JointDynamics
@@ -38,14 +41,18 @@ __all__ = ["export_twin", "to_urdf", "to_mjcf", "to_usd", "load_source", "Export
 
 @dataclass
 class ExportResult:
-    """What was written: ``files[format]`` is the asset file; ``asset`` the built asset."""
+    """What was written: ``files[format]`` is the asset file; ``asset`` the built asset, or None when
+    the export was copied from the cache (then ``cached_summary`` is its ``export.json``)."""
 
-    asset: Asset
+    asset: Asset | None
     files: dict[str, Path] = field(default_factory=dict)
     seconds: float = 0.0
     excluded_pairs: list[tuple[str, str]] = field(default_factory=list)
+    cached_summary: dict | None = None
 
     def summary(self) -> dict:
+        if self.asset is None:
+            return self.cached_summary
         a = self.asset
         return {
             "name": a.name,
@@ -62,6 +69,7 @@ class ExportResult:
             "states": a.states,
             "contact_exclusions": [list(p) for p in self.excluded_pairs],
             "notes": a.notes,
+            "from_cache": False,
         }
 
 
@@ -162,6 +170,12 @@ def export_twin(source: Twin | str | Path, out_dir: str | Path, formats: Iterabl
         raise InputError(None, f"unknown format(s) {bad}; choose from {', '.join(FORMATS)} or all", "--format")
     t0 = time.perf_counter()
     check_replaceable(out_dir)  # before the decomposition's minutes, not after
+    out_dir = Path(out_dir)
+    options = options or ExportOptions()
+    entry = _cache_entry(source, formats, options)
+    cached = _from_cache(entry, out_dir, t0)
+    if cached is not None:
+        return cached
     twin = load_source(source)
     asset = build_asset(twin, options, progress)
     overlapping = _overlapping_pairs(asset, OVERLAP_EXCLUDE_DEPTH)
@@ -169,7 +183,6 @@ def export_twin(source: Twin | str | Path, out_dir: str | Path, formats: Iterabl
     overlaps = [p for p in overlapping if p not in {tuple(sorted((j.parent, j.child))) for j in asset.joints}]
     if overlaps:
         asset.notes.append(f"collision pieces of these part pairs overlap (contacts excluded in MJCF): {overlaps}")
-    out_dir = Path(out_dir)
     result = ExportResult(asset=asset, excluded_pairs=exclude)
     with atomic_directory(out_dir, command="twin export") as tmp:
         for fmt in formats:
@@ -180,7 +193,36 @@ def export_twin(source: Twin | str | Path, out_dir: str | Path, formats: Iterabl
         result.seconds = time.perf_counter() - t0
         summary = result.summary()
         (tmp / "export.json").write_text(json.dumps(summary, indent=2, default=_json_default) + "\n")
+    result_cache.store(entry, out_dir)
     return result
+
+
+def _cache_entry(source, formats: list[str], options: ExportOptions) -> Path | None:
+    """Where an export of ``source`` is cached: twin folders only (a twin object may have been changed
+    in memory; a URDF names meshes anywhere)."""
+    if isinstance(source, Twin) or Path(source).suffix.lower() == ".urdf" or not Path(source).is_dir():
+        return None
+    return result_cache.path_for(options.collision.cache_dir, result_cache.export_key(Path(source), formats, options))
+
+
+def _from_cache(entry: Path | None, out_dir: Path, t0: float) -> ExportResult | None:
+    """The cached export copied into ``out_dir`` (replaced whole, as a fresh export would), or None."""
+    if not result_cache.available(entry):
+        return None
+    try:
+        with atomic_directory(out_dir, command="twin export") as tmp:
+            summary = result_cache.load_into(entry, tmp)
+            if summary is None:
+                raise result_cache.Unreadable(entry)
+            files = {fmt: out_dir / fmt / Path(f).name for fmt, f in summary["files"].items()}
+            seconds = time.perf_counter() - t0
+            summary.update(files={k: str(v) for k, v in files.items()}, seconds=round(seconds, 3),
+                           from_cache=True, cold_seconds=summary.get("cold_seconds", summary["seconds"]))
+            (tmp / "export.json").write_text(json.dumps(summary, indent=2) + "\n")
+    except result_cache.Unreadable:
+        return None
+    return ExportResult(asset=None, files=files, seconds=seconds, cached_summary=summary,
+                        excluded_pairs=[tuple(p) for p in summary.get("contact_exclusions", [])])
 
 
 def _json_default(o):

@@ -304,3 +304,81 @@ def test_cli_export_defaults_and_errors(tmp_path, monkeypatch, capsys):
     assert main(["export", str(tmp_path / "nope")]) == 2
     assert "no such twin folder" in capsys.readouterr().err
     assert main(["export", "--format", "obj"]) == 2
+
+
+def _tree(folder):
+    return {p.relative_to(folder).as_posix(): p.read_bytes() for p in sorted(folder.rglob("*"))
+            if p.is_file() and p.name not in ("export.json", ".twin-files.json")}
+
+
+def test_an_unchanged_twin_folder_is_exported_from_the_cache(tmp_path, monkeypatch):
+    """The second export of the same folder with the same options copies the first one's files (no
+    asset is built); another density, or a changed mesh file, is exported afresh."""
+    import export as ex
+
+    tw = make_object("storage", 3, seed=0)
+    tw.save(tmp_path / "twin")
+    opts = ExportOptions(collision=CollisionOptions(method="hull", cache_dir=tmp_path / "cache"))
+    first = export_twin(tmp_path / "twin", tmp_path / "a", options=opts)
+    builds = []
+    real = ex.build_asset
+    monkeypatch.setattr(ex, "build_asset", lambda *a, **k: builds.append(1) or real(*a, **k))
+    second = export_twin(tmp_path / "twin", tmp_path / "b", options=opts)
+    assert not builds and second.asset is None
+    assert _tree(tmp_path / "a") == _tree(tmp_path / "b")
+    summary = json.loads((tmp_path / "b" / "export.json").read_text())
+    assert summary["from_cache"] and summary["files"]["mjcf"].startswith(str(tmp_path / "b"))
+    assert second.summary()["total_mass_kg"] == first.summary()["total_mass_kg"]
+    assert set(second.files) == {"urdf", "mjcf", "usd"} and all(f.is_file() for f in second.files.values())
+
+    heavier = ExportOptions(collision=opts.collision, density=1200.0)
+    third = export_twin(tmp_path / "twin", tmp_path / "c", options=heavier)
+    assert builds and third.summary()["total_mass_kg"] == pytest.approx(2 * first.summary()["total_mass_kg"])
+    builds.clear()
+    mesh_file = tmp_path / "twin" / tw.parts[1].mesh
+    m = trimesh.load(mesh_file, process=False)
+    m.apply_scale(1.01)
+    m.export(mesh_file)
+    export_twin(tmp_path / "twin", tmp_path / "d", options=opts)
+    assert builds
+
+
+def test_an_unreadable_export_cache_entry_is_exported_afresh(tmp_path):
+    import shutil
+
+    tw = make_object("microwave", 2, seed=0)
+    tw.save(tmp_path / "twin")
+    opts = ExportOptions(collision=CollisionOptions(method="hull", cache_dir=tmp_path / "cache"))
+    export_twin(tmp_path / "twin", tmp_path / "a", options=opts, formats=["mjcf"])
+    (entry,) = (tmp_path / "cache").glob("export-*")
+    (entry / "export.json").write_text("{not json")
+    res = export_twin(tmp_path / "twin", tmp_path / "b", options=opts, formats=["mjcf"])
+    assert res.asset is not None and (tmp_path / "b" / "mjcf").is_dir()
+    assert json.loads((entry / "export.json").read_text())["files"]  # the bad entry was replaced
+    shutil.rmtree(entry)
+    assert export_twin(tmp_path / "twin", tmp_path / "c", options=opts, formats=["mjcf"]).asset is not None
+    assert list((tmp_path / "cache").glob("export-*"))  # stored again
+
+
+def test_carve_leaves_exactly_the_piece_minus_the_cutter():
+    """Random convex pieces cut by random boxes: the remnants are closed convex solids whose volume is
+    the piece's minus the overlap (manifold3d's boolean), and none reaches into the cutter."""
+    import manifold3d as mf
+
+    from export.collision import carve
+
+    rng = np.random.default_rng(7)
+    for _ in range(40):
+        piece = trimesh.convex.convex_hull(rng.normal(size=(30, 3)) * rng.uniform(0.05, 0.3, 3))
+        cutter = trimesh.creation.box(extents=rng.uniform(0.05, 0.4, 3))
+        pose = trimesh.transformations.random_rotation_matrix(rng.random(3))
+        pose[:3, 3] = rng.normal(size=3) * 0.1
+        cutter.apply_transform(pose)
+        rest = carve(piece, cutter)
+        man = [mf.Manifold.hull_points(np.asarray(m.vertices, np.float64)) for m in (piece, cutter)]
+        expected = (man[0] - man[1]).volume()
+        assert sum(r.volume for r in rest) == pytest.approx(expected, rel=1e-4, abs=1e-8)
+        for r in rest:
+            assert r.is_watertight and r.is_convex and r.volume > 0
+            inside = mf.Manifold.hull_points(np.asarray(r.vertices, np.float64)) ^ man[1]
+            assert inside.volume() < 1e-9

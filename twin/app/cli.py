@@ -316,7 +316,7 @@ def export_cmd(
     fast: bool = typer.Option(False, "--fast", help="Coarser, ~4x faster CoACD search (previews, tests)."),
     timeout: float = typer.Option(300.0, "--timeout", help="Seconds per part before falling back to its convex hull."),
     jobs: Optional[int] = typer.Option(None, "--jobs", help="Parts decomposed at once [default: one per core]."),
-    no_cache: bool = typer.Option(False, "--no-cache", help="Do not read or write the decomposition cache."),
+    no_cache: bool = typer.Option(False, "--no-cache", help="Do not read or write the caches (whole exports, decompositions, carving)."),
     options_file: Optional[Path] = typer.Option(None, "--options", help="JSON file of export options (joint dynamics, per-part density/mass)."),
     scale: Optional[float] = typer.Option(None, "--scale", help="A URDF source's lengths times this, to metres (dataset models are size-normalised) [default: 1]."),
     as_json: bool = typer.Option(False, "--json", help="Print the export summary as JSON."),
@@ -363,6 +363,9 @@ def export_cmd(
     lines.append(f"{len(summary['parts'])} parts, {sum(p['convex_pieces'] for p in summary['parts'])} convex pieces, "
                  f"{summary['total_mass_kg']:.3g} kg, {result.seconds:.1f} s")
     lines += [f"note: {n}" for n in summary["notes"]]
+    if summary.get("from_cache"):
+        lines.append(f"copied from the export cache: the twin folder and the options are unchanged since an export "
+                     f"that took {summary.get('cold_seconds', 0):.1f} s (--no-cache exports afresh)")
     if fallbacks:
         lines.append(f"WARNING: {len(fallbacks)} part(s) fell back to a single convex hull: "
                      f"{', '.join(p['name'] for p in fallbacks)} (see notes)")
