@@ -167,7 +167,7 @@ def _carve_overlaps(twin: Twin, decomp: dict[str, Decomposition], origins: dict[
     import itertools
 
     from export import carve_cache
-    from export.collision import MAX_CUTTER_PLANES
+    from export.collision import MAX_CUTTER_PLANES, hull_mesh
 
     notes = []
     groups = [[{n: T @ _translation(origins[n]) for n, T in twin.part_poses(cfg).items()} for cfg in g]
@@ -203,7 +203,7 @@ def _carve_overlaps(twin: Twin, decomp: dict[str, Decomposition], origins: dict[
                     c = piece.copy()
                     c.apply_transform(Ts[0])
                 else:
-                    c = trimesh.convex.convex_hull(np.vstack([piece.vertices @ T[:3, :3].T + T[:3, 3] for T in Ts]))
+                    c = hull_mesh(np.vstack([piece.vertices @ T[:3, :3].T + T[:3, 3] for T in Ts]))
                 cutters.append(c)
         before = decomp[target].volume
         sibling = parent_of.get(a) != b and parent_of.get(b) != a

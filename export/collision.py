@@ -251,15 +251,12 @@ def _overlap_volume(a: trimesh.Trimesh, b: trimesh.Trimesh) -> float:
 
 
 def _planes(cutter: trimesh.Trimesh) -> list[tuple[np.ndarray, np.ndarray]]:
-    """The distinct face planes (point, outward normal) of a convex mesh."""
-    seen, out = set(), []
-    for n, f in zip(cutter.face_normals, cutter.faces):
-        p = cutter.vertices[f[0]]
-        key = (tuple(np.round(n, 5)), round(float(n @ p), 5))
-        if key not in seen:
-            seen.add(key)
-            out.append((p, n))
-    return out
+    """The distinct face planes (point, outward normal) of a convex mesh, in face order."""
+    normals = np.asarray(cutter.face_normals)
+    points = np.asarray(cutter.vertices)[np.asarray(cutter.faces)[:, 0]]
+    key = np.round(np.column_stack([normals, np.einsum("ij,ij->i", normals, points)]), 5)
+    first = np.sort(np.unique(key, axis=0, return_index=True)[1])
+    return [(points[i], normals[i]) for i in first]
 
 
 def _grown(cutter: trimesh.Trimesh, clearance: float) -> trimesh.Trimesh:
@@ -276,7 +273,7 @@ def _grown(cutter: trimesh.Trimesh, clearance: float) -> trimesh.Trimesh:
     except Exception:  # noqa: BLE001 - a degenerate cutter (a sliver): grow its bounding box instead
         lo, hi = cutter.bounds
         return trimesh.creation.box(bounds=[lo - clearance, hi + clearance])
-    return trimesh.convex.convex_hull(corners)
+    return hull_mesh(corners)
 
 
 MIN_CARVED_THICKNESS = 5e-4  # m: thinner remnants of a carved piece are slivers, dropped
@@ -287,25 +284,84 @@ MIN_CARVED_VOLUME = 1e-8  # m^3 (10 mm^3): smaller remnants are dropped
 MAX_CUTTER_PLANES = 12
 
 
+def _clipped(points: np.ndarray, edges: np.ndarray, normal: np.ndarray, offset: float) -> np.ndarray:
+    """Corners of a convex polytope (its corners ``points`` [n, 3] and edges ``edges`` [e, 2]) cut to
+    ``normal . x <= offset``: the corners on that side and the points where edges cross the plane."""
+    s = points @ normal - offset
+    a, b = edges[:, 0], edges[:, 1]
+    cross = s[a] * s[b] < 0
+    t = (s[a[cross]] / (s[a[cross]] - s[b[cross]]))[:, None]
+    return np.vstack([points[s <= 0], points[a[cross]] + t * (points[b[cross]] - points[a[cross]])])
+
+
+@dataclass
+class _Polytope:
+    """A convex polytope: corners [n, 3] (m), outward triangles [f, 3] and edges [e, 2] into them,
+    volume (m^3) and surface area (m^2)."""
+
+    corners: np.ndarray
+    faces: np.ndarray
+    edges: np.ndarray
+    volume: float
+    area: float
+
+    def mesh(self) -> trimesh.Trimesh:
+        return trimesh.Trimesh(self.corners, self.faces, process=False)
+
+
+def hull_mesh(points: np.ndarray) -> trimesh.Trimesh:
+    """The convex hull of ``points`` [n, 3] as a closed, outward-wound mesh (qhull directly: several
+    times faster than ``trimesh.convex.convex_hull``, which also repairs and merges); a flat set
+    goes through trimesh."""
+    poly = _polytope(np.asarray(points, np.float64))
+    return poly.mesh() if poly is not None else trimesh.convex.convex_hull(points)
+
+
+def _polytope(points: np.ndarray) -> _Polytope | None:
+    """The convex hull of ``points`` [n, 3], or None when it is flat (or fewer than 4 points)."""
+    from scipy.spatial import ConvexHull, QhullError
+
+    if len(points) < 4:
+        return None
+    try:
+        h = ConvexHull(points)
+    except (QhullError, ValueError):
+        return None
+    index = np.full(len(points), -1)
+    index[h.vertices] = np.arange(len(h.vertices))
+    tri = index[h.simplices]
+    corners = points[h.vertices]
+    # qhull's facet normals point outward; wind each triangle to agree with its facet's normal
+    u, v = corners[tri[:, 1]] - corners[tri[:, 0]], corners[tri[:, 2]] - corners[tri[:, 0]]
+    w = h.equations
+    flip = ((u[:, 1] * v[:, 2] - u[:, 2] * v[:, 1]) * w[:, 0] + (u[:, 2] * v[:, 0] - u[:, 0] * v[:, 2]) * w[:, 1]
+            + (u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0]) * w[:, 2]) < 0
+    tri[flip] = tri[flip][:, ::-1]
+    pairs = np.sort(np.concatenate([tri[:, [0, 1]], tri[:, [1, 2]], tri[:, [2, 0]]]), axis=1)
+    edges = pairs[np.unique(pairs[:, 0] * len(corners) + pairs[:, 1], return_index=True)[1]]
+    return _Polytope(corners, tri, edges, float(h.volume), float(h.area))
+
+
 def carve(piece: trimesh.Trimesh, cutter: trimesh.Trimesh, min_volume: float = MIN_CARVED_VOLUME) -> list[trimesh.Trimesh]:
     """``piece`` minus ``cutter`` (both convex) as convex pieces.
 
     The piece is split by each face plane of the cutter in turn: what lies outside a plane is kept,
     the rest goes on to the next plane, and what is left inside every plane (the overlap) is dropped.
-    Remnants thinner than :data:`MIN_CARVED_THICKNESS` (2 V / A) are dropped too: simulators'
-    penetration solvers misbehave on slivers.
+    Both sides of a plane are convex, so each is the hull of the corners on its side and the points
+    where the edges cross the plane. Remnants thinner than :data:`MIN_CARVED_THICKNESS` (2 V / A)
+    are dropped too: simulators' penetration solvers misbehave on slivers.
     """
-    out, rest = [], piece
+    out = []
+    rest = _Polytope(np.asarray(piece.vertices, np.float64), np.asarray(piece.faces), np.asarray(piece.edges_unique),
+                     float(piece.volume), float(piece.area))
     for origin, normal in _planes(cutter):
-        try:
-            outside = rest.slice_plane(origin, normal, cap=True)
-            inside = rest.slice_plane(origin, -normal, cap=True)
-        except Exception:  # noqa: BLE001 - a degenerate slice leaves the piece as it is
-            return [piece]
-        if outside is not None and len(outside.faces) and outside.volume > min_volume:
-            out.extend(h for h in convex_pieces([(outside.vertices, outside.faces)])
-                       if 2 * h.volume / h.area > MIN_CARVED_THICKNESS)
-        if inside is None or len(inside.faces) == 0 or inside.volume <= 0:
+        offset = float(normal @ origin)
+        outside = _polytope(_clipped(rest.corners, rest.edges, -normal, -offset))
+        if (outside is not None and outside.volume > max(min_volume, MIN_PIECE_VOLUME)
+                and 2 * outside.volume / outside.area > MIN_CARVED_THICKNESS):
+            out.append(outside.mesh())
+        inside = _polytope(_clipped(rest.corners, rest.edges, normal, offset))
+        if inside is None or inside.volume <= 0:
             return out
         rest = inside
     return out
@@ -320,22 +376,30 @@ def carve_pieces(pieces: list[trimesh.Trimesh], cutters: list[trimesh.Trimesh],
     Returns the new pieces and how many overlaps were carved.
     """
     carved = 0
+    boxes = np.array([p.bounds for p in pieces]).reshape(-1, 2, 3)  # [n, 2, 3] each piece's (min, max) corner
+
+    def touching(lo, hi):
+        return np.all(boxes[:, 0] <= hi, axis=1) & np.all(lo <= boxes[:, 1], axis=1)
+
     for cutter in cutters:
         # A cutter whose box (grown by the clearance) touches no piece's box cuts nothing: most
         # pairs of an object's parts are far apart, and the exact tests below cost far more.
-        lo, hi = cutter.bounds[0] - clearance, cutter.bounds[1] + clearance
-        if not any(np.all(p.bounds[0] <= hi) and np.all(lo <= p.bounds[1]) for p in pieces):
+        if not touching(cutter.bounds[0] - clearance, cutter.bounds[1] + clearance).any():
             continue
         if len(_planes(cutter)) > MAX_CUTTER_PLANES:
             cutter = cutter.bounding_box_oriented.to_mesh()
         if clearance > 0:
             cutter = _grown(cutter, clearance)
-        nxt = []
-        for p in pieces:
-            if _overlap_volume(p, cutter) > min_overlap:
-                nxt.extend(carve(p, cutter))
+        near = touching(*cutter.bounds)
+        nxt, nxt_boxes = [], []
+        for p, box, t in zip(pieces, boxes, near):
+            if t and _overlap_volume(p, cutter) > min_overlap:
+                cut = carve(p, cutter)
+                nxt += cut
+                nxt_boxes += [q.bounds for q in cut]
                 carved += 1
             else:
                 nxt.append(p)
-        pieces = nxt
+                nxt_boxes.append(box)
+        pieces, boxes = nxt, np.array(nxt_boxes).reshape(-1, 2, 3)
     return pieces, carved
