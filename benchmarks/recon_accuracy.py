@@ -7,6 +7,12 @@ Writes a JSON file and a markdown table (means over seeds per group, and every r
     python benchmarks/recon_accuracy.py --groups acceptance --seeds 3 --out bench_out/recon
     python benchmarks/recon_accuracy.py --groups large --seeds 1 --out bench_out/recon_large
     python benchmarks/recon_accuracy.py --groups ablation --seeds 1 --out bench_out/ablation
+
+Configurations side by side in one run (each ``--variant NAME:field=value,...`` is a set of
+:class:`recon.config.ReconConfig` overrides; without any, the profile as it is):
+
+    python benchmarks/recon_accuracy.py --groups acceptance --variant now: \
+        --variant before:max_gaussians=20000,warmup_steps=600 --out bench_out/recon_cmp
 """
 
 from __future__ import annotations
@@ -41,6 +47,24 @@ ABLATIONS = {  # the full method's row is the acceptance group's run of the same
     "w/o part init": {"use_part_init": False},
     "w/o motion init": {"motion_init": False},
 }
+
+
+def parse_variant(text: str) -> tuple[str, dict]:
+    """``NAME:field=value,field=value`` -> (NAME, overrides); values are read as JSON when they parse
+    (numbers, true/false), else kept as strings."""
+    name, _, body = text.partition(":")
+    if not name:
+        raise argparse.ArgumentTypeError(f"--variant {text!r}: expected NAME:field=value,...")
+    out = {}
+    for item in filter(None, body.split(",")):
+        key, sep, val = item.partition("=")
+        if not sep:
+            raise argparse.ArgumentTypeError(f"--variant {text!r}: {item!r} is not field=value")
+        try:
+            out[key] = json.loads(val)
+        except json.JSONDecodeError:
+            out[key] = val
+    return name, out
 
 
 def machine() -> str:
@@ -137,9 +161,11 @@ def main(argv=None) -> int:
     ap.add_argument("--out", type=Path, default=Path("bench_out/recon"))
     ap.add_argument("--jobs", type=int, default=1,
                     help="runs at once, each with cores/jobs threads (wall times then include the sharing)")
+    ap.add_argument("--variant", type=parse_variant, action="append", default=None,
+                    help="NAME:field=value,... config overrides; repeat to compare side by side")
     args = ap.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
-    variants = ABLATIONS if args.groups == "ablation" else {"full": {}}
+    variants = ABLATIONS if args.groups == "ablation" else dict(args.variant or [("full", {})])
     started = datetime.datetime.now().isoformat(timespec="minutes")
     tasks = [(label, category, parts, seed, vname, overrides)
              for label, category, parts in GROUPS[args.groups]
@@ -161,6 +187,10 @@ def main(argv=None) -> int:
                 "threads_per_job": threads, "rows": rows}, indent=1))
     ok = [r for r in rows if not r["error"]]
     key = "variant" if args.groups == "ablation" else "group"
+    if len(variants) > 1 and key == "group":  # one summary row per group and variant, side by side
+        key = "group / variant"
+        for r in rows:
+            r[key] = f"{r['group']} / {r['variant']}"
     md = [f"Machine: {machine()}. Started {started}. Profile `{args.profile}`; captures from `twin synth` at "
           f"its defaults (128 px, 32 train views per state, consistent masks). {args.jobs} run(s) at once, "
           f"{threads} thread(s) each. Means over "
@@ -170,7 +200,7 @@ def main(argv=None) -> int:
               "|---|---|---|---|---|---|---|---|---|---|\n")
     for r in rows:
         m = r["metrics"]
-        md.append(f"| {r['group']} {r['variant'] if key == 'variant' else ''} | {r['category']} {r['parts']}p | "
+        md.append(f"| {r['group']} {r['variant'] if len(variants) > 1 else ''} | {r['category']} {r['parts']}p | "
                   f"{r['seed']} | {fmt(m.get('axis_ang'))} | {fmt(m.get('axis_pos'))} | {fmt(m.get('part_motion'), 4)} | "
                   f"{fmt(m.get('cd_s'))} | {fmt(m.get('cd_m'))} | {r['types_correct']} | {fmt(r['wall_s'], 0)} |"
                   + (f" error: {r['error']}" if r["error"] else "") + "\n")

@@ -78,20 +78,20 @@ class ReconConfig:
     pose_polish_passes: int = 2  # after training, passes over every view moving its pose alone
     lambda_pose_prior: float = 0.01  # weight of the prior towards the given poses (stds pose_sigma_deg / _mm)
     # ------------------------------------------------------------------ schedule (iterations)
-    warmup_steps: int = 600
-    soft_steps: int = 700
-    hard_steps: int = 400
+    warmup_steps: int = 400
+    soft_steps: int = 500
+    hard_steps: int = 300
     prismatic_check_step: int = 200  # soft steps after which a part rotating < threshold is prismatic
     prismatic_threshold_deg: float = 15.0
     prismatic_residual_guard: bool = True  # also require a pure translation to explain the part's motion
     # ------------------------------------------------------------------ densification (warm-up only)
     densify_from: int = 150
-    densify_until: int = 500
+    densify_until: int = 400
     densify_every: int = 100
     densify_grad_threshold: float = 0.0002  # view-space positional gradient (NDC units, as 3DGS)
     densify_percent_dense: float = 0.01  # x scene extent: clone below, split above
     prune_opacity: float = 0.01
-    max_gaussians: int = 20000
+    max_gaussians: int = 10000
     # ------------------------------------------------------------------ learning rates
     lr_position: float = 1.6e-4  # x scene extent (3DGS convention), decayed to lr_position_final
     lr_position_final: float = 1.6e-6
