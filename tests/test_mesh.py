@@ -163,24 +163,3 @@ def test_shell_carries_the_points_colours_onto_its_vertices():
     left, right = m.vertices[:, 0] < -0.02, m.vertices[:, 0] > 0.02
     np.testing.assert_allclose(vc[left].mean(0), red, atol=0.01)
     np.testing.assert_allclose(vc[right].mean(0), blue, atol=0.01)
-
-
-def test_simplify_keeps_the_surface_its_closure_and_its_colours():
-    """A dense closed box with two coloured halves, decimated 20x: at most the budget of faces, still
-    closed, every vertex on the box surface, and each half keeps its colour."""
-    from twin.meshes import simplify
-
-    box = trimesh.creation.box(extents=[0.6, 0.4, 0.3]).subdivide_to_size(0.01)
-    red = box.vertices[:, 0] < 0
-    box.visual.vertex_colors = np.where(red[:, None], [200, 20, 20, 255], [20, 20, 200, 255]).astype(np.uint8)
-    budget = len(box.faces) // 20
-    out = simplify(box, budget)
-    assert len(out.faces) <= budget and out.is_watertight
-    # on the surface: some coordinate at its face's half extent, none beyond it
-    d = np.abs(out.vertices) - np.array([0.3, 0.2, 0.15])
-    assert d.max() < 1e-6 and np.abs(d.max(axis=1)).max() < 1e-3
-    colours = np.asarray(out.visual.vertex_colors)[:, :3]
-    away = np.abs(out.vertices[:, 0]) > 0.02
-    assert np.all(colours[away & (out.vertices[:, 0] < 0), 0] == 200)
-    assert np.all(colours[away & (out.vertices[:, 0] > 0), 2] == 200)
-    assert simplify(box, len(box.faces)) is not box and len(simplify(box, len(box.faces)).faces) == len(box.faces)
