@@ -19,17 +19,19 @@ import json
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable, Iterable
+from typing import TYPE_CHECKING, Callable, Iterable
 
 import numpy as np
 
 from export import result_cache
-from export.asset import Asset, build_asset
-from export.collision import Decomposition
 from export.options import CollisionOptions, ExportOptions, JointDynamics
 from twin.atomic import atomic_directory, check_replaceable, confined
 from twin.errors import InputError
 from twin.model import Twin
+
+if TYPE_CHECKING:  # the asset builder (trimesh, CoACD) is imported when an export is built, not for a cached one
+    from export.asset import Asset
+    from export.collision import Decomposition
 
 FORMATS = ("urdf", "mjcf", "usd")
 MANIFEST = "twin_export.json"
@@ -176,6 +178,8 @@ def export_twin(source: Twin | str | Path, out_dir: str | Path, formats: Iterabl
     cached = _from_cache(entry, out_dir, t0)
     if cached is not None:
         return cached
+    from export.asset import build_asset
+
     twin = load_source(source)
     asset = build_asset(twin, options, progress)
     overlapping = _overlapping_pairs(asset, OVERLAP_EXCLUDE_DEPTH)
@@ -234,6 +238,8 @@ def _json_default(o):
 
 
 def _single(fmt: str, source, out_dir, options) -> Path:
+    from export.asset import build_asset
+
     twin = load_source(source)
     asset = build_asset(twin, options)
     exclude = contact_exclusions(asset) if fmt == "mjcf" else []

@@ -314,7 +314,7 @@ def _tree(folder):
 def test_an_unchanged_twin_folder_is_exported_from_the_cache(tmp_path, monkeypatch):
     """The second export of the same folder with the same options copies the first one's files (no
     asset is built); another density, or a changed mesh file, is exported afresh."""
-    import export as ex
+    import export.asset as ex
 
     tw = make_object("storage", 3, seed=0)
     tw.save(tmp_path / "twin")
