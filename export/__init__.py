@@ -220,8 +220,11 @@ def _from_cache(entry: Path | None, out_dir: Path, t0: float) -> ExportResult | 
                 raise result_cache.Unreadable(entry)
             files = {fmt: out_dir / fmt / Path(f).name for fmt, f in summary["files"].items()}
             seconds = time.perf_counter() - t0
-            summary.update(files={k: str(v) for k, v in files.items()}, seconds=round(seconds, 3),
-                           from_cache=True, cold_seconds=summary.get("cold_seconds", summary["seconds"]))
+            cold = summary.get("cold_seconds", summary["seconds"])
+            summary.update(files={k: str(v) for k, v in files.items()}, seconds=round(seconds, 3), from_cache=True,
+                           cold_seconds=cold, notes=list(summary.get("notes", [])) + [
+                               f"copied from the export cache: the twin and the options are unchanged since an "
+                               f"export that took {cold:.1f} s (--no-cache exports afresh)"])
             (tmp / "export.json").write_text(json.dumps(summary, indent=2) + "\n")
     except result_cache.Unreadable:
         return None

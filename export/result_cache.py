@@ -52,11 +52,17 @@ def _options_json(options) -> str:
 
 def twin_files(twin_dir: Path) -> list[Path] | None:
     """``twin.json`` and every file its parts name (mesh, visual, texture), or None when the folder
-    is not a readable twin (then nothing is cached; the export reports the real error)."""
+    is not a readable twin or names a file outside itself (then nothing is read or cached here; the
+    export reports the real error)."""
+    from twin.atomic import confined
+
     try:
         doc = json.loads((twin_dir / "twin.json").read_text())
         names = [p[k] for p in doc["parts"] for k in ("mesh", "visual", "texture") if p.get(k)]
-    except (OSError, ValueError, KeyError, TypeError):
+        inside = [confined(twin_dir, n) for n in names if isinstance(n, str)]
+    except (OSError, ValueError, KeyError, TypeError, AttributeError):
+        return None
+    if len(inside) < len(names) or any(f is None for f in inside):
         return None
     files = [twin_dir / "twin.json"] + [twin_dir / n for n in names]
     return files if all(f.is_file() for f in files) else None

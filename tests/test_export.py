@@ -328,6 +328,7 @@ def test_an_unchanged_twin_folder_is_exported_from_the_cache(tmp_path, monkeypat
     assert _tree(tmp_path / "a") == _tree(tmp_path / "b")
     summary = json.loads((tmp_path / "b" / "export.json").read_text())
     assert summary["from_cache"] and summary["files"]["mjcf"].startswith(str(tmp_path / "b"))
+    assert summary["notes"][-1].startswith("copied from the export cache")
     assert second.summary()["total_mass_kg"] == first.summary()["total_mass_kg"]
     assert set(second.files) == {"urdf", "mjcf", "usd"} and all(f.is_file() for f in second.files.values())
 

@@ -363,9 +363,6 @@ def export_cmd(
     lines.append(f"{len(summary['parts'])} parts, {sum(p['convex_pieces'] for p in summary['parts'])} convex pieces, "
                  f"{summary['total_mass_kg']:.3g} kg, {result.seconds:.1f} s")
     lines += [f"note: {n}" for n in summary["notes"]]
-    if summary.get("from_cache"):
-        lines.append(f"copied from the export cache: the twin folder and the options are unchanged since an export "
-                     f"that took {summary.get('cold_seconds', 0):.1f} s (--no-cache exports afresh)")
     if fallbacks:
         lines.append(f"WARNING: {len(fallbacks)} part(s) fell back to a single convex hull: "
                      f"{', '.join(p['name'] for p in fallbacks)} (see notes)")
