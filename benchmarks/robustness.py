@@ -4,14 +4,17 @@ For each object and nuisance, renders a `twin synth` capture (the cameras do not
 so every nuisance sees the same views), reconstructs it with the given labels (the capture's perfect
 labels, inconsistent per-view masks, or none: motion discovery), and scores it with `twin eval`.
 "unregistered" captures have the end state as a second recording in its own frame; the
-reconstruction registers it back first (recon/recordings.py) and "pose error left" includes that. "refinement" is `recon/poses.py` (depth registration) plus the per-view corrections learned
-with the Gaussians (`recon/camera_pose.py`), run by stating the poses uncertain (0.5 deg / 5 mm, as
-`twin reconstruct --pose-noise-deg 0.5 --pose-noise-mm 5`); "without" states them exact (the default). The pose error left after
+reconstruction registers it back first (recon/recordings.py) and "pose error left" includes that.
+"refinement" is what runs when the poses are stated uncertain (0.5 deg / 5 mm, as `twin reconstruct
+--pose-noise-deg 0.5 --pose-noise-mm 5`): the views registered on their depth within each state
+(recon/poses.py) and, after training, the other state's onto the canonical state's static part
+(recon/refine.py); `--set '{"refine_poses": true}'` adds the per-view corrections learned with the
+Gaussians (recon/camera_pose.py). "without" states them exact (the default). The pose error left after
 refinement is measured against the exact cameras (the capture without pose noise).
 
     python benchmarks/robustness.py --out bench_out/robustness [--objects storage:3:23,...]
         [--nuisances none,depth,holes,flying,step,exposure,pose,drift,unregistered,all]
-        [--labels capture|inconsistent|none] [--refinement both|on|off]
+        [--labels capture|inconsistent|none] [--refinement both|on|off] [--set '{"field": value}']
 
 Writes ``results.jsonl`` (one row per run, appended as each finishes) and prints a Markdown table.
 """
@@ -67,7 +70,7 @@ def pose_error(refined: dict | None, registered, exact) -> dict:
 
 
 def run(category: str, parts: int, seed: int, nuisance: str, refine: bool, labels: str, work: Path,
-        separate: bool = False) -> dict:
+        separate: bool = False, overrides: dict | None = None) -> dict:
     from recon.evaluate import evaluate
     from twin.app import pipeline
     from twin.capture import load_capture
@@ -78,10 +81,10 @@ def run(category: str, parts: int, seed: int, nuisance: str, refine: bool, label
                                     masks=masks, **NUISANCES[nuisance])
     exact = load_capture(common.ensure_capture(category, parts, seed, base.with_name(base.name + "_exact")),
                          splits=("train",))
-    cfg = pipeline.recon_config("cpu", **(STATED if refine else {}))
+    cfg = pipeline.recon_config("cpu", **(STATED if refine else {}), **(overrides or {}))
     t0 = time.perf_counter()
     row = {"object": f"{category}:{parts}:{seed}", "nuisance": nuisance + (" (as two recordings)" if separate else ""),
-           "refinement": refine, "labels": labels}
+           "refinement": refine, "labels": labels, **({"overrides": overrides} if overrides else {})}
     try:
         cap = pipeline.load_capture(cap_dir)
         if separate:  # as `twin reconstruct --unregistered`: the states aligned on the static part first
@@ -128,7 +131,9 @@ def main() -> None:
     ap.add_argument("--as-separate", action="store_true",
                     help="reconstruct every capture as two recordings (`twin reconstruct --unregistered`): the end "
                          "state registered to the start one on the static part, also where they share a frame")
+    ap.add_argument("--set", default="", help='ReconConfig fields for every run as JSON, e.g. \'{"refine_poses": true}\'')
     a = ap.parse_args()
+    overrides = json.loads(a.set) if a.set else None
     a.out.mkdir(parents=True, exist_ok=True)
     objects = [(c, int(p), int(s)) for c, p, s in (o.split(":") for o in a.objects.split(","))]
     modes = {"both": (False, True), "on": (True,), "off": (False,)}[a.refinement]
@@ -137,7 +142,7 @@ def main() -> None:
     for (cat, parts, seed) in objects:
         for nuisance in a.nuisances.split(","):
             for refine in modes:
-                row = run(cat, parts, seed, nuisance, refine, a.labels, a.out, a.as_separate)
+                row = run(cat, parts, seed, nuisance, refine, a.labels, a.out, a.as_separate, overrides)
                 rows.append(row)
                 with open(a.out / "results.jsonl", "a") as f:
                     f.write(json.dumps(row, default=float) + "\n")

@@ -305,8 +305,11 @@ def reconstruct(capture: Capture, labels: PartLabels | None = None, cfg: ReconCo
     if cfg.refine_motion:
         t0 = time.perf_counter()
         events += refine_motions(model, views, canonical, other, extent, matches, cfg.tie_break(),
-                                 FreeSpace.of(views[canonical] + views[other], extent))
+                                 FreeSpace.of(views[canonical] + views[other], extent),
+                                 cfg if cfg.register_other_state else None)
         timings["refine_motion"] = time.perf_counter() - t0
+        for s, vs in views.items():  # the other state's views may have been registered to the canonical's
+            pose_refinement[s]["camera_to_world"] = [np.round(v.camera.c2w, 7).tolist() for v in vs]
     fit = render_fit(model, views, canonical)
     events.append("fit to the training views: " + ", ".join(f"{k} {v:.4g}" for k, v in fit.items()))
 

@@ -132,13 +132,16 @@ class DepthView:
     K: np.ndarray
 
 
-def depth_view(view: View, max_points: int, rng: np.random.Generator, flat_cos: float = 0.95) -> DepthView:
+def depth_view(view: View, max_points: int, rng: np.random.Generator, flat_cos: float = 0.95,
+               keep: np.ndarray | None = None) -> DepthView:
     """A view's :class:`DepthView`, without the pixels at depth edges (flying pixels and mixed depth
     there would pull the registration), those without a normal, and those at a crease (a normal
     disagreeing with a 4-neighbour's by more than ``flat_cos``): a crease pixel's normal is a blend of
     two faces', whose small, one-sided residuals would slide a view along the directions its other
-    pixels leave open."""
-    depth = np.where(view.mask, view.depth, 0.0).astype(np.float64)
+    pixels leave open. ``view``: a capture :class:`View` or a training view (its mask, depth, camera);
+    ``keep``: (H,W) bool, the only pixels registered and paired with (e.g. one part's)."""
+    mask = np.asarray(view.mask, bool) if keep is None else np.asarray(view.mask, bool) & keep
+    depth = np.where(mask, np.asarray(view.depth, np.float64), 0.0)
     K = view.camera.K
     H, W = depth.shape
     jj, ii = np.meshgrid(np.arange(W) + 0.5, np.arange(H) + 0.5)
@@ -372,6 +375,53 @@ def align_states(start: list[View], end: list[View], cfg, rng: np.random.Generat
     refused = ang > cfg.register_max_deg or mm > cfg.register_max_mm
     return {"correction": np.eye(4) if refused else C, "rotation_deg": ang, "translation_mm": mm,
             "fitness": fit, "refused": bool(refused)}
+
+
+def register_to_reference(moving: list[DepthView], reference: list[DepthView], cfg) -> tuple[np.ndarray, np.ndarray]:
+    """World-side corrections (V,4,4) of the ``moving`` views registering each to the surfaces of
+    its nearest ``reference`` views (held fixed), and their sizes (V,2) (deg, mm).
+
+    Each moving view alone: ``register_rounds`` robust point-to-plane Gauss-Newton steps with the
+    prior towards its given pose (``pose_sigma_deg`` / ``_mm``: stated exact, nothing moves), the
+    gate shrinking from three stated stds of displacement to ``register_max_dist`` x extent. Since
+    the references do not move, there is no gauge to keep: the moving views come into the
+    references' frame, whatever that frame's own error. A correction beyond the limits is refused.
+    """
+    V = len(moving)
+    C = np.tile(np.eye(4), (V, 1, 1))
+    if V == 0 or not reference or sum(len(d.samples) for d in reference) < MIN_POINTS:
+        return C, np.zeros((V, 2))
+    extent, centre = _extent_of(reference)
+    ref_c2w = np.stack([d.c2w for d in reference])
+    nbrs = neighbours(np.stack([d.c2w for d in moving]), centre, min(cfg.register_neighbours, len(reference)),
+                      others=ref_c2w)
+    floor = cfg.register_max_dist * extent / 4
+    prior = pose_prior(cfg)
+    gate1 = cfg.register_max_dist * extent
+    gate0 = max(4 * gate1, stated_displacement(cfg, ref_c2w, centre))
+    rounds = max(1, cfg.register_rounds)
+    for i, dv in enumerate(moving):
+        if len(dv.samples) < 50:
+            continue
+        for rnd in range(rounds):
+            gate = gate1 * (gate0 / gate1) ** (1 - min(1.0, rnd / max(1, rounds // 2)))
+            src, src_n = world_samples(dv, C[i] @ dv.c2w)
+            pairs = [associate(src, src_n, reference[j], ref_c2w[j], gate, cfg.register_min_cos) for j in nbrs[i]]
+            idx = np.concatenate([p[0] for p in pairs])
+            if len(idx) < 50:
+                break
+            s, q, n = src[idx], np.vstack([p[1] for p in pairs]), np.vstack([p[2] for p in pairs])
+            scale = robust_scale(np.sum(n * (s - q), 1), floor)
+            H, g, _ = _normal_equations(s, q, n, centre, scale)
+            w = cfg.register_data_weight
+            step = _increment(H * w, g * w, scale / 4.685, prior, _tangent(C[i], centre), centre)
+            C[i] = step @ C[i]
+            if rnd >= rounds // 2 and correction_size(step, centre)[0] < cfg.register_converged_deg:
+                break
+        ang, mm = correction_size(C[i], centre)
+        if ang > cfg.register_max_deg or mm > cfg.register_max_mm:
+            C[i] = np.eye(4)
+    return C, np.array([correction_size(c, centre) for c in C])
 
 
 def corrected(view: View, C: np.ndarray) -> View:

@@ -44,18 +44,20 @@ def rendered_labels(model: ArticulatedGaussians, views: dict[str, list[TrainView
 
 def refine_motions(model: ArticulatedGaussians, views: dict[str, list[TrainView]], canonical: str, other: str,
                    extent: float, matches: Matches | None = None, tie: TieBreak | None = None,
-                   space: FreeSpace | None = None) -> list[str]:
+                   space: FreeSpace | None = None, poses=None) -> list[str]:
     """Refine every movable part's motion in place; returns what was done, for the log.
 
     ``matches``: the lifted matches canonical -> other (all of them, not only those that agree with
     the initial motions); with ``tie``, a turning part whose mirror motion the evidence prefers
     (with ``space``, where the capture saw empty space) takes it (:func:`_mirror_check`).
     """
+    notes = []
     labels = rendered_labels(model, views, canonical)
+    if poses is not None and poses.poses_uncertain:
+        notes.append(register_other_state(views, labels, canonical, other, model.static, poses))
     R, T = model.part_motion()
     R, T = R.detach().cpu().numpy(), T.detach().cpu().numpy()
     voxel = max(extent / 200.0, 0.003)
-    notes = []
     for k in range(model.n_parts):
         if k == model.static:
             continue
@@ -105,6 +107,31 @@ def refine_motions(model: ArticulatedGaussians, views: dict[str, list[TrainView]
         else:
             notes.append(f"part {k}: learned motion kept (registration did not fit better)")
     return notes
+
+
+def register_other_state(views: dict[str, list[TrainView]], labels: dict[str, list[np.ndarray]], canonical: str,
+                         other: str, static: int, cfg) -> str:
+    """Register every view of the ``other`` state, on its static part's depth, to the canonical
+    state's static depth, and move its camera there (in place in ``views``); returns the log note.
+
+    A part's motion is measured between the two states' depth; with pose error, each state's surfaces
+    sit where the mean error of the views that see them puts them, differently in each state, and
+    the motion takes up the difference. Brought onto the canonical state's static surfaces one by one,
+    the other state's views share the canonical frame (errors and all), so the motion between the
+    states is measured within one frame. ``labels``: the rendered part labels of every view;
+    ``cfg``: a :class:`recon.config.ReconConfig` (``register_*``, the stated pose noise).
+    """
+    from recon.poses import depth_view, register_to_reference
+
+    rng = np.random.default_rng(29)
+    ref = [depth_view(v, cfg.register_points, rng, cfg.register_flat_cos, keep=lab == static)
+           for v, lab in zip(views[canonical], labels[canonical])]
+    mov = [depth_view(v, cfg.register_points, rng, cfg.register_flat_cos, keep=lab == static)
+           for v, lab in zip(views[other], labels[other])]
+    C, sizes = register_to_reference(mov, ref, cfg)
+    views[other] = [v.moved(c) for v, c in zip(views[other], C)]
+    return (f"{other} views registered to the {canonical} state's static surfaces: median {np.median(sizes[:, 0]):.2f} deg"
+            f" / {np.median(sizes[:, 1]):.1f} mm, largest {sizes[:, 0].max():.2f} deg / {sizes[:, 1].max():.1f} mm")
 
 
 def _mirror_check(src: np.ndarray, dst: np.ndarray, T0: np.ndarray, others: np.ndarray, matches: Matches | None,

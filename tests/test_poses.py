@@ -67,7 +67,7 @@ def test_exact_poses_stay_nearly_exact(storage_capture):
     for s in ("start", "end"):
         e = _errors(out, exact, s, centre)
         assert np.median(e[:, 0]) < 0.15 and np.median(e[:, 1]) < 3.0, (s, e)
-    for cfg in (ReconConfig(register_views=True), ReconConfig(pose_sigma_deg=0.5)):  # exact poses stated, or off
+    for cfg in (ReconConfig(), ReconConfig(pose_sigma_deg=0.5, register_views=False)):  # exact poses stated, or off
         off, report = register_capture(exact, cfg)
         assert off is exact and not report.corrections
 
@@ -91,3 +91,66 @@ def test_drifting_pose_noise_is_a_walk_round_the_object():
     # Over many walks the last view's error has about the stated std.
     last = np.array([drift_errors(cams, np.zeros(3), opts, np.random.default_rng(k))[order[-1]][1] for k in range(200)])
     assert 3.5e-3 < last.std(0).mean() < 6.5e-3
+
+
+def _moved_views(views, rng, deg: float, mm: float, common: np.ndarray | None = None):
+    """The views each turned by ``deg`` about a random axis through its camera and shifted ``mm``
+    (random direction), after the common world-side move ``common`` (4,4)."""
+    out = []
+    for v in views:
+        E = np.eye(4) if common is None else common.copy()
+        R = rotation_about_axis(rng.normal(size=3), np.radians(deg))
+        c = E[:3, :3] @ v.camera.center + E[:3, 3]
+        D = np.eye(4)
+        D[:3, :3] = R
+        D[:3, 3] = c - R @ c + rng.normal(size=3) / np.sqrt(3) * mm / 1000
+        out.append(corrected(v, D @ E))
+    return out
+
+
+def test_the_other_states_views_come_onto_the_canonical_static_surfaces(storage_capture):
+    """Each end view registered alone to the start views' static depth: a common offset of the end
+    state (the frame between the states) and each view's own error shrink; the moved parts, whose
+    pixels are left out, do not pull; stated exact, nothing moves."""
+    from recon.poses import depth_view, register_to_reference
+
+    exact = load_capture(storage_capture, splits=("train",))
+    centre = np.vstack([v.points()[0][::20] for v in exact.train("start")]).mean(0)
+    common = np.eye(4)
+    common[:3, :3] = rotation_about_axis(np.array([0.2, 0.1, 1.0]), np.radians(0.4))
+    common[:3, 3] = centre - common[:3, :3] @ centre + np.array([0.004, -0.003, 0.002])
+    given = _moved_views(exact.train("end"), np.random.default_rng(3), 0.3, 3.0, common)
+    rng = np.random.default_rng(0)
+    static = lambda v: v.labels == 0  # noqa: E731
+    ref = [depth_view(v, 3000, rng, keep=static(v)) for v in exact.train("start")]
+    mov = [depth_view(v, 3000, rng, keep=static(v)) for v in given]
+    C, sizes = register_to_reference(mov, ref, STATED)
+    before = np.array([correction_size(g.camera.c2w @ np.linalg.inv(e.camera.c2w), centre)
+                       for g, e in zip(given, exact.train("end"))])
+    after = np.array([correction_size(c @ g.camera.c2w @ np.linalg.inv(e.camera.c2w), centre)
+                      for c, g, e in zip(C, given, exact.train("end"))])
+    # Views with a few hundred flat static pixels (at 96 px some see mostly edges and grazing faces).
+    seen = np.array([len(d.samples) >= 200 for d in mov])
+    assert seen.mean() >= 0.5
+    b, a = before[seen], after[seen]
+    # The rotation error halves; the directions the static depth leaves open keep the given pose
+    # (the prior), so the displacement shrinks less, but does not grow; ...
+    assert np.median(a[:, 0]) < 0.5 * np.median(b[:, 0]) and np.median(a[:, 1]) < np.median(b[:, 1]), (b, a)
+    # ... and the depth lies on the reference surfaces again.
+    def residual(poses):
+        from recon.poses import associate, world_samples
+
+        r = []
+        for i in np.nonzero(seen)[0]:
+            src, src_n = world_samples(mov[i], poses[i])
+            for j in range(len(ref)):
+                idx, q, n = associate(src, src_n, ref[j], ref[j].c2w, 0.05, 0.7)
+                r.append(np.abs(np.sum(n * (src[idx] - q), 1)))
+        return float(np.median(np.concatenate(r)))
+
+    given_poses = np.stack([d.c2w for d in mov])
+    assert residual(C @ given_poses) < 0.5 * residual(given_poses)
+    assert np.allclose(sizes[:, 0], [correction_size(c, centre)[0] for c in C])  # (deg, mm) per view
+    # Stated exact (the default): the prior holds every view where it was given.
+    C0, sizes0 = register_to_reference(mov, ref, ReconConfig())
+    assert sizes0[:, 0].max() < 0.02 and sizes0[:, 1].max() < 0.3, sizes0
