@@ -268,6 +268,26 @@ def _extent_of(dvs: list[DepthView]) -> tuple[float, np.ndarray]:
     return box_extent(np.vstack([world_samples(dv, dv.c2w)[0] for dv in dvs]))
 
 
+def view_step(dv: DepthView, pose: np.ndarray, targets: list[DepthView], target_poses: np.ndarray, gate: float,
+              floor: float, prior: np.ndarray, current: np.ndarray, centre: np.ndarray, cfg) -> tuple[np.ndarray, float] | None:
+    """One damped Gauss-Newton step of a view (at camera-to-world ``pose`` (4,4)) against the depth of
+    ``targets`` (at ``target_poses`` (K,4,4)): the (4,4) world-side increment and the share of its
+    samples paired within the Tukey scale, or None with fewer than 50 pairs. ``gate`` (m) pairs points
+    this close; ``floor`` (m) is the least Tukey scale; ``prior`` (6,) and ``current`` (6,) as
+    :func:`_increment`; ``cfg``: ``register_min_cos``, ``register_data_weight``."""
+    src, src_n = world_samples(dv, pose)
+    pairs = [associate(src, src_n, t, P, gate, cfg.register_min_cos) for t, P in zip(targets, target_poses)]
+    idx = np.concatenate([p[0] for p in pairs])
+    if len(idx) < 50:
+        return None
+    s, q, n = src[idx], np.vstack([p[1] for p in pairs]), np.vstack([p[2] for p in pairs])
+    scale = robust_scale(np.sum(n * (s - q), 1), floor)
+    H, g, r = _normal_equations(s, q, n, centre, scale)
+    w = cfg.register_data_weight
+    step = _increment(H * w, g * w, scale / 4.685, prior, current, centre)
+    return step, float(np.mean(np.abs(r) < scale)) * len(idx) / max(1, len(src) * len(targets))
+
+
 # Fewer flat, edge-free depth pixels than this in a state (tiny images, thin parts) register nothing:
 # the poses are kept as given.
 MIN_POINTS = 500
@@ -312,17 +332,10 @@ def register_state(views: list[View], cfg, rng: np.random.Generator):
         for i in range(V):
             if i in refused or len(dvs[i].samples) < 50:
                 continue
-            src, src_n = world_samples(dvs[i], poses[i])
-            pairs = [associate(src, src_n, dvs[j], poses[j], gate, cfg.register_min_cos) for j in nbrs[i]]
-            idx = np.concatenate([p[0] for p in pairs])
-            if len(idx) < 50:
-                continue
-            s, q, n = src[idx], np.vstack([p[1] for p in pairs]), np.vstack([p[2] for p in pairs])
-            scale = robust_scale(np.sum(n * (s - q), 1), floor)
-            H, g, r = _normal_equations(s, q, n, centre, scale)
-            w = cfg.register_data_weight
-            step[i] = _increment(H * w, g * w, scale / 4.685, prior, _tangent(C[i], centre), centre)
-            inliers[i] = float(np.mean(np.abs(r) < scale)) * len(idx) / max(1, len(src) * len(nbrs[i]))
+            out = view_step(dvs[i], poses[i], [dvs[j] for j in nbrs[i]], poses[nbrs[i]], gate, floor, prior,
+                            _tangent(C[i], centre), centre, cfg)
+            if out is not None:
+                step[i], inliers[i] = out
         step = remove_mean(step, centre)
         C = step @ C
         for i in range(V):
@@ -405,16 +418,11 @@ def register_to_reference(moving: list[DepthView], reference: list[DepthView], c
             continue
         for rnd in range(rounds):
             gate = gate1 * (gate0 / gate1) ** (1 - min(1.0, rnd / max(1, rounds // 2)))
-            src, src_n = world_samples(dv, C[i] @ dv.c2w)
-            pairs = [associate(src, src_n, reference[j], ref_c2w[j], gate, cfg.register_min_cos) for j in nbrs[i]]
-            idx = np.concatenate([p[0] for p in pairs])
-            if len(idx) < 50:
+            out = view_step(dv, C[i] @ dv.c2w, [reference[j] for j in nbrs[i]], ref_c2w[nbrs[i]], gate, floor, prior,
+                            _tangent(C[i], centre), centre, cfg)
+            if out is None:
                 break
-            s, q, n = src[idx], np.vstack([p[1] for p in pairs]), np.vstack([p[2] for p in pairs])
-            scale = robust_scale(np.sum(n * (s - q), 1), floor)
-            H, g, _ = _normal_equations(s, q, n, centre, scale)
-            w = cfg.register_data_weight
-            step = _increment(H * w, g * w, scale / 4.685, prior, _tangent(C[i], centre), centre)
+            step = out[0]
             C[i] = step @ C[i]
             if rnd >= rounds // 2 and correction_size(step, centre)[0] < cfg.register_converged_deg:
                 break
