@@ -8,9 +8,10 @@ backward translation fits, a door's rigid ICP; coarse to fine, from the true mot
 figure is what the depth says, not how far a search wanders), from the capture's perfect part labels, at
 
 * ``given``: the poses as written;
+* ``onto``: every end view registered, on the static part, to the start state's static depth
+  (recon.poses.register_to_reference, as reconstruction does after training);
 * ``within``: each state's views registered to each other (recon.poses.register_capture);
-* ``within+onto``: then every end view registered, on the static part, to the start state's static
-  depth (recon.poses.register_to_reference, as reconstruction does after training).
+* ``within+onto``: both.
 
 No training: this isolates the geometry, so dozens of draws take minutes where a reconstruction per
 draw would take hours. Error: angle (deg) between the measured axis and the true one.
@@ -124,11 +125,12 @@ def main() -> None:
         pts = np.vstack([v.points()[0] for v in exact.train("start")])
         voxel = max(float(np.linalg.norm(np.ptp(pts, 0))) / 400, 0.003)
         static = 0  # the synth labels the root part 0
-        errs = {"exact": joint_errors(exact, gt, static, voxel), "given": [], "within": [], "within+onto": []}
+        errs = {"exact": joint_errors(exact, gt, static, voxel), "given": [], "onto": [], "within": [], "within+onto": []}
         for d in range(a.draws):
             given = perturbed(exact, opts, np.random.default_rng([int(seed), 1000 + d]), pts.mean(0))
             within, _ = register_capture(given, cfg, d)
-            for name, cap in (("given", given), ("within", within), ("within+onto", onto_canonical(within, cfg, static))):
+            for name, cap in (("given", given), ("onto", onto_canonical(given, cfg, static)), ("within", within),
+                              ("within+onto", onto_canonical(within, cfg, static))):
                 errs[name] += joint_errors(cap, gt, static, voxel)
             print(obj, d, {k: np.round(v[-2:], 3).tolist() for k, v in errs.items() if k != "exact"}, flush=True)
         row = {"object": obj, "drift": a.drift, "draws": a.draws,
@@ -136,9 +138,9 @@ def main() -> None:
         rows.append(row)
         with open(a.out / "results.jsonl", "a") as f:
             f.write(json.dumps(row) + "\n")
-    print("| object | error | joints x draws | exact | given | within | within+onto |\n|---|---|---|---|---|---|---|")
+    print("| object | error | joints x draws | exact | given | onto | within | within+onto |\n|---|---|---|---|---|---|---|---|")
     for r in rows:
-        cells = " | ".join(f"{r[k]['mean']:.3f} (max {r[k]['max']:.2f})" for k in ("exact", "given", "within", "within+onto"))
+        cells = " | ".join(f"{r[k]['mean']:.3f} (max {r[k]['max']:.2f})" for k in ("exact", "given", "onto", "within", "within+onto"))
         print(f"| {r['object']} | {'drift' if r['drift'] else 'i.i.d.'} | {r['given']['n']} | {cells} |")
 
 

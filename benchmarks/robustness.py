@@ -6,10 +6,11 @@ labels, inconsistent per-view masks, or none: motion discovery), and scores it w
 "unregistered" captures have the end state as a second recording in its own frame; the
 reconstruction registers it back first (recon/recordings.py) and "pose error left" includes that.
 "refinement" is what runs when the poses are stated uncertain (0.5 deg / 5 mm, as `twin reconstruct
---pose-noise-deg 0.5 --pose-noise-mm 5`): the views registered on their depth within each state
-(recon/poses.py) and, after training, the other state's onto the canonical state's static part
-(recon/refine.py); `--set '{"refine_poses": true}'` adds the per-view corrections learned with the
-Gaussians (recon/camera_pose.py). "without" states them exact (the default). The pose error left after
+--pose-noise-deg 0.5 --pose-noise-mm 5`): the per-view corrections learned with the Gaussians
+(recon/camera_pose.py) and, after training, the other state's views registered onto the canonical
+state's static part (recon/refine.py); `--set '{"register_views": true}'` adds the registration of the
+views on their depth within each state first (recon/poses.py). "without" states them exact (the
+default). The pose error left after
 refinement is measured against the exact cameras (the capture without pose noise).
 
     python benchmarks/robustness.py --out bench_out/robustness [--objects storage:3:23,...]

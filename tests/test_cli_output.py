@@ -29,8 +29,8 @@ def test_reconstruct_export_and_validate_report_progress_without_noise(make_capt
     rec = twin("reconstruct", str(cap), "--out", str(tmp_path / "t"), "--profile", "tiny",
                "--pose-noise-deg", "0.5", "--pose-noise-mm", "5", "--corrected-capture", str(tmp_path / "poses"), cwd=tmp_path)
     assert rec.returncode == 0, rec.stderr
-    for stage in ("registering the camera poses", "finding the part labels", "warm-up (step", "soft (step",
-                  "hard (step"):
+    for stage in ("finding the part labels", "warm-up (step", "soft (step",
+                  "hard (step", "camera poses (step"):
         assert stage in rec.stderr, rec.stderr
     assert re.search(r"hard \(step \d+/\d+, \d+ s\)", rec.stderr)
     assert json.loads((tmp_path / "t" / "twin.json").read_text())["name"] == "laptop_cli_v2"
