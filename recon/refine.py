@@ -49,7 +49,10 @@ def refine_motions(model: ArticulatedGaussians, views: dict[str, list[TrainView]
 
     ``matches``: the lifted matches canonical -> other (all of them, not only those that agree with
     the initial motions); with ``tie``, a turning part whose mirror motion the evidence prefers
-    (with ``space``, where the capture saw empty space) takes it (:func:`_mirror_check`).
+    (with ``space``, where the capture saw empty space) takes it (:func:`_mirror_check`). With
+    ``poses`` (a :class:`recon.config.ReconConfig` stating the poses uncertain), the other state's
+    views are first registered onto the canonical state's static part (:func:`register_other_state`,
+    in place in ``views``), so the motions below are measured within one frame.
     """
     notes = []
     labels = rendered_labels(model, views, canonical)
