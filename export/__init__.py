@@ -216,8 +216,6 @@ def _from_cache(entry: Path | None, out_dir: Path, t0: float) -> ExportResult | 
     try:
         with atomic_directory(out_dir, command="twin export") as tmp:
             summary = result_cache.load_into(entry, tmp)
-            if summary is None:
-                raise result_cache.Unreadable(entry)
             files = {fmt: out_dir / fmt / Path(f).name for fmt, f in summary["files"].items()}
             seconds = time.perf_counter() - t0
             cold = summary.get("cold_seconds", summary["seconds"])

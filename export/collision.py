@@ -333,9 +333,7 @@ def _polytope(points: np.ndarray) -> _Polytope | None:
     corners = points[h.vertices]
     # qhull's facet normals point outward; wind each triangle to agree with its facet's normal
     u, v = corners[tri[:, 1]] - corners[tri[:, 0]], corners[tri[:, 2]] - corners[tri[:, 0]]
-    w = h.equations
-    flip = ((u[:, 1] * v[:, 2] - u[:, 2] * v[:, 1]) * w[:, 0] + (u[:, 2] * v[:, 0] - u[:, 0] * v[:, 2]) * w[:, 1]
-            + (u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0]) * w[:, 2]) < 0
+    flip = np.einsum("ij,ij->i", np.cross(u, v), h.equations[:, :3]) < 0
     tri[flip] = tri[flip][:, ::-1]
     pairs = np.sort(np.concatenate([tri[:, [0, 1]], tri[:, [1, 2]], tri[:, [2, 0]]]), axis=1)
     edges = pairs[np.unique(pairs[:, 0] * len(corners) + pairs[:, 1], return_index=True)[1]]

@@ -94,16 +94,16 @@ def available(entry: Path | None) -> bool:
     return entry is not None and (entry / "export.json").is_file()
 
 
-def load_into(entry: Path, folder: Path) -> dict | None:
+def load_into(entry: Path, folder: Path) -> dict:
     """Copy a cached export into ``folder`` (a fresh folder) and return its ``export.json`` summary;
-    None when the entry cannot be read."""
+    raises :class:`Unreadable` when the entry cannot be read."""
     summary = load_summary(entry)
     if summary is None:
-        return None
+        raise Unreadable(entry)
     try:
         shutil.copytree(entry, folder, dirs_exist_ok=True)
     except OSError:
-        return None
+        raise Unreadable(entry) from None
     return summary
 
 
@@ -120,7 +120,7 @@ def store(entry: Path | None, folder: Path) -> None:
     """Copy a finished export ``folder`` into the cache as ``entry``, atomically (a reader sees the
     whole entry or none); an unreadable entry is replaced; a cache that cannot be written is
     skipped (the export itself stands)."""
-    if entry is None or (available(entry) and load_summary(entry) is not None):
+    if entry is None or load_summary(entry) is not None:
         return
     tmp = entry.with_name(f".{entry.name}.{os.getpid()}.tmp")
     try:

@@ -58,9 +58,10 @@ class ReconConfig:
     # Three steps, each only when the poses are stated uncertain: (1) each state's views registered to
     # each other on their depth before anything lifts pixels to 3D, off by default (it sharpens
     # drawers' motions and tilts doors' hinges); (2) per-view corrections learned with the Gaussians;
-    # (3) after training, the other state's views registered on the static part to the canonical
-    # state's, so both states share one frame, errors and all, and the motions are measured within
-    # it. docs/robustness.md has the side-by-side runs.
+    # (3) after training, as the first step of the final motion refinement (refine_motion), the other
+    # state's views registered on the static part to the canonical state's, so both states share one
+    # frame, errors and all, and the motions are measured within it. docs/robustness.md has the
+    # side-by-side runs.
     register_views: bool = False  # (1), recon/poses.py
     register_between_states: bool = False  # then the end state's depth to the start state's (two recordings in two frames)
     register_rounds: int = 20  # Gauss-Newton rounds, all views together (stops early when no view moves)

@@ -308,8 +308,8 @@ def reconstruct(capture: Capture, labels: PartLabels | None = None, cfg: ReconCo
                                  FreeSpace.of(views[canonical] + views[other], extent),
                                  cfg if cfg.register_other_state else None)
         timings["refine_motion"] = time.perf_counter() - t0
-        for s, vs in views.items():  # the other state's views may have been registered to the canonical's
-            pose_refinement[s]["camera_to_world"] = [np.round(v.camera.c2w, 7).tolist() for v in vs]
+        # the other state's views may have been registered onto the canonical state's static part
+        pose_refinement[other]["camera_to_world"] = [np.round(v.camera.c2w, 7).tolist() for v in views[other]]
     fit = render_fit(model, views, canonical)
     events.append("fit to the training views: " + ", ".join(f"{k} {v:.4g}" for k, v in fit.items()))
 
