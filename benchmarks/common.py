@@ -14,3 +14,21 @@ def ensure_capture(category: str, parts: int, seed: int, folder: Path, **options
     if not (folder / "gt" / "twin" / "twin.json").exists():
         synthesize(make_object(category, parts, seed), folder, SynthOptions(seed=seed, **options))
     return folder
+
+
+def config_overrides(text: str) -> dict:
+    """``field=value,field=value`` -> :class:`recon.config.ReconConfig` overrides; values are read as
+    JSON when they parse (numbers, true/false), else kept as strings."""
+    import argparse
+    import json
+
+    out = {}
+    for item in filter(None, text.split(",")):
+        key, sep, val = item.partition("=")
+        if not sep:
+            raise argparse.ArgumentTypeError(f"{text!r}: {item!r} is not field=value")
+        try:
+            out[key] = json.loads(val)
+        except json.JSONDecodeError:
+            out[key] = val
+    return out

@@ -50,21 +50,11 @@ ABLATIONS = {  # the full method's row is the acceptance group's run of the same
 
 
 def parse_variant(text: str) -> tuple[str, dict]:
-    """``NAME:field=value,field=value`` -> (NAME, overrides); values are read as JSON when they parse
-    (numbers, true/false), else kept as strings."""
+    """``NAME:field=value,field=value`` -> (NAME, overrides) (:func:`common.config_overrides`)."""
     name, _, body = text.partition(":")
     if not name:
         raise argparse.ArgumentTypeError(f"--variant {text!r}: expected NAME:field=value,...")
-    out = {}
-    for item in filter(None, body.split(",")):
-        key, sep, val = item.partition("=")
-        if not sep:
-            raise argparse.ArgumentTypeError(f"--variant {text!r}: {item!r} is not field=value")
-        try:
-            out[key] = json.loads(val)
-        except json.JSONDecodeError:
-            out[key] = val
-    return name, out
+    return name, common.config_overrides(body)
 
 
 def machine() -> str:

@@ -8,14 +8,14 @@ reconstruction registers it back first (recon/recordings.py) and "pose error lef
 "refinement" is what runs when the poses are stated uncertain (0.5 deg / 5 mm, as `twin reconstruct
 --pose-noise-deg 0.5 --pose-noise-mm 5`): the per-view corrections learned with the Gaussians
 (recon/camera_pose.py) and, after training, the other state's views registered onto the canonical
-state's static part (recon/refine.py); `--set '{"register_views": true}'` adds the registration of the
+state's static part (recon/refine.py); `--set register_views=true` adds the registration of the
 views on their depth within each state first (recon/poses.py). "without" states them exact (the
 default). The pose error left after
 refinement is measured against the exact cameras (the capture without pose noise).
 
     python benchmarks/robustness.py --out bench_out/robustness [--objects storage:3:23,...]
         [--nuisances none,depth,holes,flying,step,exposure,pose,drift,unregistered,all]
-        [--labels capture|inconsistent|none] [--refinement both|on|off] [--set '{"field": value}']
+        [--labels capture|inconsistent|none] [--refinement both|on|off] [--set field=value,...]
 
 Writes ``results.jsonl`` (one row per run, appended as each finishes) and prints a Markdown table.
 """
@@ -132,9 +132,10 @@ def main() -> None:
     ap.add_argument("--as-separate", action="store_true",
                     help="reconstruct every capture as two recordings (`twin reconstruct --unregistered`): the end "
                          "state registered to the start one on the static part, also where they share a frame")
-    ap.add_argument("--set", default="", help='ReconConfig fields for every run as JSON, e.g. \'{"refine_poses": true}\'')
+    ap.add_argument("--set", type=common.config_overrides, default=None,
+                    help="ReconConfig fields for every run, field=value,... (e.g. register_views=true)")
     a = ap.parse_args()
-    overrides = json.loads(a.set) if a.set else None
+    overrides = a.set or None
     a.out.mkdir(parents=True, exist_ok=True)
     objects = [(c, int(p), int(s)) for c, p, s in (o.split(":") for o in a.objects.split(","))]
     modes = {"both": (False, True), "on": (True,), "off": (False,)}[a.refinement]
