@@ -3,6 +3,7 @@
     python benchmarks/rasterizer.py              # full run, writes docs/rasterizer.md
     python benchmarks/rasterizer.py --quick      # fewer runs, prints only
     python benchmarks/rasterizer.py --wait-idle 300   # first wait (up to 300 s) for idle CPUs
+    python benchmarks/rasterizer.py --against REV     # this tree's rasterizer vs git revision REV's, prints only
 
 Scene: Gaussians on the surface of a 0.8 m box whose centre is 1.5 m in front of the camera,
 rotated so that three faces show (the setting of docs/RASTERIZER.md's prototype figures). Timings
@@ -200,6 +201,32 @@ def machine_info() -> dict[str, str]:
     }
 
 
+def rasterizer_at(rev: str):
+    """``rasterize`` of ``recon/rasterizer.py`` as it was at git revision ``rev``, imported as its own module."""
+    import subprocess
+    import types
+
+    src = subprocess.run(["git", "-C", str(ROOT), "show", f"{rev}:recon/rasterizer.py"], capture_output=True,
+                         text=True, check=True).stdout
+    mod = types.ModuleType(f"rasterizer_at_{abs(hash(rev))}")
+    sys.modules[mod.__name__] = mod  # dataclasses look their module up
+    exec(compile(src, f"{rev}:recon/rasterizer.py", "exec"), mod.__dict__)
+    return mod.rasterize
+
+
+def compare_against(rev: str, runs: int) -> str:
+    """Forward + backward of this tree's rasterizer and ``rev``'s on the same scenes, taking turns run by run."""
+    old = rasterizer_at(rev)
+    lines = [f"| scene | pairs | {rev} (ms) | this tree (ms) | ratio |", "|---|---|---|---|---|"]
+    for size, n, scale in ((128, 10000, 0.006), (128, 10000, 0.012), (256, 30000, 0.012)):
+        vm, K = camera(size)
+        (old_ms, pairs), (new_ms, _) = time_runs([(old, True, {}), (rasterize, True, {})], box_scene(n, scale), vm, K,
+                                                 size, runs)
+        lines.append(f"| {n:,} x {scale * 1000:.0f} mm, {size} px | {pairs:,} | {old_ms:.1f} | {new_ms:.1f} | "
+                     f"{old_ms / new_ms:.2f}x |")
+    return "\n".join(lines)
+
+
 def main(argv=None) -> str:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--runs", type=int, default=10, help="timed runs per entry (median reported)")
@@ -208,10 +235,15 @@ def main(argv=None) -> str:
                     help="wait up to S seconds for the CPUs to be idle before timing")
     ap.add_argument("--force", action="store_true", help="write the doc even if the CPUs were busy")
     ap.add_argument("--out", type=Path, default=ROOT / "docs" / "rasterizer.md")
+    ap.add_argument("--against", metavar="REV", help="compare with the rasterizer of git revision REV (prints only)")
     args = ap.parse_args(argv)
     runs = 3 if args.quick else args.runs
     if args.wait_idle:
         wait_idle(args.wait_idle)
+    if args.against:
+        table = compare_against(args.against, runs)
+        print(f"{machine_info()['cpu']}, {machine_info()['date']}, median of {runs} forward + backward passes\n\n{table}")
+        return table
     info = machine_info()
     busy_before = cpu_busy(1.0)
     others = OtherLoad().start()
@@ -345,13 +377,24 @@ What made it fast, beyond the prototype's list:
   `min_transmittance * max|f|` to a pixel.
 - Pixel spans per row instead of a bounding box: no candidate pairs to test and throw away (a box
   has 27% more candidates for a circle, far more for a thin rotated ellipse).
+- Per-pair geometry is never gathered in pixel order. The pairs of one footprint row share their
+  Gaussian and dy, so the alpha exponent `(qa dx + qb dy) dx + qc dy^2 + log o` is evaluated in the
+  row expansion from four per-row coefficients (read in memory order) and dx, and only alpha is
+  permuted into pixel order. The backward needs, per row, only the sums of `de`, `de dx` and
+  `de dx^2` (one CSR product over (1, dx, dx^2)), then a sum of rows per Gaussian. This replaced a
+  [P, 6] gather of the Gaussians' parameters and a [P, 2] pixel-centre difference in pixel order,
+  and a [P, 6] per-pair derivative in the backward; with int32 indices throughout (the CSR products
+  take them; int64 doubled the index traffic) it took forward + backward from 37.1 / 85.3 / 1054 ms
+  to 32.3 / 52.5 / 727 ms at 10k x 6 mm and 10k x 12 mm Gaussians (128 px) and 30k x 12 mm (256 px)
+  on this 2-core VM, 2026-12-18 (`python benchmarks/rasterizer.py --against ce22183`: both in one
+  process, taking turns). The more pairs per Gaussian, the larger the gain: memory traffic is the cost.
 
 On CUDA the same code runs with `index_add`/`index_select` in place of the CSR products (untested
 here: this machine has no GPU; `tests/test_rasterizer.py::test_cuda_matches_cpu` checks it where
 one exists).
 
 Limits: no gradients to `viewmat` or `K`; a Gaussian whose footprint covers the whole image adds
-H*W pairs (peak memory is ~240 bytes per pair, all pairs are materialised at once: 3.9M pairs
+H*W pairs (peak memory was ~240 bytes per pair before the per-row geometry, less now; all pairs are materialised at once: 3.9M pairs
 (20k large Gaussians at 256 x 256) peaked at ~0.9 GB); early termination only
 saves time when it drops a large share of the pairs (in the scenes below it drops 1-12% and costs as
 much as it saves).

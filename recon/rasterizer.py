@@ -9,15 +9,17 @@ exact list of (pixel, Gaussian) pairs whose alpha is at least 1/255:
 2. **Pairs** (no gradients): each visible Gaussian, front to back, is expanded row by row into
    the pixels inside its exact alpha >= 1/255 ellipse ``d^T Sigma2d^-1 d <= 2 ln(255 o)``; a
    *stable* sort on a small (int16/int32) pixel key groups the pairs by pixel and keeps them
-   front to back inside each pixel. Alpha, ``log T`` (a running sum of ``log(1 - alpha)`` in
-   float64, segmented by pixel) and the compositing weights ``T alpha`` are computed here once;
-   pairs behind ``T < min_transmittance`` are dropped (early termination) and the median-depth
-   Gaussian of every pixel is found.
+   front to back inside each pixel. Alpha exponents come from the row expansion (per-row
+   coefficients read in memory order, not the Gaussians' per pair in pixel order); ``log T`` (a
+   running sum of ``log(1 - alpha)`` in float64, segmented by pixel) and the weights ``T alpha``
+   are computed here once; pairs behind ``T < min_transmittance`` are dropped (early termination)
+   and the median-depth Gaussian of every pixel is found.
 3. **Compositing** (one autograd node, :class:`_Composite`): the weights form a sparse
    [H*W, M] matrix (M visible Gaussians), so the image is one sparse-dense product with the
    packed per-Gaussian payload (features, depth, 1). Its backward is written by hand: two sparse
    products, a segmented suffix sum for the transmittance and the closed-form derivative of
-   alpha w.r.t. the projected Gaussian, reduced per Gaussian by one more sparse product. On a CPU
+   alpha w.r.t. the projected Gaussian, reduced per footprint row (three sums over dx), then per
+   Gaussian, by two more sparse products. On a CPU
    this replaces the serial ``index_add`` scatters that autograd would use (~10x slower).
 
 The same code runs on CUDA (every tensor is made on the inputs' device); there the sparse products
@@ -32,7 +34,7 @@ from __future__ import annotations
 import math
 import warnings
 from dataclasses import dataclass
-from typing import Optional
+from typing import NamedTuple, Optional
 
 import torch
 from torch import Tensor
@@ -180,36 +182,26 @@ def _pack_geometry(means2d: Tensor, conic: Tensor, opacities: Tensor) -> Tensor:
     return torch.cat([means2d, conic * conic.new_tensor([-0.5, -1.0, -0.5]), log_o], dim=-1)
 
 
-def _pixel_centres(width: int, height: int, dtype: torch.dtype, device: torch.device) -> Tensor:
-    """[H * W, 2] pixel centres (u, v) = (j + 0.5, i + 0.5), indexed by pixel id row * W + col."""
-    jj = torch.arange(width, device=device, dtype=dtype) + 0.5
-    ii = torch.arange(height, device=device, dtype=dtype) + 0.5
-    return torch.stack([jj.expand(height, width), ii[:, None].expand(height, width)], dim=-1).reshape(-1, 2)
-
-
-def _pair_alpha(rows: Tensor, d: Tensor) -> Tensor:
-    """Alpha of each pair: ``min(0.99, o exp(-0.5 d^T Sigma2d^-1 d))``, set to 0 below 1/255.
-
-    Args:
-        rows: [P, 6] the pair's Gaussian, packed by :func:`_pack_geometry`.
-        d: [P, 2] pixel centre minus Gaussian centre (u, v).
-    Returns:
-        [P] alpha.
-    """
-    dx, dy = d.unbind(-1)
-    _, _, qa, qb, qc, log_o = rows.unbind(-1)
-    alpha = torch.exp((qa * dx + qb * dy) * dx + qc * dy * dy + log_o).clamp(max=ALPHA_MAX)
+def _pair_alpha(e: Tensor) -> Tensor:
+    """Alpha of each pair from its exponent ``e = -0.5 d^T Sigma2d^-1 d + log o`` [P]:
+    ``min(0.99, exp(e))``, set to 0 below 1/255."""
+    alpha = torch.exp(e).clamp(max=ALPHA_MAX)
     # threshold(x, t, 0) keeps x > t: t is the float just below 1/255, so alpha >= 1/255 is kept
     # (it is ~20x faster than torch.where on a CPU).
     below = torch.nextafter(torch.tensor(ALPHA_MIN, dtype=alpha.dtype), torch.tensor(0.0, dtype=alpha.dtype))
     return torch.nn.functional.threshold(alpha, float(below), 0.0)
 
 
-def _segment_crow(pid: Tensor, n_pixels: int) -> Tensor:
-    """[HW + 1] row pointers: the pairs (sorted by pixel) of pixel i are ``crow[i]:crow[i + 1]``."""
-    crow = torch.zeros(n_pixels + 1, dtype=torch.int64, device=pid.device)
-    torch.cumsum(torch.bincount(pid, minlength=n_pixels), 0, out=crow[1:])
+def _crow(counts: Tensor) -> Tensor:
+    """[n + 1] int32 row pointers of n consecutive segments of ``counts`` [n] members each."""
+    crow = torch.zeros(counts.numel() + 1, dtype=torch.int32, device=counts.device)
+    torch.cumsum(counts, 0, dtype=torch.int32, out=crow[1:])
     return crow
+
+
+def _segment_crow(pid: Tensor, n: int) -> Tensor:
+    """[n + 1] row pointers: the members of segment i (listed sorted by ``pid``) are ``crow[i]:crow[i + 1]``."""
+    return _crow(torch.bincount(pid, minlength=n))
 
 
 def _segment_exclusive_cumsum(x: Tensor, pid: Tensor, crow: Tensor) -> Tensor:
@@ -242,7 +234,10 @@ class _Pairs:
     rank_crow: [M + 1], by_rank: [P], pid_by_rank: [P]: the same pairs grouped by Gaussian rank
         (in increasing pixel order inside a Gaussian): their positions in the sorted list, and
         their pixels.
-    rows: [P, 6] the pair's Gaussian (:func:`_pack_geometry`), d: [P, 2] pixel centre minus (u, v).
+    The geometry is kept per row of a Gaussian's footprint (one Gaussian and one dy per row), per
+    pair only dx, both in the grouped order: dx_pow [P, 3] (1, dx, dx^2), pair_row [P]; row_crow
+    [R + 1] (row j's pairs), row_geo [R, 4] (qa, qb, qc, dy: :func:`_pack_geometry`'s terms, dy = the
+    row's pixel centre v minus the Gaussian's v), row_rank [R], rank_row_crow [M + 1] (rank r's rows).
     med_pid, med_gid: the median-depth pair (pixel, Gaussian index) of each pixel that has one.
     radii: [N] int32.
     """
@@ -258,8 +253,12 @@ class _Pairs:
     rank_crow: Tensor
     by_rank: Tensor
     pid_by_rank: Tensor
-    rows: Tensor
-    d: Tensor
+    dx_pow: Tensor
+    pair_row: Tensor
+    row_crow: Tensor
+    row_geo: Tensor
+    row_rank: Tensor
+    rank_row_crow: Tensor
     med_pid: Tensor
     med_gid: Tensor
     radii: Tensor
@@ -295,14 +294,26 @@ def _footprints(geo, cov, valid, width: int, height: int):
     return vis, r2, y0, ny, radii
 
 
-def _expand_rows(geo_o, ny_o, r2_o, y0_o, width: int):
-    """Expand each visible Gaussian (front to back) into the rows of its box, and each row into its pairs.
+class _Expanded(NamedTuple):
+    """What :func:`_expand_rows` returns (int32 indices). Per pair [P], grouped by Gaussian, front to
+    back, in pixel order inside one: pixel, Gaussian rank, row, alpha exponent, (1, dx, dx^2) [P, 3].
+    Per row [R]: (qa, qb, qc, dy) [R, 4], Gaussian rank, pair count."""
 
-    Returns ``(pid_u, rank_u, row_start, cnt)``: per pair [P] its pixel index (int64) and its Gaussian's
-    rank (int32), grouped by Gaussian; per Gaussian its first row [V]; per row its pair count [R].
-    """
+    pid_u: Tensor
+    rank_u: Tensor
+    pair_row: Tensor
+    e_u: Tensor
+    dx_pow: Tensor
+    row_geo: Tensor
+    row_rank: Tensor
+    cnt: Tensor
+
+
+def _expand_rows(geo_o, ny_o, r2_o, y0_o, width: int) -> _Expanded:
+    """Expand each visible Gaussian (front to back) into the rows of its box, and each row into its pairs,
+    with each pair's alpha exponent ``(qa dx + qb dy) dx + qc dy^2 + log o`` (:func:`_pack_geometry`)."""
     dev, dt = geo_o.device, geo_o.dtype
-    i32, i64 = torch.int32, torch.int64
+    i32 = torch.int32
     pad = FOOTPRINT_PAD
     n_vis = geo_o.shape[0]
     # Expand each Gaussian into the rows of its box, and each row into the span of columns where
@@ -311,10 +322,10 @@ def _expand_rows(geo_o, ny_o, r2_o, y0_o, width: int):
     n_rows = int(ny_o.sum()) if n_vis else 0
     row_rank = torch.repeat_interleave(torch.arange(n_vis, device=dev, dtype=i32), ny_o, output_size=n_rows)
     row_start = torch.cumsum(ny_o, 0, dtype=i32) - ny_o
-    per_row = torch.stack([geo_o[:, 0], geo_o[:, 1], geo_o[:, 2], geo_o[:, 3], geo_o[:, 4],
+    per_row = torch.stack([geo_o[:, 0], geo_o[:, 1], geo_o[:, 2], geo_o[:, 3], geo_o[:, 4], geo_o[:, 5],
                            r2_o, y0_o - row_start.to(dt)],
                           dim=-1).index_select(0, row_rank)
-    gu, gv, qa, qb, qc, gr2, gy0 = per_row.unbind(-1)  # qa = -A/2, qb = -B, qc = -C/2
+    gu, gv, qa, qb, qc, log_o, gr2, gy0 = per_row.unbind(-1)  # qa = -A/2, qb = -B, qc = -C/2
     row = gy0 + torch.arange(n_rows, device=dev, dtype=dt)
     dy = row + 0.5 - gv
     A, B = -2.0 * qa, -qb
@@ -325,13 +336,21 @@ def _expand_rows(geo_o, ny_o, r2_o, y0_o, width: int):
     c1 = torch.floor(mid + half - 0.5).clamp(-1, width - 1)
     cnt = (c1 - c0 + 1).clamp(min=0).to(i32)
     n_pairs = int(cnt.sum()) if n_rows else 0
-    # pair k (global index) of a row is at pixel (row * W + c0) + (k - index of the row's first pair)
-    base = row.to(i32) * width + c0.to(i32) - (torch.cumsum(cnt, 0, dtype=i32) - cnt)  # exact integers
-    pr = torch.repeat_interleave(torch.stack([base, row_rank], dim=-1), cnt, dim=0, output_size=n_pairs)
-    pid_u = (pr[:, 0] + torch.arange(n_pairs, device=dev, dtype=i32)).to(i64)  # grouped by Gaussian
-    rank_u = pr[:, 1]
-
-    return pid_u, rank_u, row_start, cnt
+    # Pair k (global index) of row j is column c0 + k - first[j]: pixel (row * W + c0 - first) + k.
+    first = torch.cumsum(cnt, 0, dtype=i32) - cnt  # exact integers
+    ints = torch.stack([row.to(i32) * width + c0.to(i32) - first, first,
+                        torch.arange(n_rows, device=dev, dtype=i32)], dim=-1)
+    # Per row, what every pair of it needs: dx of its first column, and the exponent's coefficients in dx.
+    coef = torch.stack([c0 + 0.5 - gu, qa, qb * dy, qc * dy * dy + log_o], dim=-1)
+    ints, coef = (torch.repeat_interleave(t, cnt, dim=0, output_size=n_pairs) for t in (ints, coef))
+    k = torch.arange(n_pairs, device=dev, dtype=i32)
+    pid_u = ints[:, 0] + k
+    pair_row = ints[:, 2]
+    dx = coef[:, 0] + (k - ints[:, 1]).to(dt)
+    e_u = (coef[:, 1] * dx + coef[:, 2]) * dx + coef[:, 3]
+    dx_pow = torch.stack([torch.ones_like(dx), dx, dx * dx], dim=-1)
+    return _Expanded(pid_u=pid_u, rank_u=row_rank.index_select(0, pair_row), pair_row=pair_row, e_u=e_u,
+                     dx_pow=dx_pow, row_geo=torch.stack([qa, qb, qc, dy], dim=-1), row_rank=row_rank, cnt=cnt)
 
 
 @torch.no_grad()
@@ -346,7 +365,7 @@ def _build_pairs(geo, z, cov, valid, width, height, min_transmittance, want_medi
     """
     dev, dt = geo.device, geo.dtype
     n_pix = width * height
-    i32, i64 = torch.int32, torch.int64
+    i32 = torch.int32
     vis, r2, y0, ny, radii = _footprints(geo, cov, valid, width, height)
 
     # Visible Gaussians front to back (stable: equal depths keep index order).
@@ -355,26 +374,23 @@ def _build_pairs(geo, z, cov, valid, width, height, min_transmittance, want_medi
     geo_o = geo.index_select(0, order)
 
     ny_o = ny.index_select(0, order).to(i32)
-    pid_u, rank_u, row_start, cnt = _expand_rows(geo_o, ny_o, r2.index_select(0, order), y0.index_select(0, order),
-                                                 width)
+    ex = _expand_rows(geo_o, ny_o, r2.index_select(0, order), y0.index_select(0, order), width)
+    pid_u, rank_u, pair_row, dx_pow = ex.pid_u, ex.rank_u, ex.pair_row, ex.dx_pow
     n_pairs = int(pid_u.numel())
 
     # Group by pixel with a small key, stably, so that each pixel's pairs stay front to back.
     key, perm = torch.sort(pid_u.to(_pixel_key_dtype(n_pix)), stable=True)
-    pid = key.to(i64)
-    rank = rank_u.index_select(0, perm).to(i64)
-    by_rank = torch.empty_like(perm)  # sorted position of each pair, listed grouped by Gaussian
-    by_rank[perm] = torch.arange(n_pairs, device=dev)
+    pid = key.to(i32)
+    rank = rank_u.index_select(0, perm)
+    by_rank = torch.empty(n_pairs, dtype=i32, device=dev)  # sorted position of each pair, listed grouped by Gaussian
+    by_rank[perm] = torch.arange(n_pairs, dtype=i32, device=dev)
     pix_crow = _segment_crow(pid, n_pix)
-    centres = _pixel_centres(width, height, dt, dev)
 
-    rows = geo_o.index_select(0, rank)
-    d = centres.index_select(0, pid) - rows[:, :2]
-    alpha = _pair_alpha(rows, d)
+    alpha = _pair_alpha(ex.e_u).index_select(0, perm)
     # log(1 - alpha) per pair in the working precision, its running sum in float64 (P terms).
     log1m = torch.log1p(-alpha).double()
     log_t = _segment_exclusive_cumsum(log1m, pid, pix_crow)
-    med_pid = med_gid = torch.zeros(0, dtype=i64, device=dev)
+    med_pid = med_gid = torch.zeros(0, dtype=i32, device=dev)
     if want_median:
         h = math.log(0.5)
         # T is non-increasing inside a pixel: exactly one pair takes it across 0.5, or none.
@@ -387,14 +403,14 @@ def _build_pairs(geo, z, cov, valid, width, height, min_transmittance, want_medi
         n_kept = int(kept.sum())
         if n_pairs - n_kept > ET_COMPACT_FRACTION * n_pairs:
             # Many dropped: compact every per-pair array (costs ~as much as ~1/3 of the pairs' backward).
-            new_pos = torch.where(kept, torch.cumsum(kept, 0) - 1, torch.full_like(by_rank, -1))
+            new_pos = torch.where(kept, torch.cumsum(kept, 0, dtype=i32) - 1, torch.full_like(by_rank, -1))
             np_u = new_pos.index_select(0, by_rank)
             ku = torch.nonzero(np_u >= 0).squeeze(1)
             by_rank, pid_u, rank_u = np_u.index_select(0, ku), pid_u.index_select(0, ku), rank_u.index_select(0, ku)
+            pair_row, dx_pow = pair_row.index_select(0, ku), dx_pow.index_select(0, ku)
             ks = torch.nonzero(kept).squeeze(1)
             pid, rank = pid.index_select(0, ks), rank.index_select(0, ks)
             alpha, log_t = alpha.index_select(0, ks), log_t.index_select(0, ks)
-            rows, d = rows.index_select(0, ks), d.index_select(0, ks)
             pix_crow = _segment_crow(pid, n_pix)
             compacted = True
         elif n_kept < n_pairs:
@@ -404,16 +420,16 @@ def _build_pairs(geo, z, cov, valid, width, height, min_transmittance, want_medi
     trans = torch.exp(log_t).to(dt)
     # d alpha / d exponent: alpha, but 0 where it is clamped at 0.99 (cut pairs already have alpha 0)
     alpha_de = alpha * (alpha < ALPHA_MAX)
-    rank_crow = torch.zeros(n_vis + 1, dtype=i64, device=dev)
+    rank_row_crow = _crow(ny_o)
     if compacted:
-        torch.cumsum(torch.bincount(rank_u, minlength=n_vis), 0, out=rank_crow[1:])
-    elif n_vis:
-        # every visible Gaussian has >= 1 row: its pairs end where its last row's pairs end
-        row_end = (row_start + ny_o - 1).to(i64)
-        rank_crow[1:] = torch.cumsum(cnt, 0).index_select(0, row_end)
+        rank_crow, row_crow = _segment_crow(rank_u, n_vis), _segment_crow(pair_row, int(ex.cnt.numel()))
+    else:
+        row_crow = _crow(ex.cnt)
+        rank_crow = row_crow.index_select(0, rank_row_crow)  # a Gaussian's pairs are its rows' pairs
     return _Pairs(order=order, pid=pid, rank=rank, alpha=alpha, alpha_de=alpha_de, trans=trans, weight=trans * alpha,
-                  pix_crow=pix_crow, rank_crow=rank_crow, by_rank=by_rank, pid_by_rank=pid_u,
-                  rows=rows, d=d, med_pid=med_pid, med_gid=med_gid, radii=radii)
+                  pix_crow=pix_crow, rank_crow=rank_crow, by_rank=by_rank, pid_by_rank=pid_u, dx_pow=dx_pow,
+                  pair_row=pair_row, row_crow=row_crow, row_geo=ex.row_geo, row_rank=ex.row_rank,
+                  rank_row_crow=rank_row_crow, med_pid=med_pid, med_gid=med_gid, radii=radii)
 
 
 def _csr(crow: Tensor, col: Tensor, values: Tensor, n_cols: int) -> Tensor:
@@ -443,13 +459,13 @@ def _ranks_times(p: _Pairs, w: Tensor, G: Tensor) -> Tensor:
     return out.index_add_(0, p.rank, G.index_select(0, p.pid) * w[:, None])
 
 
-def _ranks_sum(p: _Pairs, X: Tensor) -> Tensor:
-    """[M, C]: ``out[r] = sum over the pairs p of Gaussian r of X[p]`` (X [P, C], sorted order)."""
+def _segments_sum(crow: Tensor, seg: Tensor, X: Tensor, w: Optional[Tensor] = None) -> Tensor:
+    """[S, C]: ``out[s] = sum of w[i] X[i]`` over the members i of segment s (X [n, C] listed segment
+    by segment, ``crow`` [S + 1] its row pointers, ``seg`` [n] each member's segment; w [n], default 1)."""
+    w = torch.ones(X.shape[0], dtype=X.dtype, device=X.device) if w is None else w
     if X.device.type == "cpu":
-        ones = torch.ones(X.shape[0], dtype=X.dtype, device=X.device)
-        return _csr(p.rank_crow, p.by_rank, ones, X.shape[0]) @ X
-    out = torch.zeros(p.rank_crow.numel() - 1, X.shape[1], dtype=X.dtype, device=X.device)
-    return out.index_add_(0, p.rank, X)
+        return _csr(crow, torch.arange(X.shape[0], dtype=crow.dtype, device=X.device), w, X.shape[0]) @ X
+    return torch.zeros(crow.numel() - 1, X.shape[1], dtype=X.dtype, device=X.device).index_add_(0, seg, X * w[:, None])
 
 
 def _pair_dots(p: _Pairs, G: Tensor, F: Tensor) -> Tensor:
@@ -473,7 +489,8 @@ class _Composite(torch.autograd.Function):
     - with ``alpha = o exp(e)``, ``e = qa dx^2 + qb dx dy + qc dy^2 + log o``, ``d = pixel - (u, v)``
       (zero where alpha is clamped at 0.99 or cut at 1/255): ``de/du = -(2 qa dx + qb dy)``,
       ``de/dv = -(qb dx + 2 qc dy)``, ``de/dqa = dx^2``, ``de/dqb = dx dy``, ``de/dqc = dy^2``,
-      ``de/dlog o = 1``; summed per Gaussian.
+      ``de/dlog o = 1``; summed per row of a Gaussian's footprint (dy is one per row, so the sums
+      of ``de``, ``de dx`` and ``de dx^2`` over the row are all it takes), then per Gaussian.
 
     Inputs: geo [M, 6] (packed, :func:`_pack_geometry`, visible Gaussians front to back) and
     F [M, C]; the pairs ride along as a non-tensor argument.
@@ -481,7 +498,7 @@ class _Composite(torch.autograd.Function):
 
     @staticmethod
     def forward(ctx, geo: Tensor, F: Tensor, pairs: _Pairs) -> Tensor:
-        ctx.pairs = pairs  # everything the backward needs per pair (alpha, T, d, ...) is in here
+        ctx.pairs = pairs  # everything the backward needs per pair (alpha, T, dx, ...) is in here
         ctx.save_for_backward(F)
         return _pixels_times(pairs, pairs.weight, F)
 
@@ -497,13 +514,13 @@ class _Composite(torch.autograd.Function):
             gw = _pair_dots(p, g, F)
             behind = _segment_suffix_sum((gw * p.weight).double(), p.pid, p.pix_crow)
             g_alpha = gw * p.trans - behind.to(gw.dtype) / (1.0 - p.alpha)
-            ge = g_alpha * p.alpha_de
-            dx, dy = p.d.unbind(-1)
-            qa, qb, qc = p.rows[:, 2], p.rows[:, 3], p.rows[:, 4]
-            gdx, gdy = ge * dx, ge * dy
-            per_pair = torch.stack([-(2.0 * qa * gdx + qb * gdy), -(qb * gdx + 2.0 * qc * gdy),
-                                    gdx * dx, gdx * dy, gdy * dy, ge], dim=-1)
-            d_geo = _ranks_sum(p, per_pair)
+            ge = (g_alpha * p.alpha_de).index_select(0, p.by_rank)  # grouped by Gaussian, row by row
+            # Per row j (qa, qb, qc, dy fixed; dx varies): S0 = sum ge, Sx = sum ge dx, Sxx = sum ge dx^2.
+            S0, Sx, Sxx = _segments_sum(p.row_crow, p.pair_row, p.dx_pow, ge).unbind(-1)
+            qa, qb, qc, dy = p.row_geo.unbind(-1)
+            per_row = torch.stack([-(2.0 * qa * Sx + qb * dy * S0), -(qb * Sx + 2.0 * qc * dy * S0),
+                                   Sxx, dy * Sx, dy * dy * S0, S0], dim=-1)
+            d_geo = _segments_sum(p.rank_row_crow, p.row_rank, per_row)
         return d_geo, d_F, None
 
 
