@@ -29,6 +29,8 @@ a fraction of the largest are dropped.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import torch
 import trimesh
@@ -290,7 +292,7 @@ def part_points(model: ArticulatedGaussians, views: dict[str, list[TrainView]], 
 
 def fuse_part_meshes(model: ArticulatedGaussians, views: dict[str, list[TrainView]], canonical: str,
                      voxel: float, radius: float, min_component: float = 0.1, other_state: bool = True,
-                     source: str = "capture", upsample: int = 4, support: float = 0.0,
+                     source: str = "capture", upsample: int = 4, support: float = 0.0, max_cells: int = 0,
                      ) -> list[trimesh.Trimesh | None]:
     """The mesh of every part in its canonical frame, indexed by part id (None: no surface).
 
@@ -299,10 +301,28 @@ def fuse_part_meshes(model: ArticulatedGaussians, views: dict[str, list[TrainVie
         min_component: drop connected components below this fraction of the largest's area.
         other_state: also use the other state's views (else the canonical state's only).
         source, upsample, support: see :func:`part_points`.
+        max_cells: a part with more surface cells than this gets a coarser grid (:func:`part_voxel`).
     """
     out = []
     for P, C in part_points(model, views, canonical, source, other_state, upsample, support=support):
+        v = voxel
         if len(P):
-            P, C = _thin(P, C, voxel / 2)
-        out.append(shell_mesh(P, C, voxel, radius, min_component))
+            thin = _thin(P, C, voxel / 2)
+            v = part_voxel(len(thin[0]), voxel, max_cells, radius)
+            P, C = thin if v == voxel else _thin(P, C, v / 2)
+        out.append(shell_mesh(P, C, v, radius, min_component))
     return out
+
+
+def part_voxel(cells: int, voxel: float, max_cells: int, radius: float) -> float:
+    """The grid (m) of a part whose observed surface fills ``cells`` cells of ``voxel / 2``: ``voxel``, or
+    coarser so that it fills ``max_cells`` (0: no bound), but never coarser than the shell ``radius``.
+
+    A shell has about 1-2 triangles per such cell and quadric decimation costs ~16 us per triangle, so
+    the bound keeps a large part's shell and its decimation from growing with its area. The shell is
+    the zero set of (distance to the points - radius), negative only in a slab 2 x radius thick around
+    the surface: a grid spacing near that thickness leaves grid lines with no sample inside the slab,
+    and the surface falls apart; at most the radius keeps two samples in it."""
+    if max_cells <= 0 or cells <= max_cells:
+        return voxel
+    return max(voxel, min(voxel * math.sqrt(cells / max_cells), radius))

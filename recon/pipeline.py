@@ -168,7 +168,7 @@ def twin_from_model(model: ArticulatedGaussians, views: dict[str, list[TrainView
     discovered = provenance.get("part_labels") not in (None, "capture")
     fused = fuse_part_meshes(model, views, canonical, cfg.mesh_voxel, cfg.mesh_shell, cfg.mesh_min_component,
                              cfg.mesh_views_other_state, cfg.mesh_source, cfg.mesh_upsample,
-                             support=cfg.mesh_label_support if discovered else 0.0)
+                             support=cfg.mesh_label_support if discovered else 0.0, max_cells=cfg.mesh_max_cells)
     parts, joints = [], []
     for k in range(model.n_parts):
         if fused[k] is None:

@@ -6,7 +6,7 @@ import torch
 import trimesh
 from scipy.spatial import cKDTree
 
-from recon.mesh import shell_mesh, upsample_depth
+from recon.mesh import _thin, part_voxel, shell_mesh, upsample_depth
 from twin.camera import Camera
 
 
@@ -29,6 +29,25 @@ def test_shell_keeps_a_thin_wall_seen_from_both_sides():
     d_surf, _ = cKDTree(pts).query(surf)
     assert d_surf.max() < 0.006 + 0.004 * 1.8  # and the mesh stays at the shell offset, nothing extra
     assert np.median(d_surf) > 0.003  # a shell around the points, not the points themselves
+
+
+def test_a_large_part_gets_a_coarser_grid_but_never_coarser_than_the_shell_radius():
+    voxel, radius = 0.004, 0.006
+    assert part_voxel(50_000, voxel, 100_000, radius) == voxel  # within the budget: the configured grid
+    assert part_voxel(150_000, voxel, 100_000, radius) == voxel * np.sqrt(1.5)  # so many cells as the budget
+    assert part_voxel(1_500_000, voxel, 100_000, radius) == radius  # a fridge's base: capped at the radius
+    assert part_voxel(1_500_000, voxel, 0, radius) == voxel  # no budget
+    # At the cap the shell of a thin wall is still closed and on the surface, and much smaller.
+    pts = _wall_points(0.008, n=200_000)
+    cols = np.full((len(pts), 3), 0.5)
+    fine = shell_mesh(*_thin(pts, cols, voxel / 2), voxel=voxel, radius=radius)
+    v = part_voxel(len(_thin(pts, cols, voxel / 2)[0]), voxel, 2_000, radius)
+    assert v == radius
+    coarse = shell_mesh(*_thin(pts, cols, v / 2), voxel=v, radius=radius)
+    assert coarse is not None and coarse.is_watertight and len(coarse.faces) < 0.6 * len(fine.faces)
+    surf = trimesh.sample.sample_surface(coarse, 20000, seed=0)[0]
+    assert np.percentile(cKDTree(surf).query(pts)[0], 99) < radius + v
+    assert cKDTree(pts).query(surf)[0].max() < radius + 1.8 * v
 
 
 def test_shell_drops_small_fragments_and_handles_empty_input():
