@@ -393,7 +393,7 @@ def pick_motion(results, src, dst, colours, canonical, other, max_dist, tie: Tie
         tree = cKDTree(dst)
         scored = []
         for T, fit, rmse in near:
-            d, idx = tree.query(src @ T[:3, :3].T + T[:3, 3], distance_upper_bound=max_dist)
+            d, idx = tree.query(src @ T[:3, :3].T + T[:3, 3], distance_upper_bound=max_dist, workers=-1)
             ok = np.isfinite(d)
             err = np.abs(colours[canonical][ok] - colours[other][idx[ok]]).mean() if ok.any() else np.inf
             scored.append((err, (T, fit, rmse)))
@@ -421,7 +421,7 @@ def _shrinking(max_dist: float, iters: int) -> list[float]:
 
 def _inliers(tree, x: np.ndarray, max_dist: float) -> tuple[float, float]:
     """Fraction of the (N,3) points ``x`` within ``max_dist`` (m) of ``tree``'s points, and their RMSE (m)."""
-    dist, _ = tree.query(x, distance_upper_bound=max_dist)
+    dist, _ = tree.query(x, distance_upper_bound=max_dist, workers=-1)
     ok = np.isfinite(dist)
     return float(ok.mean()), (float(np.sqrt(np.mean(dist[ok] ** 2))) if ok.any() else float("inf"))
 
@@ -436,7 +436,7 @@ def translation_fit(src: np.ndarray, dst: np.ndarray, t0: np.ndarray, max_dist: 
     a, b, nb, tree = _downsampled_pair(src, dst, voxel)
     t = np.asarray(t0, float).copy()
     for d in _shrinking(max_dist, iters):
-        dist, idx = tree.query(a + t, distance_upper_bound=d)
+        dist, idx = tree.query(a + t, distance_upper_bound=d, workers=-1)
         ok = np.isfinite(dist)
         if ok.sum() < 6:
             break
@@ -474,7 +474,7 @@ def hinge_fit(src: np.ndarray, dst: np.ndarray, R0: np.ndarray, T0: np.ndarray, 
     R = R0.copy()
     for d in _shrinking(max_dist, iters):
         arm = (a - p) @ R.T
-        dist, idx = tree.query(arm + p, distance_upper_bound=d)
+        dist, idx = tree.query(arm + p, distance_upper_bound=d, workers=-1)
         ok = np.isfinite(dist)
         if ok.sum() < 6:
             break

@@ -162,6 +162,6 @@ def _fitness(src: np.ndarray, dst: np.ndarray, T: np.ndarray, max_dist: float, v
     o3d = open3d()
     a = np.asarray(o3d.geometry.PointCloud(o3d.utility.Vector3dVector(src)).voxel_down_sample(voxel).points)
     b = np.asarray(o3d.geometry.PointCloud(o3d.utility.Vector3dVector(dst)).voxel_down_sample(voxel).points)
-    d, _ = cKDTree(b).query(a @ T[:3, :3].T + T[:3, 3], distance_upper_bound=max_dist)
+    d, _ = cKDTree(b).query(a @ T[:3, :3].T + T[:3, 3], distance_upper_bound=max_dist, workers=-1)
     ok = np.isfinite(d)
     return float(ok.mean()), float(np.sqrt(np.mean(d[ok] ** 2))) if ok.any() else float("inf")
