@@ -117,7 +117,7 @@ def render_fit(model: ArticulatedGaussians, views: dict[str, list[TrainView]], c
     """How well the trained Gaussians reproduce the training views (hard motion): depth error (mm), part accuracy."""
     from recon.rasterizer import rasterize
 
-    d_err, acc, n = [], [], 0
+    d_err, acc = [], []
     with torch.no_grad():
         for state, vs in views.items():
             means, quats = model.posed(state != canonical, "hard")
