@@ -235,7 +235,7 @@ class _Pairs:
         (in increasing pixel order inside a Gaussian): their positions in the sorted list, and
         their pixels.
     The geometry is kept per row of a Gaussian's footprint (one Gaussian and one dy per row), per
-    pair only dx, both in the grouped order: dx_pow [P, 3] (1, dx, dx^2), pair_row [P]; row_crow
+    pair only dx, both in the grouped order: dx [P] (pixel centre u minus the Gaussian's u), pair_row [P]; row_crow
     [R + 1] (row j's pairs), row_geo [R, 4] (qa, qb, qc, dy: :func:`_pack_geometry`'s terms, dy = the
     row's pixel centre v minus the Gaussian's v), row_rank [R], rank_row_crow [M + 1] (rank r's rows).
     med_pid, med_gid: the median-depth pair (pixel, Gaussian index) of each pixel that has one.
@@ -253,7 +253,7 @@ class _Pairs:
     rank_crow: Tensor
     by_rank: Tensor
     pid_by_rank: Tensor
-    dx_pow: Tensor
+    dx: Tensor
     pair_row: Tensor
     row_crow: Tensor
     row_geo: Tensor
@@ -296,14 +296,14 @@ def _footprints(geo, cov, valid, width: int, height: int):
 
 class _Expanded(NamedTuple):
     """What :func:`_expand_rows` returns (int32 indices). Per pair [P], grouped by Gaussian, front to
-    back, in pixel order inside one: pixel, Gaussian rank, row, alpha exponent, (1, dx, dx^2) [P, 3].
+    back, in pixel order inside one: pixel, Gaussian rank, row, alpha exponent, dx.
     Per row [R]: (qa, qb, qc, dy) [R, 4], Gaussian rank, pair count."""
 
     pid_u: Tensor
     rank_u: Tensor
     pair_row: Tensor
     e_u: Tensor
-    dx_pow: Tensor
+    dx: Tensor
     row_geo: Tensor
     row_rank: Tensor
     cnt: Tensor
@@ -348,9 +348,8 @@ def _expand_rows(geo_o, ny_o, r2_o, y0_o, width: int) -> _Expanded:
     pair_row = ints[:, 2]
     dx = coef[:, 0] + (k - ints[:, 1]).to(dt)
     e_u = (coef[:, 1] * dx + coef[:, 2]) * dx + coef[:, 3]
-    dx_pow = torch.stack([torch.ones_like(dx), dx, dx * dx], dim=-1)
     return _Expanded(pid_u=pid_u, rank_u=row_rank.index_select(0, pair_row), pair_row=pair_row, e_u=e_u,
-                     dx_pow=dx_pow, row_geo=torch.stack([qa, qb, qc, dy], dim=-1), row_rank=row_rank, cnt=cnt)
+                     dx=dx, row_geo=torch.stack([qa, qb, qc, dy], dim=-1), row_rank=row_rank, cnt=cnt)
 
 
 @torch.no_grad()
@@ -375,7 +374,7 @@ def _build_pairs(geo, z, cov, valid, width, height, min_transmittance, want_medi
 
     ny_o = ny.index_select(0, order).to(i32)
     ex = _expand_rows(geo_o, ny_o, r2.index_select(0, order), y0.index_select(0, order), width)
-    pid_u, rank_u, pair_row, dx_pow = ex.pid_u, ex.rank_u, ex.pair_row, ex.dx_pow
+    pid_u, rank_u, pair_row, dx = ex.pid_u, ex.rank_u, ex.pair_row, ex.dx
     n_pairs = int(pid_u.numel())
 
     # Group by pixel with a small key, stably, so that each pixel's pairs stay front to back.
@@ -407,7 +406,7 @@ def _build_pairs(geo, z, cov, valid, width, height, min_transmittance, want_medi
             np_u = new_pos.index_select(0, by_rank)
             ku = torch.nonzero(np_u >= 0).squeeze(1)
             by_rank, pid_u, rank_u = np_u.index_select(0, ku), pid_u.index_select(0, ku), rank_u.index_select(0, ku)
-            pair_row, dx_pow = pair_row.index_select(0, ku), dx_pow.index_select(0, ku)
+            pair_row, dx = pair_row.index_select(0, ku), dx.index_select(0, ku)
             ks = torch.nonzero(kept).squeeze(1)
             pid, rank = pid.index_select(0, ks), rank.index_select(0, ks)
             alpha, log_t = alpha.index_select(0, ks), log_t.index_select(0, ks)
@@ -427,7 +426,7 @@ def _build_pairs(geo, z, cov, valid, width, height, min_transmittance, want_medi
         row_crow = _crow(ex.cnt)
         rank_crow = row_crow.index_select(0, rank_row_crow)  # a Gaussian's pairs are its rows' pairs
     return _Pairs(order=order, pid=pid, rank=rank, alpha=alpha, alpha_de=alpha_de, trans=trans, weight=trans * alpha,
-                  pix_crow=pix_crow, rank_crow=rank_crow, by_rank=by_rank, pid_by_rank=pid_u, dx_pow=dx_pow,
+                  pix_crow=pix_crow, rank_crow=rank_crow, by_rank=by_rank, pid_by_rank=pid_u, dx=dx,
                   pair_row=pair_row, row_crow=row_crow, row_geo=ex.row_geo, row_rank=ex.row_rank,
                   rank_row_crow=rank_row_crow, med_pid=med_pid, med_gid=med_gid, radii=radii)
 
@@ -515,8 +514,9 @@ class _Composite(torch.autograd.Function):
             behind = _segment_suffix_sum((gw * p.weight).double(), p.pid, p.pix_crow)
             g_alpha = gw * p.trans - behind.to(gw.dtype) / (1.0 - p.alpha)
             ge = (g_alpha * p.alpha_de).index_select(0, p.by_rank)  # grouped by Gaussian, row by row
-            # Per row j (qa, qb, qc, dy fixed; dx varies): S0 = sum ge, Sx = sum ge dx, Sxx = sum ge dx^2.
-            S0, Sx, Sxx = _segments_sum(p.row_crow, p.pair_row, p.dx_pow, ge).unbind(-1)
+            # Per row (qa, qb, qc, dy fixed): S0, Sx, Sxx = sums of ge (1, dx, dx^2), made here only.
+            dx_pow = torch.stack([torch.ones_like(p.dx), p.dx, p.dx * p.dx], dim=-1)
+            S0, Sx, Sxx = _segments_sum(p.row_crow, p.pair_row, dx_pow, ge).unbind(-1)
             qa, qb, qc, dy = p.row_geo.unbind(-1)
             per_row = torch.stack([-(2.0 * qa * Sx + qb * dy * S0), -(qb * Sx + 2.0 * qc * dy * S0),
                                    Sxx, dy * Sx, dy * dy * S0, S0], dim=-1)
