@@ -152,6 +152,7 @@ def main(argv=None) -> int:
     ap.add_argument("--skip-cpu-run", action="store_true", help="only the paper profile's timing")
     args = ap.parse_args(argv)
     from twin.app.bench import machine
+    from twin.synth.synthesize import SynthOptions
 
     category, parts, seed = args.object.split(":")
     args.out.mkdir(parents=True, exist_ok=True)
@@ -159,7 +160,9 @@ def main(argv=None) -> int:
     cap_dir = args.out / f"{category}{parts}_s{seed}_paper"
     t0 = time.perf_counter()
     fresh = not (cap_dir / "gt" / "twin" / "twin.json").exists()
-    common.ensure_capture(category, int(parts), int(seed), cap_dir, views=100, test_views=20, resolution=800)
+    paper = SynthOptions.paper()  # `twin synth --paper`
+    common.ensure_capture(category, int(parts), int(seed), cap_dir, views=paper.views, test_views=paper.test_views,
+                          resolution=paper.resolution)
     result = {"machine": machine(), "started": started, "object": args.object, "device": args.device,
               "synth_s": time.perf_counter() - t0 if fresh else None}
     print(f"capture {cap_dir} ({'synthesized in %.0f s' % result['synth_s'] if fresh else 'reused'})", flush=True)
