@@ -142,6 +142,9 @@ class ReconConfig:
     mesh_upsample: int = 4  # besides its measured pixels, each depth map is filled this many times finer inside smooth patches
     mesh_views_other_state: bool = True  # also fuse part depth rendered at the other state's cameras
     mesh_max_faces: int = 40000  # per part, after quadric decimation (simulators choke on 200k-face meshes)
+    # Before that decimation a large shell loses the triangles that move its surface by less than this (m):
+    # mostly those tiling its flat walls (twin.meshes.collapse_flat); 0: off.
+    mesh_flat_tolerance: float = 0.0005
     # A part whose surface fills more cells of mesh_voxel / 2 than this gets a coarser grid (so many cells):
     # its shell and the decimation to mesh_max_faces stay bounded on large objects (recon.mesh.part_voxel); 0: off.
     mesh_max_cells: int = 100000

@@ -107,22 +107,35 @@ def part_clouds(views: dict[str, list[TrainView]], part: int, max_points: int = 
     return out, cols
 
 
+class IcpClouds:
+    """Two point clouds made ready for point-to-plane ICP once: ``src`` (A,3) and ``dst`` (B,3) (m)
+    voxel-downsampled to ``voxel`` (m), ``dst``'s normals estimated. The motion hypotheses of a part
+    (dozens of starts against the same clouds) share one instead of redoing this per start."""
+
+    def __init__(self, src: np.ndarray, dst: np.ndarray, voxel: float):
+        o3d = open3d()
+        self.a = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(src)).voxel_down_sample(voxel)
+        self.b = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(dst)).voxel_down_sample(voxel)
+        self.b.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=voxel * 4, max_nn=30))
+
+    def icp(self, init: np.ndarray, max_dist: float, iterations: int = 60) -> tuple[np.ndarray, float, float]:
+        """Point-to-plane ICP from the (4,4) ``init`` in three rounds of shrinking correspondence distance
+        (4, 2, 1 x ``max_dist``, m), each until fitness and RMSE change by less than 1e-6 (relative) or
+        ``iterations``; (T, fitness, inlier RMSE) at ``max_dist``. Stopping at 1e-6 rather than 1e-8 moves
+        a registered part by ~5 um and 1e-4 deg and saves a third of the iterations."""
+        reg = open3d().pipelines.registration
+        crit = reg.ICPConvergenceCriteria(relative_fitness=1e-6, relative_rmse=1e-6, max_iteration=iterations)
+        result = init
+        for d in (max_dist * 4, max_dist * 2, max_dist):
+            r = reg.registration_icp(self.a, self.b, d, result, reg.TransformationEstimationPointToPlane(), crit)
+            result = r.transformation
+        final = reg.evaluate_registration(self.a, self.b, max_dist, result)
+        return np.asarray(result), float(final.fitness), float(final.inlier_rmse)
+
+
 def icp(src: np.ndarray, dst: np.ndarray, init: np.ndarray, max_dist: float, voxel: float, iterations: int = 60):
-    """Point-to-plane ICP in three rounds of shrinking correspondence distance; (T, fitness, inlier RMSE)."""
-    o3d = open3d()
-    a = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(src))
-    b = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(dst))
-    a = a.voxel_down_sample(voxel)
-    b = b.voxel_down_sample(voxel)
-    b.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=voxel * 4, max_nn=30))
-    reg = o3d.pipelines.registration
-    crit = reg.ICPConvergenceCriteria(relative_fitness=1e-8, relative_rmse=1e-8, max_iteration=iterations)
-    result = init
-    for d in (max_dist * 4, max_dist * 2, max_dist):
-        r = reg.registration_icp(a, b, d, result, reg.TransformationEstimationPointToPlane(), crit)
-        result = r.transformation
-    final = reg.evaluate_registration(a, b, max_dist, result)
-    return np.asarray(result), float(final.fitness), float(final.inlier_rmse)
+    """Point-to-plane ICP of ``src`` onto ``dst`` from ``init`` (:meth:`IcpClouds.icp`); (T, fitness, inlier RMSE)."""
+    return IcpClouds(src, dst, voxel).icp(init, max_dist, iterations)
 
 
 @dataclass(frozen=True)
@@ -335,10 +348,12 @@ def estimate_part_motion(clouds: dict[str, np.ndarray], canonical: str, other: s
         inits += [T, np.eye(4)]
     if len(inits) > 3:
         # Many starts: a coarse pass for all, then the full-resolution pass for the best few.
-        coarse = [(icp(src, dst, T0, 2 * max_dist, 2 * voxel, iterations=20), T0) for T0 in inits]
+        rough = IcpClouds(src, dst, 2 * voxel)
+        coarse = [(rough.icp(T0, 2 * max_dist, iterations=20), T0) for T0 in inits]
         coarse.sort(key=lambda r: fit_cost(r[0][1], r[0][2], 2 * max_dist))
         inits = [r[0][0] for r in coarse[:4]]
-    results = [icp(src, dst, T0, max_dist, voxel) for T0 in inits]
+    fine = IcpClouds(src, dst, voxel)
+    results = [fine.icp(T0, max_dist) for T0 in inits]
     if tie.mirrors:
         # The half turns of the best fit, and of the best again while a half turn fits better: the
         # mirror of a poor fit can be the better fit, and the true motion is then its own half turn.
@@ -348,7 +363,7 @@ def estimate_part_motion(clouds: dict[str, np.ndarray], canonical: str, other: s
             if any(np.allclose(best, T, atol=1e-9) for T in tried):
                 break
             tried.append(best)
-            results += [icp(src, dst, best @ F, max_dist, voxel) for F in half_turns(src)]
+            results += [fine.icp(best @ F, max_dist) for F in half_turns(src)]
     T, fit, rmse = pick_motion(results, src, dst, colours, canonical, other, max_dist, tie, matches, others,
                                tie.match_gate_m(extent), space)
     t_fit, t_rmse, t_best = translation_fit(src, dst, T[:3, 3] + T[:3, :3] @ src.mean(0) - src.mean(0),

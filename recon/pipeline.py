@@ -173,7 +173,7 @@ def twin_from_model(model: ArticulatedGaussians, views: dict[str, list[TrainView
     for k in range(model.n_parts):
         if fused[k] is None:
             raise InputError(source, f"part {k} ended with no surface (too few pixels of it in the capture?)")
-        mesh = simplify(fused[k], cfg.mesh_max_faces)
+        mesh = simplify(fused[k], cfg.mesh_max_faces, cfg.mesh_flat_tolerance)
         color = tuple(float(c) for c in np.asarray(mesh.visual.vertex_colors)[:, :3].mean(0) / 255.0)
         visual = observed_surface(mesh, cfg.mesh_shell) if cfg.mesh_visual else None
         parts.append(Part(name=names[k], mesh=f"meshes/{names[k]}.ply", color=color, label=k, trimesh=mesh,

@@ -19,7 +19,7 @@ import torch
 from recon.data import TrainView, backproject
 from recon.gaussians import ArticulatedGaussians, rotmat_to_quat
 from recon.correspondence import Matches
-from recon.motion_init import FreeSpace, TieBreak, half_turns, icp, pick_motion, translation_fit, turn_deg
+from recon.motion_init import FreeSpace, IcpClouds, TieBreak, half_turns, icp, pick_motion, translation_fit, turn_deg
 from twin.geometry import geodesic_angle
 from recon.rasterizer import rasterize
 
@@ -145,7 +145,8 @@ def _mirror_check(src: np.ndarray, dst: np.ndarray, T0: np.ndarray, others: np.n
     (K,3) the other parts' canonical points. Returns the motion and a log note ("" when ``T0`` stays).
     """
     md = 2 * voxel
-    cands = [icp(src, dst, T0, md, voxel)] + [icp(src, dst, T0 @ F, md, voxel) for F in half_turns(src)]
+    clouds = IcpClouds(src, dst, voxel)
+    cands = [clouds.icp(T0, md)] + [clouds.icp(T0 @ F, md) for F in half_turns(src)]
     T, fit, rmse = pick_motion(cands, src, dst, None, "", "", md, tie, matches, others, tie.match_gate_m(extent), space)
     if np.degrees(geodesic_angle(T[:3, :3], cands[0][0][:3, :3])) < 1.0:
         return T0, ""

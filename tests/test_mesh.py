@@ -182,3 +182,29 @@ def test_shell_carries_the_points_colours_onto_its_vertices():
     left, right = m.vertices[:, 0] < -0.02, m.vertices[:, 0] > 0.02
     np.testing.assert_allclose(vc[left].mean(0), red, atol=0.01)
     np.testing.assert_allclose(vc[right].mean(0), blue, atol=0.01)
+
+
+def test_flat_collapse_thins_a_shell_within_its_tolerance_and_keeps_it_closed_and_coloured():
+    """The decimation's pre-pass (twin.meshes.collapse_flat): a shell's flat walls lose most of their grid
+    triangles, the surface moves less than the tolerance, the mesh stays closed and each half keeps its
+    colour; a mesh that is not a closed manifold (an open sheet) comes back as it was."""
+    from twin.meshes import collapse_flat, simplify
+
+    pts = _wall_points(0.008, n=60_000)
+    red, blue = np.array([0.9, 0.2, 0.1]), np.array([0.1, 0.3, 0.8])
+    cols = np.where(pts[:, :1] < 0.15, red, blue)
+    shell = shell_mesh(pts, cols, voxel=0.004, radius=0.006)
+    tol = 0.0005
+    thin = collapse_flat(shell, tol)
+    assert thin.is_watertight and len(thin.faces) < 0.5 * len(shell.faces)
+    surf = trimesh.sample.sample_surface(thin, 20000, seed=0)[0]
+    assert np.abs(trimesh.proximity.signed_distance(shell, surf)).max() < tol + 1e-4
+    vc = np.asarray(thin.visual.vertex_colors)[:, :3] / 255.0
+    left, right = thin.vertices[:, 0] < 0.13, thin.vertices[:, 0] > 0.17
+    np.testing.assert_allclose(vc[left].mean(0), red, atol=0.02)
+    np.testing.assert_allclose(vc[right].mean(0), blue, atol=0.02)
+    # simplify() uses it only with a tolerance, and still ends at no more than max_faces
+    small = simplify(shell, len(shell.faces) // 4, flat_tolerance=tol)
+    assert small.is_watertight and len(small.faces) <= len(shell.faces) // 4
+    sheet = trimesh.creation.box().slice_plane([0, 0, 0], [0, 0, 1])  # open: manifold3d refuses it
+    assert len(collapse_flat(sheet, tol).faces) == len(sheet.faces)

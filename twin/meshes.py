@@ -12,10 +12,20 @@ from twin.imageio import write_png
 from twin.texture import Atlas
 
 
-def simplify(mesh: trimesh.Trimesh, max_faces: int) -> trimesh.Trimesh:
-    """Quadric-decimate ``mesh`` to at most ``max_faces`` triangles, keeping vertex colours (a copy)."""
+def simplify(mesh: trimesh.Trimesh, max_faces: int, flat_tolerance: float = 0.0) -> trimesh.Trimesh:
+    """Quadric-decimate ``mesh`` to at most ``max_faces`` triangles, keeping vertex colours (a copy).
+
+    ``flat_tolerance`` > 0 (m): a closed manifold mesh of more than twice ``max_faces`` is first thinned
+    by manifold3d's edge collapses that move its surface by less than that (:func:`collapse_flat`):
+    a marching-cubes shell is mostly flat walls tiled with grid-sized triangles, which that removes in
+    a fraction of the quadric decimation's ~16 us per input triangle, and it keeps the mesh closed.
+    """
     if len(mesh.faces) <= max_faces:
         return mesh.copy()
+    if flat_tolerance > 0 and len(mesh.faces) > 2 * max_faces:
+        mesh = collapse_flat(mesh, flat_tolerance)
+        if len(mesh.faces) <= max_faces:
+            return mesh
     o3d = open3d()
     m = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(np.asarray(mesh.vertices, np.float64)),
                                   o3d.utility.Vector3iVector(np.asarray(mesh.faces, np.int32)))
@@ -27,6 +37,31 @@ def simplify(mesh: trimesh.Trimesh, max_faces: int) -> trimesh.Trimesh:
     s.remove_unreferenced_vertices()
     colours = (np.clip(np.asarray(s.vertex_colors), 0, 1) * 255).astype(np.uint8) if s.has_vertex_colors() else None
     return trimesh.Trimesh(np.asarray(s.vertices), np.asarray(s.triangles), vertex_colors=colours, process=True)
+
+
+def collapse_flat(mesh: trimesh.Trimesh, tolerance: float) -> trimesh.Trimesh:
+    """``mesh`` with the edges collapsed that move its surface by less than ``tolerance`` (m), by
+    manifold3d (which keeps a closed mesh closed and its topology); each output vertex takes the colour
+    of the nearest input vertex. A mesh manifold3d does not take as a closed manifold comes back
+    unchanged (a copy)."""
+    import manifold3d as mf
+
+    vertices = np.asarray(mesh.vertices, np.float32)
+    try:
+        solid = mf.Manifold(mf.Mesh(vert_properties=vertices, tri_verts=np.asarray(mesh.faces, np.uint32)))
+    except mf.ManifoldError:  # not a closed manifold
+        return mesh.copy()
+    if solid.is_empty():
+        return mesh.copy()
+    out = solid.simplify(tolerance).to_mesh()
+    v = np.asarray(out.vert_properties, np.float64)[:, :3]
+    colours = None
+    vc = getattr(mesh.visual, "vertex_colors", None)
+    if vc is not None and len(vc) == len(vertices):
+        from scipy.spatial import cKDTree
+
+        colours = np.asarray(vc)[cKDTree(vertices).query(v.astype(np.float32), workers=-1)[1]]
+    return trimesh.Trimesh(v, np.asarray(out.tri_verts, np.int64), vertex_colors=colours, process=False)
 
 
 MERGE_DIGITS = 5  # vertices closer than 1e-5 m are one vertex (OBJ files split them at every UV seam)
