@@ -81,36 +81,24 @@ def time_paper(cap_dir: Path, counts: list[int], steps: int, device: str, seed: 
     import torch
 
     from recon.config import ReconConfig
-    from recon.data import training_views
-    from recon.gaussians import ArticulatedGaussians
     from recon.labels import labels_from_capture
-    from recon.pipeline import _extent, choose_canonical, init_gaussians, initial_motions
-    from recon.train import Trainer
+    from recon.pipeline import new_trainer, prepare
     from twin.app import pipeline
 
     torch.manual_seed(seed)
     cfg = ReconConfig.paper()
+    dev = torch.device(device)
     out: dict = {"stages_s": {}, "steps": {}}
     t0 = time.perf_counter()
     cap = pipeline.load_capture(cap_dir)
-    labels = labels_from_capture(cap)
-    views = training_views(cap, labels, cfg.max_resolution, torch.device(device))
-    extent, _ = _extent(views)
-    canonical = choose_canonical(views, labels)
-    other = "end" if canonical == "start" else "start"
-    out["stages_s"]["load_and_views"] = time.perf_counter() - t0
-    out["views"] = {s: len(v) for s, v in views.items()}
-    out["resolution"] = [views[canonical][0].width, views[canonical][0].height]
-    t0 = time.perf_counter()
-    rng_motion, rng_gaussians = (np.random.default_rng([seed, k]) for k in (1, 2))
-    motions, static, traj, _ = initial_motions(views, labels, cfg, canonical, other, extent, rng_motion, [])
-    out["stages_s"]["motion_init"] = time.perf_counter() - t0
+    prep = prepare(cap, labels_from_capture(cap), cfg, dev, seed)
+    out["stages_s"]["motion_init"] = prep.timings["motion_init"]
+    out["stages_s"]["load_and_views"] = time.perf_counter() - t0 - prep.timings["motion_init"]
+    out["views"] = {s: len(v) for s, v in prep.views.items()}
+    out["resolution"] = [prep.views[prep.canonical][0].width, prep.views[prep.canonical][0].height]
     for n in counts:
-        means, cols, logits, scales, quats = init_gaussians(views[canonical], labels.n_parts, cfg.with_(init_points=n),
-                                                            rng_gaussians, torch.device(device))
-        model = ArticulatedGaussians(means, cols, logits, scales, cfg.init_opacity, static,
-                                     np.stack([m.R for m in motions]), np.stack([m.T for m in motions]), quats).to(device)
-        trainer = Trainer(model, views, canonical, other, cfg, extent, traj, motions, seed)
+        trainer = new_trainer(prep, cfg.with_(init_points=n), dev, seed)
+        model = trainer.model
         row = {"gaussians": model.n}
         for stage in ("warmup", "soft", "hard"):
             if stage == "hard":

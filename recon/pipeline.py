@@ -257,6 +257,58 @@ def apply_pose_corrections(views: dict[str, list[TrainView]], corrections: dict[
     return out
 
 
+@dataclass
+class Prepared:
+    """What training starts from (:func:`prepare`): the training views per state, the object's size
+    and centre (m), the canonical state, the initial part motions, the static part, the trajectory
+    loss's matches and all same-part matches, the events so far and the seconds of each stage."""
+
+    views: dict[str, list[TrainView]]
+    labels: PartLabels
+    extent: float
+    centre: np.ndarray
+    canonical: str
+    other: str
+    motions: list[PartMotion]
+    static: int
+    traj: Matches
+    matches: Matches
+    events: list[str]
+    timings: dict[str, float]
+
+
+def prepare(capture: Capture, labels: PartLabels, cfg: ReconConfig, dev: torch.device, seed: int) -> Prepared:
+    """Check the inputs, make the training views, choose the canonical state and initialise the part motions."""
+    if labels.n_parts < 2:
+        raise InputError(capture.root, "the part labels hold fewer than 2 parts: nothing articulates")
+    if capture.state_frames != "shared":
+        raise InputError(capture.root, "the two states are separate recordings in unrelated frames: register the "
+                                       "end recording first (twin.app.pipeline.prepare_capture)", "state_frames")
+    if dev.type == "cuda" and not torch.cuda.is_available():
+        raise InputError(None, "CUDA is not available on this machine; use --device cpu", "--device")
+    views = training_views(capture, labels, cfg.max_resolution, dev)
+    extent, centre = _extent(views)
+    canonical = cfg.canonical if cfg.canonical != "auto" else choose_canonical(views, labels)
+    other = "end" if canonical == "start" else "start"
+    events = list(capture.meta.get("pose_registration_events", []))
+    events.append(f"canonical state: {canonical} ({'chosen by visibility' if cfg.canonical == 'auto' else 'given'})")
+    t0 = time.perf_counter()
+    # One stream per stage (and per part within a stage): a change in one stage does not reshuffle the others.
+    motions, static, traj, matches = initial_motions(views, labels, cfg, canonical, other, extent,
+                                                     np.random.default_rng([seed, 1]), events)
+    return Prepared(views, labels, extent, centre, canonical, other, motions, static, traj, matches, events,
+                    {"motion_init": time.perf_counter() - t0})
+
+
+def new_trainer(p: Prepared, cfg: ReconConfig, dev: torch.device, seed: int) -> Trainer:
+    """Gaussians sampled from the canonical views (``cfg.init_points``) with the initial motions, and their trainer."""
+    means, cols, logits, scales, quats = init_gaussians(p.views[p.canonical], p.labels.n_parts, cfg,
+                                                        np.random.default_rng([seed, 2]), dev)
+    model = ArticulatedGaussians(means, cols, logits, scales, cfg.init_opacity, p.static,
+                                 np.stack([m.R for m in p.motions]), np.stack([m.T for m in p.motions]), quats).to(dev)
+    return Trainer(model, p.views, p.canonical, p.other, cfg, p.extent, p.traj, p.motions, seed)
+
+
 def reconstruct(capture: Capture, labels: PartLabels | None = None, cfg: ReconConfig | None = None,
                 device: str = "cpu", seed: int = 0, progress: Progress | None = None,
                 name: str | None = None) -> Reconstruction:
@@ -264,35 +316,14 @@ def reconstruct(capture: Capture, labels: PartLabels | None = None, cfg: ReconCo
     cfg = cfg or ReconConfig()
     t_start = time.perf_counter()
     torch.manual_seed(seed)
-    # One stream per stage (and per part within a stage): a change in one stage does not reshuffle the others.
-    rng_motion, rng_gaussians = (np.random.default_rng([seed, stage]) for stage in (1, 2))
-    labels = labels or labels_from_capture(capture)
-    if labels.n_parts < 2:
-        raise InputError(capture.root, "the part labels hold fewer than 2 parts: nothing articulates")
-    if capture.state_frames != "shared":
-        raise InputError(capture.root, "the two states are separate recordings in unrelated frames: register the "
-                                       "end recording first (twin.app.pipeline.prepare_capture)", "state_frames")
     dev = torch.device(device)
-    if dev.type == "cuda" and not torch.cuda.is_available():
-        raise InputError(None, "CUDA is not available on this machine; use --device cpu", "--device")
-    views = training_views(capture, labels, cfg.max_resolution, dev)
-    extent, centre = _extent(views)
-    canonical = cfg.canonical if cfg.canonical != "auto" else choose_canonical(views, labels)
-    other = "end" if canonical == "start" else "start"
-    timings = {}
-    events = list(capture.meta.get("pose_registration_events", []))
-    events.append(f"canonical state: {canonical} ({'chosen by visibility' if cfg.canonical == 'auto' else 'given'})")
+    prep = prepare(capture, labels or labels_from_capture(capture), cfg, dev, seed)
+    views, canonical, other, labels = prep.views, prep.canonical, prep.other, prep.labels
+    events, timings = prep.events, prep.timings
 
-    # ---------------------------------------------------------------- correspondences and motion init
-    t0 = time.perf_counter()
-    motions, static, traj, matches = initial_motions(views, labels, cfg, canonical, other, extent, rng_motion, events)
-    timings["motion_init"] = time.perf_counter() - t0
-
-    # ---------------------------------------------------------------- Gaussians and training
-    means, cols, logits, scales, quats = init_gaussians(views[canonical], labels.n_parts, cfg, rng_gaussians, dev)
-    model = ArticulatedGaussians(means, cols, logits, scales, cfg.init_opacity, static,
-                                 np.stack([m.R for m in motions]), np.stack([m.T for m in motions]), quats).to(dev)
-    trainer = Trainer(model, views, canonical, other, cfg, extent, traj, motions, seed)
+    # ---------------------------------------------------------------- training
+    trainer = new_trainer(prep, cfg, dev, seed)
+    model = trainer.model
     total = training_steps(cfg, sum(len(v) for v in views.values()))
     trainer.warmup(progress, 0, total)
     trainer.soft(progress, cfg.warmup_steps, total)
@@ -300,12 +331,12 @@ def reconstruct(capture: Capture, labels: PartLabels | None = None, cfg: ReconCo
     trainer.polish_poses(progress, cfg.warmup_steps + cfg.soft_steps + cfg.hard_steps, total)
     timings.update({f"train_{k}": v for k, v in trainer.log.seconds.items()})
     events += trainer.log.events
-    pose_refinement = apply_pose_corrections(views, trainer.pose_corrections(), centre,
+    pose_refinement = apply_pose_corrections(views, trainer.pose_corrections(), prep.centre,
                                              events if cfg.refines_poses else [])
     if cfg.refine_motion:
         t0 = time.perf_counter()
-        events += refine_motions(model, views, canonical, other, extent, matches, cfg.tie_break(),
-                                 FreeSpace.of(views[canonical] + views[other], extent),
+        events += refine_motions(model, views, canonical, other, prep.extent, prep.matches, cfg.tie_break(),
+                                 FreeSpace.of(views[canonical] + views[other], prep.extent),
                                  cfg if cfg.register_other_state else None)
         timings["refine_motion"] = time.perf_counter() - t0
         # the other state's views may have been registered onto the canonical state's static part
@@ -327,7 +358,7 @@ def reconstruct(capture: Capture, labels: PartLabels | None = None, cfg: ReconCo
            "total_s": round(time.perf_counter() - t_start, 2), "curves": trainer.log.rows,
            "pose_registration": capture.meta.get("pose_registration"), "pose_refinement": pose_refinement,
            "initial_motions": [{"part": k, "angle_deg": m.angle_deg, "rotation": m.R.tolist(), "translation_m": m.T.tolist(),
-                                "icp_fitness": m.fitness, "matches": m.n_matches} for k, m in enumerate(motions)]}
+                                "icp_fitness": m.fitness, "matches": m.n_matches} for k, m in enumerate(prep.motions)]}
     return Reconstruction(twin=twin, log=log)
 
 
