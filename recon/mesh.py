@@ -309,7 +309,7 @@ def fuse_part_meshes(model: ArticulatedGaussians, views: dict[str, list[TrainVie
         if len(P):
             thin = _thin(P, C, voxel / 2)
             v = part_voxel(len(thin[0]), voxel, max_cells, radius)
-            P, C = thin if v == voxel else _thin(P, C, v / 2)
+            P, C = thin if v == voxel else _thin(*thin, v / 2)  # the fine cells' means, fewer than the points
         out.append(shell_mesh(P, C, v, radius, min_component))
     return out
 
