@@ -115,7 +115,7 @@ def phase_breakdown(scene, vm, K, size, runs) -> tuple[float, float, float, floa
     leaves = {k: v.clone().requires_grad_(True) for k, v in scene.items()}
 
     def project():
-        return R._project(leaves["means"], leaves["quats"], leaves["scales"], vm, K, size, size, 0.01, 0.3)
+        return R.project(leaves["means"], leaves["quats"], leaves["scales"], vm, K, size, size, 0.01, 0.3)
 
     m2, z, conic, cov, valid = project()
     geo = R._pack_geometry(m2, conic, leaves["opacities"]).detach()

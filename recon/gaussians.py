@@ -143,7 +143,7 @@ class ArticulatedGaussians(nn.Module):
         Ti = w @ T
         means = torch.einsum("nij,nj->ni", Ri, self.means) + Ti
         # Orientation: normalised blend of the bases' quaternions, each sign-aligned to the dominant one.
-        dom = pq[w.argmax(-1)]
+        dom = pq.detach()[w.argmax(-1)]  # only its sign is used (no gradient): no scatter back to pq
         sign = torch.sign((pq[None] * dom[:, None]).sum(-1)).clamp_min(0) * 2 - 1  # [N,P] +-1
         qi = F.normalize(torch.einsum("np,npk->nk", w * sign, pq[None].expand(len(w), -1, -1)), dim=-1)
         return means, quat_multiply(qi, self.quats)

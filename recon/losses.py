@@ -85,8 +85,9 @@ def knn_sparsity(weights: torch.Tensor, knn: torch.Tensor, sample: torch.Tensor 
         weights: [N,P] soft part weights; knn: [N,K] neighbour indices; sample: [S] Gaussians to use.
     """
     idx = torch.arange(len(weights), device=weights.device) if sample is None else sample
-    wi = weights[idx]
-    wj = weights[knn[idx]]
+    # index_select, not indexing: its gradient is an index_add, not a (slower) accumulating index_put
+    wi = weights.index_select(0, idx)
+    wj = weights.index_select(0, knn.index_select(0, idx).reshape(-1)).reshape(len(idx), knn.shape[1], -1)
     return (wj - wi[:, None]).norm(dim=-1).sum(-1).mean()
 
 

@@ -4,8 +4,9 @@ Design ("sparse pixel-Gaussian pairs"). The CUDA rasterizers pad per-tile Gaussi
 CPU, with no warps to hide it, the padding is the whole cost. This renderer instead works on the
 exact list of (pixel, Gaussian) pairs whose alpha is at least 1/255:
 
-1. **Projection** (autograd, per Gaussian): EWA splatting ``Sigma2d = J W Sigma W^T J^T + eps2d I``,
-   its inverse (the conic), the pixel-space centre ``means2d`` and the camera depth ``z``.
+1. **Projection** (autograd, per Gaussian; :mod:`recon.projection`): EWA splatting
+   ``Sigma2d = J W Sigma W^T J^T + eps2d I``, its inverse (the conic), the pixel-space centre
+   ``means2d`` and the camera depth ``z``.
 2. **Pairs** (no gradients): each visible Gaussian, front to back, is expanded row by row into
    the pixels inside its exact alpha >= 1/255 ellipse ``d^T Sigma2d^-1 d <= 2 ln(255 o)``; a
    *stable* sort on a small (int16/int32) pixel key groups the pairs by pixel and keeps them
@@ -39,15 +40,14 @@ from typing import NamedTuple, Optional
 import torch
 from torch import Tensor
 
-__all__ = ["RenderOutput", "rasterize", "ALPHA_MIN", "ALPHA_MAX", "FOV_CLAMP"]
+from recon.projection import FOV_CLAMP, check_inputs, fov_limits, project
+
+__all__ = ["RenderOutput", "rasterize", "ALPHA_MIN", "ALPHA_MAX", "FOV_CLAMP", "fov_limits"]
 
 #: Pairs with alpha below this are dropped (3DGS).
 ALPHA_MIN = 1.0 / 255.0
 #: Alpha is clamped to at most this (3DGS), so that ``1 - alpha`` never vanishes.
 ALPHA_MAX = 0.99
-#: The perspective Jacobian is evaluated with x/z, y/z clamped to the image's field of view
-#: widened by this fraction of the half field of view on each side (gsplat: 1.3x the FoV).
-FOV_CLAMP = 0.3
 #: Early termination compacts the pair list when it drops more than this fraction of the pairs,
 #: and otherwise only zeroes the dropped pairs' alpha (compaction costs about as much as the
 #: backward pass of a third of the pairs).
@@ -85,88 +85,6 @@ class RenderOutput:
     num_pairs: int = 0
 
 
-def _check_inputs(means, quats, scales, opacities, features, viewmat, K, width, height) -> None:
-    """Raise ``ValueError`` with a message saying how to fix the call."""
-    if not (isinstance(width, int) and isinstance(height, int) and width > 0 and height > 0):
-        raise ValueError(f"width and height must be positive ints, got width={width!r} height={height!r}")
-    if means.ndim != 2 or means.shape[1] != 3:
-        raise ValueError(f"means must be [N, 3], got {tuple(means.shape)}")
-    n = means.shape[0]
-    expected = {"quats": (quats, (n, 4)), "scales": (scales, (n, 3)), "opacities": (opacities, (n,))}
-    for name, (t, shape) in expected.items():
-        if tuple(t.shape) != shape:
-            raise ValueError(f"{name} must be {list(shape)} for N={n} Gaussians, got {tuple(t.shape)}")
-    if features.ndim != 2 or features.shape[0] != n:
-        raise ValueError(f"features must be [N, D] with N={n}, got {tuple(features.shape)}; use [N, 1] for one channel")
-    if tuple(viewmat.shape) != (4, 4):
-        raise ValueError(f"viewmat must be one [4, 4] world-to-camera matrix, got {tuple(viewmat.shape)}")
-    if tuple(K.shape) != (3, 3):
-        raise ValueError(f"K must be one [3, 3] intrinsics matrix, got {tuple(K.shape)}")
-    dev = means.device
-    for name, t in (("quats", quats), ("scales", scales), ("opacities", opacities), ("features", features),
-                    ("viewmat", viewmat), ("K", K)):
-        if t.device != dev:
-            raise ValueError(f"{name} is on {t.device} but means is on {dev}: move all inputs to one device")
-    if not means.is_floating_point():
-        raise ValueError(f"means must be floating point, got {means.dtype}")
-
-
-def _quat_to_rotmat(quats: Tensor) -> Tensor:
-    """[N, 4] (w, x, y, z), any norm -> [N, 3, 3] rotation matrices."""
-    q = quats / quats.norm(dim=-1, keepdim=True)
-    w, x, y, z = q.unbind(-1)
-    xx, yy, zz = x * x, y * y, z * z
-    xy, xz, yz = x * y, x * z, y * z
-    wx, wy, wz = w * x, w * y, w * z
-    rows = [
-        1 - 2 * (yy + zz), 2 * (xy - wz), 2 * (xz + wy),
-        2 * (xy + wz), 1 - 2 * (xx + zz), 2 * (yz - wx),
-        2 * (xz - wy), 2 * (yz + wx), 1 - 2 * (xx + yy),
-    ]
-    return torch.stack(rows, dim=-1).reshape(-1, 3, 3)
-
-
-def fov_limits(K: Tensor, width: int, height: int) -> tuple[float, float, float, float]:
-    """Clamp range ``(x_lo, x_hi, y_lo, y_hi)`` of x/z and y/z for the perspective Jacobian.
-
-    The image's own field of view, widened on each side by ``FOV_CLAMP`` times the half field of
-    view (1.3x the field of view for a centred principal point, like gsplat).
-    """
-    fx, fy, cx, cy = (float(v) for v in (K[0, 0], K[1, 1], K[0, 2], K[1, 2]))
-    mx, my = FOV_CLAMP * 0.5 * width / fx, FOV_CLAMP * 0.5 * height / fy
-    return -cx / fx - mx, (width - cx) / fx + mx, -cy / fy - my, (height - cy) / fy + my
-
-
-def _project(means, quats, scales, viewmat, K, width, height, near, eps2d):
-    """EWA projection of every Gaussian.
-
-    Returns:
-        means2d [N, 2] (u, v) pixels, z [N] camera depth, conic [N, 3] (A, B, C) of the inverse
-        2D covariance ``[[A, B], [B, C]]``, cov [N, 3] (a, b, c) of the 2D covariance, and
-        valid [N] bool (z >= near). Values of invalid Gaussians are finite but meaningless.
-    """
-    Wv = viewmat[:3, :3]
-    pc = means @ Wv.T + viewmat[:3, 3]
-    z = pc[:, 2]
-    valid = z >= near
-    # A safe depth for culled Gaussians keeps their (unused) values and gradients finite.
-    rz = 1.0 / torch.where(valid, z, torch.ones_like(z))
-    f = torch.stack([K[0, 0], K[1, 1]])
-    xy = pc[:, :2] * rz[:, None]  # x/z, y/z
-    means2d = xy * f + torch.stack([K[0, 2], K[1, 2]])
-    xlo, xhi, ylo, yhi = fov_limits(K, width, height)
-    t = torch.stack([xy[:, 0].clamp(xlo, xhi), xy[:, 1].clamp(ylo, yhi)], dim=-1)
-    # J W with J = [[fx/z, 0, -fx tx/z], [0, fy/z, -fy ty/z]] (tx, ty: clamped x/z, y/z): [N, 2, 3]
-    JW = (f * rz[:, None])[:, :, None] * (Wv[:2] - t[:, :, None] * Wv[2])
-    M = _quat_to_rotmat(quats) * scales[:, None, :]  # [N, 3, 3], Sigma = M M^T
-    A = torch.bmm(JW, M)  # [N, 2, 3]
-    cov = torch.bmm(A, A.transpose(1, 2))  # [N, 2, 2] = J W Sigma W^T J^T
-    ca, cb, cc = cov[:, 0, 0] + eps2d, cov[:, 0, 1], cov[:, 1, 1] + eps2d
-    rdet = 1.0 / (ca * cc - cb * cb)
-    conic = torch.stack([cc * rdet, -cb * rdet, ca * rdet], dim=-1)
-    return means2d, z, conic, torch.stack([ca, cb, cc], dim=-1), valid
-
-
 def _pixel_key_dtype(n_pixels: int) -> torch.dtype:
     # Sorting a small key is several times faster than sorting int64.
     return torch.int16 if n_pixels <= 32767 else torch.int32
@@ -190,6 +108,14 @@ def _pair_alpha(e: Tensor) -> Tensor:
     # (it is ~20x faster than torch.where on a CPU).
     below = torch.nextafter(torch.tensor(ALPHA_MIN, dtype=alpha.dtype), torch.tensor(0.0, dtype=alpha.dtype))
     return torch.nn.functional.threshold(alpha, float(below), 0.0)
+
+
+def _positions(rows: Tensor, n: int, dtype: torch.dtype) -> Tensor:
+    """[n] ``out[rows[i]] = i``, and ``len(rows)`` where no row points (``rows`` [m], int64, no repeats).
+    By ``scatter_``, which on a CPU is several times faster than index assignment."""
+    m = rows.numel()
+    return torch.full((n,), m, dtype=dtype, device=rows.device).scatter_(0, rows, torch.arange(m, dtype=dtype,
+                                                                                              device=rows.device))
 
 
 def _crow(counts: Tensor) -> Tensor:
@@ -290,7 +216,6 @@ def _footprints(geo, cov, valid, width: int, height: int):
     ny = (y1 - y0 + 1).clamp(min=0)
     vis = vis & (x1 >= x0) & (ny > 0)
     radii = torch.where(vis, torch.ceil(torch.maximum(ex, ey)), torch.zeros_like(ex)).to(torch.int32)
-
     return vis, r2, y0, ny, radii
 
 
@@ -381,8 +306,7 @@ def _build_pairs(geo, z, cov, valid, width, height, min_transmittance, want_medi
     key, perm = torch.sort(pid_u.to(_pixel_key_dtype(n_pix)), stable=True)
     pid = key.to(i32)
     rank = rank_u.index_select(0, perm)
-    by_rank = torch.empty(n_pairs, dtype=i32, device=dev)  # sorted position of each pair, listed grouped by Gaussian
-    by_rank[perm] = torch.arange(n_pairs, dtype=i32, device=dev)
+    by_rank = _positions(perm, n_pairs, i32)  # sorted position of each pair, listed grouped by Gaussian
     pix_crow = _segment_crow(pid, n_pix)
 
     alpha = _pair_alpha(ex.e_u).index_select(0, perm)
@@ -491,13 +415,15 @@ class _Composite(torch.autograd.Function):
       ``de/dlog o = 1``; summed per row of a Gaussian's footprint (dy is one per row, so the sums
       of ``de``, ``de dx`` and ``de dx^2`` over the row are all it takes), then per Gaussian.
 
-    Inputs: geo [M, 6] (packed, :func:`_pack_geometry`, visible Gaussians front to back) and
-    F [M, C]; the pairs ride along as a non-tensor argument.
+    Inputs: geo [N, 6] (packed, :func:`_pack_geometry`) and F [N, C] of all Gaussians, taken here in
+    the pairs' visible order; the pairs ride along as a non-tensor argument. The gradients go back to
+    index order by a gather (autograd's for a row selection is a serial scatter on a CPU).
     """
 
     @staticmethod
     def forward(ctx, geo: Tensor, F: Tensor, pairs: _Pairs) -> Tensor:
-        ctx.pairs = pairs  # everything the backward needs per pair (alpha, T, dx, ...) is in here
+        ctx.pairs, ctx.n = pairs, F.shape[0]  # everything the backward needs per pair (alpha, T, dx, ...)
+        F = F.index_select(0, pairs.order)
         ctx.save_for_backward(F)
         return _pixels_times(pairs, pairs.weight, F)
 
@@ -521,7 +447,9 @@ class _Composite(torch.autograd.Function):
             per_row = torch.stack([-(2.0 * qa * Sx + qb * dy * S0), -(qb * Sx + 2.0 * qc * dy * S0),
                                    Sxx, dy * Sx, dy * dy * S0, S0], dim=-1)
             d_geo = _segments_sum(p.rank_row_crow, p.row_rank, per_row)
-        return d_geo, d_F, None
+        at = _positions(p.order, ctx.n, p.order.dtype)  # row M of the padded gradients is 0: the Gaussians not visible
+        back = lambda d: None if d is None else torch.cat([d, d.new_zeros(1, d.shape[1])]).index_select(0, at)
+        return back(d_geo), back(d_F), None
 
 
 def rasterize(
@@ -567,13 +495,13 @@ def rasterize(
     ``T_i = prod_{j<i} (1 - a_j)``. Gradients reach means, quats, scales, opacities and features
     (not viewmat or K).
     """
-    _check_inputs(means, quats, scales, opacities, features, viewmat, K, width, height)
+    check_inputs(means, quats, scales, opacities, features, viewmat, K, width, height)
     dev, dt = means.device, means.dtype
     viewmat, K = viewmat.to(dt), K.to(dt)
     n_pix = width * height
     d = features.shape[1]
 
-    means2d, z, conic, cov, valid = _project(means, quats, scales, viewmat, K, width, height, near, eps2d)
+    means2d, z, conic, cov, valid = project(means, quats, scales, viewmat, K, width, height, near, eps2d)
     if means2d.requires_grad:
         means2d.retain_grad()
     geo = _pack_geometry(means2d, conic, opacities.to(dt))
@@ -581,8 +509,8 @@ def rasterize(
                          bool(median_depth))
 
     # Rows: the visible Gaussians front to back. Payload: features, depth and 1 (for alpha).
-    F = torch.cat([features.to(dt), z[:, None], torch.ones_like(z)[:, None]], dim=-1).index_select(0, pairs.order)
-    buf = _Composite.apply(geo.index_select(0, pairs.order), F, pairs)  # [HW, D + 2]
+    F = torch.cat([features.to(dt), z[:, None], torch.ones_like(z)[:, None]], dim=-1)
+    buf = _Composite.apply(geo, F, pairs)  # [HW, D + 2]
     feat_img, depth_img, alpha_img = buf.view(height, width, d + 2).split([d, 1, 1], dim=-1)
 
     med = None

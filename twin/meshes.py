@@ -4,8 +4,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import manifold3d as mf
 import numpy as np
 import trimesh
+from scipy.spatial import cKDTree
 
 from twin.deps import open3d
 from twin.imageio import write_png
@@ -44,8 +46,6 @@ def collapse_flat(mesh: trimesh.Trimesh, tolerance: float) -> trimesh.Trimesh:
     manifold3d (which keeps a closed mesh closed and its topology); each output vertex takes the colour
     of the nearest input vertex. A mesh manifold3d does not take as a closed manifold comes back
     unchanged (a copy)."""
-    import manifold3d as mf
-
     vertices = np.asarray(mesh.vertices, np.float32)
     try:
         solid = mf.Manifold(mf.Mesh(vert_properties=vertices, tri_verts=np.asarray(mesh.faces, np.uint32)))
@@ -58,8 +58,6 @@ def collapse_flat(mesh: trimesh.Trimesh, tolerance: float) -> trimesh.Trimesh:
     colours = None
     vc = getattr(mesh.visual, "vertex_colors", None)
     if vc is not None and len(vc) == len(vertices):
-        from scipy.spatial import cKDTree
-
         colours = np.asarray(vc)[cKDTree(vertices).query(v.astype(np.float32), workers=-1)[1]]
     return trimesh.Trimesh(v, np.asarray(out.tri_verts, np.int64), vertex_colors=colours, process=False)
 
