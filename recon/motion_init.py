@@ -120,11 +120,10 @@ class IcpClouds:
 
     def icp(self, init: np.ndarray, max_dist: float, iterations: int = 60) -> tuple[np.ndarray, float, float]:
         """Point-to-plane ICP from the (4,4) ``init`` in three rounds of shrinking correspondence distance
-        (4, 2, 1 x ``max_dist``, m), each until fitness and RMSE change by less than 1e-6 (relative) or
-        ``iterations``; (T, fitness, inlier RMSE) at ``max_dist``. Stopping at 1e-6 rather than 1e-8 moves
-        a registered part by ~5 um and 1e-4 deg and saves a third of the iterations."""
+        (4, 2, 1 x ``max_dist``, m), each until fitness and RMSE change by less than 1e-8 (relative) or
+        ``iterations``; (T, fitness, inlier RMSE) at ``max_dist``."""
         reg = open3d().pipelines.registration
-        crit = reg.ICPConvergenceCriteria(relative_fitness=1e-6, relative_rmse=1e-6, max_iteration=iterations)
+        crit = reg.ICPConvergenceCriteria(relative_fitness=1e-8, relative_rmse=1e-8, max_iteration=iterations)
         result = init
         for d in (max_dist * 4, max_dist * 2, max_dist):
             r = reg.registration_icp(self.a, self.b, d, result, reg.TransformationEstimationPointToPlane(), crit)
