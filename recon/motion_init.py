@@ -13,8 +13,10 @@ the one whose motion is closest to the identity.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
+from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
 from recon.correspondence import Matches
@@ -108,15 +110,29 @@ def part_clouds(views: dict[str, list[TrainView]], part: int, max_points: int = 
 
 
 class IcpClouds:
-    """Two point clouds made ready for point-to-plane ICP once: ``src`` (A,3) and ``dst`` (B,3) (m)
+    """Two point clouds made ready for registration once: ``src`` (A,3) and ``dst`` (B,3) (m)
     voxel-downsampled to ``voxel`` (m), ``dst``'s normals estimated. The motion hypotheses of a part
-    (dozens of starts against the same clouds) share one instead of redoing this per start."""
+    (dozens of starts against the same clouds) share one instead of redoing this per start.
+
+    Attributes: a, b: the open3d clouds; points_a (A',3), points_b (B',3), normals_b (B',3) as arrays;
+    tree: a KD-tree of points_b (made when first used)."""
 
     def __init__(self, src: np.ndarray, dst: np.ndarray, voxel: float):
         o3d = open3d()
         self.a = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(src)).voxel_down_sample(voxel)
         self.b = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(dst)).voxel_down_sample(voxel)
         self.b.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=voxel * 4, max_nn=30))
+        self.points_a, self.points_b = np.asarray(self.a.points), np.asarray(self.b.points)
+        self.normals_b = np.asarray(self.b.normals)
+
+    @cached_property
+    def tree(self) -> cKDTree:
+        return cKDTree(self.points_b)
+
+    def fitness(self, T: np.ndarray, max_dist: float) -> tuple[float, float]:
+        """Fraction of the downsampled ``src`` moved by the (4,4) ``T`` within ``max_dist`` (m) of the
+        downsampled ``dst``, and their RMSE (m) (:func:`_inliers`)."""
+        return _inliers(self.tree, self.points_a @ T[:3, :3].T + T[:3, 3], max_dist)
 
     def icp(self, init: np.ndarray, max_dist: float, iterations: int = 60) -> tuple[np.ndarray, float, float]:
         """Point-to-plane ICP from the (4,4) ``init`` in three rounds of shrinking correspondence distance
@@ -402,8 +418,6 @@ def pick_motion(results, src, dst, colours, canonical, other, max_dist, tie: Tie
     if len(near) == 1:
         return near[0]
     if colours is not None and len(colours.get(canonical, [])) == len(src):
-        from scipy.spatial import cKDTree
-
         tree = cKDTree(dst)
         scored = []
         for T, fit, rmse in near:
@@ -414,18 +428,6 @@ def pick_motion(results, src, dst, colours, canonical, other, max_dist, tie: Tie
         best_err = min(e for e, _ in scored)
         near = [r for e, r in scored if e <= best_err * 1.1 + 1e-4]
     return min(near, key=lambda r: geodesic_angle(r[0][:3, :3], np.eye(3)))
-
-
-def _downsampled_pair(src: np.ndarray, dst: np.ndarray, voxel: float):
-    """(A,3) ``src`` and (B,3) ``dst`` voxel-downsampled, (B,3) normals of ``dst`` and its KD-tree."""
-    from scipy.spatial import cKDTree
-
-    o3d = open3d()
-    a = np.asarray(o3d.geometry.PointCloud(o3d.utility.Vector3dVector(src)).voxel_down_sample(voxel).points)
-    bp = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(dst)).voxel_down_sample(voxel)
-    bp.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=voxel * 4, max_nn=30))
-    b, nb = np.asarray(bp.points), np.asarray(bp.normals)
-    return a, b, nb, cKDTree(b)
 
 
 def _shrinking(max_dist: float, iters: int) -> list[float]:
@@ -447,7 +449,8 @@ def translation_fit(src: np.ndarray, dst: np.ndarray, t0: np.ndarray, max_dist: 
     Each step solves the 3x3 normal equations of sum ((p + t - q) . n_q)^2 over the nearest pairs,
     which constrains motion along flat faces as well as across them.
     """
-    a, b, nb, tree = _downsampled_pair(src, dst, voxel)
+    c = IcpClouds(src, dst, voxel)
+    a, b, nb, tree = c.points_a, c.points_b, c.normals_b, c.tree
     t = np.asarray(t0, float).copy()
     for d in _shrinking(max_dist, iters):
         dist, idx = tree.query(a + t, distance_upper_bound=d, workers=-1)
@@ -483,7 +486,8 @@ def hinge_fit(src: np.ndarray, dst: np.ndarray, R0: np.ndarray, T0: np.ndarray, 
     Returns: R (3,3), T (3,), the fraction of the downsampled ``src`` within ``max_dist`` (m) of
     ``dst`` and their RMSE (m).
     """
-    a, b, nb, tree = _downsampled_pair(src, dst, voxel)
+    c = IcpClouds(src, dst, voxel)
+    a, b, nb, tree = c.points_a, c.points_b, c.normals_b, c.tree
     p, _ = hinge_axis(R0, T0)
     R = R0.copy()
     for d in _shrinking(max_dist, iters):

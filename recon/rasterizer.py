@@ -40,9 +40,9 @@ from typing import NamedTuple, Optional
 import torch
 from torch import Tensor
 
-from recon.projection import FOV_CLAMP, check_inputs, fov_limits, project
+from recon.projection import check_inputs, project
 
-__all__ = ["RenderOutput", "rasterize", "ALPHA_MIN", "ALPHA_MAX", "FOV_CLAMP", "fov_limits"]
+__all__ = ["RenderOutput", "rasterize", "ALPHA_MIN", "ALPHA_MAX"]
 
 #: Pairs with alpha below this are dropped (3DGS).
 ALPHA_MIN = 1.0 / 255.0

@@ -16,7 +16,8 @@ import math
 import torch
 from torch import Tensor
 
-from recon.rasterizer import ALPHA_MAX, ALPHA_MIN, RenderOutput, fov_limits
+from recon.projection import fov_limits
+from recon.rasterizer import ALPHA_MAX, ALPHA_MIN, RenderOutput
 
 __all__ = ["rasterize_reference"]
 

@@ -19,7 +19,7 @@ import torch
 from recon.data import TrainView, backproject
 from recon.gaussians import ArticulatedGaussians, rotmat_to_quat
 from recon.correspondence import Matches
-from recon.motion_init import FreeSpace, IcpClouds, TieBreak, half_turns, icp, pick_motion, translation_fit, turn_deg
+from recon.motion_init import FreeSpace, IcpClouds, TieBreak, half_turns, pick_motion, translation_fit, turn_deg
 from twin.geometry import geodesic_angle
 from recon.rasterizer import rasterize
 
@@ -87,16 +87,17 @@ def refine_motions(model: ArticulatedGaussians, views: dict[str, list[TrainView]
         # at extent/400 ~0.03 deg on 128 px captures).
         for vx in (voxel, voxel / 2):
             md = 2 * vx
-            fit0, rmse0 = _fitness(src, dst, T1, md, vx)
+            pair = IcpClouds(src, dst, vx)
+            fit0, rmse0 = pair.fitness(T1, md)
             if bool(model.prismatic[k]):
                 # forward and backward fits averaged: partial overlap biases each the opposite way
                 fit, rmse, tf = translation_fit(src, dst, T1[:3, 3], md, vx)
                 _, _, tb = translation_fit(dst, src, -T1[:3, 3], md, vx)
                 Tn = np.eye(4)
                 Tn[:3, 3] = (tf - tb) / 2
-                fit, rmse = _fitness(src, dst, Tn, md, vx)
+                fit, rmse = pair.fitness(Tn, md)
             else:
-                Tn, fit, rmse = icp(src, dst, T1, md, vx)
+                Tn, fit, rmse = pair.icp(T1, md)
             # ICP from a close start is reliable; refuse it only if it lost much of the part's overlap.
             if fit >= 0.95 * fit0:
                 T1 = Tn
@@ -153,16 +154,3 @@ def _mirror_check(src: np.ndarray, dst: np.ndarray, T0: np.ndarray, others: np.n
     a0, a1 = turn_deg(T0), turn_deg(T)
     return T, (f"learned motion ({a0:.1f} deg) replaced by its mirror ({a1:.1f} deg, ICP fitness {fit:.3f}): "
                f"the matches, the free space along its path or the hinge's attachment contradict it")
-
-
-def _fitness(src: np.ndarray, dst: np.ndarray, T: np.ndarray, max_dist: float, voxel: float) -> tuple[float, float]:
-    from scipy.spatial import cKDTree
-
-    from twin.deps import open3d
-
-    o3d = open3d()
-    a = np.asarray(o3d.geometry.PointCloud(o3d.utility.Vector3dVector(src)).voxel_down_sample(voxel).points)
-    b = np.asarray(o3d.geometry.PointCloud(o3d.utility.Vector3dVector(dst)).voxel_down_sample(voxel).points)
-    d, _ = cKDTree(b).query(a @ T[:3, :3].T + T[:3, 3], distance_upper_bound=max_dist, workers=-1)
-    ok = np.isfinite(d)
-    return float(ok.mean()), float(np.sqrt(np.mean(d[ok] ** 2))) if ok.any() else float("inf")
