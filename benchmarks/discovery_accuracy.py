@@ -27,7 +27,7 @@ import numpy as np
 # This tree's own code first, ahead of an installed (editable) copy: run from a `git archive`
 # snapshot, the benchmark must measure the snapshot, not the working tree it was taken from.
 sys.path[:0] = [str(Path(__file__).resolve().parents[1]), str(Path(__file__).resolve().parent)]
-from recon.labels import score_labels as score  # noqa: E402
+from recon.parts.labels import score_labels as score  # noqa: E402
 import common  # noqa: E402
 import heldout  # noqa: E402
 
@@ -80,7 +80,7 @@ def end_to_end(objects: list[tuple[str, int]], work: Path) -> list[str]:
 
 def score_object(job: tuple[heldout.PoolItem, tuple[str, ...]]) -> list[dict]:
     """The discovery paths ``modes`` on one object, scored against its consistent labels."""
-    from recon.discovery import part_labels_for
+    from recon.parts import part_labels_for
     from twin.capture import STATES, load_capture
 
     item, modes = job

@@ -46,7 +46,8 @@ def main(argv=None) -> int:
     ap.add_argument("--cover", action="store_true", help="print the cover's candidates too")
     args = ap.parse_args(argv)
 
-    import recon.motion_parts as mp
+    import recon.parts.motion as mp
+    import recon.parts.selection as sp
     from twin.capture import STATES, load_capture
     from twin.geometry import geodesic_angle
 
@@ -87,8 +88,8 @@ def main(argv=None) -> int:
                 np.add.at(c, (labels[s], g[s]), 1)
                 print(f"  {tag}, {s}: rows labels, columns true parts\n{c}")
 
-        select, cover, split, needed = mp._select, mp._cover, mp.split_disconnected, mp._needed
-        refit_labelled = mp._Scene.refit_labelled
+        select, cover, split, needed = sp.select, sp.cover, mp.split_disconnected, sp.needed
+        refit_labelled = sp.refit_labelled
 
         def traced_select(scene, models):
             fits(scene, models, "selection in")
@@ -96,8 +97,8 @@ def main(argv=None) -> int:
             fits(scene, out, "selection out")
             return out
 
-        def traced_refit(self, m, sel):
-            new = refit_labelled(self, m, sel)
+        def traced_refit(scene, m, sel):
+            new = refit_labelled(scene, m, sel)
             if new is not m:
                 print(f"     refit {name(m)} -> {name(new)}")
             return new
@@ -113,11 +114,14 @@ def main(argv=None) -> int:
             confusion(scene, out, n, "after split")
             return out, n
 
-        mp._select, mp.split_disconnected = traced_select, traced_split
+        # Each stage's functions are looked up in the module that calls them.
+        sp.select = mp.select = traced_select
+        mp.split_disconnected = traced_split
         if args.rounds:
-            mp._Scene.refit_labelled, mp._needed = traced_refit, traced_needed
+            sp.refit_labelled = mp.refit_labelled = traced_refit
+            sp.needed = traced_needed
         if args.cover:
-            mp._cover = lambda scene, cands: (fits(scene, cands, "cover candidates"), cover(scene, cands))[1]
+            sp.cover = lambda scene, cands: (fits(scene, cands, "cover candidates"), cover(scene, cands))[1]
         found = mp.discover_parts(cap)
         print(f"parts found: {found.n_parts} (true {args.parts})")
     return 0

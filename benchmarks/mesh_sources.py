@@ -32,7 +32,7 @@ def main(argv=None) -> int:
     import recon.pipeline as pipeline
     from recon.config import ReconConfig
     from recon.evaluate import evaluate
-    from recon.labels import labels_from_capture
+    from recon.parts.labels import labels_from_capture
     from twin.app.bench import machine
     from twin.capture import load_capture
     from twin.model import Twin

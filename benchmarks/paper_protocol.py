@@ -81,7 +81,7 @@ def time_paper(cap_dir: Path, counts: list[int], steps: int, device: str, seed: 
     import torch
 
     from recon.config import ReconConfig
-    from recon.labels import labels_from_capture
+    from recon.parts.labels import labels_from_capture
     from recon.pipeline import new_trainer, prepare
     from twin.app import pipeline
 

@@ -8,7 +8,7 @@ import cv2
 import numpy as np
 import torch
 
-from recon.labels import PartLabels
+from recon.parts.labels import PartLabels
 from twin.camera import Camera
 from twin.capture import STATES, Capture
 

@@ -1,7 +1,7 @@
 """``twin reconstruct``: from a two-state RGB-D capture and part labels to a twin (GaussianArt on a CPU).
 
 Never reads ground truth: it takes a :class:`twin.capture.Capture` (loaded without ``gt/``) and a
-:class:`recon.labels.PartLabels`; the number of parts comes from the labels.
+:class:`recon.parts.PartLabels`; the number of parts comes from the labels.
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ from recon.correspondence import Matches, locality_filter, match_states
 from recon.data import TrainView, backproject, camera_normals, training_views
 from recon.gaussians import ArticulatedGaussians
 from recon.joints import extract_joint, observed_limits
-from recon.labels import PartLabels, labels_from_capture
+from recon.parts.labels import PartLabels, labels_from_capture
 from recon.mesh import fuse_part_meshes, observed_surface
 from recon.poses import correction_size
 from recon.motion_init import FreeSpace, PartMotion, choose_static, estimate_part_motion, part_clouds

@@ -4,9 +4,9 @@ path `twin reconstruct` takes by what the capture holds."""
 import numpy as np
 import pytest
 
-from recon.discovery import part_labels_for
-from recon.labels import score_labels
-from recon.mask_consistency import drop_merged_masks, label_view, merge_unseen_together
+from recon.parts import part_labels_for, score_labels
+from recon.parts.consistency import drop_merged_masks, label_view, merge_unseen_together
+from recon.parts.turns import polish_turn, ridge_scan
 from twin.capture import load_capture
 
 
@@ -121,7 +121,7 @@ def test_no_masks_finds_the_moving_part_from_motion(make_capture):
 
 
 def test_a_small_part_one_state_shows_is_joined_to_its_neighbour():
-    from recon.mask_consistency import absorb_one_state_fragments
+    from recon.parts.consistency import absorb_one_state_fragments
 
     class FakeView:  # a 1 x 20 strip of pixels at x = 0..19 cm
         def points(self, mask):
@@ -151,7 +151,7 @@ def test_region_growing_follows_texture_where_geometry_fits_both_motions():
     # sliding along itself): seeds of motion 0 at the left end, of motion 1 at the right end. Motion
     # 0 carries the texture onto a different texture over the right 70 %, so motion 1 must win
     # there although motion 0's seed is nearer to the middle.
-    from recon.motion_parts import _grow
+    from recon.parts.growing import grow
 
     M = 100
     x = np.arange(M, dtype=float) * 0.003
@@ -162,17 +162,17 @@ def test_region_growing_follows_texture_where_geometry_fits_both_motions():
     seeds = np.zeros((M, 2), bool)
     seeds[0, 0] = seeds[M - 1, 1] = True
     texture = np.zeros((M, 2))
-    labels, reached = _grow(cost, contra, seeds, nbr, dist, texture)
+    labels, reached = grow(cost, contra, seeds, nbr, dist, texture)
     assert reached.all() and (labels[:50] == 0).all() and (labels[50:] == 1).all()  # the plain race
     texture[30:, 0] = 0.1
-    labels, _ = _grow(cost, contra, seeds, nbr, dist, texture)
+    labels, _ = grow(cost, contra, seeds, nbr, dist, texture)
     assert (labels[:30] == 0).all() and (labels[35:] == 1).all(), labels
     # A point that motion 1 contradicts (it lands in free space) is not reached by it.
     contra[60:, 1] = True
     contra[:, 0] = False
     seeds[M - 1, 1] = False
     seeds[40, 1] = True
-    labels, _ = _grow(cost, contra, seeds, nbr, dist, np.zeros((M, 2)))
+    labels, _ = grow(cost, contra, seeds, nbr, dist, np.zeros((M, 2)))
     assert (labels[60:] == 0).all()
 
 
@@ -180,7 +180,9 @@ def test_region_growing_stops_at_a_colour_edge():
     # The same strip, both motions fitting everywhere and no texture term: motion 1's seed is at the
     # right end, but the points right of a colour edge at 30 % are reached from motion 0's side
     # only across it, so the race is decided at the colour edge instead of the middle.
-    from recon.motion_parts import COLOUR_EDGE, _edge_weights, _grow
+    from recon.parts.config import MotionConfig
+    from recon.parts.evidence import edge_lengths
+    from recon.parts.growing import grow
 
     M = 100
     pts = np.c_[np.arange(M) * 0.003, np.zeros((M, 2))]
@@ -189,14 +191,14 @@ def test_region_growing_stops_at_a_colour_edge():
     normals = np.tile([0.0, 0.0, 1.0], (M, 1))
     colour = np.arange(M) >= 30
     edge = colour[nbr[:, 1:]] != colour[:, None]
-    assert COLOUR_EDGE > 0
-    w = _edge_weights(nbr, dist, normals, edge)
+    assert MotionConfig().colour_edge > 0
+    w = edge_lengths(nbr, dist, normals, edge)
     seeds = np.zeros((M, 2), bool)
     seeds[0, 0] = seeds[M - 1, 1] = True
     cost, contra, texture = np.zeros((M, 2)), np.zeros((M, 2), bool), np.zeros((M, 2))
-    labels, _ = _grow(cost, contra, seeds, nbr[:, 1:], w, texture)
+    labels, _ = grow(cost, contra, seeds, nbr[:, 1:], w, texture)
     assert (labels[:30] == 0).all() and (labels[30:] == 1).all(), labels
-    labels, _ = _grow(cost, contra, seeds, nbr[:, 1:], _edge_weights(nbr, dist, normals, np.zeros_like(edge)), texture)
+    labels, _ = grow(cost, contra, seeds, nbr[:, 1:], edge_lengths(nbr, dist, normals, np.zeros_like(edge)), texture)
     assert (labels[:45] == 0).all() and (labels[55:] == 1).all()  # without the edge: the plain race
 
 
@@ -205,7 +207,7 @@ def test_a_face_seen_at_a_grazing_angle_is_not_seen_through_but_free_space_is():
     # on it that fall between pixel centres differ from their pixel's depth by more than the
     # 1-cm tolerance, yet the view sees them in place. Points 10 cm in front of it, and past the
     # object's silhouette, are free space.
-    from recon.motion_parts import free_space_votes
+    from recon.parts.evidence import free_space_votes
     from twin.camera import Camera
     from twin.capture import View
 
@@ -241,7 +243,8 @@ def test_matches_outvote_a_motion_only_for_one_that_fits_its_region():
 
     from recon.correspondence import Matches
     from recon.motion_init import PartMotion
-    from recon.motion_parts import IDENTITY, _outvoted
+    from recon.parts.evidence import IDENTITY
+    from recon.parts.selection import outvoted
 
     rng = np.random.default_rng(4)
     base = _plate([0, 0, -0.3], 0.6, 4000, rng, 2)
@@ -266,7 +269,7 @@ def test_matches_outvote_a_motion_only_for_one_that_fits_its_region():
             ([IDENTITY, door_turn, turn(26.0)], far_edge, far_edge @ door_turn.R.T + door_turn.T, 2)):
         scene = _scene(start, end)
         scene.matches = Matches(p, q, np.zeros(len(p), int), np.zeros(len(p), int))
-        assert _outvoted(scene, motions, labels) == out
+        assert outvoted(scene, motions, labels) == out
 
 
 def _plate(centre, size, n, rng, normal_axis):
@@ -277,12 +280,12 @@ def _plate(centre, size, n, rng, normal_axis):
 
 
 def _scene(start, end, rgb=None, eyes=None):
-    from recon.motion_parts import _Scene
+    from recon.parts.evidence import Scene
     from recon.correspondence import Matches
 
     z = np.zeros((0, 3))
     rgb = rgb or {s: np.full((len(c), 3), 0.5) for s, c in (("start", start), ("end", end))}
-    return _Scene({"start": start, "end": end}, rgb, {"start": [], "end": []}, tol=0.01, match_tol=0.015,
+    return Scene({"start": start, "end": end}, rgb, {"start": [], "end": []}, tol=0.01, match_tol=0.015,
                   extent=1.0, min_size=200, matches=Matches(z, z, np.zeros(0, int), np.zeros(0, int)), eyes=eyes)
 
 
@@ -303,9 +306,9 @@ def test_a_slab_shifted_by_its_thickness_lands_on_the_back_of_its_faces():
     front = big & (clouds["start"][:, 1] > 0)  # the face the shift moves onto the back face's plane
     shifted = clouds["start"] + np.array([0.0, -0.02, 0.0])
     n = scene.facing["start"]
-    assert (scene._landing("end", clouds["start"], n)[0] < scene.fit_tol).mean() > 0.95
-    assert (scene._landing("end", shifted)[0][front] < scene.fit_tol).mean() > 0.9
-    assert (scene._landing("end", shifted, n)[0][front] < scene.fit_tol).mean() < 0.05
+    assert (scene.landing("end", clouds["start"], n)[0] < scene.fit_tol).mean() > 0.95
+    assert (scene.landing("end", shifted)[0][front] < scene.fit_tol).mean() > 0.9
+    assert (scene.landing("end", shifted, n)[0][front] < scene.fit_tol).mean() < 0.05
 
 
 def test_a_flat_door_turn_a_few_degrees_off_is_polished_onto_its_turn():
@@ -330,13 +333,13 @@ def test_a_flat_door_turn_a_few_degrees_off_is_polished_onto_its_turn():
     pivot = line + np.array([0.01, 0.0, 0.0])
     off = PartMotion(R0, pivot - R0 @ pivot, 0.0, 0.0, 0)
     sel = {s: np.r_[np.zeros(len(base), bool), np.ones(6000, bool)] for s in ("start", "end")}
-    got = scene.polish_turn(off, sel)
+    got = polish_turn(scene, off, sel)
     assert scene.soft_fit(got, sel) > scene.soft_fit(off, sel) + 1000
     assert abs(got.angle_deg - 30.0) < 0.5, got.angle_deg
     edge = np.array([0.4, 0.0, 0.3])
     assert np.linalg.norm(got.R @ edge + got.T - R @ edge) < 0.003
     assert abs(got.T @ hinge_axis(got.R, got.T)[1]) < 1e-9  # still a turn about a line
-    assert scene.polish_turn(got, sel) is got  # at its best: nothing to gain, kept as it is
+    assert polish_turn(scene, got, sel) is got  # at its best: nothing to gain, kept as it is
 
 
 def test_the_polish_starts_from_the_best_line_along_the_door_s_flat_ridge():
@@ -362,18 +365,19 @@ def test_the_polish_starts_from_the_best_line_along_the_door_s_flat_ridge():
         return -(np.exp(-(shift @ shift) / 0.003 ** 2) + 2 * np.exp(-((shift - target) @ (shift - target)) / 0.003 ** 2))
 
     scene = _scene(pts, pts)
-    x = scene._ridge_scan(loss, -loss(np.zeros(5)), pts, fits, R, u, e1, e2)
+    x = ridge_scan(scene, loss, -loss(np.zeros(5)), pts, fits, R, u, e1, e2)
     assert -loss(x) > 1.5, (x, -loss(x))  # on the true line's peak (within 2 mm of slide), not the first
     assert np.all(x[:3] == 0)  # the scan moves the line only; the turn stays
     flat = lambda x: -np.exp(-(x[3:] @ x[3:]) / 0.01 ** 2)  # nothing better along the ridge: stay
-    assert np.all(scene._ridge_scan(flat, -flat(np.zeros(5)), pts, fits, R, u, e1, e2) == 0)
+    assert np.all(ridge_scan(scene, flat, -flat(np.zeros(5)), pts, fits, R, u, e1, e2) == 0)
 
 
 def test_cover_keeps_two_drawers_apart_that_a_blurred_motion_fits_within_tolerance():
     # Two drawer fronts slide out along x by 94 and 82 mm; a motion of 88 mm lies within the
     # consistency tolerance of both. The greedy cover must still take both precise motions.
     from recon.motion_init import PartMotion
-    from recon.motion_parts import IDENTITY, _cover
+    from recon.parts.evidence import IDENTITY
+    from recon.parts.selection import cover
 
     rng = np.random.default_rng(0)
     base = _plate([0, 0, -0.3], 0.6, 4000, rng, 2)
@@ -384,7 +388,7 @@ def test_cover_keeps_two_drawers_apart_that_a_blurred_motion_fits_within_toleran
     assert scene.fit_tol < 0.01  # calibrated on the static points, below the 12 mm between the drawers
     move = lambda t: PartMotion(np.eye(3), np.array([t, 0, 0]), 0.0, 0.0, 0)
     blur, a, b = move(0.088), move(0.094), move(0.082)
-    chosen = _cover(scene, [IDENTITY, blur, a, b])
+    chosen = cover(scene, [IDENTITY, blur, a, b])
     assert any(m is a for m in chosen) and any(m is b for m in chosen), [m.T for m in chosen]
 
 
@@ -393,7 +397,7 @@ def _two_fronts(rng, gap_y):
     along x: (start, end) points, (M,) labels (base 0, fronts 1), the two motions and the fronts'
     ``moved`` flags."""
     from recon.motion_init import PartMotion
-    from recon.motion_parts import IDENTITY
+    from recon.parts.evidence import IDENTITY
 
     base = _plate([0, 0, -0.3], 0.6, 4000, rng, 2)
     fa, fb = _plate([0.3, -gap_y, 0], 0.15, 1500, rng, 0), _plate([0.3, gap_y, 0], 0.15, 1500, rng, 0)
@@ -412,7 +416,7 @@ def _fronts_apart(labels):
 
 
 def test_parts_with_one_motion_are_split_where_their_surfaces_do_not_touch():
-    from recon.motion_parts import split_disconnected
+    from recon.parts.splitting import split_disconnected
 
     rng = np.random.default_rng(1)
     start, end, lab, motions, moved = _two_fronts(rng, 0.2)
@@ -432,7 +436,7 @@ def test_fragments_of_a_split_label_join_the_part_they_lie_next_to():
     # Two fronts far apart under one motion, and a few dozen points 5 cm past the smaller one's
     # edge (a strip of its side, cut off by a sampling hole): too few to be a part, they belong to
     # the front next to them, not to the larger front that keeps the label.
-    from recon.motion_parts import split_disconnected
+    from recon.parts.splitting import split_disconnected
 
     rng = np.random.default_rng(3)
     start, end, lab, motions, moved = _two_fronts(rng, 0.2)
@@ -452,7 +456,7 @@ def test_fragments_of_a_split_label_join_the_part_they_lie_next_to():
 def test_parts_with_one_motion_are_split_where_their_colour_changes():
     # Two drawer fronts that touch and open by the same amount: one motion, one connected surface.
     # Their colours differ, so they are two parts; the same fronts in one colour stay one.
-    from recon.motion_parts import split_disconnected
+    from recon.parts.splitting import split_disconnected
 
     rng = np.random.default_rng(2)
     start, end, lab, motions, moved = _two_fronts(rng, 0.075)
@@ -498,7 +502,8 @@ def test_refit_on_a_label_holding_two_drawers_keeps_the_motion_of_the_one_that_h
     # Drawers slide 100 and 107 mm along x. A label holding all of the first and a third as many
     # points of the second: plain ICP settles between the two; the scored refit keeps the first.
     from recon.motion_init import PartMotion
-    from recon.motion_parts import STATES
+    from twin.capture import STATES
+    from recon.parts.turns import refit, refit_labelled
 
     rng = np.random.default_rng(1)
     base = _plate([0, 0, -0.3], 0.8, 4000, rng, 2)
@@ -508,15 +513,17 @@ def test_refit_on_a_label_holding_two_drawers_keeps_the_motion_of_the_one_that_h
     scene = _scene(start, end)
     m = PartMotion(np.eye(3), np.array([0.100, 0, 0]), 0.0, 0.0, 0)
     sel = {s: np.r_[np.zeros(4000, bool), np.ones(4000, bool)] for s in STATES}
-    plain = scene.refit(m, start[sel["start"]], end[sel["end"]])
-    scored = scene.refit_labelled(m, sel)
+    plain = refit(scene, m, start[sel["start"]], end[sel["end"]])
+    scored = refit_labelled(scene, m, sel)
     assert np.abs(plain.T - m.T).max() > 0.001, plain.T  # the blur this guards against
     assert np.abs(scored.T - m.T).max() < 0.0005 and scored.angle_deg < 0.05, scored.T
 
 
 def test_motions_no_point_tells_apart_are_one_and_a_door_two_degrees_off_is_not():
     from recon.motion_init import PartMotion
-    from recon.motion_parts import IDENTITY, _distinct, _needed, STATES
+    from recon.parts.evidence import IDENTITY
+    from recon.parts.selection import distinct, needed
+    from twin.capture import STATES
     from scipy.spatial.transform import Rotation
 
     rng = np.random.default_rng(2)
@@ -532,14 +539,14 @@ def test_motions_no_point_tells_apart_are_one_and_a_door_two_degrees_off_is_not(
     start = np.vstack([base, door])
     end = np.vstack([base, door @ a.R.T + a.T])
     scene = _scene(start, end)
-    assert len(_distinct(scene, [IDENTITY, a, a2])) == 2
-    assert len(_distinct(scene, [IDENTITY, a, b])) == 3
+    assert len(distinct(scene, [IDENTITY, a, a2])) == 2
+    assert len(distinct(scene, [IDENTITY, a, b])) == 3
     lab = {s: np.r_[np.zeros(4000, int), np.ones(3000, int)] for s in STATES}
     lab_b = {s: np.r_[np.zeros(4000, int), np.full(1500, 1), np.full(1500, 2)] for s in STATES}
     # The door's points lose nothing to a motion a twentieth of a degree off; half of them lose
     # their fit to one 2 degrees off (the far half misses by over a centimetre).
-    assert _needed(scene, [IDENTITY, a, a2], lab_b)[2] < scene.min_size / 2
-    assert _needed(scene, [IDENTITY, a, b], lab)[1] > scene.min_size
+    assert needed(scene, [IDENTITY, a, a2], lab_b)[2] < scene.min_size / 2
+    assert needed(scene, [IDENTITY, a, b], lab)[1] > scene.min_size
 
 
 def test_a_turn_that_screws_along_its_axis_is_made_a_hinge_and_a_hinge_is_kept():
@@ -547,20 +554,20 @@ def test_a_turn_that_screws_along_its_axis_is_made_a_hinge_and_a_hinge_is_kept()
     # along its axis (what carries a door onto an identical door above it) loses the shift and
     # keeps where the line is; a 2-cm shift (an axis fitted a degree off) is kept.
     from recon.motion_init import PartMotion
-    from recon.motion_parts import _hinged
+    from recon.parts.turns import hinged
     from scipy.spatial.transform import Rotation
 
     R = Rotation.from_rotvec(np.radians(26.0) * np.array([0.0, 0.6, 0.8])).as_matrix()
     pivot = np.array([0.3, -0.2, 0.1])
     door = PartMotion(R, pivot - R @ pivot, 0.0, 0.0, 0)
-    assert _hinged(door, 0.1) is door
+    assert hinged(door, 0.1, 5.0) is door
     screw = PartMotion(R, door.T + 0.3 * np.array([0.0, 0.6, 0.8]), 0.0, 0.0, 0)
-    fixed = _hinged(screw, 0.1)
+    fixed = hinged(screw, 0.1, 5.0)
     assert np.allclose(fixed.R, R) and np.allclose(fixed.T, door.T, atol=1e-9), (fixed.T, door.T)
     noisy = PartMotion(R, door.T + 0.02 * np.array([0.0, 0.6, 0.8]), 0.0, 0.0, 0)
-    assert _hinged(noisy, 0.1) is noisy  # an axis's noise, not a screw
+    assert hinged(noisy, 0.1, 5.0) is noisy  # an axis's noise, not a screw
     slide = PartMotion(np.eye(3), np.array([0.0, 0.0, 0.2]), 0.0, 0.0, 0)
-    assert _hinged(slide, 0.1) is slide  # a slide is not a turn
+    assert hinged(slide, 0.1, 5.0) is slide  # a slide is not a turn
 
 
 def test_a_slide_off_its_neighbours_direction_is_snapped_where_its_sides_say_so():
@@ -568,7 +575,8 @@ def test_a_slide_off_its_neighbours_direction_is_snapped_where_its_sides_say_so(
     # 8 mm sideways, which its front fits but its sides do not. Its neighbour's slide along x gives
     # the direction. A drawer that really slides 4.5 degrees off keeps its own direction.
     from recon.motion_init import PartMotion
-    from recon.motion_parts import STATES, _parallel
+    from recon.parts.selection import parallel
+    from twin.capture import STATES
 
     rng = np.random.default_rng(3)
     base = _plate([0, 0, -0.3], 0.8, 4000, rng, 2)
@@ -579,20 +587,21 @@ def test_a_slide_off_its_neighbours_direction_is_snapped_where_its_sides_say_so(
     found = PartMotion(np.eye(3), off, 0.0, 0.0, 0)
     for truth in (np.array([0.1, 0.0, 0.0]), off):
         scene = _scene(np.vstack([base, drawer]), np.vstack([base, drawer + truth]))
-        out = _parallel(scene, found, [neighbour], sel)
+        out = parallel(scene, found, [neighbour], sel)
         if truth[1] == 0:
             assert abs(out.T[1]) < 1e-9 and abs(out.T[0] - 0.1 * np.cos(np.radians(4.5))) < 1e-9, out.T
         else:
             assert out is found, out.T
     rotated = PartMotion(np.eye(3), np.array([0.0, 0.1, 0.0]), 0.0, 0.0, 0)  # 90 degrees off: not tried
-    assert _parallel(scene, rotated, [neighbour], sel) is rotated
+    assert parallel(scene, rotated, [neighbour], sel) is rotated
 
 
 def test_a_piece_another_motion_fits_clearly_better_takes_its_label():
     # Two fronts apart, both in the label of a 10-cm slide; the second really slides 14 cm and its
     # motion is in the set: it takes that label. A base plate the identity fits is left alone.
     from recon.motion_init import PartMotion
-    from recon.motion_parts import IDENTITY, reassign_pieces
+    from recon.parts.evidence import IDENTITY
+    from recon.parts.splitting import reassign_pieces
 
     rng = np.random.default_rng(4)
     start, _, lab, motions, _ = _two_fronts(rng, 0.2)
@@ -615,7 +624,7 @@ def test_a_seed_may_rule_a_motion_out_where_its_points_land_in_the_other_state()
     # slide (2) carries them into free space; the shorter one (0) carries them behind the front,
     # hidden, and is contradicted only at the points they land on in the other state (the end
     # pose moved back lands in front of the start pose). That rules it out too.
-    from recon.motion_parts import _seeds
+    from recon.parts.growing import seeds as find_seeds
 
     M, K = 50, 3
     cost = np.tile([0.014, 0.001, 0.008], (M, 1))
@@ -624,12 +633,12 @@ def test_a_seed_may_rule_a_motion_out_where_its_points_land_in_the_other_state()
     land = np.tile(np.arange(M)[:, None], (1, K))
     nbr = np.stack([(np.arange(M) + d) % M for d in (1, 2, 3, 4)], 1)
     hidden = np.zeros((M, K), bool)
-    assert not _seeds(cost, contra, land, hidden, nbr, tol=0.003).any()
+    assert not find_seeds(cost, contra, land, hidden, nbr, tol=0.003).any()
     seen = hidden.copy()
     seen[:, 0] = True
-    seeds = _seeds(cost, contra, land, seen, nbr, tol=0.003)
+    seeds = find_seeds(cost, contra, land, seen, nbr, tol=0.003)
     assert seeds[:, 1].all() and not seeds[:, [0, 2]].any()
     # The partner's contradiction of the point's own motion does not stand in for another's.
     own = hidden.copy()
     own[:, 1] = True
-    assert not _seeds(cost, contra, land, own, nbr, tol=0.003).any()
+    assert not find_seeds(cost, contra, land, own, nbr, tol=0.003).any()

@@ -18,9 +18,6 @@ ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("twin", "recon", "export", "sim_tests")
 MAX_MODULE_LINES = 600
 MAX_FUNCTION_LINES = 80
-# The part-label stage is restructured by its own issue (robust parts and motions, into recon/parts/);
-# until it lands its module (1,045 lines) is not held to the module-size rule; its functions are.
-MODULE_SIZE_EXEMPT = {"recon/motion_parts.py"}
 
 ALLOWED = {
     "ground": {"ground"},
@@ -83,7 +80,7 @@ def test_modules_and_functions_stay_small():
     bad = []
     for rel, _, tree in modules():
         n = len((ROOT / rel).read_text().splitlines())
-        if n > MAX_MODULE_LINES and rel not in MODULE_SIZE_EXEMPT:
+        if n > MAX_MODULE_LINES:
             bad.append(f"{rel}: {n} lines (at most {MAX_MODULE_LINES})")
         for node in ast.walk(tree):
             if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):

@@ -37,7 +37,7 @@ class Reconstructed:
     ``train_log.json`` written beside the twin) and the wall time in seconds."""
 
     twin: Twin
-    labels: object  # recon.labels.PartLabels
+    labels: object  # recon.parts.PartLabels
     log: dict
     seconds: float
 
@@ -113,18 +113,19 @@ def write_corrected_capture(capture: Capture, log: dict, out: str | Path) -> Pat
     return out
 
 
-def find_labels(capture: Capture, labels: str = DEFAULT_LABELS, masks: str | Path | None = None):
-    """The part labels (:class:`recon.labels.PartLabels`): ``labels`` is auto, capture, consistency
-    or motion; ``masks`` a folder of the user's own per-view part masks."""
-    from recon.discovery import part_labels_for
+def find_labels(capture: Capture, labels: str = DEFAULT_LABELS, masks: str | Path | None = None, config=None):
+    """The part labels (:class:`recon.parts.PartLabels`): ``labels`` is auto, capture, consistency
+    or motion; ``masks`` a folder of the user's own per-view part masks; ``config`` a
+    :class:`recon.parts.PartsConfig` (every threshold of the three ways; the defaults if None)."""
+    from recon.parts import part_labels_for
 
     check_labels(labels, masks)
-    return part_labels_for(capture, labels, None if masks is None else Path(masks))
+    return part_labels_for(capture, labels, None if masks is None else Path(masks), config)
 
 
 def check_labels(labels: str, masks: str | Path | None = None) -> None:
     """Refuse an unknown label mode or a missing masks folder (before any slow work)."""
-    from recon.discovery import LABEL_MODES
+    from recon.parts import LABEL_MODES
 
     if labels not in LABEL_MODES:
         raise InputError(None, f"got {labels!r}; expected one of {', '.join(LABEL_MODES)}", "--labels")

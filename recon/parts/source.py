@@ -2,8 +2,10 @@
 
 * the capture's ``semantic/`` labels agree across views and states -> used as they are;
 * they do not (a per-view segmenter's output), or the user gave ``--masks`` -> made consistent
-  by multi-view mask matching (:mod:`recon.mask_consistency`);
-* there are none -> parts are found from the two states' geometry alone (:mod:`recon.motion_parts`).
+  by multi-view mask matching (:mod:`recon.parts.consistency`);
+* there are none -> parts are found from the two states' geometry alone (:mod:`recon.parts.motion`).
+
+Every threshold of the three is a field of :class:`recon.parts.config.PartsConfig`.
 """
 
 from __future__ import annotations
@@ -12,15 +14,15 @@ from pathlib import Path
 
 import numpy as np
 
-from recon.labels import PartLabels, labels_from_capture
+from recon.parts.config import PartsConfig
+from recon.parts.labels import PartLabels, labels_from_capture
 from twin.capture import STATES, Capture, View
 from twin.errors import CaptureError, InputError
 
-CONSISTENT_AGREEMENT = 0.9  # fraction of re-projected labelled pixels that must keep their id
 
-
-def _agreement(a: View, b: View, max_points: int = 4000, rng=None) -> tuple[int, int]:
-    """(agreeing, compared) labelled pixels of ``a`` re-projected into ``b`` where ``b`` sees the same surface."""
+def _agreement(a: View, b: View, max_points: int = 4000, rng=None, depth_tol: float = 0.01) -> tuple[int, int]:
+    """(agreeing, compared) labelled pixels of ``a`` re-projected into ``b`` where ``b`` sees the
+    same surface (depth within ``depth_tol`` m)."""
     rng = rng or np.random.default_rng(0)
     pts, pix = a.points(a.labels >= 0)
     if len(pts) == 0:
@@ -33,13 +35,13 @@ def _agreement(a: View, b: View, max_points: int = 4000, rng=None) -> tuple[int,
     j, i = np.floor(uv[:, 0]).astype(int), np.floor(uv[:, 1]).astype(int)
     ok = (i >= 0) & (i < H) & (j >= 0) & (j < W) & (z > 0)
     i, j, z, pix = i[ok], j[ok], z[ok], pix[ok]
-    seen = (b.depth[i, j] > 0) & (np.abs(b.depth[i, j] - z) < 0.01) & (b.labels[i, j] >= 0)
+    seen = (b.depth[i, j] > 0) & (np.abs(b.depth[i, j] - z) < depth_tol) & (b.labels[i, j] >= 0)
     la = a.labels[pix[seen, 0], pix[seen, 1]]
     lb = b.labels[i[seen], j[seen]]
     return int((la == lb).sum()), int(seen.sum())
 
 
-def label_agreement(capture: Capture, pairs_per_view: int = 2) -> float:
+def label_agreement(capture: Capture, pairs_per_view: int = 2, depth_tol: float = 0.01) -> float:
     """How often a part label keeps its id when re-projected into the nearest other views (0..1).
 
     Consistent labels (MPArt-90, ``twin synth --masks consistent``) score close to 1; per-view
@@ -53,7 +55,7 @@ def label_agreement(capture: Capture, pairs_per_view: int = 2) -> float:
             d = np.linalg.norm(centres - centres[ia], axis=1)
             d[ia] = np.inf
             for ib in np.argsort(d)[:pairs_per_view]:
-                g, n = _agreement(a, views[ib])
+                g, n = _agreement(a, views[ib], depth_tol=depth_tol)
                 agree, total = agree + g, total + n
     return agree / total if total else 0.0
 
@@ -61,17 +63,21 @@ def label_agreement(capture: Capture, pairs_per_view: int = 2) -> float:
 LABEL_MODES = ("auto", "capture", "consistency", "motion")
 
 
-def part_labels_for(capture: Capture, mode: str = "auto", masks: Path | None = None) -> PartLabels:
-    """The part labels for ``capture``: ``mode`` is one of :data:`LABEL_MODES`."""
+def part_labels_for(capture: Capture, mode: str = "auto", masks: Path | None = None,
+                    cfg: PartsConfig | None = None) -> PartLabels:
+    """The part labels for ``capture``: ``mode`` is one of :data:`LABEL_MODES`; ``masks`` a folder
+    of the user's own per-view masks (then ``mode`` is not asked)."""
+    cfg = cfg or PartsConfig()
     if mode not in LABEL_MODES:
         raise InputError(None, f"got {mode!r}; expected one of {', '.join(LABEL_MODES)}", "--labels")
     if masks is not None:
-        from recon.mask_consistency import consistent_labels, read_user_masks
+        from recon.parts.consistency import consistent_labels, read_user_masks
 
-        return consistent_labels(capture, read_user_masks(capture, masks), source="user")
+        return consistent_labels(capture, read_user_masks(capture, masks), source="user", cfg=cfg.masks)
     if mode == "auto":
         if capture.has_labels:
-            mode = "capture" if label_agreement(capture) >= CONSISTENT_AGREEMENT else "consistency"
+            agree = label_agreement(capture, depth_tol=cfg.agreement_depth)
+            mode = "capture" if agree >= cfg.consistent_agreement else "consistency"
         else:
             mode = "motion"
     if mode == "capture":
@@ -79,10 +85,10 @@ def part_labels_for(capture: Capture, mode: str = "auto", masks: Path | None = N
     if mode == "consistency":
         if not capture.has_labels:
             raise CaptureError(capture.root, "--labels consistency needs per-view masks (semantic/ or --masks)")
-        from recon.mask_consistency import consistent_labels
+        from recon.parts.consistency import consistent_labels
 
         return consistent_labels(capture, {s: [v.labels for v in capture.train(s)] for s in STATES},
-                                 source="consistency")
-    from recon.motion_parts import discover_parts
+                                 source="consistency", cfg=cfg.masks)
+    from recon.parts.motion import discover_parts
 
-    return discover_parts(capture)
+    return discover_parts(capture, cfg=cfg.motion)

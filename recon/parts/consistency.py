@@ -27,21 +27,12 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
-from recon.labels import PartLabels
+from recon.parts.config import MaskConfig
+from recon.parts.labels import PartLabels
 from twin.capture import STATES, Capture, View
 from twin.errors import CaptureError
 
-NEIGHBOURS = 6  # views each view is matched with
-IOU_EDGE = 0.5  # matched masks with a lower IoU are not linked
-MIN_VIEW_FRACTION = 0.15  # a part must appear in at least this fraction of the views of a state...
-MIN_VIEWS = 3  # ... and in at least this many
-MERGE_DISTANCE = 0.02  # m: two components whose points mostly lie this close are one part seen from two sides
-MERGE_FRACTION = 0.6
-MIN_MASK_PIXELS = 20  # masks smaller than this are ignored (noise)
-VOTE_K = 8  # nearest part points voting for each pixel's label
-DEPTH_TOL = 0.003  # m: a re-projected point is seen by the target view if its depth agrees within this
-# plus the depth change across one pixel there (a slanted surface), so a thin lid a few millimetres
-# behind what occludes it is not read as the occluder.
+DEFAULT = MaskConfig()
 
 
 def _neighbours(views: list[View], k: int) -> list[list[int]]:
@@ -66,23 +57,27 @@ def depth_slack(depth: np.ndarray) -> np.ndarray:
     return slack
 
 
-def _project(points: np.ndarray, view: View, slack: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Pixels (row, col) of ``points`` that ``view`` sees (its depth agrees), and the mask of those points."""
+def _project(points: np.ndarray, view: View, slack: np.ndarray | None = None, depth_tol: float = DEFAULT.depth_tol
+             ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Pixels (row, col) of the (N,3) ``points`` that ``view`` sees (its depth agrees within
+    ``depth_tol`` m plus the depth change across one pixel there, so that a thin lid a few
+    millimetres behind what occludes it is not read as the occluder), and the (N,) mask of those
+    points."""
     uv, z = view.camera.project(points)
     H, W = view.depth.shape
     j, i = np.floor(uv[:, 0]).astype(int), np.floor(uv[:, 1]).astype(int)
     ok = (i >= 0) & (i < H) & (j >= 0) & (j < W) & (z > 0)
     slack = depth_slack(view.depth) if slack is None else slack
-    ok[ok] &= np.abs(view.depth[i[ok], j[ok]] - z[ok]) < DEPTH_TOL + slack[i[ok], j[ok]]
+    ok[ok] &= np.abs(view.depth[i[ok], j[ok]] - z[ok]) < depth_tol + slack[i[ok], j[ok]]
     return i[ok], j[ok], ok
 
 
 def iou_matrix(src: View, src_labels: np.ndarray, dst: View, dst_labels: np.ndarray,
-               src_ids: list[int], dst_ids: list[int]) -> np.ndarray:
+               src_ids: list[int], dst_ids: list[int], depth_tol: float = DEFAULT.depth_tol) -> np.ndarray:
     """IoU of every source mask re-projected into ``dst`` against every ``dst`` mask, over co-visible pixels."""
     pts, pix = src.camera.backproject(src.depth, src_labels >= 0)
     lab = src_labels[pix[:, 0], pix[:, 1]]
-    i, j, ok = _project(pts, dst)
+    i, j, ok = _project(pts, dst, depth_tol=depth_tol)
     lab = lab[ok]
     covis = np.zeros(dst_labels.shape, bool)
     covis[i, j] = True
@@ -102,21 +97,27 @@ def iou_matrix(src: View, src_labels: np.ndarray, dst: View, dst_labels: np.ndar
     return S
 
 
-def _mask_ids(labels: np.ndarray) -> list[int]:
+def _mask_ids(labels: np.ndarray, min_pixels: int = DEFAULT.min_mask_pixels) -> list[int]:
     ids, counts = np.unique(labels[labels >= 0], return_counts=True)
-    return [int(i) for i, c in zip(ids, counts) if c >= MIN_MASK_PIXELS]
+    return [int(i) for i, c in zip(ids, counts) if c >= min_pixels]
 
 
-def state_parts(views: list[View], labels: list[np.ndarray]) -> tuple[list[np.ndarray], int]:
-    """Consistent labels for the views of one state and the number of parts found."""
+def _min_views(n: int, cfg: MaskConfig) -> int:
+    """Views of a state's ``n`` that must show a part."""
+    return max(cfg.min_views, int(np.ceil(cfg.min_view_fraction * n)))
+
+
+def state_parts(views: list[View], labels: list[np.ndarray], cfg: MaskConfig = DEFAULT) -> tuple[list[np.ndarray], int]:
+    """Consistent labels for the views of one state and the number of parts found (the paper's
+    Hungarian mask graph)."""
     n = len(views)
-    ids = [_mask_ids(lab) for lab in labels]
+    ids = [_mask_ids(lab, cfg.min_mask_pixels) for lab in labels]
     node = {}
     for v in range(n):
         for s in ids[v]:
             node[(v, s)] = len(node)
     rows, cols = [], []
-    nbrs = _neighbours(views, NEIGHBOURS)
+    nbrs = _neighbours(views, cfg.neighbours)
     # Breadth first from the anchor view (the one seeing the most labelled pixels).
     anchor = int(np.argmax([(lab >= 0).sum() for lab in labels]))
     seen_pairs = set()
@@ -127,11 +128,11 @@ def state_parts(views: list[View], labels: list[np.ndarray]) -> tuple[list[np.nd
             key = (min(a, b), max(a, b))
             if key not in seen_pairs and ids[a] and ids[b]:
                 seen_pairs.add(key)
-                S = 0.5 * (iou_matrix(views[a], labels[a], views[b], labels[b], ids[a], ids[b])
-                           + iou_matrix(views[b], labels[b], views[a], labels[a], ids[b], ids[a]).T)
+                S = 0.5 * (iou_matrix(views[a], labels[a], views[b], labels[b], ids[a], ids[b], cfg.depth_tol)
+                           + iou_matrix(views[b], labels[b], views[a], labels[a], ids[b], ids[a], cfg.depth_tol).T)
                 ra, cb = linear_sum_assignment(-S)
                 for x, y in zip(ra, cb):
-                    if S[x, y] >= IOU_EDGE:
+                    if S[x, y] >= cfg.iou_edge:
                         rows.append(node[(a, ids[a][x])])
                         cols.append(node[(b, ids[b][y])])
             if b not in visited:
@@ -143,7 +144,7 @@ def state_parts(views: list[View], labels: list[np.ndarray]) -> tuple[list[np.nd
     views_per_comp = [set() for _ in range(n_comp)]
     for (v, s), k in node.items():
         views_per_comp[comp[k]].add(v)
-    min_views = max(MIN_VIEWS, int(np.ceil(MIN_VIEW_FRACTION * n)))
+    min_views = _min_views(n, cfg)
     comps = [c for c in range(n_comp) if len(views_per_comp[c]) >= min_views]
     if not comps:
         raise CaptureError(None, "the per-view masks could not be matched across views (no part is seen in "
@@ -158,15 +159,17 @@ def state_parts(views: list[View], labels: list[np.ndarray]) -> tuple[list[np.nd
             if c in points:
                 points[c].append(pts[m == s][::2])
     points = {c: np.vstack(p) for c, p in points.items()}
-    groups = merge_by_overlap(points, {c: views_per_comp[c] for c in comps})
+    groups = merge_by_overlap(points, {c: views_per_comp[c] for c in comps}, cfg)
     pts_all = np.vstack([points[c] for g in groups for c in g])
     lab_all = np.concatenate([np.full(len(points[c]), k) for k, g in enumerate(groups) for c in g])
-    return vote_labels(views, pts_all, lab_all, len(groups)), len(groups)
+    return vote_labels(views, pts_all, lab_all, len(groups), cfg.vote_k), len(groups)
 
 
-def merge_by_overlap(points: dict[int, np.ndarray], views_of: dict[int, set]) -> list[list[int]]:
-    """Group components that are one part: their points mostly coincide in 3D (a part whose views
-    did not chain up, e.g. seen from two sides) and they never appear side by side in one view."""
+def merge_by_overlap(points: dict[int, np.ndarray], views_of: dict[int, set], cfg: MaskConfig = DEFAULT
+                     ) -> list[list[int]]:
+    """Group components that are one part: their points mostly coincide in 3D (``merge_fraction``
+    of them within ``merge_distance``; a part whose views did not chain up, e.g. seen from two
+    sides) and they never appear side by side in one view."""
     groups = [[c] for c in points]
     merged = True
     while merged:
@@ -180,8 +183,8 @@ def merge_by_overlap(points: dict[int, np.ndarray], views_of: dict[int, set]) ->
                 pa = np.vstack([points[c] for c in groups[a]])
                 pb = np.vstack([points[c] for c in groups[b]])
                 small, large = (pa, pb) if len(pa) < len(pb) else (pb, pa)
-                d, _ = cKDTree(large[::3]).query(small[::3], distance_upper_bound=MERGE_DISTANCE)
-                if np.isfinite(d).mean() > MERGE_FRACTION:
+                d, _ = cKDTree(large[::3]).query(small[::3], distance_upper_bound=cfg.merge_distance)
+                if np.isfinite(d).mean() > cfg.merge_fraction:
                     groups[a] = groups[a] + groups[b]
                     del groups[b]
                     merged = True
@@ -189,18 +192,6 @@ def merge_by_overlap(points: dict[int, np.ndarray], views_of: dict[int, set]) ->
             if merged:
                 break
     return groups
-
-
-SAME_MASK_VOTE = 0.8  # neighbouring points are one part when at least this fraction of the views seeing both agree
-CLEAN_MASK = 0.9  # a mask whose pixels fall this much in one part keeps its own (pixel-exact) outline
-VOTE_POINTS = 40000  # lifted points per state used for the vote
-VOTE_NEIGHBOURS = 10
-MIN_AGREE = 3  # views that must read two neighbouring points alike to link them (two stray readings at a
-# depth edge, a point landing just across a boundary, linked a drawer to the base)...
-MIN_AGREE_FEW_VIEWS = 2  # ...but with fewer than 24 views per state, 3 cuts parts apart
-COVER_SPACINGS = 5  # a pixel whose nearest voted point is farther than this many point spacings is not
-# covered by the vote (storage 4p: the open drawer's floor, linked up by too few views, lay 4-18 cm from
-# any voted point and took the base's label; other pixels: median 3 mm, p90 0.6-2 cm)
 
 
 def interior(lab: np.ndarray) -> np.ndarray:
@@ -215,21 +206,19 @@ def interior(lab: np.ndarray) -> np.ndarray:
     return np.where(same, lab, -1)
 
 
-def label_signatures(points: np.ndarray, views: list[View], labels: list[np.ndarray]) -> np.ndarray:
+def label_signatures(points: np.ndarray, views: list[View], labels: list[np.ndarray],
+                     depth_tol: float = DEFAULT.depth_tol) -> np.ndarray:
     """(M, n_views) mask id each view gives each point (the mask at its projection, away from mask
     boundaries), -1 where the view does not see it."""
     L = np.full((len(points), len(views)), -1, np.int64)
     for w, (view, lab) in enumerate(zip(views, labels)):
-        i, j, ok = _project(points, view)
+        i, j, ok = _project(points, view, depth_tol=depth_tol)
         L[np.nonzero(ok)[0], w] = interior(lab)[i, j]
     return L
 
 
-MERGED_SECOND_SHARE = 0.015  # a mask whose points fall this much in a second mask of the other views spans parts
-# (clean masks: 0.0, boundaries being unread; a base mask merged with a drawer: 0.02-0.12)
-
-
-def drop_merged_masks(L: np.ndarray, src_view: np.ndarray, src_mask: np.ndarray, min_hits: int = 10) -> list[tuple[int, int]]:
+def drop_merged_masks(L: np.ndarray, src_view: np.ndarray, src_mask: np.ndarray, min_hits: int = DEFAULT.merged_min_hits,
+                      second_share: float = DEFAULT.merged_second_share) -> list[tuple[int, int]]:
     """Remove, in place, the readings of masks that span several parts (a segmenter's merge).
 
     A clean mask, lifted and re-projected, lands in one mask of most other views; a merged one lands
@@ -248,7 +237,7 @@ def drop_merged_masks(L: np.ndarray, src_view: np.ndarray, src_mask: np.ndarray,
             if len(ids) >= min_hits:
                 counts = np.sort(np.bincount(ids))[::-1]
                 seconds.append(counts[1] / len(ids) if len(counts) > 1 else 0.0)
-        if len(seconds) >= 3 and np.median(seconds) >= MERGED_SECOND_SHARE:
+        if len(seconds) >= 3 and np.median(seconds) >= second_share:
             merged.append((v, m))
     for v, m in merged:
         col = L[:, v]
@@ -265,9 +254,8 @@ def merge_unseen_together(comp: np.ndarray, a: np.ndarray, b: np.ndarray, L: np.
     cabinet around it) and read as different masks there; two faces of one part never are, or read
     alike where they are. Components that do not touch are joined too when at least ``min_views``
     views read both and every one of them reads them as one mask: pieces of one part whose
-    connecting surface the lifted points miss (storage 7p: a drawer's inside, 19 cm from its front
-    and read alike with it in 10 views of 10) -- different parts would need every view to merge
-    them.
+    connecting surface the lifted points miss (a drawer's inside, a hand's width from its front)
+    -- different parts would need every view to merge them.
 
     Args:
         comp: (M,) component of each point. a, b: the neighbour pairs (point indices).
@@ -324,7 +312,7 @@ def _nearest_in_image(img: np.ndarray, known: np.ndarray, query: np.ndarray) -> 
 
 
 def label_view(masks: np.ndarray, pix: np.ndarray, pix_part: np.ndarray, covered: np.ndarray,
-               merged: set[int], n_parts: int) -> np.ndarray:
+               merged: set[int], n_parts: int, clean_share: float = DEFAULT.clean_mask) -> np.ndarray:
     """One view's consistent labels from its own masks and the 3D vote.
 
     Args:
@@ -347,7 +335,7 @@ def label_view(masks: np.ndarray, pix: np.ndarray, pix_part: np.ndarray, covered
             res[pix[m, 0], pix[m, 1]] = pix_part[m]
         # a detected merge gets per-pixel labels even when one part fills 90 % of it (a small drawer
         # merged with the base)
-        elif clean and counts.max() >= CLEAN_MASK * mc.sum():
+        elif clean and counts.max() >= clean_share * mc.sum():
             res[pix[m, 0], pix[m, 1]] = int(counts.argmax())
         else:  # a mask spanning several parts: per-pixel 3D labels
             res[pix[m, 0], pix[m, 1]] = pix_part[m]
@@ -361,7 +349,8 @@ def label_view(masks: np.ndarray, pix: np.ndarray, pix_part: np.ndarray, covered
     return res
 
 
-def state_parts_voting(views: list[View], labels: list[np.ndarray], seed: int = 0) -> tuple[list[np.ndarray], int]:
+def state_parts_voting(views: list[View], labels: list[np.ndarray], seed: int = 0, cfg: MaskConfig = DEFAULT
+                       ) -> tuple[list[np.ndarray], int]:
     """Consistent labels for one state by 3D co-assignment voting (robust to merged and split masks).
 
     Labelled pixels of every view are lifted to 3D with their depth; every point is projected into
@@ -377,12 +366,12 @@ def state_parts_voting(views: list[View], labels: list[np.ndarray], seed: int = 
     P = np.vstack([p for p, _ in lifted])
     src_view = np.concatenate([np.full(len(p), k) for k, (p, _) in enumerate(lifted)])
     src_mask = np.concatenate([lab[pix[:, 0], pix[:, 1]] for (p, pix), lab in zip(lifted, labels)])
-    sel = rng.choice(len(P), size=min(VOTE_POINTS, len(P)), replace=False)
+    sel = rng.choice(len(P), size=min(cfg.vote_points, len(P)), replace=False)
     pts, src_view, src_mask = P[sel], src_view[sel], src_mask[sel]
-    L = label_signatures(pts, views, labels)
-    merged = set(drop_merged_masks(L, src_view, src_mask))
-    nbr_dist, nbr = cKDTree(pts).query(pts, k=VOTE_NEIGHBOURS + 1)
-    a = np.repeat(np.arange(len(pts)), VOTE_NEIGHBOURS)
+    L = label_signatures(pts, views, labels, cfg.depth_tol)
+    merged = set(drop_merged_masks(L, src_view, src_mask, cfg.merged_min_hits, cfg.merged_second_share))
+    nbr_dist, nbr = cKDTree(pts).query(pts, k=cfg.vote_neighbours + 1)
+    a = np.repeat(np.arange(len(pts)), cfg.vote_neighbours)
     b = nbr[:, 1:].reshape(-1)
     La, Lb = L[a], L[b]
     both = (La >= 0) & (Lb >= 0)
@@ -390,13 +379,13 @@ def state_parts_voting(views: list[View], labels: list[np.ndarray], seed: int = 
     n_disagree = (both & (La != Lb)).sum(1)
     # One part: the views seeing both points agree, clearly and more than once. A view that merged two
     # parts agrees across their boundary; the others there disagree, and one disagreement in
-    # SAME_MASK_VOTE's proportion is enough to cut the edge.
-    min_agree = MIN_AGREE if n >= 24 else MIN_AGREE_FEW_VIEWS
-    keep = (n_agree >= min_agree) & (n_agree >= SAME_MASK_VOTE / (1 - SAME_MASK_VOTE) * n_disagree)
+    # same_mask_vote's proportion is enough to cut the edge.
+    min_agree = cfg.min_agree if n >= cfg.few_views else cfg.min_agree_few_views
+    keep = (n_agree >= min_agree) & (n_agree >= cfg.same_mask_vote / (1 - cfg.same_mask_vote) * n_disagree)
     graph = coo_matrix((np.ones(keep.sum()), (a[keep], b[keep])), shape=(len(pts), len(pts)))
     n_comp, comp = connected_components(graph, directed=False)
-    min_views = max(MIN_VIEWS, int(np.ceil(MIN_VIEW_FRACTION * n)))
-    min_size = max(30, int(0.005 * len(pts)))
+    min_views = _min_views(n, cfg)
+    min_size = max(cfg.min_part_points, int(cfg.min_part_fraction * len(pts)))
     comp = merge_unseen_together(comp, a, b, L, min_size, min_views)
     n_comp = int(comp.max()) + 1
     sizes = np.bincount(comp, minlength=n_comp)
@@ -412,28 +401,30 @@ def state_parts_voting(views: list[View], labels: list[np.ndarray], seed: int = 
     good = part >= 0
     tree = cKDTree(pts[good])
     good_part = part[good]
-    cover = COVER_SPACINGS * float(np.median(nbr_dist[:, 1]))  # the points' median spacing
+    cover = cfg.cover_spacings * float(np.median(nbr_dist[:, 1]))  # the points' median spacing
     out = []
     for w, ((p, pix), lab) in enumerate(zip(lifted, labels)):
         pix_part, covered = np.zeros(0, int), np.zeros(0, bool)
         if len(p):
-            dist, nn = tree.query(p, k=min(VOTE_K, len(good_part)))
+            dist, nn = tree.query(p, k=min(cfg.vote_k, len(good_part)))
             votes = good_part[np.atleast_2d(nn)]
             pix_part = np.stack([(votes == k).sum(1) for k in range(len(big))], 1).argmax(1)
             covered = np.atleast_2d(dist)[:, 0] <= cover
-        out.append(label_view(lab, pix, pix_part, covered, {mk for v, mk in merged if v == w}, len(big)))
+        out.append(label_view(lab, pix, pix_part, covered, {mk for v, mk in merged if v == w}, len(big),
+                              cfg.clean_mask))
     return out, len(big)
 
 
-def vote_labels(views: list[View], points: np.ndarray, point_labels: np.ndarray, n_parts: int) -> list[np.ndarray]:
-    """Relabel every object pixel with the majority label of its ``VOTE_K`` nearest labelled 3D points."""
+def vote_labels(views: list[View], points: np.ndarray, point_labels: np.ndarray, n_parts: int,
+                vote_k: int = DEFAULT.vote_k) -> list[np.ndarray]:
+    """Relabel every object pixel with the majority label of its ``vote_k`` nearest labelled 3D points."""
     tree = cKDTree(points)
     out = []
     for v in views:
         lab = np.full(v.depth.shape, -1, np.int32)
         pts, pix = v.points(v.mask)
         if len(pts):
-            _, idx = tree.query(pts, k=min(VOTE_K, len(points)))
+            _, idx = tree.query(pts, k=min(vote_k, len(points)))
             votes = point_labels[np.atleast_2d(idx)]
             counts = np.stack([(votes == k).sum(1) for k in range(n_parts)], 1)
             lab[pix[:, 0], pix[:, 1]] = counts.argmax(1)
@@ -451,7 +442,8 @@ def labelled_points(views: list[View], labels: list[np.ndarray], stride: int = 5
     return np.vstack(pts), np.concatenate(labs)
 
 
-def tie_states(capture: Capture, per_state: dict[str, list[np.ndarray]], counts: dict[str, int]) -> dict[str, np.ndarray]:
+def tie_states(capture: Capture, per_state: dict[str, list[np.ndarray]], counts: dict[str, int],
+               cfg: MaskConfig = DEFAULT) -> dict[str, np.ndarray]:
     """A map from each state's part ids to shared ids, by lifted feature matches between the states."""
     from recon.correspondence import match_states
     from recon.data import train_views
@@ -464,11 +456,11 @@ def tie_states(capture: Capture, per_state: dict[str, list[np.ndarray]], counts:
     # Parts that did not move overlap in 3D: count that evidence too (it ties the static base).
     pts_s, lab_s = labelled_points(capture.train("start"), per_state["start"])
     pts_e, lab_e = labelled_points(capture.train("end"), per_state["end"])
-    d, idx = cKDTree(pts_e).query(pts_s, distance_upper_bound=0.005)
+    d, idx = cKDTree(pts_e).query(pts_s, distance_upper_bound=cfg.tie_distance)
     near = np.isfinite(d)
     O = np.zeros_like(C)
     np.add.at(O, (lab_s[near], lab_e[idx[near]]), 1)
-    score = C / max(C.sum(), 1) + 0.25 * O / max(O.sum(), 1)
+    score = C / max(C.sum(), 1) + cfg.tie_overlap_weight * O / max(O.sum(), 1)
     ra, cb = linear_sum_assignment(-score)
     start_map = np.arange(counts["start"])
     end_map = np.full(counts["end"], -1)
@@ -479,15 +471,12 @@ def tie_states(capture: Capture, per_state: dict[str, list[np.ndarray]], counts:
     return {"start": start_map, "end": end_map}
 
 
-ONE_STATE_FRAGMENT = 0.5  # a part only one state shows, with fewer pixels than this x the smallest
-# part both states show, is a piece split off a neighbour (a split mask), not a part
-
-
-def absorb_one_state_fragments(capture: Capture, labels: dict[str, list[np.ndarray]]
-                               ) -> tuple[dict[str, list[np.ndarray]], int]:
-    """Join small parts that only one state shows to the part of their nearest 3D neighbours, and
-    renumber the ids 0..K-1. Every real part exists in both states; a small one-state part is a
-    fragment that the vote kept apart. Returns the labels and how many parts were joined."""
+def absorb_one_state_fragments(capture: Capture, labels: dict[str, list[np.ndarray]],
+                               fragment: float = DEFAULT.one_state_fragment) -> tuple[dict[str, list[np.ndarray]], int]:
+    """Join small parts that only one state shows (fewer pixels than ``fragment`` x the smallest
+    part both states show) to the part of their nearest 3D neighbours, and renumber the ids
+    0..K-1. Every real part exists in both states; a small one-state part is a fragment that the
+    vote kept apart (a split mask). Returns the labels and how many parts were joined."""
     pixels = {s: np.bincount(np.concatenate([lab[lab >= 0] for lab in labels[s]]).astype(int)) for s in STATES}
     n = max(len(pixels[s]) for s in STATES)
     px = {s: np.pad(pixels[s], (0, n - len(pixels[s]))) for s in STATES}
@@ -498,7 +487,7 @@ def absorb_one_state_fragments(capture: Capture, labels: dict[str, list[np.ndarr
     absorbed = 0
     out = {s: [lab.copy() for lab in labels[s]] for s in STATES}
     for s in STATES:
-        frag = [k for k in range(n) if px[s][k] > 0 and k not in both and px[s][k] < ONE_STATE_FRAGMENT * smallest]
+        frag = [k for k in range(n) if px[s][k] > 0 and k not in both and px[s][k] < fragment * smallest]
         if not frag:
             continue
         pts, lab = labelled_points(capture.train(s), out[s], stride=1)
@@ -523,7 +512,7 @@ def absorb_one_state_fragments(capture: Capture, labels: dict[str, list[np.ndarr
 
 
 def consistent_labels(capture: Capture, masks: dict[str, list[np.ndarray]], source: str = "consistency",
-                      method: str = "voting") -> PartLabels:
+                      method: str = "voting", cfg: MaskConfig = DEFAULT) -> PartLabels:
     """Labels consistent across views and states from per-view masks ``masks[state][i]`` (H,W) int, -1 = none.
 
     ``method``: ``voting`` (3D co-assignment, the default) or ``graph`` (the paper's Hungarian mask graph).
@@ -531,11 +520,11 @@ def consistent_labels(capture: Capture, masks: dict[str, list[np.ndarray]], sour
     per_state, counts = {}, {}
     grouping = state_parts_voting if method == "voting" else state_parts
     for s in STATES:
-        per_state[s], counts[s] = grouping(capture.train(s), masks[s])
-    maps = tie_states(capture, per_state, counts)
+        per_state[s], counts[s] = grouping(capture.train(s), masks[s], cfg=cfg)
+    maps = tie_states(capture, per_state, counts, cfg)
     labels = {s: [np.where(lab >= 0, maps[s][np.clip(lab, 0, None)], -1).astype(np.int32) for lab in per_state[s]]
               for s in STATES}
-    labels, absorbed = absorb_one_state_fragments(capture, labels)
+    labels, absorbed = absorb_one_state_fragments(capture, labels, cfg.one_state_fragment)
     n = int(max(lab.max() for s in STATES for lab in labels[s]) + 1)
     notes = [f"{absorbed} small part(s) seen in one state only were joined to their neighbours"] if absorbed else []
     if counts["start"] != counts["end"]:
