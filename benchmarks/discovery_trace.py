@@ -22,17 +22,18 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 
-def _captures(category: str, parts: int, seed: int, cache: Path) -> tuple[Path, Path]:
+def _captures(category: str, parts: int, seed: int, cache: Path, one_colour: bool = False) -> tuple[Path, Path]:
     """Paths of the object's consistent-label and no-label captures, synthesized into ``cache`` once."""
     from twin.synth.objects import make_object
     from twin.synth.synthesize import SynthOptions, synthesize
 
-    dirs = {mode: cache / f"{category}{parts}_{seed}_{mode}" for mode in ("consistent", "none")}
+    tag = "_1c" if one_colour else ""
+    dirs = {mode: cache / f"{category}{parts}_{seed}{tag}_{mode}" for mode in ("consistent", "none")}
     twin = None
     for mode, d in dirs.items():
         if not (d / "gt" / "trans.json").exists():
             twin = twin or make_object(category, parts, seed)
-            synthesize(twin, d, SynthOptions(seed=seed, masks=mode))
+            synthesize(twin, d, SynthOptions(seed=seed, masks=mode, one_colour=one_colour))
     return dirs["consistent"], dirs["none"]
 
 
@@ -44,6 +45,7 @@ def main(argv=None) -> int:
     ap.add_argument("--cache", type=Path, default=None, help="folder that keeps the synthesized captures")
     ap.add_argument("--rounds", action="store_true", help="print each selection round")
     ap.add_argument("--cover", action="store_true", help="print the cover's candidates too")
+    ap.add_argument("--one-colour", action="store_true", help="every part painted one colour (twin synth --one-colour)")
     args = ap.parse_args(argv)
 
     import recon.parts.motion as mp
@@ -53,7 +55,7 @@ def main(argv=None) -> int:
 
     with tempfile.TemporaryDirectory() as tmp:
         cache = args.cache or Path(tmp)
-        truth_dir, none_dir = _captures(args.category, args.parts, args.seed, cache)
+        truth_dir, none_dir = _captures(args.category, args.parts, args.seed, cache, args.one_colour)
         truth_cap = load_capture(truth_dir, splits=("train",))
         cap = load_capture(none_dir, splits=("train",))
         truth: dict[str, np.ndarray] = {}

@@ -180,15 +180,24 @@ def select(scene: Scene, models: list[PartMotion]) -> list[PartMotion]:
     return models
 
 
+def unexplained(scene: Scene, models: list[PartMotion], moved: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """Per state (M_s,) flags: the ``moved`` points none of ``models`` fits."""
+    cost = scene.costs(models)
+    return {s: moved[s] & (cost[s].min(1) >= scene.fit_tol) for s in STATES}
+
+
 def find_motions(scene: Scene, moved: dict[str, np.ndarray], rng: np.random.Generator) -> list[PartMotion]:
     """The identity (the static base) and the rigid motions of the moving parts, start -> end
     (at most ``max_parts`` moving); ``moved``: per state (M_s,) flags where the identity is
     contradicted.
 
     Candidates from the matches and from patches are covered and selected; then, up to ``passes``
-    times, motions of the moved points nothing explains are added and the selection runs again
-    over old and new together (which may also replace an old motion by a better one), while it
-    does not lose motions.
+    times, motions of the moved points nothing explains are added -- each cluster of them registered
+    on its own, and each patch of them refitted from the motions found so far -- and the selection
+    runs again over old and new together (which may also replace an old motion by a better one),
+    while it does not lose motions. The patches matter where parts touch, share a colour and move
+    alike: their points are one cluster, whose registration is a blur of their motions that fits
+    neither part's front, while a patch lies on one part and refits to its own motion.
     """
     max_parts = scene.cfg.max_parts
     cands = [IDENTITY] + ransac_candidates(scene, rng, 3 * max_parts)
@@ -197,6 +206,7 @@ def find_motions(scene: Scene, moved: dict[str, np.ndarray], rng: np.random.Gene
         extra = residual_candidates(scene, models, moved, rng, max_parts)
         if not extra:
             break
+        extra += patch_candidates(scene, models[1:] + extra, unexplained(scene, models, moved))
         grown = select(scene, cover(scene, models + extra))
         if len(grown) < len(models):
             break
