@@ -100,10 +100,11 @@ def test_inconsistent_masks_become_consistent(make_capture):
     assert min(acc.values()) > 0.98, acc
 
 
-def _mask_free(make_capture, category: str, parts: int, seed: int):
-    """(ground-truth labels, labels discovered without masks) of one object at the default capture size."""
-    size = {"views": 32, "resolution": 128, "test_views": 0}
-    name = f"{category}{parts}_{seed}"
+def _mask_free(make_capture, category: str, parts: int, seed: int, one_colour: bool = False):
+    """(ground-truth labels, labels discovered without masks) of one object at the default capture
+    size (``one_colour``: every part painted one colour)."""
+    size = {"views": 32, "resolution": 128, "test_views": 0, "one_colour": one_colour}
+    name = f"{category}{parts}_{seed}" + ("_1c" if one_colour else "")
     truth = part_labels_for(load_capture(make_capture(name + "_c", category, parts, seed=seed, **size),
                                          splits=("train",)))
     cap = load_capture(make_capture(name + "_n", category, parts, seed=seed, masks="none", **size), splits=("train",))
@@ -644,24 +645,14 @@ def test_a_seed_may_rule_a_motion_out_where_its_points_land_in_the_other_state()
     assert not find_seeds(cost, contra, land, own, nbr, tol=0.003).any()
 
 
-def _mask_free_1c(make_capture, category: str, parts: int, seed: int):
-    """:func:`_mask_free` of the object with every part painted one colour."""
-    size = {"views": 32, "resolution": 128, "test_views": 0, "one_colour": True}
-    name = f"{category}{parts}_{seed}_1c"
-    truth = part_labels_for(load_capture(make_capture(name + "_c", category, parts, seed=seed, **size),
-                                         splits=("train",)))
-    cap = load_capture(make_capture(name + "_n", category, parts, seed=seed, masks="none", **size), splits=("train",))
-    return truth, part_labels_for(cap)
-
-
 @pytest.mark.slow
-def test_table_4p_s7_one_colour_touching_drawers_sliding_a_centimetre_apart_are_three_parts(make_capture):
+def test_table_4p_s7_one_colour_touching_drawers_sliding_a_centimetre_apart_are_found_apart(make_capture):
     # Three touching drawers on one axis, one colour, sliding 13.4, 14.5 and 15.9 cm: the residual
     # pass registered the two nearer slides as one cluster (no colour edge parts them), a 13.9-cm
     # blur that each drawer's front misses by half a centimetre, and the object came out in two
     # parts. Patches of the points nothing explains, refitted from the motions found so far, give
     # each front its own slide.
-    truth, pl = _mask_free_1c(make_capture, "table", 4, 7)
+    truth, pl = _mask_free(make_capture, "table", 4, 7, one_colour=True)
     assert pl.n_parts == 4
     score = score_labels(pl.labels, truth.labels)
     assert score["min_iou"] > 0.9, score["ious"]
