@@ -608,3 +608,35 @@ def test_an_out_that_holds_the_input_is_refused(good_twin, tmp_path, capsys, whe
     shutil.copytree(good_twin, t)
     out = t if where == "itself" else tmp_path
     refuse(tmp_path, capsys, ["export", str(t), "--out", str(out), "--collision", "hull"], out, "input")
+
+
+PARTS_OPTION_CASES = {
+    "unknown_field": ({"motion": {"split_gapp": 0.03}}, "split_gapp"),
+    "unknown_section": ({"segmenter": {}}, "segmenter"),
+    "not_a_number": ({"motion": {"split_gap": "wide"}}, "motion.split_gap"),
+    "fractional_count": ({"masks": {"vote_k": 2.5}}, "masks.vote_k"),
+    "not_a_bool": ({"motion": {"colour": 1}}, "motion.colour"),
+    "section_not_an_object": ({"motion": [1]}, "motion"),
+    "not_an_object": ([1, 2], "object"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(PARTS_OPTION_CASES))
+def test_reconstruct_refuses_bad_part_label_options_before_any_work(tmp_path, capsys, case):
+    data, expect = PARTS_OPTION_CASES[case]
+    opts = tmp_path / "parts.json"
+    opts.write_text(json.dumps(data))
+    out = tmp_path / "out"
+    refuse(tmp_path, capsys, ["reconstruct", "--parts-options", str(opts), "--out", str(out), "--profile", "tiny"],
+           out, "parts.json", expect)
+
+
+def test_part_label_options_set_only_the_fields_given(tmp_path):
+    from recon.parts.config import MotionConfig, PartsConfig, read_parts_config
+
+    opts = tmp_path / "parts.json"
+    opts.write_text(json.dumps({"motion": {"split_gap": 0.03, "colour": False, "rounds": 5},
+                                "consistent_agreement": 0.8}))
+    got = read_parts_config(opts)
+    want = PartsConfig(consistent_agreement=0.8, motion=MotionConfig(split_gap=0.03, colour=False, rounds=5))
+    assert got == want and got != PartsConfig()

@@ -656,3 +656,25 @@ def test_table_4p_s7_one_colour_touching_drawers_sliding_a_centimetre_apart_are_
     assert pl.n_parts == 4
     score = score_labels(pl.labels, truth.labels)
     assert score["min_iou"] > 0.9, score["ious"]
+
+
+def test_colour_edges_can_be_turned_off():
+    # Two touching plates, red and blue: with colour on, neighbours across the seam are a colour
+    # edge (their step in the graph costs ~colour_edge times its length); MotionConfig(colour=False)
+    # leaves only geometry, so the seam costs what any step does.
+    from recon.correspondence import Matches
+    from recon.parts.config import MotionConfig
+    from recon.parts.evidence import Scene
+
+    rng = np.random.default_rng(0)
+    pts = np.c_[rng.uniform(-0.2, 0.2, 6000), rng.uniform(-0.2, 0.2, 6000), np.zeros(6000)]
+    rgb = np.where((pts[:, 0] < 0)[:, None], [0.8, 0.2, 0.2], [0.2, 0.2, 0.8])
+    z = np.zeros((0, 3))
+    scenes = [Scene({"start": pts, "end": pts}, {"start": rgb, "end": rgb}, {"start": [], "end": []}, tol=0.01,
+                    match_tol=0.015, extent=1.0, min_size=200, matches=Matches(z, z, np.zeros(0, int), np.zeros(0, int)),
+                    cfg=MotionConfig(colour=c)) for c in (True, False)]
+    across = (pts[:, 0] < 0)[:, None] != (pts[:, 0] < 0)[scenes[0].nbr["start"]]
+    on, off = (sc.nbr_dist["start"] for sc in scenes)
+    assert np.isfinite(scenes[0].colour_tol) and np.isinf(scenes[1].colour_tol)
+    assert np.median(on[across]) > 1e4 * np.median(on[~across])
+    assert np.median(off[across]) < 10 * np.median(off[~across])

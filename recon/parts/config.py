@@ -137,3 +137,57 @@ class PartsConfig:
     agreement_depth: float = 0.01  # m: a re-projected pixel is compared where the other view's depth agrees within this
     motion: MotionConfig = field(default_factory=MotionConfig)
     masks: MaskConfig = field(default_factory=MaskConfig)
+
+
+def read_parts_config(path) -> PartsConfig:
+    """:class:`PartsConfig` from a JSON file (``twin reconstruct --parts-options``): an object with
+    any of ``consistent_agreement``, ``agreement_depth``, ``motion`` and ``masks`` (objects of
+    :class:`MotionConfig` / :class:`MaskConfig` fields); what is not given keeps its default. Every
+    bad field raises :class:`twin.errors.InputError` naming it."""
+    from pathlib import Path
+
+    from twin.errors import InputError, read_json
+
+    path = Path(path)
+    try:
+        data = read_json(path)
+    except OSError as exc:
+        raise InputError(path, f"cannot read part-label options: {exc}") from None
+    if not isinstance(data, dict):
+        raise InputError(path, "expected a JSON object of part-label options")
+    top = PartsConfig()
+    nested = {"motion": top.motion, "masks": top.masks}
+    plain = {k: v for k, v in data.items() if k not in nested}
+    out = {name: _fields(path, default, data[name], name) for name, default in nested.items() if name in data}
+    return replace(_fields(path, top, plain, None), **out)
+
+
+def _fields(path, default, given, where: str | None):
+    """``default`` (a config dataclass) with the fields of the JSON object ``given`` replaced, each
+    checked against its default's type (a bool, a count >= 0, a number >= 0)."""
+    from dataclasses import fields
+
+    from twin.errors import InputError, is_number
+
+    name = where or "part-label options"
+    if not isinstance(given, dict):
+        raise InputError(path, f"expected an object of {type(default).__name__} fields", where)
+    every = sorted(f.name for f in fields(default))
+    known = {k for k in every if not isinstance(getattr(default, k), (MotionConfig, MaskConfig))}
+    unknown = sorted(set(given) - known)
+    if unknown:
+        raise InputError(path, f"unknown {name} field(s) {unknown}; known: {every}")
+    out = {}
+    for key, v in given.items():
+        at = f"{where}.{key}" if where else key
+        was = getattr(default, key)
+        if isinstance(was, bool):
+            if not isinstance(v, bool):
+                raise InputError(path, f"expected true or false, got {v!r}", at)
+        elif isinstance(was, int):
+            if isinstance(v, bool) or not isinstance(v, int) or v < 0:
+                raise InputError(path, f"expected a whole number >= 0, got {v!r}", at)
+        elif not is_number(v) or v < 0:
+            raise InputError(path, f"expected a number >= 0, got {v!r}", at)
+        out[key] = float(v) if isinstance(was, float) else v
+    return replace(default, **out)

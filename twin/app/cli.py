@@ -244,6 +244,7 @@ def reconstruct(
     seed: int = typer.Option(0, "--seed", help="Seeds sampling, initialisation and view order."),
     masks: Optional[Path] = typer.Option(None, "--masks", help="Folder of your own per-view part masks ({state}/{split}/NNNN.npy or .png)."),
     labels: str = typer.Option("auto", "--labels", help="Where part labels come from: auto, capture, consistency, motion."),
+    parts_options: Optional[Path] = typer.Option(None, "--parts-options", help="JSON file of part-label thresholds: {\"motion\": {...}, \"masks\": {...}} with fields of recon/parts/config.py (MotionConfig, MaskConfig); the rest keep their defaults."),
     no_sparsity: bool = typer.Option(False, "--no-sparsity", help="Ablation: no KNN sparsity term."),
     no_trajectory: bool = typer.Option(False, "--no-trajectory", help="Ablation: no trajectory loss."),
     no_part_init: bool = typer.Option(False, "--no-part-init", help="Ablation: part weights start uniform, not from the masks."),
@@ -262,6 +263,7 @@ def reconstruct(
         raise TwinError(f"{capture}: no such capture folder")
     pipeline.check_device(device)
     pipeline.check_labels(labels, masks)
+    parts_cfg = pipeline.read_parts_options(parts_options)
     for name, val in (("--pose-noise-deg", pose_noise_deg), ("--pose-noise-mm", pose_noise_mm)):
         if not val >= 0:
             raise TwinError(f"{name}: got {val}; expected a std >= 0")
@@ -278,7 +280,7 @@ def reconstruct(
                  "registering the camera poses" if cfg.registers_views else "reading the depth"):
         cap = pipeline.prepare_capture(cap, cfg, seed)
     with _status("finding the part labels"):
-        part_labels = pipeline.find_labels(cap, labels, masks)
+        part_labels = pipeline.find_labels(cap, labels, masks, parts_cfg)
     with _progress() as prog:
         task = prog.add_task("reconstructing", total=cfg.warmup_steps + cfg.soft_steps + cfg.hard_steps)
         rec = pipeline.run_reconstruction(cap, part_labels, cfg, device, seed, _stage_reporter(prog, task), out)

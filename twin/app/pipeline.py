@@ -123,6 +123,13 @@ def find_labels(capture: Capture, labels: str = DEFAULT_LABELS, masks: str | Pat
     return part_labels_for(capture, labels, None if masks is None else Path(masks), config)
 
 
+def read_parts_options(path: str | Path | None = None):
+    """:class:`recon.parts.PartsConfig` from a JSON file of part-label thresholds (the defaults if None)."""
+    from recon.parts.config import PartsConfig, read_parts_config
+
+    return PartsConfig() if path is None else read_parts_config(path)
+
+
 def check_labels(labels: str, masks: str | Path | None = None) -> None:
     """Refuse an unknown label mode or a missing masks folder (before any slow work)."""
     from recon.parts import LABEL_MODES
@@ -174,7 +181,7 @@ def run_reconstruction(capture: Capture, labels, config=None, device: str = "cpu
 def reconstruct(capture: Capture | str | Path | None = None, labels: str = DEFAULT_LABELS, *,
                 masks: str | Path | None = None, config=None, profile: str = DEFAULT_PROFILE,
                 device: str = "cpu", seed: int = 0, out: str | Path | None = None,
-                progress: Callable[[int, int, str, float], None] | None = None) -> Twin:
+                progress: Callable[[int, int, str, float], None] | None = None, parts_config=None) -> Twin:
     """A twin from a two-state capture (a :class:`twin.capture.Capture` or its folder; default the
     bundled demo capture), as ``twin reconstruct`` makes it.
 
@@ -183,6 +190,7 @@ def reconstruct(capture: Capture | str | Path | None = None, labels: str = DEFAU
         masks: a folder of your own per-view part masks, as ``--masks``.
         config: a :class:`recon.config.ReconConfig`; default: the named ``profile``.
         out: also write the twin folder here (replaced whole), as ``--out``.
+        parts_config: a :class:`recon.parts.PartsConfig` (the part-label thresholds), as ``--parts-options``.
     """
     check_device(device)
     check_labels(labels, masks)
@@ -191,7 +199,8 @@ def reconstruct(capture: Capture | str | Path | None = None, labels: str = DEFAU
     if out is not None:
         check_out(out, source, masks)
     cap = prepare_capture(capture if isinstance(capture, Capture) else load_capture(source), cfg, seed)
-    return run_reconstruction(cap, find_labels(cap, labels, masks), cfg, device, seed, progress, out).twin
+    return run_reconstruction(cap, find_labels(cap, labels, masks, parts_config), cfg, device, seed, progress,
+                              out).twin
 
 
 # ------------------------------------------------------------------------------------------ export
