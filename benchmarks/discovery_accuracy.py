@@ -4,11 +4,17 @@ For objects of 2-7 parts (every part moving) and several seeds, the same object 
 rendered with consistent masks (the ground truth), with per-view inconsistent masks (permuted ids,
 random merges and splits) and with no masks. Discovered labels are scored against the consistent
 ones after the best permutation of part ids (Hungarian): pixel accuracy per state, part count,
-per-part IoU. With ``--end-to-end`` a few objects are also reconstructed with discovered and with
-ground-truth labels, side by side.
+per-part IoU. With ``--hinges``, the motion initialisation (:func:`recon.pipeline.initial_motions`,
+canonical state ``start``) also runs on each object's found labels, and every moving part's initial
+motion is compared with the true one through the found part paired with it: the hinge line's distance
+from the true line at the two ends of the part's span along it (cm; revolute parts), the axis angle
+(deg) and the part's points moved wrong by (mm). This is the motion before training.
+With ``--end-to-end`` a few objects are also reconstructed with discovered and with ground-truth
+labels, side by side.
 
     python benchmarks/discovery_accuracy.py --seeds 3 --jobs 2 --out docs/part_discovery.md
     python benchmarks/discovery_accuracy.py --seeds 0 --end-to-end 2 --out docs/part_discovery_e2e.md
+    python benchmarks/discovery_accuracy.py --pool heldout --modes none --hinges --jobs 2 --out bench_out/disc/report.md
 """
 
 from __future__ import annotations
@@ -78,12 +84,60 @@ def end_to_end(objects: list[tuple[str, int]], work: Path) -> list[str]:
     return md + [""]
 
 
-def score_object(job: tuple[heldout.PoolItem, tuple[str, ...]]) -> list[dict]:
-    """The discovery paths ``modes`` on one object, scored against its consistent labels."""
+def hinge_errors(cap, labels, mapping: dict[int, int], gt_dir: Path) -> list[dict]:
+    """Initial motions from found ``labels`` against the true motions (see the module docs).
+
+    ``mapping``: found id -> true id (:func:`recon.parts.labels.score_labels`). A true moving part that
+    no found part was paired with gets ``found: False``. Lengths in the rows: cm and mm as named.
+    """
+    import torch
+
+    from recon.config import ReconConfig
+    from recon.pipeline import _extent, initial_motions, training_views
+    from twin.geometry import screw_from_motion
+    from recon.metrics import axis_angle_error
+    from twin.model import Twin
+
+    cfg = ReconConfig()
+    views = training_views(cap, labels, cfg.max_resolution, torch.device("cpu"))
+    extent, _ = _extent(views)
+    motions, _, _, _ = initial_motions(views, labels, cfg, "start", "end", extent, np.random.default_rng(0), [])
+    gt = Twin.load(gt_dir)
+    ps, pe = gt.part_poses(gt.state_config("start")), gt.part_poses(gt.state_config("end"))
+    found_for = {t: f for f, t in mapping.items()}
+    rows = []
+    for j in gt.movable_joints:
+        p = gt.part(j.child)
+        row = {"part": p.name, "type": j.type, "found": p.label in found_for}
+        rows.append(row)
+        if not row["found"]:
+            continue
+        M = pe[p.name] @ np.linalg.inv(ps[p.name])
+        mo = motions[found_for[p.label]]
+        F = np.eye(4)
+        F[:3, :3], F[:3, 3] = mo.R, mo.T
+        x = np.asarray(gt.mesh(p).vertices) @ ps[p.name][:3, :3].T + ps[p.name][:3, 3]
+        row["moved_wrong_mm"] = round(1000 * float(np.linalg.norm(x @ F[:3, :3].T + F[:3, 3] - (x @ M[:3, :3].T + M[:3, 3]),
+                                                                  axis=1).mean()), 2)
+        d_g, o_g, _, _ = screw_from_motion(M)
+        d_f, o_f, angle_f, _ = screw_from_motion(F)
+        row["axis_deg"] = round(axis_angle_error(d_f, d_g), 3)
+        if j.type == "revolute":
+            s = (x - o_g) @ d_g
+            ends = o_g + np.outer([s.min(), s.max()], d_g)  # the true line where the part spans it
+            off = ends - o_f
+            dist = np.linalg.norm(off - np.outer(off @ d_f, d_f), axis=1) if angle_f > 1e-9 else [np.inf]
+            row["hinge_cm"] = round(100 * float(np.max(dist)), 3)
+    return rows
+
+
+def score_object(job: tuple[heldout.PoolItem, tuple[str, ...], bool]) -> list[dict]:
+    """The discovery paths ``modes`` on one object, scored against its consistent labels (and, with
+    ``hinges``, the initial motions on the no-mask labels)."""
     from recon.parts import part_labels_for
     from twin.capture import STATES, load_capture
 
-    item, modes = job
+    item, modes, hinges = job
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         truth_dir = heldout.synthesize_item(item, Path(tmp) / f"{item.name}_gt", Path(tmp), masks="consistent")
@@ -97,12 +151,24 @@ def score_object(job: tuple[heldout.PoolItem, tuple[str, ...]]) -> list[dict]:
                 pl = part_labels_for(cap)
                 r = score(pl.labels, truth)
                 r.update(parts_found=pl.n_parts, source=pl.source, error=None)
+                if hinges and mode == "none":
+                    r["hinges"] = hinge_errors(cap, pl, r["mapping"], d / "gt" / "twin")
             except Exception as exc:  # noqa: BLE001 - a failure is a data point, counted
                 r = {"error": repr(exc), "parts_found": 0, "parts_true": item.parts, "accuracy": {}, "min_iou": 0.0}
             r.update(category=item.category, parts=item.parts, seed=item.seed, one_colour=item.one_colour,
                      tilt_deg=item.tilt_deg, mode=mode, seconds=round(time.perf_counter() - t0, 2))
             rows.append(r)
     return rows
+
+
+def worst(row: dict, key: str) -> float:
+    """The largest ``key`` over a row's moving parts; inf where a true moving part was not found, 0 where
+    no part has the key (no revolute part for ``hinge_cm``), nan for a row without hinge figures."""
+    if "hinges" not in row:
+        return float("nan")
+    if not all(h["found"] for h in row["hinges"]):
+        return float("inf")
+    return max((h[key] for h in row["hinges"] if key in h), default=0.0)
 
 
 def main(argv=None) -> int:
@@ -120,6 +186,8 @@ def main(argv=None) -> int:
     ap.add_argument("--n", type=int, default=60)
     ap.add_argument("--oblique", type=int, default=6)
     ap.add_argument("--start", type=int, default=heldout.REPORT_SEED_START)
+    ap.add_argument("--hinges", action="store_true", help="also the initial motions on the no-mask labels against "
+                                                          "the true motions (hinge line, axis)")
     ap.add_argument("--jobs", type=int, default=1, help="objects scored in parallel (times are then per process, "
                                                          "side by side)")
     args = ap.parse_args(argv)
@@ -148,14 +216,14 @@ def main(argv=None) -> int:
         items = heldout.report_pool(args.n, args.oblique, args.start)
     else:
         items = [heldout.PoolItem(cat, n, seed, one_colour=False) for cat, n in OBJECTS for seed in range(args.seeds)]
-    jobs = [(item, modes) for item in items]
+    jobs = [(item, modes, args.hinges) for item in items]
     rows = []
     with multiprocessing.Pool(args.jobs) as pool:
         for object_rows in pool.imap(score_object, jobs):
             for r in object_rows:
                 rows.append(r)
                 print(json.dumps({k: r[k] for k in ("category", "parts", "seed", "one_colour", "mode", "parts_found",
-                                                    "min_iou", "seconds", "error")}), flush=True)
+                                                    "min_iou", "seconds", "error", "hinges") if k in r}), flush=True)
     pool = (f"held-out pool of benchmarks/heldout.py ({len(items)} objects, seeds {args.start}+, half one colour, "
             f"oblique doors)" if args.pool == "heldout" else f"tuning objects, {args.seeds} seeds (0..) per object")
     md = ["# Part discovery accuracy\n", f"{machine()}, {datetime.date.today()}; `python benchmarks/discovery_accuracy.py "
@@ -173,15 +241,26 @@ def main(argv=None) -> int:
         md.append(f"- pixel accuracy (worse state): mean {np.mean(acc) * 100:.2f}%, min {np.min(acc) * 100:.2f}%; "
                   f"runs at >= 98%: {sum(a >= 0.98 for a in acc)}/{len(rs)}" if acc else "- no successful run")
         md.append(f"- per-part IoU: runs with every part >= 0.9: {sum(r['min_iou'] >= 0.9 for r in rs)}/{len(rs)}")
+        with_hinges = [r for r in rs if "hinges" in r]
+        if with_hinges:
+            rev = [r for r in with_hinges if any(h["type"] == "revolute" for h in r["hinges"])]
+            md.append(f"- initial motions on these labels: objects whose worst hinge line is <= 1 cm: "
+                      f"{sum(worst(r, 'hinge_cm') <= 1.0 for r in rev)}/{len(rev)} with a revolute part "
+                      f"({len(rs) - len(with_hinges)} runs without labels to measure); every moving part within "
+                      f"1 deg and 5 mm: {sum(worst(r, 'axis_deg') <= 1 and worst(r, 'moved_wrong_mm') <= 5 for r in with_hinges)}"
+                      f"/{len(with_hinges)}")
         md.append(f"- time: mean {np.mean([r['seconds'] for r in rs]):.1f} s, max {np.max([r['seconds'] for r in rs]):.1f} s\n")
-        md.append("| object | seed | one colour | parts found / true | accuracy start | accuracy end | min IoU | s | error |")
-        md.append("|---|---|---|---|---|---|---|---|---|")
+        md.append("| object | seed | one colour | parts found / true | accuracy start | accuracy end | min IoU "
+                  + ("| worst hinge (cm) | worst axis (deg) | worst moved (mm) " if with_hinges else "") + "| s | error |")
+        md.append("|---|---|---|---|---|---|---|" + ("---|---|---|" if with_hinges else "") + "---|---|")
         for r in rs:
             a = r["accuracy"]
             md.append(f"| {r['category']} {r['parts']}p | {r['seed']} | {'yes' if r.get('one_colour') else 'no'} | "
                       f"{r['parts_found']} / {r['parts_true']} | "
                       f"{a.get('start', 0) * 100:.2f} | {a.get('end', 0) * 100:.2f} | {r['min_iou']:.3f} | "
-                      f"{r['seconds']} | {(r['error'] or '')[:80]} |")
+                      + (" | ".join(f"{worst(r, k):.2f}" for k in ("hinge_cm", "axis_deg", "moved_wrong_mm")) + " | "
+                         if with_hinges else "")
+                      + f"{r['seconds']} | {(r['error'] or '')[:80]} |")
         md.append("")
     if e2e:
         md += end_to_end(e2e, Path("bench_out") / "part_discovery_e2e")

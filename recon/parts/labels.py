@@ -74,7 +74,8 @@ def labels_from_capture(capture: Capture) -> PartLabels:
 
 def score_labels(labels: dict[str, list[np.ndarray]], truth: dict[str, list[np.ndarray]]) -> dict:
     """Found part labels against true ones: pixel accuracy per state after the best permutation of ids
-    (one for both states, Hungarian), the true part count, per-part IoU (both states pooled).
+    (one for both states, Hungarian), the true part count, per-part IoU (both states pooled), and
+    ``mapping``: found id -> the true id it was paired with (pairs with pixels on both sides).
 
     Args:
         labels, truth: ``[state][i]`` (H,W) int ids, -1 = none; pixels with a true id are scored.
@@ -105,4 +106,5 @@ def score_labels(labels: dict[str, list[np.ndarray]], truth: dict[str, list[np.n
         inter = C[a, b]
         ious.append(inter / (C[a, :].sum() + C[:, b].sum() - inter))
     return {"accuracy": acc, "parts_true": n_true, "min_iou": float(min(ious)) if ious else 0.0,
-            "ious": [round(float(x), 4) for x in ious]}
+            "ious": [round(float(x), 4) for x in ious],
+            "mapping": {int(a): int(b) for a, b in mapping.items() if C[a, :].sum() > 0 and C[:, b].sum() > 0}}
