@@ -631,6 +631,12 @@ def test_reconstruct_refuses_bad_part_label_options_before_any_work(tmp_path, ca
            out, "parts.json", expect)
 
 
+@pytest.mark.parametrize("flag", ["--pose-noise-deg", "--pose-noise-mm"])
+def test_reconstruct_refuses_a_negative_pose_noise_before_any_work(tmp_path, capsys, flag):
+    out = tmp_path / "out"
+    refuse(tmp_path, capsys, ["reconstruct", flag, "-0.5", "--out", str(out), "--profile", "tiny"], out, flag, ">= 0")
+
+
 def test_part_label_options_set_only_the_fields_given(tmp_path):
     from recon.parts.config import MotionConfig, PartsConfig, read_parts_config
 

@@ -264,9 +264,7 @@ def reconstruct(
     pipeline.check_device(device)
     pipeline.check_labels(labels, masks)
     parts_cfg = pipeline.read_parts_options(parts_options)
-    for name, val in (("--pose-noise-deg", pose_noise_deg), ("--pose-noise-mm", pose_noise_mm)):
-        if not val >= 0:
-            raise TwinError(f"{name}: got {val}; expected a std >= 0")
+    pipeline.check_pose_noise(pose_noise_deg, pose_noise_mm)
     cfg = pipeline.recon_config(profile, use_sparsity=not no_sparsity, use_trajectory=not no_trajectory,
                                 use_part_init=not no_part_init, motion_init=not no_motion_init,
                                 pose_sigma_deg=pose_noise_deg, pose_sigma_mm=pose_noise_mm)

@@ -160,6 +160,13 @@ def check_device(device: str) -> None:
             raise InputError(None, "CUDA is not available on this machine; use --device cpu", "--device")
 
 
+def check_pose_noise(deg: float, mm: float) -> None:
+    """The stated camera pose error (std, deg and mm) must be a number >= 0."""
+    for name, val in (("--pose-noise-deg", deg), ("--pose-noise-mm", mm)):
+        if not val >= 0:
+            raise InputError(None, f"got {val}; expected a std >= 0", name)
+
+
 def run_reconstruction(capture: Capture, labels, config=None, device: str = "cpu", seed: int = 0,
                        progress: Callable[[int, int, str, float], None] | None = None,
                        out: str | Path | None = None) -> Reconstructed:
