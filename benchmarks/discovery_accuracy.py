@@ -8,7 +8,7 @@ per-part IoU. With ``--hinges``, the motion initialisation (:func:`recon.pipelin
 canonical state ``start``) also runs on each object's found labels, and every moving part's initial
 motion is compared with the true one through the found part paired with it: the hinge line's distance
 from the true line at the two ends of the part's span along it (cm; revolute parts), the axis angle
-(deg) and the part's points moved wrong by (mm). This is the motion before training.
+(deg; a slide's axis is the direction its points move) and the part's points moved wrong by (mm). This is the motion before training.
 With ``--end-to-end`` a few objects are also reconstructed with discovered and with ground-truth
 labels, side by side.
 
@@ -117,10 +117,12 @@ def hinge_errors(cap, labels, mapping: dict[int, int], gt_dir: Path) -> list[dic
         F = np.eye(4)
         F[:3, :3], F[:3, 3] = mo.R, mo.T
         x = np.asarray(gt.mesh(p).vertices) @ ps[p.name][:3, :3].T + ps[p.name][:3, 3]
-        row["moved_wrong_mm"] = round(1000 * float(np.linalg.norm(x @ F[:3, :3].T + F[:3, 3] - (x @ M[:3, :3].T + M[:3, 3]),
-                                                                  axis=1).mean()), 2)
+        x_f, x_g = x @ F[:3, :3].T + F[:3, 3], x @ M[:3, :3].T + M[:3, 3]
+        row["moved_wrong_mm"] = round(1000 * float(np.linalg.norm(x_f - x_g, axis=1).mean()), 2)
         d_g, o_g, _, _ = screw_from_motion(M)
         d_f, o_f, angle_f, _ = screw_from_motion(F)
+        if j.type != "revolute":  # a slide's axis is where its points go (a found slide's tiny turn has a noise axis)
+            d_f, d_g = ((y - x).mean(0) / np.linalg.norm((y - x).mean(0)) for y in (x_f, x_g))
         row["axis_deg"] = round(axis_angle_error(d_f, d_g), 3)
         if j.type == "revolute":
             s = (x - o_g) @ d_g
