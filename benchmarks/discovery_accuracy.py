@@ -122,8 +122,9 @@ def hinge_errors(cap, labels, mapping: dict[int, int], gt_dir: Path) -> list[dic
         d_g, o_g, _, _ = screw_from_motion(M)
         d_f, o_f, angle_f, _ = screw_from_motion(F)
         if j.type != "revolute":  # a slide's axis is where its points go (a found slide's tiny turn has a noise axis)
-            d_f, d_g = ((y - x).mean(0) / np.linalg.norm((y - x).mean(0)) for y in (x_f, x_g))
-        row["axis_deg"] = round(axis_angle_error(d_f, d_g), 3)
+            d_f, d_g = (x_f - x).mean(0), (x_g - x).mean(0)
+        # a found part that does not move has no axis to compare: never right
+        row["axis_deg"] = round(axis_angle_error(d_f, d_g), 3) if np.linalg.norm(d_f) > 1e-9 else float("inf")
         if j.type == "revolute":
             s = (x - o_g) @ d_g
             ends = o_g + np.outer([s.min(), s.max()], d_g)  # the true line where the part spans it
@@ -152,13 +153,17 @@ def score_object(job: tuple[heldout.PoolItem, tuple[str, ...], bool]) -> list[di
             try:
                 pl = part_labels_for(cap)
                 r = score(pl.labels, truth)
-                r.update(parts_found=pl.n_parts, source=pl.source, error=None)
-                if hinges and mode == "none":
-                    r["hinges"] = hinge_errors(cap, pl, r["mapping"], d / "gt" / "twin")
+                r.update(parts_found=pl.n_parts, source=pl.source, error=None, seconds=round(time.perf_counter() - t0, 2))
+                if hinges and mode == "none":  # an initialisation that fails on found labels: their hinges are wrong
+                    try:
+                        r["hinges"] = hinge_errors(cap, pl, r["mapping"], d / "gt" / "twin")
+                    except Exception as exc:  # noqa: BLE001
+                        r["hinges"] = [{"part": "-", "type": "-", "found": False, "error": repr(exc)}]
             except Exception as exc:  # noqa: BLE001 - a failure is a data point, counted
-                r = {"error": repr(exc), "parts_found": 0, "parts_true": item.parts, "accuracy": {}, "min_iou": 0.0}
+                r = {"error": repr(exc), "parts_found": 0, "parts_true": item.parts, "accuracy": {}, "min_iou": 0.0,
+                     "seconds": round(time.perf_counter() - t0, 2)}
             r.update(category=item.category, parts=item.parts, seed=item.seed, one_colour=item.one_colour,
-                     tilt_deg=item.tilt_deg, mode=mode, seconds=round(time.perf_counter() - t0, 2))
+                     tilt_deg=item.tilt_deg, mode=mode)
             rows.append(r)
     return rows
 
