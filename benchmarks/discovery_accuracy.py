@@ -178,6 +178,27 @@ def worst(row: dict, key: str) -> float:
     return max((h[key] for h in row["hinges"] if key in h), default=0.0)
 
 
+def summary(rs: list[dict]) -> list[str]:
+    """The figures of a set of runs of one discovery path, as markdown bullet lines."""
+    ok = [r for r in rs if not r["error"]]
+    count_right = sum(r["parts_found"] == r["parts_true"] for r in rs)
+    acc = [min(r["accuracy"].values()) for r in ok if r["accuracy"]]
+    md = [f"- runs: {len(rs)}, failed: {len(rs) - len(ok)}; part count right: {count_right}/{len(rs)} "
+          f"({100 * count_right / max(len(rs), 1):.0f}%)",
+          f"- pixel accuracy (worse state): mean {np.mean(acc) * 100:.2f}%, min {np.min(acc) * 100:.2f}%; "
+          f"runs at >= 98%: {sum(a >= 0.98 for a in acc)}/{len(rs)}" if acc else "- no successful run",
+          f"- per-part IoU: runs with every part >= 0.9: {sum(r['min_iou'] >= 0.9 for r in rs)}/{len(rs)}"]
+    with_hinges = [r for r in rs if "hinges" in r]
+    if with_hinges:
+        rev = [r for r in with_hinges if any(h["type"] == "revolute" for h in r["hinges"])]
+        md.append(f"- initial motions on these labels: objects whose worst hinge line is <= 1 cm: "
+                  f"{sum(worst(r, 'hinge_cm') <= 1.0 for r in rev)}/{len(rev)} with a revolute part "
+                  f"({len(rs) - len(with_hinges)} runs without labels to measure); every moving part within "
+                  f"1 deg and 5 mm: {sum(worst(r, 'axis_deg') <= 1 and worst(r, 'moved_wrong_mm') <= 5 for r in with_hinges)}"
+                  f"/{len(with_hinges)}")
+    return md
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--seeds", type=int, default=3)
@@ -239,23 +260,14 @@ def main(argv=None) -> int:
           f"best permutation of ids.\n"]
     for mode in modes:
         rs = [r for r in rows if r["mode"] == mode]
-        ok = [r for r in rs if not r["error"]]
-        count_right = sum(r["parts_found"] == r["parts_true"] for r in rs)
-        acc = [min(r["accuracy"].values()) for r in ok if r["accuracy"]]
+        with_hinges = any("hinges" in r for r in rs)
         md.append(f"## masks: {mode}\n")
-        md.append(f"- runs: {len(rs)}, failed: {len(rs) - len(ok)}; part count right: {count_right}/{len(rs)} "
-                  f"({100 * count_right / max(len(rs), 1):.0f}%)")
-        md.append(f"- pixel accuracy (worse state): mean {np.mean(acc) * 100:.2f}%, min {np.min(acc) * 100:.2f}%; "
-                  f"runs at >= 98%: {sum(a >= 0.98 for a in acc)}/{len(rs)}" if acc else "- no successful run")
-        md.append(f"- per-part IoU: runs with every part >= 0.9: {sum(r['min_iou'] >= 0.9 for r in rs)}/{len(rs)}")
-        with_hinges = [r for r in rs if "hinges" in r]
-        if with_hinges:
-            rev = [r for r in with_hinges if any(h["type"] == "revolute" for h in r["hinges"])]
-            md.append(f"- initial motions on these labels: objects whose worst hinge line is <= 1 cm: "
-                      f"{sum(worst(r, 'hinge_cm') <= 1.0 for r in rev)}/{len(rev)} with a revolute part "
-                      f"({len(rs) - len(with_hinges)} runs without labels to measure); every moving part within "
-                      f"1 deg and 5 mm: {sum(worst(r, 'axis_deg') <= 1 and worst(r, 'moved_wrong_mm') <= 5 for r in with_hinges)}"
-                      f"/{len(with_hinges)}")
+        md += summary(rs)
+        if any(r.get("one_colour") for r in rs):
+            for name, group in (("parts of their own colours", [r for r in rs if not r.get("one_colour")]),
+                                ("one colour for all parts", [r for r in rs if r.get("one_colour")])):
+                md.append(f"- {name} ({len(group)} objects):")
+                md += ["  " + line for line in summary(group)]
         md.append(f"- time: mean {np.mean([r['seconds'] for r in rs]):.1f} s, max {np.max([r['seconds'] for r in rs]):.1f} s\n")
         md.append("| object | seed | one colour | parts found / true | accuracy start | accuracy end | min IoU "
                   + ("| worst hinge (cm) | worst axis (deg) | worst moved (mm) " if with_hinges else "") + "| s | error |")
