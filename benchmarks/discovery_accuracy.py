@@ -103,7 +103,7 @@ def hinge_errors(cap, labels, mapping: dict[int, int], gt_dir: Path) -> list[dic
     extent, _ = _extent(views)
     motions, _, _, _ = initial_motions(views, labels, cfg, "start", "end", extent, np.random.default_rng(0), [])
     gt = Twin.load(gt_dir)
-    ps, pe = gt.part_poses(gt.state_config("start")), gt.part_poses(gt.state_config("end"))
+    truth = heldout.true_motions(gt)
     found_for = {t: f for f, t in mapping.items()}
     rows = []
     for j in gt.movable_joints:
@@ -112,11 +112,10 @@ def hinge_errors(cap, labels, mapping: dict[int, int], gt_dir: Path) -> list[dic
         rows.append(row)
         if not row["found"]:
             continue
-        M = pe[p.name] @ np.linalg.inv(ps[p.name])
+        M, x = truth[p.name]
         mo = motions[found_for[p.label]]
         F = np.eye(4)
         F[:3, :3], F[:3, 3] = mo.R, mo.T
-        x = np.asarray(gt.mesh(p).vertices) @ ps[p.name][:3, :3].T + ps[p.name][:3, 3]
         x_f, x_g = x @ F[:3, :3].T + F[:3, 3], x @ M[:3, :3].T + M[:3, 3]
         row["moved_wrong_mm"] = round(1000 * float(np.linalg.norm(x_f - x_g, axis=1).mean()), 2)
         d_g, o_g, _, _ = screw_from_motion(M)

@@ -89,3 +89,19 @@ def synthesize_item(item: PoolItem, folder: Path, work: Path, **options) -> Path
 def tuning_check(items: list[PoolItem]) -> list[PoolItem]:
     """The items whose seed is a tuning seed (a report must have none)."""
     return [it for it in items if it.seed in TUNING_SEEDS]
+
+
+def true_motions(gt) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """Each moving part of a ground-truth twin: its true motion from the start to the end state and its mesh
+    vertices placed in the start state.
+
+    Returns:
+        ``{part name: (M (4,4) world motion, x (N,3) m)}`` for the child part of every movable joint.
+    """
+    ps, pe = gt.part_poses(gt.state_config("start")), gt.part_poses(gt.state_config("end"))
+    out = {}
+    for j in gt.movable_joints:
+        p = gt.part(j.child)
+        x = np.asarray(gt.mesh(p).vertices) @ ps[p.name][:3, :3].T + ps[p.name][:3, 3]
+        out[p.name] = (pe[p.name] @ np.linalg.inv(ps[p.name]), x)
+    return out

@@ -55,15 +55,14 @@ def motion_errors(cap_dir: Path, tie_overrides: dict) -> dict:
     motions, static, _, _ = initial_motions(views, labels, cfg, "start", "end", extent, np.random.default_rng(0), [])
     seconds = time.perf_counter() - t0
     gt = Twin.load(cap_dir / "gt" / "twin")
-    ps, pe = gt.part_poses(gt.state_config("start")), gt.part_poses(gt.state_config("end"))
-    moving = {j.child for j in gt.movable_joints}
+    truth = heldout.true_motions(gt)
+    moving = set(truth)
     parts = []
     for p in gt.parts:
         if p.name not in moving:
             continue
-        M = pe[p.name] @ np.linalg.inv(ps[p.name])
+        M, x = truth[p.name]
         mo = motions[p.label]
-        x = np.asarray(gt.mesh(p).vertices) @ ps[p.name][:3, :3].T + ps[p.name][:3, 3]
         wrong = np.linalg.norm(x @ mo.R.T + mo.T - (x @ M[:3, :3].T + M[:3, 3]), axis=1).mean()
         rot = float(np.degrees(geodesic_angle(mo.R, M[:3, :3])))
         parts.append({"part": p.name, "true_deg": float(np.degrees(geodesic_angle(M[:3, :3], np.eye(3)))),
