@@ -133,15 +133,18 @@ def hinge_errors(cap, labels, mapping: dict[int, int], gt_dir: Path) -> list[dic
     return rows
 
 
-def score_object(job: tuple[heldout.PoolItem, tuple[str, ...], bool]) -> list[dict]:
+def score_object(job: tuple[heldout.PoolItem, tuple[str, ...], bool, object, Path | None]) -> list[dict]:
     """The discovery paths ``modes`` on one object, scored against its consistent labels (and, with
-    ``hinges``, the initial motions on the no-mask labels)."""
+    ``hinges``, the initial motions on the no-mask labels); ``parts_cfg``: the
+    :class:`recon.parts.config.PartsConfig` (None: the defaults); ``cache``: a folder that keeps the
+    synthesized captures between runs (None: a temporary one)."""
     from recon.parts import part_labels_for
     from twin.capture import STATES, load_capture
 
-    item, modes, hinges = job
+    item, modes, hinges, parts_cfg, cache = job
     rows = []
-    with tempfile.TemporaryDirectory() as tmp:
+    with tempfile.TemporaryDirectory() as scratch:
+        tmp = cache or Path(scratch)
         truth_dir = heldout.synthesize_item(item, Path(tmp) / f"{item.name}_gt", Path(tmp), masks="consistent")
         truth_cap = load_capture(truth_dir, splits=("train",))
         truth = {s: [v.labels for v in truth_cap.train(s)] for s in STATES}
@@ -150,7 +153,7 @@ def score_object(job: tuple[heldout.PoolItem, tuple[str, ...], bool]) -> list[di
             cap = load_capture(d, splits=("train",))
             t0 = time.perf_counter()
             try:
-                pl = part_labels_for(cap)
+                pl = part_labels_for(cap, cfg=parts_cfg)
                 r = score(pl.labels, truth)
                 r.update(parts_found=pl.n_parts, source=pl.source, error=None, seconds=round(time.perf_counter() - t0, 2))
                 if hinges and mode == "none":  # an initialisation that fails on found labels: their hinges are wrong
@@ -215,6 +218,11 @@ def main(argv=None) -> int:
     ap.add_argument("--start", type=int, default=heldout.REPORT_SEED_START)
     ap.add_argument("--hinges", action="store_true", help="also the initial motions on the no-mask labels against "
                                                           "the true motions (hinge line, axis)")
+    ap.add_argument("--only", default="", help="comma-separated pool item names to run (e.g. storage_5p_s943_1c); "
+                                                "the rest of the pool is left out")
+    ap.add_argument("--parts-options", type=Path, default=None, help="JSON part-label options, as twin reconstruct "
+                                                                     "--parts-options reads them")
+    ap.add_argument("--cache", type=Path, default=None, help="folder that keeps the synthesized captures between runs")
     ap.add_argument("--jobs", type=int, default=1, help="objects scored in parallel (times are then per process, "
                                                          "side by side)")
     args = ap.parse_args(argv)
@@ -243,7 +251,20 @@ def main(argv=None) -> int:
         items = heldout.report_pool(args.n, args.oblique, args.start)
     else:
         items = [heldout.PoolItem(cat, n, seed, one_colour=False) for cat, n in OBJECTS for seed in range(args.seeds)]
-    jobs = [(item, modes, args.hinges) for item in items]
+    if args.only:
+        names = set(args.only.split(","))
+        unknown = names - {it.name for it in items}
+        if unknown:
+            ap.error(f"--only: not in the pool: {sorted(unknown)}")
+        items = [it for it in items if it.name in names]
+    parts_cfg = None
+    if args.parts_options:
+        from recon.parts.config import read_parts_config
+
+        parts_cfg = read_parts_config(args.parts_options)
+    if args.cache:
+        args.cache.mkdir(parents=True, exist_ok=True)
+    jobs = [(item, modes, args.hinges, parts_cfg, args.cache) for item in items]
     rows = []
     with multiprocessing.Pool(args.jobs) as pool:
         for object_rows in pool.imap(score_object, jobs):

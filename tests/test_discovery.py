@@ -678,3 +678,43 @@ def test_colour_edges_can_be_turned_off():
     assert np.isfinite(scenes[0].colour_tol) and np.isinf(scenes[1].colour_tol)
     assert np.median(on[across]) > 1e4 * np.median(on[~across])
     assert np.median(off[across]) < 10 * np.median(off[~across])
+
+
+def _touching_fronts(rng, apart, noise):
+    """Two touching 15 cm drawer fronts of one colour under one label, sliding 10 cm and 10 cm +
+    ``apart`` along x, each point's depth (along x, the fronts' normal) off by ``noise`` (m, std):
+    (scene, labels, motions)."""
+    start, end, lab, motions, _ = _two_fronts(rng, 0.075)
+    end[5500:, 0] += apart
+    for p in (start, end):
+        p[4000:, 0] += rng.normal(0, noise, len(p) - 4000)
+    return _scene(start, end), {"start": lab, "end": lab.copy()}, motions
+
+
+def test_touching_drawers_of_one_colour_sliding_a_few_millimetres_apart_are_cut_apart():
+    # No gap and no colour edge parts them, and one motion fits both within the fit tolerance; but
+    # each front is one plane, and the two planes lie 3 mm apart along the slide, well above 0.3 mm
+    # of depth noise.
+    from recon.parts.splitting import split_slides
+
+    rng = np.random.default_rng(4)
+    scene, lab, motions = _touching_fronts(rng, 0.003, 0.0003)
+    labels, n = split_slides(scene, motions, lab, 2)
+    assert n == 3
+    for s in ("start", "end"):  # each front one label of its own, but for the odd point on the seam
+        a, b = np.bincount(labels[s][4000:5500], minlength=3), np.bincount(labels[s][5500:], minlength=3)
+        assert a.max() >= 0.99 * 1500 and b.max() >= 0.99 * 1500 and a.argmax() != b.argmax() and 0 not in (a.argmax(), b.argmax())
+        assert (labels[s][:4000] == 0).all()
+
+
+def test_drawers_sliding_alike_or_apart_by_less_than_the_depth_noise_stay_one_label():
+    # The same fronts pulled out by the same length, and 3 mm apart under 3 mm of depth noise:
+    # nothing in the depth tells them apart, so no cut (a cut of one drawer's noise would be a
+    # part that is not there).
+    from recon.parts.splitting import split_slides
+
+    rng = np.random.default_rng(5)
+    for apart, noise in ((0.0, 0.0003), (0.003, 0.003)):
+        scene, lab, motions = _touching_fronts(rng, apart, noise)
+        _, n = split_slides(scene, motions, lab, 2)
+        assert n == 2, (apart, noise)

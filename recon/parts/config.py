@@ -84,6 +84,11 @@ class MotionConfig:
     split_spacings: float = 4.0  # ... (x spacing)
     reassign_ratio: float = 1.25  # a piece another motion fits this much better (soft fit) ...
     reassign_margin: float = 0.25  # ... and by this x part size more takes that motion's label
+    slide_face_deg: float = 30.0  # a face within this of across a slide fixes the slide's length
+    slide_smooth_k: int = 12  # a face point's slide length is the median over this many nearest face points
+    slide_split_sigmas: float = 3.0  # one slide's label is cut where two regions' lengths differ by this x their noise ...
+    slide_split_agreement: float = 0.9  # ... and this share of the points' nearest points lie in their own region
+    slide_split_min_faces: float = 0.5  # x part size: face points each region holds at least
     # ---------------------------------------------------------------- labels back into the views
     vote_k: int = 5  # nearest labelled points voting for each pixel
 

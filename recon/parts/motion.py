@@ -17,7 +17,9 @@ stages, each a module of :mod:`recon.parts`, every threshold a field of
    refitting on the labels and dropping motions that nothing needs.
 4. :mod:`~recon.parts.splitting` -- one motion's label split where its pieces are apart by a gap or
    a colour edge (parts that move alike), pieces another motion fits better relabelled; split
-   pieces refitted on their own and selected again.
+   pieces refitted on their own and selected again; then a sliding label whose faces across the
+   slide lie at clearly different slide lengths (touching drawers of one colour pulled out a few
+   millimetres apart) cut into them.
 5. The points' labels rendered back into every view (a vote of the nearest labelled points).
 
 Colour enters as chromaticity (shading scales a face's RGB, it does not change its chromaticity):
@@ -39,7 +41,7 @@ from recon.parts.evidence import OTHER, Scene, free_space_votes, fuse, seen_thro
 from recon.parts.growing import final_labels
 from recon.parts.labels import PartLabels
 from recon.parts.selection import find_motions, select
-from recon.parts.splitting import reassign_pieces, split_disconnected
+from recon.parts.splitting import reassign_pieces, split_disconnected, split_slides
 from recon.parts.turns import refit_labelled
 from twin.capture import STATES, Capture
 from twin.errors import CaptureError
@@ -94,16 +96,18 @@ def discover_parts(capture: Capture, seed: int = 0, cfg: MotionConfig | None = N
     motions = find_motions(scene, moved, rng)
     if len(motions) == 1:
         raise CaptureError(capture.root, "no moving region could be registered between the two states; give --masks")
-    labels_pts, K = split_and_refit(scene, motions, moved)
+    labels_pts, K, motions = split_and_refit(scene, motions, moved)
+    labels_pts, K = split_slides(scene, motions, labels_pts, K)
     notes = ["parts found from the motion between the two states (no masks); parts that did not move "
              "cannot be told apart from the static base"]
     return PartLabels(labels=into_views(capture, scene, lifted, labels_pts, K, cfg.vote_k), n_parts=K,
                       source="motion", static=0, notes=notes)
 
 
-def split_and_refit(scene: Scene, motions: list, moved: dict[str, np.ndarray]) -> tuple[dict[str, np.ndarray], int]:
-    """Per state (M_s,) point labels and their count, from the selected ``motions``: labels grown,
-    pieces reassigned and split (:mod:`recon.parts.splitting`).
+def split_and_refit(scene: Scene, motions: list, moved: dict[str, np.ndarray]
+                    ) -> tuple[dict[str, np.ndarray], int, list]:
+    """Per state (M_s,) point labels, their count and the motions they were grown from, from the
+    selected ``motions``: labels grown, pieces reassigned and split (:mod:`recon.parts.splitting`).
 
     A split piece may be a part whose own motion the cover missed (a door a few degrees from its
     neighbour on one hinge line, both under one blurred motion): each piece is then refitted on its
@@ -121,7 +125,7 @@ def split_and_refit(scene: Scene, motions: list, moved: dict[str, np.ndarray]) -
         motions = select(scene, refitted)
         labels_pts, K = split_disconnected(scene, motions, reassign_pieces(scene, motions, final_labels(scene, motions)),
                                            moved)
-    return labels_pts, K
+    return labels_pts, K, motions
 
 
 def into_views(capture: Capture, scene: Scene, lifted: dict[str, list[tuple]], labels_pts: dict[str, np.ndarray],

@@ -108,3 +108,111 @@ def split_disconnected(scene: Scene, models: list[PartMotion], labels: dict[str,
         out["end"][eidx] = new[part[e_owner]]
         n += len(big) - 1
     return out, n
+
+
+def slide_lengths(scene: Scene, T: np.ndarray, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(N,) flags of the (N,3) start points ``pts`` that face the slide ``T`` (3,) (m), and (N,) for
+    each the slide length along ``T``'s direction (m) that puts it exactly on the end state's
+    surface (nan where it does not face the slide).
+
+    A face across the slide direction (a drawer's front, its back wall) fixes how far it slid: its
+    point p lands on the end surface's plane (point q, normal n) after a slide of (q - p).n / (n.d)
+    along d. Faces along the slide fix nothing (any slide keeps them on their plane).
+    """
+    cfg = scene.cfg
+    d = T / np.linalg.norm(T)
+    _, q = scene.trees["end"].query(pts + T)
+    n = scene.normals["end"][q]
+    c = n @ d
+    face = np.abs(c) >= np.cos(np.radians(cfg.slide_face_deg))
+    length = np.full(len(pts), np.nan)
+    length[face] = np.einsum("mi,mi->m", scene.clouds["end"][q[face]] - pts[face], n[face]) / c[face]
+    # A face that lands on another face (the base's front beside a drawer) is not this slide's.
+    face &= np.abs(length - np.linalg.norm(T)) < scene.tol
+    length[~face] = np.nan
+    return face, length
+
+
+def two_slides(scene: Scene, pts: np.ndarray, length: np.ndarray) -> np.ndarray | None:
+    """(N,) 0/1 halves of the (N,3) points ``pts`` with (N,) slide lengths ``length`` (m) (all
+    finite: faces across the slide) that slid by clearly different lengths, or None.
+
+    The lengths are smoothed over each point's ``slide_smooth_k`` nearest points (median) and cut
+    where the two halves' spread is least (Otsu). A cut that leaves one half under
+    ``slide_split_min_faces`` of a part's worth of points is no cut: it isolates a patch of odd
+    points (faces landing on a neighbouring face, a strip seen at a grazing angle), not a part. The
+    cut holds when the halves' median lengths differ by ``slide_split_sigmas`` times the lengths'
+    own noise (the robust spread of each point about its half's median: the depth noise, seen
+    through the faces' slant) and each half is one region, not a salt-and-pepper of noise:
+    ``slide_split_agreement`` of the points' nearest points lie in their own half.
+    """
+    cfg = scene.cfg
+    fewest = max(cfg.slide_smooth_k, int(cfg.slide_split_min_faces * scene.min_size))
+    if len(pts) < 2 * fewest:
+        return None
+    _, nn = cKDTree(pts).query(pts, k=cfg.slide_smooth_k)
+    smooth = np.median(length[nn], axis=1)
+    order = np.argsort(smooth)
+    v = smooth[order]
+    n = np.arange(1, len(v))
+    left = np.cumsum(v)[:-1]
+    between = (left / n - (v.sum() - left) / (len(v) - n)) ** 2 * n * (len(v) - n)
+    cut = int(between.argmax()) + 1
+    if min(cut, len(v) - cut) < fewest:  # the cut isolates a handful of odd points: no second part
+        return None
+    half = np.zeros(len(pts), np.int64)
+    half[order[cut:]] = 1
+    med = np.array([np.median(length[half == h]) for h in (0, 1)])
+    noise = 1.4826 * np.median(np.abs(length - med[half]))
+    if abs(med[1] - med[0]) < cfg.slide_split_sigmas * max(noise, 1e-9):
+        return None
+    if (half[nn[:, 1:]] == half[:, None]).mean() < cfg.slide_split_agreement:
+        return None
+    return half
+
+
+def split_slides(scene: Scene, motions: list[PartMotion], labels: dict[str, np.ndarray], K: int
+                 ) -> tuple[dict[str, np.ndarray], int]:
+    """Per state (M_s,) labels with every sliding label that holds parts sliding by clearly
+    different lengths cut into them (:func:`two_slides`, again on each half), and the number of
+    labels.
+
+    Two drawers of one colour side by side, pulled out a couple of millimetres apart, share one
+    motion within the fit tolerance, touch (no gap parts them) and have no colour edge between
+    them; but each drawer's front is one plane, and the two planes lie apart by the difference of
+    the slides, far above the depth noise on noise-free or moderately noisy depth. A label's motion
+    is the one of ``motions`` that fits it best; a label that turns is left alone. The label's
+    points that do not face the slide (the drawers' sides) join the half of their nearest facing
+    point; end points follow their nearest start point moved by the slide.
+    """
+    from recon.parts.selection import is_slide
+
+    out = {s: labels[s].copy() for s in STATES}
+    S, E = scene.clouds["start"], scene.clouds["end"]
+    todo = list(range(1, K))
+    while todo:
+        k = todo.pop()
+        sel = {s: out[s] == k for s in STATES}
+        if min(int(sel[s].sum()) for s in STATES) < 2 * scene.min_size:
+            continue
+        m = max(motions, key=lambda c: scene.soft_fit(c, sel))
+        if not is_slide(m):
+            continue
+        idx = np.nonzero(sel["start"])[0]
+        face, length = slide_lengths(scene, m.T, S[idx])
+        half = two_slides(scene, S[idx[face]], length[face])
+        if half is None:
+            continue
+        _, nn = cKDTree(S[idx[face]]).query(S[idx])
+        start_half = half[nn]
+        eidx = np.nonzero(sel["end"])[0]
+        _, enn = cKDTree(S[idx] + m.T).query(E[eidx])
+        end_half = start_half[enn]
+        if min(int((start_half == h).sum()) for h in (0, 1)) < scene.min_size or \
+                min(int((end_half == h).sum()) for h in (0, 1)) < scene.min_size:
+            continue
+        out["start"][idx[start_half == 1]] = K
+        out["end"][eidx[end_half == 1]] = K
+        todo += [k, K]
+        K += 1
+    return out, K
