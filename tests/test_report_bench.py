@@ -176,3 +176,17 @@ def test_the_held_out_report_pool_uses_no_tuning_seed_and_covers_the_classes_it_
     assert all(4.0 <= it.tilt_deg <= 25.0 for it in pool if it.category == "oblique_door")
     with pytest.raises(ValueError):
         heldout.report_pool(4, 0, start=5)
+
+
+def test_discovery_accuracy_only_refuses_a_name_not_in_the_pool_before_any_work(tmp_path, capsys):
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    import discovery_accuracy
+
+    with pytest.raises(SystemExit) as exc:
+        discovery_accuracy.main(["--pool", "heldout", "--start", "900", "--only", "storage_5p_s943_1c,storage_5p_s9",
+                                 "--out", str(tmp_path / "r.md")])
+    assert exc.value.code == 2 and "storage_5p_s9" in capsys.readouterr().err
+    assert not (tmp_path / "r.md").exists()

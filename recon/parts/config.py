@@ -89,6 +89,7 @@ class MotionConfig:
     slide_split_sigmas: float = 3.0  # one slide's label is cut where two regions' lengths differ by this x their noise ...
     slide_split_agreement: float = 0.9  # ... and this share of the points' nearest points lie in their own region
     slide_split_min_faces: float = 0.5  # x part size: face points each region holds at least
+    slide_split_plane: float = 0.98  # the regions are parted by a plane along the slide if it puts this share of faces right
     # ---------------------------------------------------------------- labels back into the views
     vote_k: int = 5  # nearest labelled points voting for each pixel
 

@@ -12,7 +12,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from recon.motion_init import PartMotion
-from recon.parts.evidence import Scene, clusters
+from recon.parts.evidence import OTHER, Scene, clusters
 from twin.capture import STATES
 
 
@@ -110,32 +110,71 @@ def split_disconnected(scene: Scene, models: list[PartMotion], labels: dict[str,
     return out, n
 
 
-def slide_lengths(scene: Scene, T: np.ndarray, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(N,) flags of the (N,3) start points ``pts`` that face the slide ``T`` (3,) (m), and (N,) for
-    each the slide length along ``T``'s direction (m) that puts it exactly on the end state's
-    surface (nan where it does not face the slide).
+def slide_lengths(scene: Scene, s: str, T: np.ndarray, idx: np.ndarray) -> np.ndarray:
+    """(N,) for each of state ``s``'s points ``idx`` (N,) the slide length along the slide ``T``
+    (3,) (m, start -> end) that puts it exactly on the other state's surface, nan where the point
+    does not face the slide.
 
-    A face across the slide direction (a drawer's front, its back wall) fixes how far it slid: its
-    point p lands on the end surface's plane (point q, normal n) after a slide of (q - p).n / (n.d)
-    along d. Faces along the slide fix nothing (any slide keeps them on their plane).
+    A face across the slide direction d (a drawer's front, its back wall) fixes how far it slid: a
+    start point p lands on the end surface's plane (point q, normal n) after a slide of
+    (q - p).n / (n.d) along d; an end point, moved back, likewise. Faces along the slide fix
+    nothing (any slide keeps them on their plane), and a face that lands more than the free-space
+    tolerance off ``T``'s own length has landed on another face (the base's front beside a drawer).
     """
-    cfg = scene.cfg
+    sign = 1.0 if s == "start" else -1.0
+    o = OTHER[s]
     d = T / np.linalg.norm(T)
-    _, q = scene.trees["end"].query(pts + T)
-    n = scene.normals["end"][q]
+    pts = scene.clouds[s][idx]
+    _, q = scene.trees[o].query(pts + sign * T)
+    n = scene.normals[o][q]
     c = n @ d
-    face = np.abs(c) >= np.cos(np.radians(cfg.slide_face_deg))
-    length = np.full(len(pts), np.nan)
-    length[face] = np.einsum("mi,mi->m", scene.clouds["end"][q[face]] - pts[face], n[face]) / c[face]
-    # A face that lands on another face (the base's front beside a drawer) is not this slide's.
-    face &= np.abs(length - np.linalg.norm(T)) < scene.tol
-    length[~face] = np.nan
-    return face, length
+    face = np.abs(c) >= np.cos(np.radians(scene.cfg.slide_face_deg))
+    length = np.full(len(idx), np.nan)
+    length[face] = sign * np.einsum("mi,mi->m", scene.clouds[o][q[face]] - pts[face], n[face]) / c[face]
+    length[np.abs(length - np.linalg.norm(T)) >= scene.tol] = np.nan
+    return length
 
 
-def two_slides(scene: Scene, pts: np.ndarray, length: np.ndarray) -> np.ndarray | None:
+def smoothed(pts: np.ndarray, length: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """(N,) the median of the (N,) ``length`` over each of the (N,3) ``pts``' ``k`` nearest, and
+    the (N, k) indices of those nearest."""
+    _, nn = cKDTree(pts).query(pts, k=min(k, len(pts)))
+    return np.median(length[nn], axis=1), nn
+
+
+def grow_halves(scene: Scene, s: str, idx: np.ndarray, seed: np.ndarray) -> np.ndarray:
+    """(N,) 0/1 half of each of state ``s``'s points ``idx`` (N,): the half of the (N,) ``seed``
+    (0/1, -1 for no seed) nearest along the surface (the neighbour graph within ``idx``, its
+    edges stretched across creases); a point the graph does not reach takes its nearest seed's.
+
+    A drawer's sides and bottom do not face its slide; they belong to the front they are joined
+    to, which the nearest face point in space is not always (the neighbouring drawer's front may
+    lie closer to a side's front edge than the side's own far end does to its front).
+    """
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import dijkstra
+
+    pos = np.full(len(scene.clouds[s]), -1)
+    pos[idx] = np.arange(len(idx))
+    nbr = pos[scene.nbr[s][idx]]
+    rows = np.repeat(np.arange(len(idx)), nbr.shape[1])
+    on = nbr.ravel() >= 0
+    g = coo_matrix((np.maximum(scene.nbr_dist[s][idx].ravel()[on], 1e-6), (rows[on], nbr.ravel()[on])),
+                   shape=(len(idx), len(idx))).tocsr()
+    dist = np.stack([dijkstra(g, directed=False, indices=np.nonzero(seed == h)[0], min_only=True) for h in (0, 1)], 1)
+    half = dist.argmin(1)
+    lost = ~np.isfinite(dist.min(1))
+    if lost.any():
+        seeded = np.nonzero(seed >= 0)[0]
+        _, nn = cKDTree(scene.clouds[s][idx[seeded]]).query(scene.clouds[s][idx[lost]])
+        half[lost] = seed[seeded[nn]]
+    return half
+
+
+def two_slides(scene: Scene, pts: np.ndarray, length: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
     """(N,) 0/1 halves of the (N,3) points ``pts`` with (N,) slide lengths ``length`` (m) (all
-    finite: faces across the slide) that slid by clearly different lengths, or None.
+    finite: faces across the slide) that slid by clearly different lengths, and (2,) each half's
+    median length (m); or None.
 
     The lengths are smoothed over each point's ``slide_smooth_k`` nearest points (median) and cut
     where the two halves' spread is least (Otsu). A cut that leaves one half under
@@ -150,8 +189,7 @@ def two_slides(scene: Scene, pts: np.ndarray, length: np.ndarray) -> np.ndarray 
     fewest = max(cfg.slide_smooth_k, int(cfg.slide_split_min_faces * scene.min_size))
     if len(pts) < 2 * fewest:
         return None
-    _, nn = cKDTree(pts).query(pts, k=cfg.slide_smooth_k)
-    smooth = np.median(length[nn], axis=1)
+    smooth, nn = smoothed(pts, length, cfg.slide_smooth_k)
     order = np.argsort(smooth)
     v = smooth[order]
     n = np.arange(1, len(v))
@@ -168,27 +206,57 @@ def two_slides(scene: Scene, pts: np.ndarray, length: np.ndarray) -> np.ndarray 
         return None
     if (half[nn[:, 1:]] == half[:, None]).mean() < cfg.slide_split_agreement:
         return None
-    return half
+    return half, med
+
+
+def dividing_plane(pts: np.ndarray, half: np.ndarray, d: np.ndarray, share: float
+                   ) -> tuple[np.ndarray, float] | None:
+    """(3,) normal and offset (m) of the plane along the slide direction ``d`` (3,) that parts the
+    (N,3) points ``pts`` by their (N,) 0/1 ``half`` (the side where normal.p > offset is half 1),
+    or None if no such plane puts ``share`` of them on their own side.
+
+    Drawers sliding along one direction lie side by side or one above another: the boundary
+    between two of them is a plane that holds the slide direction. The plane's normal is the
+    halves' linear discriminant across d, its offset the cut along it that misplaces fewest.
+    """
+    x = pts - np.outer(pts @ d, d)
+    mu = [x[half == h].mean(0) for h in (0, 1)]
+    cov = sum(np.cov((x[half == h] - mu[h]).T) for h in (0, 1)) + np.outer(d, d)  # d: no spread, kept invertible
+    w = np.linalg.solve(cov, mu[1] - mu[0])
+    w -= (w @ d) * d
+    w /= np.linalg.norm(w)
+    proj = x @ w
+    order = np.argsort(proj)
+    ones = np.r_[0, np.cumsum(half[order])]
+    # placing the cut after i points: the half-1 points before it and the half-0 points after it are misplaced
+    wrong = ones + (len(proj) - np.arange(len(proj) + 1)) - (ones[-1] - ones)
+    i = int(wrong.argmin())
+    if wrong[i] > (1.0 - share) * len(proj):
+        return None
+    cut = proj[order[i - 1]] if i == len(proj) else (proj[order[i]] if i == 0 else 0.5 * (proj[order[i - 1]] + proj[order[i]]))
+    return w, float(cut)
 
 
 def split_slides(scene: Scene, motions: list[PartMotion], labels: dict[str, np.ndarray], K: int
                  ) -> tuple[dict[str, np.ndarray], int]:
     """Per state (M_s,) labels with every sliding label that holds parts sliding by clearly
-    different lengths cut into them (:func:`two_slides`, again on each half), and the number of
-    labels.
+    different lengths cut into them (:func:`two_slides` on the start state's faces, again on each
+    half), and the number of labels.
 
     Two drawers of one colour side by side, pulled out a couple of millimetres apart, share one
     motion within the fit tolerance, touch (no gap parts them) and have no colour edge between
     them; but each drawer's front is one plane, and the two planes lie apart by the difference of
     the slides, far above the depth noise on noise-free or moderately noisy depth. A label's motion
     is the one of ``motions`` that fits it best; a label that turns is left alone. The label's
-    points that do not face the slide (the drawers' sides) join the half of their nearest facing
-    point; end points follow their nearest start point moved by the slide.
+    points in both states take the side of the plane along the slide that parts the faces' halves
+    (:func:`dividing_plane`); where no plane parts them, the end state's faces take the half whose
+    median length is nearer theirs and in each state the other points join the half they are
+    joined to along the surface (:func:`grow_halves`).
     """
     from recon.parts.selection import is_slide
 
+    cfg = scene.cfg
     out = {s: labels[s].copy() for s in STATES}
-    S, E = scene.clouds["start"], scene.clouds["end"]
     todo = list(range(1, K))
     while todo:
         k = todo.pop()
@@ -198,21 +266,31 @@ def split_slides(scene: Scene, motions: list[PartMotion], labels: dict[str, np.n
         m = max(motions, key=lambda c: scene.soft_fit(c, sel))
         if not is_slide(m):
             continue
-        idx = np.nonzero(sel["start"])[0]
-        face, length = slide_lengths(scene, m.T, S[idx])
-        half = two_slides(scene, S[idx[face]], length[face])
-        if half is None:
+        idx = {s: np.nonzero(sel[s])[0] for s in STATES}
+        length = {s: slide_lengths(scene, s, m.T, idx[s]) for s in STATES}
+        face = {s: np.isfinite(length[s]) for s in STATES}
+        if face["end"].sum() < cfg.slide_smooth_k:
             continue
-        _, nn = cKDTree(S[idx[face]]).query(S[idx])
-        start_half = half[nn]
-        eidx = np.nonzero(sel["end"])[0]
-        _, enn = cKDTree(S[idx] + m.T).query(E[eidx])
-        end_half = start_half[enn]
-        if min(int((start_half == h).sum()) for h in (0, 1)) < scene.min_size or \
-                min(int((end_half == h).sum()) for h in (0, 1)) < scene.min_size:
+        cut = two_slides(scene, scene.clouds["start"][idx["start"][face["start"]]], length["start"][face["start"]])
+        if cut is None:
             continue
-        out["start"][idx[start_half == 1]] = K
-        out["end"][eidx[end_half == 1]] = K
+        seed = {s: np.full(len(idx[s]), -1) for s in STATES}
+        seed["start"][face["start"]] = cut[0]
+        end_smooth, _ = smoothed(scene.clouds["end"][idx["end"][face["end"]]], length["end"][face["end"]],
+                                 cfg.slide_smooth_k)
+        seed["end"][face["end"]] = np.abs(end_smooth[:, None] - cut[1][None, :]).argmin(1)
+        if (seed["end"] == 0).sum() == 0 or (seed["end"] == 1).sum() == 0:
+            continue
+        plane = dividing_plane(scene.clouds["start"][idx["start"][face["start"]]], cut[0], m.T / np.linalg.norm(m.T),
+                               cfg.slide_split_plane)
+        if plane is not None:
+            half = {s: (scene.clouds[s][idx[s]] @ plane[0] > plane[1]).astype(np.int64) for s in STATES}
+        else:
+            half = {s: grow_halves(scene, s, idx[s], seed[s]) for s in STATES}
+        if min(int((half[s] == h).sum()) for s in STATES for h in (0, 1)) < scene.min_size:
+            continue
+        for s in STATES:
+            out[s][idx[s][half[s] == 1]] = K
         todo += [k, K]
         K += 1
     return out, K
