@@ -151,19 +151,18 @@ def grow_halves(scene: Scene, s: str, idx: np.ndarray, seed: np.ndarray) -> np.n
     to, which the nearest face point in space is not always (the neighbouring drawer's front may
     lie closer to a side's front edge than the side's own far end does to its front).
     """
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import dijkstra
+    from recon.parts.growing import grow
 
-    pos = np.full(len(scene.clouds[s]), -1)
-    pos[idx] = np.arange(len(idx))
-    nbr = pos[scene.nbr[s][idx]]
-    rows = np.repeat(np.arange(len(idx)), nbr.shape[1])
-    on = nbr.ravel() >= 0
-    g = coo_matrix((np.maximum(scene.nbr_dist[s][idx].ravel()[on], 1e-6), (rows[on], nbr.ravel()[on])),
-                   shape=(len(idx), len(idx))).tocsr()
-    dist = np.stack([dijkstra(g, directed=False, indices=np.nonzero(seed == h)[0], min_only=True) for h in (0, 1)], 1)
-    half = dist.argmin(1)
-    lost = ~np.isfinite(dist.min(1))
+    # Region growing over the whole neighbour graph, every point outside the label ruled out for
+    # both halves (no edge reaches it) and no texture term.
+    M = len(scene.clouds[s])
+    outside = np.ones((M, 2), bool)
+    outside[idx] = False
+    seeds = np.zeros((M, 2), bool)
+    seeds[idx[seed == 0], 0] = True
+    seeds[idx[seed == 1], 1] = True
+    lab, reached = grow(np.zeros((M, 2)), outside, seeds, scene.nbr[s], scene.nbr_dist[s], np.zeros((M, 2)))
+    half, lost = lab[idx], ~reached[idx]
     if lost.any():
         seeded = np.nonzero(seed >= 0)[0]
         _, nn = cKDTree(scene.clouds[s][idx[seeded]]).query(scene.clouds[s][idx[lost]])
