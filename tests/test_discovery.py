@@ -280,14 +280,14 @@ def _plate(centre, size, n, rng, normal_axis):
     return p + np.asarray(centre)
 
 
-def _scene(start, end, rgb=None, eyes=None):
+def _scene(start, end, rgb=None, eyes=None, extent=1.0, tol=0.01):
     from recon.parts.evidence import Scene
     from recon.correspondence import Matches
 
     z = np.zeros((0, 3))
     rgb = rgb or {s: np.full((len(c), 3), 0.5) for s, c in (("start", start), ("end", end))}
-    return Scene({"start": start, "end": end}, rgb, {"start": [], "end": []}, tol=0.01, match_tol=0.015,
-                  extent=1.0, min_size=200, matches=Matches(z, z, np.zeros(0, int), np.zeros(0, int)), eyes=eyes)
+    return Scene({"start": start, "end": end}, rgb, {"start": [], "end": []}, tol=tol, match_tol=1.5 * tol,
+                 extent=extent, min_size=200, matches=Matches(z, z, np.zeros(0, int), np.zeros(0, int)), eyes=eyes)
 
 
 def test_a_slab_shifted_by_its_thickness_lands_on_the_back_of_its_faces():
@@ -718,3 +718,63 @@ def test_drawers_sliding_alike_or_apart_by_less_than_the_depth_noise_stay_one_la
         scene, lab, motions = _touching_fronts(rng, apart, noise)
         _, n = split_slides(scene, motions, lab, 2)
         assert n == 2, (apart, noise)
+
+
+def test_usb_2p_s1138_a_small_object_s_pieces_are_apart_by_a_gap_of_its_own_size():
+    # The same two fronts and base at a tenth of the size (a USB stick's): the fronts lie 1.5 cm
+    # apart, under the 2 cm gap of a cabinet-sized object but a tenth of this object's size, so
+    # they are two parts. (A fixed 2 cm there also linked every point to thousands of others:
+    # the clustering took over 50 CPU minutes on usb 2p s1138.)
+    from recon.motion_init import PartMotion
+    from recon.parts.splitting import split_disconnected
+
+    rng = np.random.default_rng(6)
+    start, end, lab, motions, moved = _two_fronts(rng, 0.15)
+    start, end = 0.1 * start, 0.1 * end
+    motions = [motions[0], PartMotion(np.eye(3), 0.1 * motions[1].T, 0.0, 0.0, 0)]
+    scene = _scene(start, end, extent=0.1, tol=0.001)
+    labels, n = split_disconnected(scene, motions, {"start": lab, "end": lab.copy()}, moved)
+    assert n == 3
+    _fronts_apart(labels)
+    assert scene.gap < 0.005
+
+
+def test_window_2p_s1110_a_label_left_with_no_part_s_worth_of_points_is_dropped():
+    # A sash sliding in its own plane: its motion was selected, but the grown labels give it a
+    # handful of points. It is no part: its points join the nearest kept label, and the labels
+    # after it move down.
+    from types import SimpleNamespace
+    from recon.parts.motion import drop_small
+
+    rng = np.random.default_rng(7)
+    base, door = _plate([0, 0, 0], 0.6, 3000, rng, 2), _plate([0.6, 0, 0], 0.3, 1000, rng, 2)
+    stray = door[:20] + [0, 0, 0.001]
+    pts = np.vstack([base, door, stray])
+    scene = SimpleNamespace(min_size=200, clouds={"start": pts, "end": pts})
+    lab = np.r_[np.zeros(3000, int), np.full(1000, 2), np.full(20, 1)]
+    labels, n = drop_small(scene, {"start": lab, "end": lab.copy()}, 3)
+    assert n == 2
+    for s in ("start", "end"):
+        assert (labels[s][:3000] == 0).all() and (labels[s][3000:] == 1).all()
+    same, n = drop_small(scene, {"start": labels["start"], "end": labels["end"]}, 2)
+    assert n == 2 and (same["start"] == labels["start"]).all()
+
+
+def test_table_4p_s1155_only_faces_across_the_slide_in_both_states_give_a_slide_length():
+    # A drawer's front (normal x, the slide) and its side (normal y) meeting at an edge. A side
+    # point by the edge lands on the other state's front, whose normal faces the slide; the length
+    # it gives is noise, and on table 4p s1155 such points went to the wrong drawer.
+    from recon.parts.splitting import slide_lengths
+
+    rng = np.random.default_rng(8)
+    front = _plate([0.3, 0, 0], 0.15, 3000, rng, 0)
+    side = _plate([0.225, 0.075, 0], 0.15, 3000, rng, 1)
+    start = np.vstack([front, side])
+    t = np.array([0.1, 0.0, 0.0])
+    end = np.vstack([_plate([0.3, 0, 0], 0.15, 3000, rng, 0), _plate([0.225, 0.075, 0], 0.15, 3000, rng, 1)]) + t
+    eye = {"start": start + [1.0, 0.5, 0.2], "end": end + [1.0, 0.5, 0.2]}
+    scene = _scene(start, end, eyes=eye)
+    length = slide_lengths(scene, "start", t, np.arange(len(start)))
+    assert np.isfinite(length[:3000]).mean() > 0.9
+    assert np.abs(length[:3000][np.isfinite(length[:3000])] - 0.1).max() < 0.002
+    assert not np.isfinite(length[3000:]).any()

@@ -82,6 +82,7 @@ class MotionConfig:
     # ---------------------------------------------------------------- splitting (recon/parts/splitting.py)
     split_gap: float = 0.02  # m: pieces of one label further apart than this (or 4 spacings) are separate ...
     split_spacings: float = 4.0  # ... (x spacing)
+    split_gap_extent: float = 0.03  # ... the gap at most this x the object's extent (a small object's gaps are small)
     reassign_ratio: float = 1.25  # a piece another motion fits this much better (soft fit) ...
     reassign_margin: float = 0.25  # ... and by this x part size more takes that motion's label
     slide_face_deg: float = 30.0  # a face within this of across a slide fixes the slide's length

@@ -187,6 +187,10 @@ class Scene:
         grey = {s: rgb[s].mean(1) for s in STATES}
         self.texture = {s: grey[s] / np.maximum(grey[s][knn[s][1]].mean(1), 1e-3) for s in STATES}
         self.spacing = {s: float(np.median(knn[s][0][:, 1])) for s in STATES}
+        # Pieces of one label further apart than this are separate parts: a sampling hole reaches
+        # a few point spacings; past that, a gap of ``split_gap``, or of ``split_gap_extent`` of
+        # the object's size on an object so small that split_gap spans much of it (a USB stick).
+        self.gap = max(cfg.split_spacings * self.spacing["start"], min(cfg.split_gap, cfg.split_gap_extent * extent))
         # Colour edges: chromaticity steps far above the sensor's noise between neighbours (most
         # neighbours lie on one part, so the steps' 90th percentile measures that noise).
         self.chroma = {s: chromaticity(rgb[s]) for s in STATES}
@@ -306,13 +310,13 @@ class Scene:
 
     def around(self, sel: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         """Per state (M_s,) flags: the points ``sel`` and the moved points (the identity is
-        contradicted there) within ``split_gap`` of them."""
+        contradicted there) within :attr:`gap` of them."""
         moved = self.contradicted(IDENTITY)
         out = {}
         for s in STATES:
             near = np.zeros(len(sel[s]), bool)
             if sel[s].any():
-                d, _ = cKDTree(self.clouds[s][sel[s]]).query(self.clouds[s], distance_upper_bound=self.cfg.split_gap)
+                d, _ = cKDTree(self.clouds[s][sel[s]]).query(self.clouds[s], distance_upper_bound=self.gap)
                 near = np.isfinite(d)
             out[s] = sel[s] | (near & moved[s])
         return out

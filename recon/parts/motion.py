@@ -19,7 +19,7 @@ stages, each a module of :mod:`recon.parts`, every threshold a field of
    a colour edge (parts that move alike), pieces another motion fits better relabelled; split
    pieces refitted on their own and selected again; then a sliding label whose faces across the
    slide lie at clearly different slide lengths (touching drawers of one colour pulled out a few
-   millimetres apart) cut into them.
+   millimetres apart) cut into them; labels left with under a part's worth of points dropped.
 5. The points' labels rendered back into every view (a vote of the nearest labelled points).
 
 Colour enters as chromaticity (shading scales a face's RGB, it does not change its chromaticity):
@@ -98,6 +98,10 @@ def discover_parts(capture: Capture, seed: int = 0, cfg: MotionConfig | None = N
         raise CaptureError(capture.root, "no moving region could be registered between the two states; give --masks")
     labels_pts, K, motions = split_and_refit(scene, motions, moved)
     labels_pts, K = split_slides(scene, motions, labels_pts, K)
+    labels_pts, K = drop_small(scene, labels_pts, K)
+    if K == 1:
+        raise CaptureError(capture.root, "the motions found between the two states hold no part's worth of points "
+                                         "(a part sliding in its own plane shows no motion in depth); give --masks")
     notes = ["parts found from the motion between the two states (no masks); parts that did not move "
              "cannot be told apart from the static base"]
     return PartLabels(labels=into_views(capture, scene, lifted, labels_pts, K, cfg.vote_k), n_parts=K,
@@ -126,6 +130,32 @@ def split_and_refit(scene: Scene, motions: list, moved: dict[str, np.ndarray]
         labels_pts, K = split_disconnected(scene, motions, reassign_pieces(scene, motions, final_labels(scene, motions)),
                                            moved)
     return labels_pts, K, motions
+
+
+def drop_small(scene: Scene, labels: dict[str, np.ndarray], K: int) -> tuple[dict[str, np.ndarray], int]:
+    """Per state (M_s,) labels without the moving labels that hold under a part's worth of points
+    in both states together, and the number of labels left (the base, 0, stays).
+
+    A motion the selection kept may end with (almost) no points once the labels are grown: a
+    window's sash sliding in its own plane fits the identity as well as its own slide everywhere
+    but at its edges. A label that small is no part; its points take the label of the nearest
+    point of a kept label, and the kept labels are numbered in order.
+    """
+    count = sum(np.bincount(labels[s], minlength=K) for s in STATES)
+    keep = np.nonzero((count >= scene.min_size) | (np.arange(K) == 0))[0]
+    if len(keep) == K:
+        return labels, K
+    new = np.full(K, -1)
+    new[keep] = np.arange(len(keep))
+    out = {}
+    for s in STATES:
+        lab = new[labels[s]]
+        lost = lab < 0
+        if lost.any():
+            _, nn = cKDTree(scene.clouds[s][~lost]).query(scene.clouds[s][lost])
+            lab[lost] = lab[~lost][nn]
+        out[s] = lab
+    return out, len(keep)
 
 
 def into_views(capture: Capture, scene: Scene, lifted: dict[str, list[tuple]], labels_pts: dict[str, np.ndarray],

@@ -22,8 +22,7 @@ def pieces(scene: Scene, m: PartMotion, labels: dict[str, np.ndarray], k: int
     end point indices with the label, and for each the (N,) / (N',) index of its piece.
 
     A piece is a connected component of the start points with the label, linked by steps under
-    ``split_gap`` or ``split_spacings`` point spacings (sampling holes in one part's surface reach
-    about a pixel's footprint) and not across a colour edge. End points follow the piece whose
+    the scene's :attr:`~recon.parts.evidence.Scene.gap` and not across a colour edge. End points follow the piece whose
     start points, moved by ``m``, lie nearest.
     """
     idx = np.nonzero(labels["start"] == k)[0]
@@ -32,9 +31,7 @@ def pieces(scene: Scene, m: PartMotion, labels: dict[str, np.ndarray], k: int
     if len(idx) == 0 or len(eidx) == 0:
         return idx, eidx, owner, np.zeros(len(eidx), np.int64)
     S = scene.clouds["start"]
-    cfg = scene.cfg
-    groups = clusters(S[idx], max(cfg.split_gap, cfg.split_spacings * scene.spacing["start"]), 1,
-                      scene.chroma["start"][idx], scene.colour_tol)
+    groups = clusters(S[idx], scene.gap, 1, scene.chroma["start"][idx], scene.colour_tol)
     for i, piece in enumerate(groups):
         owner[piece] = i
     _, nn = cKDTree(S[idx] @ m.R.T + m.T).query(scene.clouds["end"][eidx])
@@ -118,7 +115,9 @@ def slide_lengths(scene: Scene, s: str, T: np.ndarray, idx: np.ndarray) -> np.nd
     A face across the slide direction d (a drawer's front, its back wall) fixes how far it slid: a
     start point p lands on the end surface's plane (point q, normal n) after a slide of
     (q - p).n / (n.d) along d; an end point, moved back, likewise. Faces along the slide fix
-    nothing (any slide keeps them on their plane), and a face that lands more than the free-space
+    nothing (any slide keeps them on their plane); a point faces the slide only if its own normal
+    and its landing point's both do (a side or top face that lands beside a front edge gives a
+    length that is noise), and a face that lands more than the free-space
     tolerance off ``T``'s own length has landed on another face (the base's front beside a drawer).
     """
     sign = 1.0 if s == "start" else -1.0
@@ -128,7 +127,8 @@ def slide_lengths(scene: Scene, s: str, T: np.ndarray, idx: np.ndarray) -> np.nd
     _, q = scene.trees[o].query(pts + sign * T)
     n = scene.normals[o][q]
     c = n @ d
-    face = np.abs(c) >= np.cos(np.radians(scene.cfg.slide_face_deg))
+    cos = np.cos(np.radians(scene.cfg.slide_face_deg))
+    face = (np.abs(c) >= cos) & (np.abs(scene.normals[s][idx] @ d) >= cos)
     length = np.full(len(idx), np.nan)
     length[face] = sign * np.einsum("mi,mi->m", scene.clouds[o][q[face]] - pts[face], n[face]) / c[face]
     length[np.abs(length - np.linalg.norm(T)) >= scene.tol] = np.nan
