@@ -12,7 +12,9 @@ neighbour graphs and the scales every threshold is relative to:
 * ``fit_tol``: how far points that did not move lie from the other state's surface -- the depth
   noise, measured on the capture (``fit_tol_p90`` x their 90th percentile, between ``min_fit_tol``
   and ``tol``);
-* ``match_tol``: a lifted feature match's gate, ``match_pixels`` pixel footprints.
+* ``match_tol``: a lifted feature match's gate, ``match_pixels`` pixel footprints;
+* ``gap``: how far apart two pieces of one label are separate parts, ``split_spacings`` spacings
+  or ``split_gap``, the latter at most ``split_gap_extent`` of the extent.
 
 It caches each motion's evidence (fit and contradiction, per state), which every later stage asks
 for many times.

@@ -22,8 +22,8 @@ def pieces(scene: Scene, m: PartMotion, labels: dict[str, np.ndarray], k: int
     end point indices with the label, and for each the (N,) / (N',) index of its piece.
 
     A piece is a connected component of the start points with the label, linked by steps under
-    the scene's :attr:`~recon.parts.evidence.Scene.gap` and not across a colour edge. End points follow the piece whose
-    start points, moved by ``m``, lie nearest.
+    the scene's ``gap`` (:class:`~recon.parts.evidence.Scene`) and not across a colour edge. End
+    points follow the piece whose start points, moved by ``m``, lie nearest.
     """
     idx = np.nonzero(labels["start"] == k)[0]
     eidx = np.nonzero(labels["end"] == k)[0]
@@ -117,8 +117,8 @@ def slide_lengths(scene: Scene, s: str, T: np.ndarray, idx: np.ndarray) -> np.nd
     (q - p).n / (n.d) along d; an end point, moved back, likewise. Faces along the slide fix
     nothing (any slide keeps them on their plane); a point faces the slide only if its own normal
     and its landing point's both do (a side or top face that lands beside a front edge gives a
-    length that is noise), and a face that lands more than the free-space
-    tolerance off ``T``'s own length has landed on another face (the base's front beside a drawer).
+    length that is noise), and a face that lands more than the free-space tolerance off ``T``'s
+    own length has landed on another face (the base's front beside a drawer).
     """
     sign = 1.0 if s == "start" else -1.0
     o = OTHER[s]
