@@ -120,12 +120,18 @@ def assign(scene: Scene, models: list[PartMotion]) -> tuple[dict[str, np.ndarray
     return cost, lab
 
 
+def fill_nearest(points: np.ndarray, labels: np.ndarray, known: np.ndarray) -> np.ndarray:
+    """(M,) ``labels`` with every point not ``known`` ((M,) flags) given the label of the nearest
+    known one of the (M,3) ``points``; unchanged where none or all are known."""
+    out = labels.copy()
+    if known.any() and (~known).any():
+        _, nn = cKDTree(points[known]).query(points[~known])
+        out[~known] = labels[known][nn]
+    return out
+
+
 def final_labels(scene: Scene, models: list[PartMotion]) -> dict[str, np.ndarray]:
     """Per state (M_s,) labels (:func:`label`); points no motion's region reaches take the nearest
     reached point's."""
     _, lab, reached = label(scene, models)
-    for s in STATES:
-        if reached[s].any() and (~reached[s]).any():
-            _, nn = cKDTree(scene.clouds[s][reached[s]]).query(scene.clouds[s][~reached[s]])
-            lab[s][~reached[s]] = lab[s][reached[s]][nn]
-    return lab
+    return {s: fill_nearest(scene.clouds[s], lab[s], reached[s]) for s in STATES}

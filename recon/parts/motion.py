@@ -38,7 +38,7 @@ from scipy.spatial import cKDTree
 
 from recon.parts.config import MotionConfig
 from recon.parts.evidence import OTHER, Scene, free_space_votes, fuse, seen_through
-from recon.parts.growing import final_labels
+from recon.parts.growing import fill_nearest, final_labels
 from recon.parts.labels import PartLabels
 from recon.parts.selection import find_motions, select
 from recon.parts.splitting import reassign_pieces, split_disconnected, split_slides
@@ -147,15 +147,8 @@ def drop_small(scene: Scene, labels: dict[str, np.ndarray], K: int) -> tuple[dic
         return labels, K
     new = np.full(K, -1)
     new[keep] = np.arange(len(keep))
-    out = {}
-    for s in STATES:
-        lab = new[labels[s]]
-        lost = lab < 0
-        if lost.any():
-            _, nn = cKDTree(scene.clouds[s][~lost]).query(scene.clouds[s][lost])
-            lab[lost] = lab[~lost][nn]
-        out[s] = lab
-    return out, len(keep)
+    lab = {s: new[labels[s]] for s in STATES}
+    return {s: fill_nearest(scene.clouds[s], lab[s], lab[s] >= 0) for s in STATES}, len(keep)
 
 
 def into_views(capture: Capture, scene: Scene, lifted: dict[str, list[tuple]], labels_pts: dict[str, np.ndarray],
