@@ -56,13 +56,14 @@ class ReconConfig:
     # The poses are refined only when the capture states them uncertain (pose_sigma_deg / _mm > 0,
     # `twin reconstruct --pose-noise-deg/--pose-noise-mm`): refining exact poses only adds error.
     # Three steps, each only when the poses are stated uncertain: (1) each state's views registered to
-    # each other on their depth before anything lifts pixels to 3D, off by default (it sharpens
-    # drawers' motions and tilts doors' hinges); (2) per-view corrections learned with the Gaussians;
-    # (3) after training, as the first step of the final motion refinement (refine_motion), the other
-    # state's views registered on the static part to the canonical state's, so both states share one
-    # frame, errors and all, and the motions are measured within it. docs/robustness.md has the
-    # side-by-side runs.
-    register_views: bool = False  # (1), recon/poses.py
+    # each other on their depth before anything lifts pixels to 3D (mask consistency, discovery,
+    # motion initialisation, training see the corrected poses); (2) per-view corrections learned with
+    # the Gaussians, off by default (after (1) it turned the views' rotations back towards their
+    # error); (3) after training, as the first step of the final motion refinement (refine_motion),
+    # the other state's views registered on the static part to the canonical state's, so both states
+    # share one frame, errors and all, and the motions are measured within it. docs/robustness.md
+    # has the side-by-side runs.
+    register_views: bool = True  # (1), recon/poses.py
     register_between_states: bool = False  # then the end state's depth to the start state's (two recordings in two frames)
     register_rounds: int = 20  # Gauss-Newton rounds, all views together (stops early when no view moves)
     register_converged_deg: float = 0.002  # a round in which no view turns more than this ends the registration
@@ -79,7 +80,7 @@ class ReconConfig:
     register_max_deg: float = 5.0  # a view's correction beyond this is refused (kept as given)
     register_max_mm: float = 100.0  # ... or one moving the object's centre further than this
     register_other_state: bool = True  # (3), recon/refine.py
-    refine_poses: bool = True  # (2), recon/camera_pose.py
+    refine_poses: bool = False  # (2), recon/camera_pose.py
     pose_refine_from: int = 100  # warm-up steps before the poses move (the Gaussians need a surface first)
     lr_pose_rotation: float = 5e-4  # rad per Adam step
     lr_pose_translation: float = 5e-4  # x scene extent per Adam step

@@ -147,11 +147,14 @@ def depth_view(view: View, max_points: int, rng: np.random.Generator, flat_cos: 
     jj, ii = np.meshgrid(np.arange(W) + 0.5, np.arange(H) + 0.5)
     P = np.stack([(jj - K[0, 2]) / K[0, 0] * depth, (ii - K[1, 2]) / K[1, 1] * depth, depth], -1)
     N = camera_normals(depth, K)
-    # A pixel whose 3x3 neighbourhood spans more than 2 % of its depth straddles an edge.
-    d32 = depth.astype(np.float32)
-    lo = cv2.erode(d32, np.ones((3, 3), np.uint8))
-    hi = cv2.dilate(d32, np.ones((3, 3), np.uint8))
-    valid = (depth > 0) & (lo > 0) & (hi - lo < 0.02 * depth) & (np.abs(N).sum(-1) > 0)
+    # A pixel whose depth leaves the line through its two neighbours (along a row or a column) by
+    # more than 1 % of its depth straddles an edge. A slope alone is no edge: an oblique face's
+    # depth changes by centimetres per pixel and is what pins the directions a frontal face leaves open.
+    lo = cv2.erode(depth.astype(np.float32), np.ones((3, 3), np.uint8))
+    bend = np.zeros_like(depth)
+    bend[:, 1:-1] = np.abs(depth[:, 2:] + depth[:, :-2] - 2 * depth[:, 1:-1])
+    bend[1:-1, :] = np.maximum(bend[1:-1, :], np.abs(depth[2:, :] + depth[:-2, :] - 2 * depth[1:-1, :]))
+    valid = (depth > 0) & (lo > 0) & (bend < 0.02 * depth) & (np.abs(N).sum(-1) > 0)
     for axis in (0, 1):
         for shift in (1, -1):
             valid &= np.sum(N * np.roll(N, shift, axis=axis), -1) > flat_cos

@@ -86,3 +86,23 @@ def _log(T: np.ndarray) -> np.ndarray:
     import cv2
 
     return np.concatenate([cv2.Rodrigues(T[:3, :3])[0].ravel(), T[:3, 3]])
+
+
+def test_the_opt_in_refinement_with_the_gaussians_moves_the_poses_and_logs_them(make_capture):
+    """Off by default (the depth registration before training does better on its own); asked for,
+    every training view's pose is learned with the Gaussians and the train log holds the result."""
+    from recon.config import ReconConfig
+    from recon.pipeline import reconstruct
+    from twin.capture import load_capture
+
+    cap = load_capture(make_capture("poses", "laptop", 2, views=6, test_views=1, resolution=48), splits=("train",))
+    cfg = ReconConfig.tiny(pose_sigma_deg=0.5, pose_sigma_mm=5.0, refine_poses=True, register_views=False)
+    assert not ReconConfig(pose_sigma_deg=0.5).refines_poses and cfg.refines_poses
+    rec = reconstruct(cap, cfg=cfg, seed=0)
+    log = rec.log
+    assert any("refined with the Gaussians" in e for e in log["events"]), log["events"]
+    for s in ("start", "end"):
+        given = np.stack([v.camera.c2w for v in cap.train(s)])
+        final = np.array(log["pose_refinement"][s]["camera_to_world"])
+        assert log["pose_refinement"][s]["max_rotation_deg"] > 0.0
+        assert 1e-6 < np.abs(final - given).max() < 0.05

@@ -29,8 +29,8 @@ def test_reconstruct_export_and_validate_report_progress_without_noise(make_capt
     rec = twin("reconstruct", str(cap), "--out", str(tmp_path / "t"), "--profile", "tiny",
                "--pose-noise-deg", "0.5", "--pose-noise-mm", "5", "--corrected-capture", str(tmp_path / "poses"), cwd=tmp_path)
     assert rec.returncode == 0, rec.stderr
-    for stage in ("finding the part labels", "warm-up (step", "soft (step",
-                  "hard (step", "camera poses (step"):
+    for stage in ("registering the camera poses", "finding the part labels", "warm-up (step", "soft (step",
+                  "hard (step"):
         assert stage in rec.stderr, rec.stderr
     assert re.search(r"hard \(step \d+/\d+, \d+ s\)", rec.stderr)
     assert json.loads((tmp_path / "t" / "twin.json").read_text())["name"] == "laptop_cli_v2"
@@ -40,6 +40,7 @@ def test_reconstruct_export_and_validate_report_progress_without_noise(make_capt
     log = json.loads((tmp_path / "t" / "train_log.json").read_text())
     fixed = load_capture(tmp_path / "poses", splits=("train",))
     assert any("registered to the" in e and "static surfaces" in e for e in log["events"]), log["events"]
+    assert set(log["pose_registration"]) >= {"start", "end"}  # each state's views registered to each other first
     for state in ("start", "end"):
         logged = np.array(log["pose_refinement"][state]["camera_to_world"])
         np.testing.assert_allclose(np.stack([v.camera.c2w for v in fixed.train(state)]), logged, atol=1e-5)

@@ -154,3 +154,42 @@ def test_the_other_states_views_come_onto_the_canonical_static_surfaces(storage_
     # Stated exact (the default): the prior holds every view where it was given.
     C0, sizes0 = register_to_reference(mov, ref, ReconConfig())
     assert sizes0[:, 0].max() < 0.02 and sizes0[:, 1].max() < 0.3, sizes0
+
+
+def _wedge_view(slopes: tuple[float, float], step: float = 0.0, f: float = 100.0, size: int = 96):
+    """A view (camera at the origin, OpenCV axes) of two planes meeting at a vertical crease in the
+    middle column, 1.2 m away: depth grows by ``slopes`` (m per m sideways) left / right of it, and
+    by ``step`` (m) more below the middle row (a depth edge). The object ends 12 columns right of the crease."""
+    from types import SimpleNamespace
+
+    from twin.camera import Camera
+
+    K = np.array([[f, 0, size / 2], [0, f, size / 2], [0, 0, 1.0]])
+    jj, ii = np.meshgrid(np.arange(size) + 0.5, np.arange(size) + 0.5)
+    x = (jj - size / 2) / f  # ray direction x/z
+    # z = 1.2 + s * X on each side, with X = x * z  ->  z = 1.2 / (1 - s * x)
+    s = np.where(x < 0, -slopes[0], slopes[1])
+    depth = 1.2 / (1 - s * x) + np.where(ii > size / 2, step, 0.0)
+    mask = np.ones((size, size), bool)
+    mask[:, size // 2 + 12:] = False
+    return SimpleNamespace(mask=mask, depth=depth, camera=Camera(K, np.eye(4), size, size))
+
+
+def test_an_oblique_face_is_kept_for_the_registration_and_a_depth_edge_is_not():
+    """Regression (storage 3p s31, 2026-12-23): the edge test took a face turned more than ~55 deg
+    from the camera for an edge (its depth spans centimetres over 3 pixels), so every view kept only
+    its most frontal face, and a view registered to exact neighbours kept most of its error (0.40 ->
+    0.23 deg on 8 views; 0.07 deg once the oblique faces count). A face's slope is no edge; a jump
+    in depth is."""
+    from recon.poses import depth_view
+
+    rng = np.random.default_rng(0)
+    dv = depth_view(_wedge_view((np.tan(np.radians(30)), np.tan(np.radians(62)))), 10 ** 6, rng)
+    left, right = dv.valid[2:-2, 2:44], dv.valid[2:-2, 51:58]
+    assert left.mean() > 0.9 and right.mean() > 0.9, (left.mean(), right.mean())
+    assert not dv.valid[:, 47:49].any()  # the crease: its pixels' normals blend the two faces'
+    n = dv.normals[dv.valid]
+    assert np.linalg.eigvalsh(n.T @ n / len(n))[1] > 0.1  # two directions of normals, not one
+    # A 5 cm step in depth (a part in front of another) is an edge: the rows next to it are left out.
+    dv = depth_view(_wedge_view((0.2, 0.2), step=0.05), 10 ** 6, rng)
+    assert not dv.valid[47:49].any() and dv.valid[20:40, 2:44].mean() > 0.9
