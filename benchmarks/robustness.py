@@ -6,12 +6,12 @@ labels, inconsistent per-view masks, or none: motion discovery), and scores it w
 "unregistered" captures have the end state as a second recording in its own frame; the
 reconstruction registers it back first (recon/recordings.py) and "pose error left" includes that.
 "refinement" is what runs when the poses are stated uncertain (0.5 deg / 5 mm, as `twin reconstruct
---pose-noise-deg 0.5 --pose-noise-mm 5`): the per-view corrections learned with the Gaussians
-(recon/camera_pose.py) and, after training, the other state's views registered onto the canonical
-state's static part (recon/refine.py); `--set register_views=true` adds the registration of the
-views on their depth within each state first (recon/poses.py). "without" states them exact (the
-default). The pose error left after
-refinement is measured against the exact cameras (the capture without pose noise).
+--pose-noise-deg 0.5 --pose-noise-mm 5`): each state's views registered to each other on their
+depth before the labels (recon/poses.py) and, after training, the other state's views registered
+onto the canonical state's static part (recon/refine.py); `--set refine_poses=true` adds the
+per-view corrections learned with the Gaussians (recon/camera_pose.py), `--set
+register_views=false` leaves out the first step. "without" states them exact (the default). The
+pose error left after refinement is measured against the exact cameras (the capture without pose noise).
 
     python benchmarks/robustness.py --out bench_out/robustness [--objects storage:3:23,...]
         [--nuisances none,depth,holes,flying,step,exposure,pose,drift,unregistered,all]
