@@ -72,9 +72,13 @@ class ReconConfig:
     register_max_dist: float = 0.01  # x object extent: final pairing gate (the first rounds allow 4x this, or 3 stated stds)
     register_min_cos: float = 0.7  # paired points' normals agree at least this much
     register_flat_cos: float = 0.95  # a pixel is registered only where its normal agrees with its neighbours' (no creases)
+    # The views' shading (log luminance) joins their depth: it pins the slide along the line where a
+    # view's faces meet, which depth leaves open. Weight against the depth pairs; 0: depth only.
+    register_photometric: float = 1.0
+    register_blur_px: float = 1.0  # Gaussian blur (pixels) of the shading before its gradient is read
     # Each depth pair counts as this many independent observations against the prior: neighbouring
     # pixels share their errors (quantisation steps, smoothed normals), so the pairs are far from independent.
-    register_data_weight: float = 0.003
+    register_data_weight: float = 0.03
     pose_sigma_deg: float = 0.0  # how far the given camera poses are believed off (std): the prior towards them
     pose_sigma_mm: float = 0.0
     register_max_deg: float = 5.0  # a view's correction beyond this is refused (kept as given)

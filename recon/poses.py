@@ -121,7 +121,9 @@ class DepthView:
     Attributes:
         points: (H,W,3) back-projected pixels (m); normals: (H,W,3) unit normals, 0 where unknown;
         valid: (H,W) bool pixels usable as targets; samples: (N,2) (row, col) of the pixels registered;
-        c2w: (4,4) the given pose; K: (3,3).
+        c2w: (4,4) the given pose; K: (3,3); shade: (H,W) log luminance, blurred (:func:`log_shade`),
+        and shade_grad: (H,W,2) its derivatives along columns and rows (per pixel); None without colour;
+        smooth: (H,W) bool pixels with depth and off depth edges (creases included), where shade is read.
     """
 
     points: np.ndarray
@@ -130,18 +132,52 @@ class DepthView:
     samples: np.ndarray
     c2w: np.ndarray
     K: np.ndarray
+    shade: np.ndarray | None = None
+    shade_grad: np.ndarray | None = None
+    smooth: np.ndarray | None = None
+
+
+# Log luminance offset: keeps the log finite on black pixels and noise there from dominating.
+SHADE_EPS = 0.02
+
+
+def log_shade(rgb: np.ndarray, mask: np.ndarray, blur_px: float) -> tuple[np.ndarray, np.ndarray]:
+    """(H,W) log luminance of ``rgb`` (H,W,3) in [0,1], blurred by a Gaussian of ``blur_px`` pixels
+    within ``mask`` (H,W) (normalised, so the background does not bleed in), and its (H,W,2) column
+    and row derivatives. The log turns an exposure or white-balance gain into an offset, which the
+    photometric pairs remove (:func:`photometric_pairs`)."""
+    rgb = np.asarray(rgb, np.float32)[..., :3]
+    Y = np.log(SHADE_EPS + rgb @ np.array([0.299, 0.587, 0.114], np.float32))
+    m = mask.astype(np.float32)
+    if blur_px > 0:
+        num = cv2.GaussianBlur(Y * m, (0, 0), blur_px)
+        den = cv2.GaussianBlur(m, (0, 0), blur_px)
+        Y = np.where(den > 1e-3, num / np.maximum(den, 1e-3), 0.0).astype(np.float32)
+    gc = np.zeros_like(Y)
+    gr = np.zeros_like(Y)
+    gc[:, 1:-1] = (Y[:, 2:] - Y[:, :-2]) / 2
+    gr[1:-1, :] = (Y[2:, :] - Y[:-2, :]) / 2
+    return Y, np.stack([gc, gr], -1)
+
+
+def _host(a) -> np.ndarray:
+    """A numpy copy of an array or (CPU or GPU) tensor: training views hold tensors on the device."""
+    return a.detach().cpu().numpy() if hasattr(a, "detach") else np.array(a)
 
 
 def depth_view(view: View, max_points: int, rng: np.random.Generator, flat_cos: float = 0.95,
-               keep: np.ndarray | None = None) -> DepthView:
+               keep: np.ndarray | None = None, blur_px: float = 1.0) -> DepthView:
     """A view's :class:`DepthView`, without the pixels at depth edges (flying pixels and mixed depth
     there would pull the registration), those without a normal, and those at a crease (a normal
     disagreeing with a 4-neighbour's by more than ``flat_cos``): a crease pixel's normal is a blend of
     two faces', whose small, one-sided residuals would slide a view along the directions its other
     pixels leave open. ``view``: a capture :class:`View` or a training view (its mask, depth, camera);
-    ``keep``: (H,W) bool, the only pixels registered and paired with (e.g. one part's)."""
-    mask = np.asarray(view.mask, bool) if keep is None else np.asarray(view.mask, bool) & keep
-    depth = np.where(mask, np.asarray(view.depth, np.float64), 0.0)
+    ``keep``: (H,W) bool, the only pixels registered and paired with (e.g. one part's); ``blur_px``:
+    the blur of its shading (:func:`log_shade`), kept when the view has colour."""
+    mask = _host(view.mask).astype(bool)
+    if keep is not None:
+        mask &= keep
+    depth = np.where(mask, _host(view.depth).astype(np.float64), 0.0)
     K = view.camera.K
     H, W = depth.shape
     jj, ii = np.meshgrid(np.arange(W) + 0.5, np.arange(H) + 0.5)
@@ -154,7 +190,8 @@ def depth_view(view: View, max_points: int, rng: np.random.Generator, flat_cos: 
     bend = np.zeros_like(depth)
     bend[:, 1:-1] = np.abs(depth[:, 2:] + depth[:, :-2] - 2 * depth[:, 1:-1])
     bend[1:-1, :] = np.maximum(bend[1:-1, :], np.abs(depth[2:, :] + depth[:-2, :] - 2 * depth[1:-1, :]))
-    valid = (depth > 0) & (lo > 0) & (bend < 0.02 * depth) & (np.abs(N).sum(-1) > 0)
+    smooth = (depth > 0) & (lo > 0) & (bend < 0.02 * depth)
+    valid = smooth & (np.abs(N).sum(-1) > 0)
     for axis in (0, 1):
         for shift in (1, -1):
             valid &= np.sum(N * np.roll(N, shift, axis=axis), -1) > flat_cos
@@ -166,7 +203,9 @@ def depth_view(view: View, max_points: int, rng: np.random.Generator, flat_cos: 
     if len(ii) > max_points:
         sel = np.sort(rng.choice(len(ii), max_points, replace=False))
         ii, jj = ii[sel], jj[sel]
-    return DepthView(P, N, valid, np.stack([ii, jj], -1), view.camera.c2w.copy(), K)
+    rgb = getattr(view, "rgb", None)
+    shade, grad = (None, None) if rgb is None else log_shade(_host(rgb), smooth, blur_px)
+    return DepthView(P, N, valid, np.stack([ii, jj], -1), view.camera.c2w.copy(), K, shade, grad, smooth)
 
 
 def _apply(C: np.ndarray, x: np.ndarray, normals: bool = False) -> np.ndarray:
@@ -199,15 +238,67 @@ def associate(src: np.ndarray, src_n: np.ndarray, dst: DepthView, dst_c2w: np.nd
     return idx[keep], q[keep], n[keep]
 
 
+def _bilinear(img: np.ndarray, row: np.ndarray, col: np.ndarray) -> np.ndarray:
+    """``img`` (H,W[,k]) at continuous pixel coordinates ``row``, ``col`` (M,) (pixel (i,j)'s centre at
+    (i+0.5, j+0.5)); the caller keeps them at least half a pixel inside the image."""
+    r, c = row - 0.5, col - 0.5
+    r0, c0 = np.floor(r).astype(int), np.floor(c).astype(int)
+    fr, fc = r - r0, c - c0
+    if img.ndim == 3:
+        fr, fc = fr[:, None], fc[:, None]
+    return ((img[r0, c0] * (1 - fc) + img[r0, c0 + 1] * fc) * (1 - fr)
+            + (img[r0 + 1, c0] * (1 - fc) + img[r0 + 1, c0 + 1] * fc) * fr)
+
+
+def photometric_pairs(src: np.ndarray, src_shade: np.ndarray, dst: DepthView, dst_c2w: np.ndarray, gate: float,
+                      centre: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Shading agreement of world points ``src`` (N,3), whose own shade (log luminance, N,) is
+    ``src_shade``, with the view ``dst`` (at camera-to-world ``dst_c2w``) where it sees them: the
+    (M,) residuals (dst's shade there minus the point's, their median removed: a gain between the
+    views' exposures is an offset in the log) and their (M,6) Jacobian rows in the increment of
+    :func:`_normal_equations`. A point counts where ``dst`` has smooth depth within ``gate`` (m) of
+    the point's (it sees that surface, not one in front). Depth leaves a view free to slide along
+    the line where its faces meet; the texture and shading there do not."""
+    R, t = dst_c2w[:3, :3], dst_c2w[:3, 3]
+    x = (src - t) @ R
+    z = x[:, 2]
+    H, W = dst.smooth.shape
+    K = dst.K
+    with np.errstate(divide="ignore", invalid="ignore"):
+        col = K[0, 0] * x[:, 0] / z + K[0, 2]
+        row = K[1, 1] * x[:, 1] / z + K[1, 2]
+    ok = (z > 0) & (col >= 1) & (col < W - 1) & (row >= 1) & (row < H - 1)
+    idx = np.nonzero(ok)[0]
+    r, c = row[idx].astype(int), col[idx].astype(int)
+    keep = dst.smooth[r, c] & (np.abs(dst.points[r, c, 2] - z[idx]) < gate)
+    idx = idx[keep]
+    if len(idx) < 10:
+        return np.zeros(0), np.zeros((0, 6))
+    xs, zs = x[idx], z[idx]
+    res = _bilinear(dst.shade, row[idx], col[idx]) - src_shade[idx]
+    g = _bilinear(dst.shade_grad, row[idx], col[idx])
+    d_cam = np.stack([g[:, 0] * K[0, 0] / zs, g[:, 1] * K[1, 1] / zs,
+                      -(g[:, 0] * K[0, 0] * xs[:, 0] + g[:, 1] * K[1, 1] * xs[:, 1]) / zs ** 2], 1)
+    gw = d_cam @ R.T
+    return res - np.median(res), np.concatenate([np.cross(src[idx] - centre, gw), gw], 1)
+
+
+def _tukey_terms(J: np.ndarray, r: np.ndarray, scale: float) -> tuple[np.ndarray, np.ndarray]:
+    """Gauss-Newton H (6,6) and g (6,) of residuals ``r`` (M,) with Jacobian ``J`` (M,6), Tukey
+    weights of scale ``scale``."""
+    u = r / scale
+    w = np.where(np.abs(u) < 1, (1 - u * u) ** 2, 0.0)
+    return (J * w[:, None]).T @ J, (J * w[:, None]).T @ r
+
+
 def _normal_equations(src: np.ndarray, q: np.ndarray, n: np.ndarray, centre: np.ndarray,
                       scale: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Point-to-plane Gauss-Newton terms of a world-side increment (rotation about ``centre``, then
     translation) with Tukey weights of scale ``scale`` (m): H (6,6), g (6,), residuals (M,)."""
     r = np.sum(n * (src - q), 1)
     J = np.concatenate([np.cross(src - centre, n), n], 1)
-    u = r / scale
-    w = np.where(np.abs(u) < 1, (1 - u * u) ** 2, 0.0)
-    return (J * w[:, None]).T @ J, (J * w[:, None]).T @ r, r
+    H, g = _tukey_terms(J, r, scale)
+    return H, g, r
 
 
 def _tangent(C: np.ndarray, centre: np.ndarray) -> np.ndarray:
@@ -286,6 +377,16 @@ def view_step(dv: DepthView, pose: np.ndarray, targets: list[DepthView], target_
     s, q, n = src[idx], np.vstack([p[1] for p in pairs]), np.vstack([p[2] for p in pairs])
     scale = robust_scale(np.sum(n * (s - q), 1), floor)
     H, g, r = _normal_equations(s, q, n, centre, scale)
+    if cfg.register_photometric > 0 and dv.shade is not None and all(t.shade is not None for t in targets):
+        ii, jj = dv.samples[:, 0], dv.samples[:, 1]
+        photo = [photometric_pairs(src, dv.shade[ii, jj], t, P, gate, centre) for t, P in zip(targets, target_poses)]
+        rp, Jp = np.concatenate([p[0] for p in photo]), np.vstack([p[1] for p in photo])
+        if len(rp) >= 50:
+            # Both terms in the depth residuals' units: each residual over its own robust std.
+            scale_p = robust_scale(rp, 1e-3)
+            Hp, gp = _tukey_terms(Jp, rp, scale_p)
+            k = cfg.register_photometric * (scale / scale_p) ** 2
+            H, g = H + k * Hp, g + k * gp
     w = cfg.register_data_weight
     step = _increment(H * w, g * w, scale / 4.685, prior, current, centre)
     return step, float(np.mean(np.abs(r) < scale)) * len(idx) / max(1, len(src) * len(targets))
@@ -314,7 +415,7 @@ def register_state(views: list[View], cfg, rng: np.random.Generator):
     extent) over the first half of the rounds, and the Tukey scale follows the residuals (so depth
     noise sets it, not a fixed length).
     """
-    dvs = [depth_view(v, cfg.register_points, rng, cfg.register_flat_cos) for v in views]
+    dvs = [depth_view(v, cfg.register_points, rng, cfg.register_flat_cos, blur_px=cfg.register_blur_px) for v in views]
     V = len(dvs)
     if V < 2 or sum(len(d.samples) for d in dvs) < MIN_POINTS:
         return np.tile(np.eye(4), (V, 1, 1)), np.zeros(V), np.zeros(V), np.zeros(V), []
@@ -356,8 +457,8 @@ def align_states(start: list[View], end: list[View], cfg, rng: np.random.Generat
     """One world-side correction of all end-state views onto the start state's surfaces: robust
     Gauss-Newton on the pairs from every end view to its nearest start views (moved parts fall outside
     the Tukey scale of the static surfaces' residuals)."""
-    a = [depth_view(v, cfg.register_points, rng, cfg.register_flat_cos) for v in start]
-    b = [depth_view(v, cfg.register_points, rng, cfg.register_flat_cos) for v in end]
+    a = [depth_view(v, cfg.register_points, rng, cfg.register_flat_cos, blur_px=cfg.register_blur_px) for v in start]
+    b = [depth_view(v, cfg.register_points, rng, cfg.register_flat_cos, blur_px=cfg.register_blur_px) for v in end]
     if min(sum(len(d.samples) for d in a), sum(len(d.samples) for d in b)) < MIN_POINTS:
         return {"correction": np.eye(4), "rotation_deg": 0.0, "translation_mm": 0.0, "fitness": 0.0,
                 "refused": True}

@@ -58,7 +58,7 @@ def state_cloud(views: list[View], cfg, rng: np.random.Generator) -> Cloud:
     """The training views' smooth-patch depth pixels, each view sampled to ``register_points``."""
     P, N, C = [], [], []
     for v in views:
-        dv = depth_view(v, cfg.register_points, rng, cfg.register_flat_cos)
+        dv = depth_view(v, cfg.register_points, rng, cfg.register_flat_cos, blur_px=cfg.register_blur_px)
         if not len(dv.samples):
             continue
         p, n = world_samples(dv, dv.c2w)

@@ -128,9 +128,9 @@ def register_other_state(views: dict[str, list[TrainView]], labels: dict[str, li
     from recon.poses import depth_view, register_to_reference
 
     rng = np.random.default_rng(29)
-    ref = [depth_view(v, cfg.register_points, rng, cfg.register_flat_cos, keep=lab == static)
+    ref = [depth_view(v, cfg.register_points, rng, cfg.register_flat_cos, blur_px=cfg.register_blur_px, keep=lab == static)
            for v, lab in zip(views[canonical], labels[canonical])]
-    mov = [depth_view(v, cfg.register_points, rng, cfg.register_flat_cos, keep=lab == static)
+    mov = [depth_view(v, cfg.register_points, rng, cfg.register_flat_cos, blur_px=cfg.register_blur_px, keep=lab == static)
            for v, lab in zip(views[other], labels[other])]
     C, sizes = register_to_reference(mov, ref, cfg)
     views[other] = [v.moved(c) for v, c in zip(views[other], C)]
