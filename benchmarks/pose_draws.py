@@ -16,7 +16,7 @@ figure is what the depth says, not how far a search wanders), from the capture's
 No training: this isolates the geometry, so dozens of draws take minutes where a reconstruction per
 draw would take hours. Error: angle (deg) between the measured axis and the true one.
 
-    python benchmarks/pose_draws.py --objects storage:3:31,storage:3:101 --draws 8 [--drift]
+    python benchmarks/pose_draws.py --objects storage:3:31,storage:3:101 --draws 8 [--drift] [--set field=value,...]
 """
 
 from __future__ import annotations
@@ -110,12 +110,14 @@ def main() -> None:
     ap.add_argument("--draws", type=int, default=8)
     ap.add_argument("--drift", action="store_true", help="the error drifts along the camera path")
     ap.add_argument("--out", type=Path, default=Path("bench_out/pose_draws"))
+    ap.add_argument("--set", type=common.config_overrides, default=None,
+                    help="ReconConfig fields for the registrations, field=value,... (e.g. register_photometric=0)")
     a = ap.parse_args()
     a.out.mkdir(parents=True, exist_ok=True)
     opts = SynthOptions(pose_noise_deg=0.5, pose_noise_mm=5.0, pose_drift=a.drift)
-    cfg = ReconConfig(pose_sigma_deg=0.5, pose_sigma_mm=5.0)
+    cfg = ReconConfig(pose_sigma_deg=0.5, pose_sigma_mm=5.0, **(a.set or {}))
     print(f"# {platform.node()} {platform.processor() or platform.machine()}, {time.strftime('%Y-%m-%d %H:%M')}; "
-          f"0.5 deg / 5 mm {'drift' if a.drift else 'i.i.d.'}, {a.draws} draws", flush=True)
+          f"0.5 deg / 5 mm {'drift' if a.drift else 'i.i.d.'}, {a.draws} draws; set {a.set or {}}", flush=True)
     rows = []
     for obj in a.objects.split(","):
         cat, parts, seed = obj.split(":")

@@ -194,3 +194,53 @@ def test_an_oblique_face_is_kept_for_the_registration_and_a_depth_edge_is_not():
     # A 5 cm step in depth (a part in front of another) is an edge: the rows next to it are left out.
     dv = depth_view(_wedge_view((0.2, 0.2), step=0.05), 10 ** 6, rng)
     assert not dv.valid[47:49].any() and dv.valid[20:40, 2:44].mean() > 0.9
+
+
+def _textured_plane_view(c2w_true: np.ndarray, c2w_given: np.ndarray, gain: float = 1.0, f: float = 100.0,
+                         size: int = 96):
+    """A view of the textured plane z = 1.2 m (world), seen by a camera looking along +z (OpenCV axes,
+    no rotation) from ``c2w_true`` (4,4), whose pose is written as ``c2w_given``; ``gain`` scales its
+    exposure."""
+    from types import SimpleNamespace
+
+    from twin.camera import Camera
+
+    K = np.array([[f, 0, size / 2], [0, f, size / 2], [0, 0, 1.0]])
+    jj, ii = np.meshgrid(np.arange(size) + 0.5, np.arange(size) + 0.5)
+    t = c2w_true[:3, 3]
+    depth = np.full((size, size), 1.2 - t[2])
+    X, Y = t[0] + (jj - size / 2) / f * depth, t[1] + (ii - size / 2) / f * depth
+    tex = 0.45 + 0.2 * np.sin(2 * np.pi * X / 0.05) * np.sin(2 * np.pi * Y / 0.07) + 0.1 * np.cos(2 * np.pi * (X + Y) / 0.11)
+    rgb = np.clip(gain * tex[..., None] * np.array([0.9, 0.7, 0.5]), 0, 1).astype(np.float32)
+    return SimpleNamespace(mask=np.ones((size, size), bool), depth=depth, rgb=rgb,
+                           camera=Camera(K, c2w_given, size, size))
+
+
+def test_the_shading_pins_the_slide_that_the_depth_leaves_open():
+    """A view of one plane, off by 6 mm / -4 mm along it: depth cannot tell (the plane's depth is the
+    same), the texture can. With the shading term the view comes back to within a millimetre, also
+    when its exposure differs from the references' by 30 %; with depth alone it stays where given."""
+    from dataclasses import replace
+
+    from recon.poses import depth_view, register_to_reference
+
+    def pose(x, y):
+        P = np.eye(4)
+        P[:3, 3] = (x, y, 0.0)
+        return P
+
+    rng = np.random.default_rng(0)
+    ref = [depth_view(_textured_plane_view(pose(x, y), pose(x, y)), 3000, rng) for x, y in ((0, 0), (0.1, 0), (0, 0.1))]
+    off = np.array([0.006, -0.004, 0.0])
+    true = pose(0.05, 0.02)
+    moving = depth_view(_textured_plane_view(true, pose(0.05 + off[0], 0.02 + off[1]), gain=1.3), 3000, rng)
+
+    def left(cfg):
+        C, _ = register_to_reference([moving], ref, cfg)
+        E = C[0] @ moving.c2w @ np.linalg.inv(true)
+        return 1000 * np.linalg.norm(E[:3, 3]), correction_size(E, np.array([0.05, 0.02, 1.2]))[0]
+
+    mm, deg = left(STATED)
+    assert mm < 1.0 and deg < 0.05, (mm, deg)
+    mm0, _ = left(replace(STATED, register_photometric=0.0))
+    assert mm0 > 0.8 * 1000 * np.linalg.norm(off), mm0
