@@ -110,14 +110,16 @@ def main() -> None:
     ap.add_argument("--draws", type=int, default=8)
     ap.add_argument("--drift", action="store_true", help="the error drifts along the camera path")
     ap.add_argument("--out", type=Path, default=Path("bench_out/pose_draws"))
+    ap.add_argument("--deg", type=float, default=0.5, help="pose error per view (deg, std), also stated as such")
+    ap.add_argument("--mm", type=float, default=5.0, help="pose error per view (mm, std), also stated as such")
     ap.add_argument("--set", type=common.config_overrides, default=None,
                     help="ReconConfig fields for the registrations, field=value,... (e.g. register_photometric=0)")
     a = ap.parse_args()
     a.out.mkdir(parents=True, exist_ok=True)
-    opts = SynthOptions(pose_noise_deg=0.5, pose_noise_mm=5.0, pose_drift=a.drift)
-    cfg = ReconConfig(pose_sigma_deg=0.5, pose_sigma_mm=5.0, **(a.set or {}))
+    opts = SynthOptions(pose_noise_deg=a.deg, pose_noise_mm=a.mm, pose_drift=a.drift)
+    cfg = ReconConfig(pose_sigma_deg=a.deg, pose_sigma_mm=a.mm, **(a.set or {}))
     print(f"# {platform.node()} {platform.processor() or platform.machine()}, {time.strftime('%Y-%m-%d %H:%M')}; "
-          f"0.5 deg / 5 mm {'drift' if a.drift else 'i.i.d.'}, {a.draws} draws; set {a.set or {}}", flush=True)
+          f"{a.deg} deg / {a.mm} mm {'drift' if a.drift else 'i.i.d.'}, {a.draws} draws; set {a.set or {}}", flush=True)
     rows = []
     for obj in a.objects.split(","):
         cat, parts, seed = obj.split(":")
@@ -135,7 +137,7 @@ def main() -> None:
                               ("within+onto", onto_canonical(within, cfg, static))):
                 errs[name] += joint_errors(cap, gt, static, voxel)
             print(obj, d, {k: np.round(v[-2:], 3).tolist() for k, v in errs.items() if k != "exact"}, flush=True)
-        row = {"object": obj, "drift": a.drift, "draws": a.draws,
+        row = {"object": obj, "drift": a.drift, "draws": a.draws, "deg": a.deg, "mm": a.mm, "set": a.set or {},
                **{k: {"mean": float(np.mean(v)), "max": float(np.max(v)), "n": len(v)} for k, v in errs.items() if v}}
         rows.append(row)
         with open(a.out / "results.jsonl", "a") as f:
@@ -143,7 +145,7 @@ def main() -> None:
     print("| object | error | joints x draws | exact | given | onto | within | within+onto |\n|---|---|---|---|---|---|---|---|")
     for r in rows:
         cells = " | ".join(f"{r[k]['mean']:.3f} (max {r[k]['max']:.2f})" for k in ("exact", "given", "onto", "within", "within+onto"))
-        print(f"| {r['object']} | {'drift' if r['drift'] else 'i.i.d.'} | {r['given']['n']} | {cells} |")
+        print(f"| {r['object']} | {r['deg']} deg / {r['mm']} mm {'drift' if r['drift'] else 'i.i.d.'} | {r['given']['n']} | {cells} |")
 
 
 if __name__ == "__main__":

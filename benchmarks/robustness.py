@@ -43,6 +43,9 @@ NUISANCES = {
     "exposure": {"exposure_change": 0.1},
     "pose": {"pose_noise_deg": 0.5, "pose_noise_mm": 5.0},
     "drift": {"pose_noise_deg": 0.5, "pose_noise_mm": 5.0, "pose_drift": True},
+    # issue 29's grid: smaller and larger pose error (stated as large as it is)
+    "pose0.25": {"pose_noise_deg": 0.25, "pose_noise_mm": 2.5},
+    "pose1": {"pose_noise_deg": 1.0, "pose_noise_mm": 10.0},
     "unregistered": {"unregistered": True},
     "pose+depth": {"pose_noise_deg": 0.5, "pose_noise_mm": 5.0, "depth_noise_mm": 2.0, "depth_holes": 0.05},
     # issue 25's acceptance: all of them at once
@@ -52,8 +55,15 @@ NUISANCES = {
 MASKS = {"capture": "consistent", "inconsistent": "inconsistent", "none": "none"}
 LABELS = {"capture": "capture", "inconsistent": "auto", "none": "motion"}
 # Refinement on: the capture's poses are stated as uncertain as the nuisance makes them (0.5 deg /
-# 5 mm; also on the exact captures, which measures what refining exact poses costs).
+# 5 mm where it has no pose error, e.g. the exact captures, which measures what refining exact poses costs).
 STATED = {"pose_sigma_deg": 0.5, "pose_sigma_mm": 5.0}
+
+
+def stated(nuisance: str) -> dict:
+    """The pose noise stated to the reconstruction for ``nuisance``, when refining."""
+    n = NUISANCES[nuisance]
+    return {"pose_sigma_deg": n.get("pose_noise_deg", STATED["pose_sigma_deg"]),
+            "pose_sigma_mm": n.get("pose_noise_mm", STATED["pose_sigma_mm"])}
 
 
 def pose_error(refined: dict | None, registered, exact) -> dict:
@@ -82,7 +92,7 @@ def run(category: str, parts: int, seed: int, nuisance: str, refine: bool, label
                                     masks=masks, **NUISANCES[nuisance])
     exact = load_capture(common.ensure_capture(category, parts, seed, base.with_name(base.name + "_exact")),
                          splits=("train",))
-    cfg = pipeline.recon_config("cpu", **(STATED if refine else {}), **(overrides or {}))
+    cfg = pipeline.recon_config("cpu", **(stated(nuisance) if refine else {}), **(overrides or {}))
     t0 = time.perf_counter()
     row = {"object": f"{category}:{parts}:{seed}", "nuisance": nuisance + (" (as two recordings)" if separate else ""),
            "refinement": refine, "labels": labels, **({"overrides": overrides} if overrides else {})}

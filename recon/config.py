@@ -69,6 +69,7 @@ class ReconConfig:
     register_converged_deg: float = 0.002  # a round in which no view turns more than this ends the registration
     register_points: int = 3000  # depth points per view
     register_neighbours: int = 8  # each view is registered to this many views seen from the nearest directions
+    register_jointly: bool = True  # each round solves all views' increments together (False: each view alone)
     register_max_dist: float = 0.01  # x object extent: final pairing gate (the first rounds allow 4x this, or 3 stated stds)
     register_min_cos: float = 0.7  # paired points' normals agree at least this much
     register_flat_cos: float = 0.95  # a pixel is registered only where its normal agrees with its neighbours' (no creases)
@@ -84,6 +85,8 @@ class ReconConfig:
     register_max_deg: float = 5.0  # a view's correction beyond this is refused (kept as given)
     register_max_mm: float = 100.0  # ... or one moving the object's centre further than this
     register_other_state: bool = True  # (3), recon/refine.py
+    register_onto_common: bool = True  # (3) first moves the other state's views together, by one correction
+    register_onto_views: bool = False  # (3) then registers each view alone (after the joint registration within the states it undid their consistency)
     refine_poses: bool = False  # (2), recon/camera_pose.py
     pose_refine_from: int = 100  # warm-up steps before the poses move (the Gaussians need a surface first)
     lr_pose_rotation: float = 5e-4  # rad per Adam step

@@ -283,12 +283,10 @@ def photometric_pairs(src: np.ndarray, src_shade: np.ndarray, dst: DepthView, ds
     return res - np.median(res), np.concatenate([np.cross(src[idx] - centre, gw), gw], 1)
 
 
-def _tukey_terms(J: np.ndarray, r: np.ndarray, scale: float) -> tuple[np.ndarray, np.ndarray]:
-    """Gauss-Newton H (6,6) and g (6,) of residuals ``r`` (M,) with Jacobian ``J`` (M,6), Tukey
-    weights of scale ``scale``."""
+def _tukey(r: np.ndarray, scale: float) -> np.ndarray:
+    """(M,) Tukey biweights of residuals ``r`` (M,) at ``scale``: 0 beyond it."""
     u = r / scale
-    w = np.where(np.abs(u) < 1, (1 - u * u) ** 2, 0.0)
-    return (J * w[:, None]).T @ J, (J * w[:, None]).T @ r
+    return np.where(np.abs(u) < 1, (1 - u * u) ** 2, 0.0)
 
 
 def _normal_equations(src: np.ndarray, q: np.ndarray, n: np.ndarray, centre: np.ndarray,
@@ -297,8 +295,8 @@ def _normal_equations(src: np.ndarray, q: np.ndarray, n: np.ndarray, centre: np.
     translation) with Tukey weights of scale ``scale`` (m): H (6,6), g (6,), residuals (M,)."""
     r = np.sum(n * (src - q), 1)
     J = np.concatenate([np.cross(src - centre, n), n], 1)
-    H, g = _tukey_terms(J, r, scale)
-    return H, g, r
+    w = _tukey(r, scale)
+    return (J * w[:, None]).T @ J, (J * w[:, None]).T @ r, r
 
 
 def _tangent(C: np.ndarray, centre: np.ndarray) -> np.ndarray:
@@ -306,14 +304,18 @@ def _tangent(C: np.ndarray, centre: np.ndarray) -> np.ndarray:
     return np.concatenate([_rotvec(C[:3, :3]), C[:3, :3] @ centre + C[:3, 3] - centre])
 
 
-def _increment(H: np.ndarray, g: np.ndarray, sigma_r: float, prior: np.ndarray, current: np.ndarray,
-               centre: np.ndarray) -> np.ndarray:
-    """The (4,4) world-side increment minimising the robust point-to-plane cost (residual std
-    ``sigma_r``, m) plus the prior towards the given pose: ``prior`` (6,) inverse variances of the
-    rotation (rad^-2) and displacement (m^-2), ``current`` (6,) the correction so far (:func:`_tangent`).
-    Directions the depth leaves open (a view of one plane) stay near the given pose."""
+def _increment(H: np.ndarray, g: np.ndarray, prior: np.ndarray, current: np.ndarray, centre: np.ndarray) -> np.ndarray:
+    """The (4,4) world-side increment minimising the data's Gauss-Newton cost (``H`` (6,6), ``g``
+    (6,), already over the residuals' variance) plus the prior towards the given pose: ``prior`` (6,)
+    inverse variances of the rotation (rad^-2) and displacement (m^-2), ``current`` (6,) the
+    correction so far (:func:`_tangent`). Directions the data leave open (a view of one plane) stay
+    near the given pose."""
     P = np.diag(prior)
-    delta = -np.linalg.solve(H / sigma_r ** 2 + P, g / sigma_r ** 2 + P @ current)
+    return _twist(-np.linalg.solve(H + P, g + P @ current), centre)
+
+
+def _twist(delta: np.ndarray, centre: np.ndarray) -> np.ndarray:
+    """(4,4) world-side transform of ``delta`` (6,): a rotation vector (rad) about ``centre``, then a translation (m)."""
     C = np.eye(4)
     C[:3, :3] = _rot(delta[:3])
     C[:3, 3] = centre + delta[3:] - C[:3, :3] @ centre
@@ -362,34 +364,120 @@ def _extent_of(dvs: list[DepthView]) -> tuple[float, np.ndarray]:
     return box_extent(np.vstack([world_samples(dv, dv.c2w)[0] for dv in dvs]))
 
 
-def view_step(dv: DepthView, pose: np.ndarray, targets: list[DepthView], target_poses: np.ndarray, gate: float,
-              floor: float, prior: np.ndarray, current: np.ndarray, centre: np.ndarray, cfg) -> tuple[np.ndarray, float] | None:
-    """One damped Gauss-Newton step of a view (at camera-to-world ``pose`` (4,4)) against the depth of
-    ``targets`` (at ``target_poses`` (K,4,4)): the (4,4) world-side increment and the share of its
-    samples paired within the Tukey scale, or None with fewer than 50 pairs. ``gate`` (m) pairs points
-    this close; ``floor`` (m) is the least Tukey scale; ``prior`` (6,) and ``current`` (6,) as
-    :func:`_increment`; ``cfg``: ``register_min_cos``, ``register_data_weight``."""
+@dataclass
+class ViewTerms:
+    """One view's weighted residuals against its targets' depth and shading, for Gauss-Newton.
+
+    Attributes:
+        r: (M,) residuals (depth pairs in m; shading pairs in log luminance); w: (M,) their weights
+            (Tukey, over the squared robust std, times ``register_data_weight``; the shading's also
+            times ``register_photometric``), so ``sum w r^2`` is the cost in units of the prior's;
+        J_src: (M,6) Jacobian rows in the view's world-side increment (rotation about the centre,
+            translation); J_dst: (M,6) in the target's; target: (M,) which target each row is against;
+        scale: the depth residuals' Tukey scale (m); inliers: share of the view's samples paired within it.
+    """
+
+    r: np.ndarray
+    w: np.ndarray
+    J_src: np.ndarray
+    J_dst: np.ndarray
+    target: np.ndarray
+    scale: float
+    inliers: float
+
+
+def view_terms(dv: DepthView, pose: np.ndarray, targets: list[DepthView], target_poses: np.ndarray, gate: float,
+               floor: float, centre: np.ndarray, cfg) -> ViewTerms | None:
+    """The :class:`ViewTerms` of a view (at camera-to-world ``pose`` (4,4)) against ``targets`` (at
+    ``target_poses`` (K,4,4)), or None with fewer than 50 depth pairs. ``gate`` (m) pairs points this
+    close; ``floor`` (m) is the least Tukey scale; ``cfg``: ``register_min_cos``,
+    ``register_data_weight``, ``register_photometric``.
+
+    A depth pair's residual is the point-to-plane distance ``n . (s - q)``; the target's increment
+    moves ``q``, so its row is the source's with ``q`` in place of ``s``, negated. A shading pair
+    reads the target's image where the point falls; the target's increment moves the point the
+    other way in its camera, so its row is the source's negated."""
     src, src_n = world_samples(dv, pose)
-    pairs = [associate(src, src_n, t, P, gate, cfg.register_min_cos) for t, P in zip(targets, target_poses)]
-    idx = np.concatenate([p[0] for p in pairs])
-    if len(idx) < 50:
+    rows = []
+    for k, (t, P) in enumerate(zip(targets, target_poses)):
+        idx, q, n = associate(src, src_n, t, P, gate, cfg.register_min_cos)
+        s = src[idx]
+        rows.append((np.sum(n * (s - q), 1), np.concatenate([np.cross(s - centre, n), n], 1),
+                     -np.concatenate([np.cross(q - centre, n), n], 1), np.full(len(idx), k)))
+    r = np.concatenate([x[0] for x in rows])
+    if len(r) < 50:
         return None
-    s, q, n = src[idx], np.vstack([p[1] for p in pairs]), np.vstack([p[2] for p in pairs])
-    scale = robust_scale(np.sum(n * (s - q), 1), floor)
-    H, g, r = _normal_equations(s, q, n, centre, scale)
+    scale = robust_scale(r, floor)
+    J_src, J_dst, target = (np.vstack([x[1] for x in rows]), np.vstack([x[2] for x in rows]),
+                            np.concatenate([x[3] for x in rows]))
+    w = _tukey(r, scale) / (scale / 4.685) ** 2
+    inliers = float(np.mean(np.abs(r) < scale)) * len(r) / max(1, len(src) * len(targets))
     if cfg.register_photometric > 0 and dv.shade is not None and all(t.shade is not None for t in targets):
         ii, jj = dv.samples[:, 0], dv.samples[:, 1]
         photo = [photometric_pairs(src, dv.shade[ii, jj], t, P, gate, centre) for t, P in zip(targets, target_poses)]
         rp, Jp = np.concatenate([p[0] for p in photo]), np.vstack([p[1] for p in photo])
         if len(rp) >= 50:
-            # Both terms in the depth residuals' units: each residual over its own robust std.
             scale_p = robust_scale(rp, 1e-3)
-            Hp, gp = _tukey_terms(Jp, rp, scale_p)
-            k = cfg.register_photometric * (scale / scale_p) ** 2
-            H, g = H + k * Hp, g + k * gp
-    w = cfg.register_data_weight
-    step = _increment(H * w, g * w, scale / 4.685, prior, current, centre)
-    return step, float(np.mean(np.abs(r) < scale)) * len(idx) / max(1, len(src) * len(targets))
+            r, J_src, J_dst = np.concatenate([r, rp]), np.vstack([J_src, Jp]), np.vstack([J_dst, -Jp])
+            target = np.concatenate([target] + [np.full(len(p[0]), k) for k, p in enumerate(photo)])
+            w = np.concatenate([w, cfg.register_photometric * _tukey(rp, scale_p) / (scale_p / 4.685) ** 2])
+    return ViewTerms(r, w * cfg.register_data_weight, J_src, J_dst, target, scale, inliers)
+
+
+def view_step(dv: DepthView, pose: np.ndarray, targets: list[DepthView], target_poses: np.ndarray, gate: float,
+              floor: float, prior: np.ndarray, current: np.ndarray, centre: np.ndarray, cfg) -> tuple[np.ndarray, float] | None:
+    """One Gauss-Newton step of a view against ``targets`` held fixed (:func:`view_terms`): the (4,4)
+    world-side increment and the view's inlier share, or None with too few pairs. ``prior`` (6,) and
+    ``current`` (6,) as :func:`_increment`."""
+    t = view_terms(dv, pose, targets, target_poses, gate, floor, centre, cfg)
+    if t is None:
+        return None
+    H, g = (t.J_src * t.w[:, None]).T @ t.J_src, (t.J_src * t.w[:, None]).T @ t.r
+    return _increment(H, g, prior, current, centre), t.inliers
+
+
+def joint_step(dvs: list[DepthView], poses: np.ndarray, C: np.ndarray, nbrs: list[np.ndarray], active: list[bool],
+               gate: float, floor: float, prior: np.ndarray, centre: np.ndarray, cfg) -> tuple[np.ndarray, np.ndarray]:
+    """One Gauss-Newton step of all views' increments together: each pair (a view against a
+    neighbour) constrains both poses, so an error shared along a chain of views (drift) is seen
+    through the whole chain, not one neighbour per round. ``poses`` (V,4,4) the current poses, ``C``
+    (V,4,4) the corrections so far (for the prior), ``active`` (V,) the views that may move (the
+    others are held, as targets). Returns the (V,4,4) increments and (V,) inlier shares (nan where a
+    view had too few pairs)."""
+    V = len(dvs)
+    H = np.zeros((V, 6, V, 6))
+    g = np.zeros((V, 6))
+    inliers = np.full(V, np.nan)
+    for i in range(V):
+        if not active[i]:
+            continue
+        t = view_terms(dvs[i], poses[i], [dvs[j] for j in nbrs[i]], poses[nbrs[i]], gate, floor, centre, cfg)
+        if t is None:
+            continue
+        inliers[i] = t.inliers
+        for k, j in enumerate(nbrs[i]):
+            sel = t.target == k
+            Js, Jd, w, r = t.J_src[sel], t.J_dst[sel], t.w[sel], t.r[sel]
+            WJs, WJd = Js * w[:, None], Jd * w[:, None]
+            H[i, :, i] += WJs.T @ Js
+            g[i] += WJs.T @ r
+            if active[j]:
+                H[j, :, j] += WJd.T @ Jd
+                H[i, :, j] += WJs.T @ Jd
+                H[j, :, i] += WJd.T @ Js
+                g[j] += WJd.T @ r
+    moving = np.nonzero(active)[0]
+    steps = np.tile(np.eye(4), (V, 1, 1))
+    if len(moving) == 0:
+        return steps, inliers
+    current = np.stack([_tangent(C[i], centre) for i in moving])
+    Hm = H[np.ix_(moving, range(6), moving, range(6))].reshape(6 * len(moving), 6 * len(moving))
+    Hm += np.kron(np.eye(len(moving)), np.diag(prior))
+    gm = (g[moving] + current * prior).ravel()
+    delta = -np.linalg.solve(Hm, gm).reshape(-1, 6)
+    for i, d in zip(moving, delta):
+        steps[i] = _twist(d, centre)
+    return steps, inliers
 
 
 # Fewer flat, edge-free depth pixels than this in a state (tiny images, thin parts) register nothing:
@@ -410,8 +498,9 @@ def register_state(views: list[View], cfg, rng: np.random.Generator):
     """World-side corrections (V,4,4) of one state's views, their sizes (deg, mm), inlier fraction and
     refused views. ``cfg``: a :class:`recon.config.ReconConfig` (``register_*`` fields).
 
-    Each round, every view takes one damped Gauss-Newton step against its nearest views at their
-    current poses; the gate shrinks from ``register_max_dist`` x 4 to ``register_max_dist`` (x object
+    Each round, every view takes one Gauss-Newton step against its nearest views at their current
+    poses: all views' increments solved together (:func:`joint_step`, ``register_jointly``), or each
+    view's alone with its neighbours held (a Jacobi step); the gate shrinks from ``register_max_dist`` x 4 to ``register_max_dist`` (x object
     extent) over the first half of the rounds, and the Tukey scale follows the residuals (so depth
     noise sets it, not a fixed length).
     """
@@ -432,14 +521,17 @@ def register_state(views: list[View], cfg, rng: np.random.Generator):
         frac = min(1.0, rnd / max(1, cfg.register_rounds // 2))
         gate = cfg.register_max_dist * extent * (gate0 / (cfg.register_max_dist * extent)) ** (1 - frac)
         poses = C @ c2w
-        step = np.tile(np.eye(4), (V, 1, 1))
-        for i in range(V):
-            if i in refused or len(dvs[i].samples) < 50:
-                continue
-            out = view_step(dvs[i], poses[i], [dvs[j] for j in nbrs[i]], poses[nbrs[i]], gate, floor, prior,
-                            _tangent(C[i], centre), centre, cfg)
-            if out is not None:
-                step[i], inliers[i] = out
+        active = [i not in refused and len(dvs[i].samples) >= 50 for i in range(V)]
+        if cfg.register_jointly:
+            step, inl = joint_step(dvs, poses, C, nbrs, active, gate, floor, prior, centre, cfg)
+            inliers = np.where(np.isnan(inl), inliers, inl)
+        else:
+            step = np.tile(np.eye(4), (V, 1, 1))
+            for i in np.nonzero(active)[0]:
+                out = view_step(dvs[i], poses[i], [dvs[j] for j in nbrs[i]], poses[nbrs[i]], gate, floor, prior,
+                                _tangent(C[i], centre), centre, cfg)
+                if out is not None:
+                    step[i], inliers[i] = out
         step = remove_mean(step, centre)
         C = step @ C
         for i in range(V):
@@ -483,7 +575,8 @@ def align_states(start: list[View], end: list[View], cfg, rng: np.random.Generat
         scale = robust_scale(np.sum(n * (s - q), 1), floor)
         H, g, r = _normal_equations(s, q, n, centre, scale)
         w = cfg.register_data_weight
-        step = _increment(H * w, g * w, scale / 4.685, prior, _tangent(C, centre), centre)
+        k = w / (scale / 4.685) ** 2
+        step = _increment(H * k, g * k, prior, _tangent(C, centre), centre)
         C = step @ C
         fit = float(np.mean(np.abs(r) < scale))
         if correction_size(step, centre)[0] < cfg.register_converged_deg:
@@ -517,8 +610,31 @@ def register_to_reference(moving: list[DepthView], reference: list[DepthView], c
     gate1 = cfg.register_max_dist * extent
     gate0 = max(4 * gate1, stated_displacement(cfg, ref_c2w, centre))
     rounds = max(1, cfg.register_rounds)
+    if cfg.register_onto_common:
+        # One correction for all moving views first: it keeps their poses relative to each other
+        # (set by the registration within their state), and every view's pairs estimate it.
+        common = np.eye(4)
+        for rnd in range(rounds):
+            gate = gate1 * (gate0 / gate1) ** (1 - min(1.0, rnd / max(1, rounds // 2)))
+            H, g = np.zeros((6, 6)), np.zeros(6)
+            for i, dv in enumerate(moving):
+                t = (view_terms(dv, common @ dv.c2w, [reference[j] for j in nbrs[i]], ref_c2w[nbrs[i]], gate, floor,
+                                centre, cfg) if len(dv.samples) >= 50 else None)
+                if t is not None:
+                    H += (t.J_src * t.w[:, None]).T @ t.J_src
+                    g += (t.J_src * t.w[:, None]).T @ t.r
+            if not g.any():
+                break
+            # Every view's prior holds the shared correction, as its data moves it.
+            step = _increment(H, g, prior * len(moving), _tangent(common, centre), centre)
+            common = step @ common
+            if rnd >= rounds // 2 and correction_size(step, centre)[0] < cfg.register_converged_deg:
+                break
+        ang, mm = correction_size(common, centre)
+        if ang <= cfg.register_max_deg and mm <= cfg.register_max_mm:
+            C[:] = common
     for i, dv in enumerate(moving):
-        if len(dv.samples) < 50:
+        if len(dv.samples) < 50 or not cfg.register_onto_views:
             continue
         for rnd in range(rounds):
             gate = gate1 * (gate0 / gate1) ** (1 - min(1.0, rnd / max(1, rounds // 2)))

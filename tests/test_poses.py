@@ -109,8 +109,8 @@ def _moved_views(views, rng, deg: float, mm: float, common: np.ndarray | None = 
 
 
 def test_the_other_states_views_come_onto_the_canonical_static_surfaces(storage_capture):
-    """Each end view registered alone to the start views' static depth: a common offset of the end
-    state (the frame between the states) and each view's own error shrink; the moved parts, whose
+    """Each end view registered alone (``register_onto_views``) to the start views' static depth: a
+    common offset of the end state (the frame between the states) and each view's own error shrink; the moved parts, whose
     pixels are left out, do not pull; stated exact, nothing moves."""
     from recon.poses import depth_view, register_to_reference
 
@@ -124,7 +124,7 @@ def test_the_other_states_views_come_onto_the_canonical_static_surfaces(storage_
     static = lambda v: v.labels == 0  # noqa: E731
     ref = [depth_view(v, 3000, rng, keep=static(v)) for v in exact.train("start")]
     mov = [depth_view(v, 3000, rng, keep=static(v)) for v in given]
-    C, sizes = register_to_reference(mov, ref, STATED)
+    C, sizes = register_to_reference(mov, ref, STATED.with_(register_onto_views=True))
     before = np.array([correction_size(g.camera.c2w @ np.linalg.inv(e.camera.c2w), centre)
                        for g, e in zip(given, exact.train("end"))])
     after = np.array([correction_size(c @ g.camera.c2w @ np.linalg.inv(e.camera.c2w), centre)
@@ -244,3 +244,52 @@ def test_the_shading_pins_the_slide_that_the_depth_leaves_open():
     assert mm < 1.0 and deg < 0.05, (mm, deg)
     mm0, _ = left(replace(STATED, register_photometric=0.0))
     assert mm0 > 0.8 * 1000 * np.linalg.norm(off), mm0
+
+
+def test_a_common_offset_of_the_other_state_is_one_correction_that_keeps_the_views_relative_poses(storage_capture):
+    """The default onto step moves the other state's views together: an offset shared by all of them
+    (0.4 deg, 5 mm) comes back, each view by the same correction, so poses the registration within the
+    state made consistent stay so."""
+    from recon.poses import depth_view, register_to_reference
+
+    exact = load_capture(storage_capture, splits=("train",))
+    centre = np.vstack([v.points()[0][::20] for v in exact.train("start")]).mean(0)
+    common = np.eye(4)
+    common[:3, :3] = rotation_about_axis(np.array([0.2, 0.1, 1.0]), np.radians(0.4))
+    common[:3, 3] = centre - common[:3, :3] @ centre + np.array([0.004, -0.003, 0.002])
+    given = [corrected(v, common) for v in exact.train("end")]
+    rng = np.random.default_rng(0)
+    ref = [depth_view(v, 3000, rng, keep=v.labels == 0) for v in exact.train("start")]
+    mov = [depth_view(v, 3000, rng, keep=v.labels == 0) for v in given]
+    C, _ = register_to_reference(mov, ref, STATED)
+    assert np.allclose(C, C[0], atol=1e-12)  # one correction for all
+    left = correction_size(C[0] @ common, centre)
+    assert left[0] < 0.05 and left[1] < 0.5, left  # from 0.4 deg / 6.7 mm
+
+
+def test_the_joint_registration_undoes_a_drift_that_steps_view_by_view_leave(storage_capture):
+    """Pose error that drifts along the camera path (each view's error the previous one's plus a
+    little): neighbours agree with each other nearly everywhere, so a view registered alone to them
+    barely moves; solved together, every pair's evidence reaches the whole chain."""
+    from twin.synth.synthesize import SynthOptions, _moved, drift_errors
+
+    exact = load_capture(storage_capture, splits=("train",))
+    centre = np.vstack([v.points()[0][::20] for v in exact.train("start")]).mean(0)
+    train = exact.train("start")
+    errs = drift_errors([v.camera for v in train], centre, SynthOptions(pose_noise_deg=0.5, pose_noise_mm=5.0,
+                                                                        pose_drift=True), np.random.default_rng(4))
+    views = {s: dict(exact.views[s]) for s in exact.views}
+    views["start"]["train"] = [corrected(v, _moved(v.camera, R, t).c2w @ np.linalg.inv(v.camera.c2w))
+                               for v, (R, t) in zip(train, errs)]
+    given = type(exact)(views=views, root=exact.root, meta={})
+
+    def spread(cap):
+        """Mean rotation (deg) of the views' errors with their mean removed (what the depth can see)."""
+        from recon.poses import remove_mean
+
+        E = np.stack([a.camera.c2w @ np.linalg.inv(b.camera.c2w) for a, b in zip(cap.train("start"), train)])
+        return float(np.mean([correction_size(c, centre)[0] for c in remove_mean(E, centre)]))
+
+    joint = spread(register_capture(given, STATED)[0])
+    alone = spread(register_capture(given, STATED.with_(register_jointly=False))[0])
+    assert joint < 0.6 * alone and joint < 0.5 * spread(given), (spread(given), alone, joint)

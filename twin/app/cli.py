@@ -249,7 +249,7 @@ def reconstruct(
     no_trajectory: bool = typer.Option(False, "--no-trajectory", help="Ablation: no trajectory loss."),
     no_part_init: bool = typer.Option(False, "--no-part-init", help="Ablation: part weights start uniform, not from the masks."),
     no_motion_init: bool = typer.Option(False, "--no-motion-init", help="Ablation: every motion base starts at the identity."),
-    pose_noise_deg: float = typer.Option(0.0, "--pose-noise-deg", help="How far the capture's camera rotations may be off (std, deg): above 0 each view's pose is refined with the Gaussians, then the other state's views are registered onto the canonical state's static part (docs/robustness.md)."),
+    pose_noise_deg: float = typer.Option(0.0, "--pose-noise-deg", help="How far the capture's camera rotations may be off (std, deg): above 0 each state's views are registered to each other on their depth and shading before the part labels, and after training the other state's views onto the canonical state's static part (docs/robustness.md)."),
     pose_noise_mm: float = typer.Option(0.0, "--pose-noise-mm", help="How far the capture's camera positions may be off (std, mm): above 0 the poses are refined (see --pose-noise-deg)."),
     unregistered: bool = typer.Option(False, "--unregistered", help="The two states are separate recordings whose frames are unrelated: register the end recording to the start one first (also done when the capture's capture.json says state_frames separate, as `twin import` writes for phone recordings)."),
     corrected_capture: Optional[Path] = typer.Option(None, "--corrected-capture", help="Also write the training views with the refined camera poses here, as a capture (replaced whole)."),
