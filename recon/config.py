@@ -56,13 +56,13 @@ class ReconConfig:
     # The poses are refined only when the capture states them uncertain (pose_sigma_deg / _mm > 0,
     # `twin reconstruct --pose-noise-deg/--pose-noise-mm`): refining exact poses only adds error.
     # Three steps, each only when the poses are stated uncertain: (1) each state's views registered to
-    # each other on their depth before anything lifts pixels to 3D (mask consistency, discovery,
-    # motion initialisation, training see the corrected poses); (2) per-view corrections learned with
-    # the Gaussians, off by default (after (1) it turned the views' rotations back towards their
-    # error); (3) after training, as the first step of the final motion refinement (refine_motion),
-    # the other state's views registered on the static part to the canonical state's, so both states
-    # share one frame, errors and all, and the motions are measured within it. docs/robustness.md
-    # has the side-by-side runs.
+    # each other on their depth and shading, all views solved together, before anything lifts pixels
+    # to 3D (mask consistency, discovery, motion initialisation, training see the corrected poses);
+    # (2) per-view corrections learned with the Gaussians, off by default (after (1) it turned the
+    # views' rotations back towards their error); (3) after training, as the first step of the final
+    # motion refinement (refine_motion), the other state's views moved by one shared correction onto
+    # the canonical state's static part, so both states share one frame, errors and all, and the
+    # motions are measured within it. docs/robustness.md has the side-by-side runs.
     register_views: bool = True  # (1), recon/poses.py
     register_between_states: bool = False  # then the end state's depth to the start state's (two recordings in two frames)
     register_rounds: int = 20  # Gauss-Newton rounds, all views together (stops early when no view moves)

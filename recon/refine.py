@@ -120,9 +120,10 @@ def register_other_state(views: dict[str, list[TrainView]], labels: dict[str, li
 
     A part's motion is measured between the two states' depth; with pose error, each state's surfaces
     sit where the mean error of the views that see them puts them, differently in each state, and
-    the motion takes up the difference. Brought onto the canonical state's static surfaces one by one,
-    the other state's views share the canonical frame (errors and all), so the motion between the
-    states is measured within one frame. ``labels``: the rendered part labels of every view;
+    the motion takes up the difference. Brought onto the canonical state's static surfaces (by one
+    shared correction, then each view alone if ``register_onto_views``), the other state's views
+    share the canonical frame (errors and all), so the motion between the states is measured within
+    one frame. ``labels``: the rendered part labels of every view;
     ``cfg``: a :class:`recon.config.ReconConfig` (``register_*``, the stated pose noise).
     """
     from recon.poses import depth_view, register_to_reference
