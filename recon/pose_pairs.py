@@ -224,6 +224,11 @@ class ViewTerms:
     scale: float
     inliers: float
 
+    def source_equations(self) -> tuple[np.ndarray, np.ndarray]:
+        """Gauss-Newton H (6,6) and g (6,) of the view's own increment, its targets held."""
+        WJ = self.J_src * self.w[:, None]
+        return WJ.T @ self.J_src, WJ.T @ self.r
+
 
 def view_terms(dv: DepthView, pose: np.ndarray, targets: list[DepthView], target_poses: np.ndarray, gate: float,
                floor: float, centre: np.ndarray, cfg) -> ViewTerms | None:

@@ -184,8 +184,7 @@ def view_step(dv: DepthView, pose: np.ndarray, targets: list[DepthView], target_
     t = view_terms(dv, pose, targets, target_poses, gate, floor, centre, cfg)
     if t is None:
         return None
-    H, g = (t.J_src * t.w[:, None]).T @ t.J_src, (t.J_src * t.w[:, None]).T @ t.r
-    return _increment(H, g, prior, current, centre), t.inliers
+    return _increment(*t.source_equations(), prior, current, centre), t.inliers
 
 
 def joint_step(dvs: list[DepthView], poses: np.ndarray, C: np.ndarray, nbrs: list[np.ndarray], active: list[bool],
@@ -237,6 +236,12 @@ def joint_step(dvs: list[DepthView], poses: np.ndarray, C: np.ndarray, nbrs: lis
 MIN_POINTS = 500
 
 
+def shrinking_gate(rnd: int, rounds: int, first: float, last: float) -> float:
+    """The pairing gate (m) of round ``rnd`` of ``rounds``: geometric from ``first`` to ``last`` over
+    the first half of the rounds, then ``last``."""
+    return last * (first / last) ** (1 - min(1.0, rnd / max(1, rounds // 2)))
+
+
 def stated_displacement(cfg, c2w: np.ndarray, centre: np.ndarray) -> float:
     """How far (m) a pose error of three stated stds moves the object's surface: the rotation turns
     the camera about its own centre, so its effect grows with the distance to the object."""
@@ -271,7 +276,7 @@ def register_state(views: list[View], cfg, rng: np.random.Generator):
     gate0 = max(4 * cfg.register_max_dist * extent, stated_displacement(cfg, c2w, centre))
     for rnd in range(cfg.register_rounds):
         frac = min(1.0, rnd / max(1, cfg.register_rounds // 2))
-        gate = cfg.register_max_dist * extent * (gate0 / (cfg.register_max_dist * extent)) ** (1 - frac)
+        gate = shrinking_gate(rnd, cfg.register_rounds, gate0, cfg.register_max_dist * extent)
         poses = C @ c2w
         active = [i not in refused and len(dvs[i].samples) >= 50 for i in range(V)]
         if cfg.register_jointly:
@@ -367,14 +372,14 @@ def register_to_reference(moving: list[DepthView], reference: list[DepthView], c
         # (set by the registration within their state), and every view's pairs estimate it.
         common = np.eye(4)
         for rnd in range(rounds):
-            gate = gate1 * (gate0 / gate1) ** (1 - min(1.0, rnd / max(1, rounds // 2)))
+            gate = shrinking_gate(rnd, rounds, gate0, gate1)
             H, g = np.zeros((6, 6)), np.zeros(6)
             for i, dv in enumerate(moving):
                 t = (view_terms(dv, common @ dv.c2w, [reference[j] for j in nbrs[i]], ref_c2w[nbrs[i]], gate, floor,
                                 centre, cfg) if len(dv.samples) >= 50 else None)
                 if t is not None:
-                    H += (t.J_src * t.w[:, None]).T @ t.J_src
-                    g += (t.J_src * t.w[:, None]).T @ t.r
+                    Hi, gi = t.source_equations()
+                    H, g = H + Hi, g + gi
             if not g.any():
                 break
             # Every view's prior holds the shared correction, as its data moves it.
@@ -389,7 +394,7 @@ def register_to_reference(moving: list[DepthView], reference: list[DepthView], c
         if len(dv.samples) < 50 or not cfg.register_onto_views:
             continue
         for rnd in range(rounds):
-            gate = gate1 * (gate0 / gate1) ** (1 - min(1.0, rnd / max(1, rounds // 2)))
+            gate = shrinking_gate(rnd, rounds, gate0, gate1)
             out = view_step(dv, C[i] @ dv.c2w, [reference[j] for j in nbrs[i]], ref_c2w[nbrs[i]], gate, floor, prior,
                             _tangent(C[i], centre), centre, cfg)
             if out is None:
