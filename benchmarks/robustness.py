@@ -66,8 +66,20 @@ def stated(nuisance: str) -> dict:
             "pose_sigma_mm": n.get("pose_noise_mm", STATED["pose_sigma_mm"])}
 
 
-def pose_error(refined: dict | None, registered, exact) -> dict:
-    """Mean rotation (deg) and object-centre displacement (mm) of the training cameras against the exact ones."""
+def true_cameras(cap_dir: Path, exact) -> dict[str, np.ndarray]:
+    """Per state, the exact camera-to-world (V,4,4) of each train view of the capture in ``cap_dir``:
+    its ``gt/cameras.json`` (``twin synth`` writes it); older captures, without it, have their views
+    in the order of the ``exact`` capture's."""
+    f = cap_dir / "gt" / "cameras.json"
+    if f.exists():
+        data = json.loads(f.read_text())
+        return {s: np.array(data[s]["train"]) for s in ("start", "end")}
+    return {s: np.stack([v.camera.c2w for v in exact.train(s)]) for s in ("start", "end")}
+
+
+def pose_error(refined: dict | None, registered, exact, truth: dict[str, np.ndarray]) -> dict:
+    """Mean rotation (deg) and object-centre displacement (mm) of the training cameras against the exact
+    ones (``truth``, :func:`true_cameras`)."""
     from recon.poses import correction_size
 
     centre = np.vstack([v.points()[0][::50] for v in exact.train("start")]).mean(0)
@@ -75,7 +87,7 @@ def pose_error(refined: dict | None, registered, exact) -> dict:
     for s in ("start", "end"):
         est = (np.array(refined[s]["camera_to_world"]) if refined else
                np.stack([v.camera.c2w for v in registered.train(s)]))
-        sizes = np.array([correction_size(a @ np.linalg.inv(v.camera.c2w), centre) for a, v in zip(est, exact.train(s))])
+        sizes = np.array([correction_size(a @ np.linalg.inv(t), centre) for a, t in zip(est, truth[s])])
         out[s] = [round(float(sizes[:, 0].mean()), 3), round(float(sizes[:, 1].mean()), 2)]
     return out
 
@@ -92,6 +104,7 @@ def run(category: str, parts: int, seed: int, nuisance: str, refine: bool, label
                                     masks=masks, **NUISANCES[nuisance])
     exact = load_capture(common.ensure_capture(category, parts, seed, base.with_name(base.name + "_exact")),
                          splits=("train",))
+    truth = true_cameras(cap_dir, exact)
     cfg = pipeline.recon_config("cpu", **(stated(nuisance) if refine else {}), **(overrides or {}))
     t0 = time.perf_counter()
     row = {"object": f"{category}:{parts}:{seed}", "nuisance": nuisance + (" (as two recordings)" if separate else ""),
@@ -105,8 +118,9 @@ def run(category: str, parts: int, seed: int, nuisance: str, refine: bool, label
         rec = pipeline.run_reconstruction(cap, part_labels, cfg, seed=seed)
         res = evaluate(rec.twin, cap_dir)
         row.update({"metrics": res["mean"], "types_correct": res["types_correct"],
-                    "parts_found": len(rec.twin.parts), "pose_error": pose_error(rec.log.get("pose_refinement"), cap, exact),
-                    "given_pose_error": pose_error(None, load_capture(cap_dir, splits=("train",)), exact),
+                    "parts_found": len(rec.twin.parts),
+                    "pose_error": pose_error(rec.log.get("pose_refinement"), cap, exact, truth),
+                    "given_pose_error": pose_error(None, load_capture(cap_dir, splits=("train",)), exact, truth),
                     "between_recordings": {k: v for k, v in cap.meta["pose_registration"].get("between_recordings", {}).items()
                                            if k != "correction"}})
     except Exception as exc:  # a refusal (e.g. labels collapsed) is a result of the benchmark

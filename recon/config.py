@@ -82,6 +82,13 @@ class ReconConfig:
     register_data_weight: float = 0.03
     pose_sigma_deg: float = 0.0  # how far the given camera poses are believed off (std): the prior towards them
     pose_sigma_mm: float = 0.0
+    # The frame a state's registered views keep (depth cannot see all views moved together): "mean",
+    # the given poses' mean, the best estimate when their errors are independent; "first", the first
+    # view's (in the capture's order), as odometry's frame is its first view's and its error grows
+    # along the recording; "auto", "first" where the corrections drift along the views' order, i.e.
+    # their von Neumann ratio (about 1 for independent errors) lies register_drift_z of its stds below 1.
+    register_frame: str = "auto"
+    register_drift_z: float = 3.0
     register_max_deg: float = 5.0  # a view's correction beyond this is refused (kept as given)
     register_max_mm: float = 100.0  # ... or one moving the object's centre further than this
     register_other_state: bool = True  # (3), recon/refine.py

@@ -3,12 +3,14 @@ pixels to 3D (mask consistency, discovery, motion initialisation, training).
 
 Two steps, both on the captured depth (no labels needed):
 
-1. **Within a state** (:func:`register_state`): each view's points are registered, by robust
-   point-to-plane Gauss-Newton with projective association and a prior towards the given pose, to
-   the depth of its nearest views of the same state; all views take one step together (a Jacobi
-   step) and the step is repeated. The mean correction is removed each round, so
-   the state keeps the frame the given poses define on average (the gauge): the best estimate of
-   the true frame when the pose errors are independent.
+1. **Within a state** (:func:`register_state`): each view's points (and shading) are registered, by
+   robust point-to-plane Gauss-Newton with projective association and a prior towards the given
+   pose, to the depth of its nearest views of the same state; all views' increments are solved
+   together and the step is repeated. The mean correction is removed each round, so the state keeps
+   the frame the given poses define on average (the gauge): the best estimate of the true frame
+   when the pose errors are independent. When they drift along the recording instead (odometry:
+   exact at the first view, growing from there), the state takes its first view's frame
+   (:func:`state_frame`).
 2. **Between the states** (:func:`align_states`, opt-in): all end-state views are registered to the
    start state's depth as one rigid correction, with a tight, robust gate that the moved parts (far
    from their old surfaces) barely pull; the end state's cameras take the correction.
@@ -40,6 +42,8 @@ class PoseRegistration:
         rotation_deg, translation_mm: ``[state]`` -> (V,) size of each correction.
         fitness: ``[state]`` -> (V,) inlier fraction of each view's final registration.
         refused: ``[state]`` -> view indices whose correction exceeded the limits (kept as given).
+        frames: ``[state]`` -> the frame the views kept (:func:`state_frame`): ``{"frame": "mean" |
+            "first" | "given", "view": the first view's index, "drift_ratio", "drift_limit"}``.
         between_states: the end state's correction (4,4) to the start state's frame, its size and fitness.
     """
 
@@ -48,6 +52,7 @@ class PoseRegistration:
     translation_mm: dict[str, np.ndarray] = field(default_factory=dict)
     fitness: dict[str, np.ndarray] = field(default_factory=dict)
     refused: dict[str, list[int]] = field(default_factory=dict)
+    frames: dict[str, dict] = field(default_factory=dict)
     between_states: dict = field(default_factory=dict)
 
     def summary(self) -> dict:
@@ -59,6 +64,7 @@ class PoseRegistration:
                       "median_translation_mm": float(np.median(self.translation_mm[s])),
                       "max_translation_mm": float(np.max(self.translation_mm[s])),
                       "min_fitness": float(np.min(self.fitness[s])), "refused_views": self.refused[s],
+                      "frame": self.frames.get(s, {}),
                       "corrections": np.round(self.corrections[s], 7).tolist()}
         if self.between_states:
             out["between_states"] = json_ready(self.between_states)
@@ -71,12 +77,22 @@ class PoseRegistration:
                          f"/ {np.median(self.translation_mm[s]):.1f} mm, largest {np.max(self.rotation_deg[s]):.2f} deg "
                          f"/ {np.max(self.translation_mm[s]):.1f} mm"
                          + (f"; {len(self.refused[s])} view(s) kept as given (correction beyond the limits)"
-                            if self.refused[s] else ""))
+                            if self.refused[s] else "") + _frame_note(self.frames.get(s, {})))
         b = self.between_states
         if b:
             lines.append(f"end state registered to the start state: {b['rotation_deg']:.2f} deg / {b['translation_mm']:.1f} mm "
                          f"(fitness {b['fitness']:.2f}{'; not applied: beyond the limits or too little depth' if b.get('refused') else ''})")
         return lines
+
+
+def _frame_note(f: dict) -> str:
+    if f.get("frame") == "first":
+        why = (f"the corrections drift along the views' order, ratio {f['drift_ratio']:.2f} < {f['drift_limit']:.2f}"
+               if "drift_ratio" in f else "as configured")
+        return f"; frame of view {f['view']}, the first ({why})"
+    if "drift_ratio" in f:
+        return f"; frame of the given poses' mean (drift ratio {f['drift_ratio']:.2f}, limit {f['drift_limit']:.2f})"
+    return ""
 
 
 def json_ready(d: dict) -> dict:
@@ -234,6 +250,7 @@ def joint_step(dvs: list[DepthView], poses: np.ndarray, C: np.ndarray, nbrs: lis
 # Fewer flat, edge-free depth pixels than this in a state (tiny images, thin parts) register nothing:
 # the poses are kept as given.
 MIN_POINTS = 500
+FRAMES = ("auto", "mean", "first")  # register_frame's choices (state_frame)
 
 
 def shrinking_gate(rnd: int, rounds: int, first: float, last: float) -> float:
@@ -264,7 +281,7 @@ def register_state(views: list[View], cfg, rng: np.random.Generator):
     dvs = [depth_view(v, cfg.register_points, rng, cfg.register_flat_cos, blur_px=cfg.register_blur_px) for v in views]
     V = len(dvs)
     if V < 2 or sum(len(d.samples) for d in dvs) < MIN_POINTS:
-        return np.tile(np.eye(4), (V, 1, 1)), np.zeros(V), np.zeros(V), np.zeros(V), []
+        return np.tile(np.eye(4), (V, 1, 1)), np.zeros(V), np.zeros(V), np.zeros(V), [], {"frame": "given"}
     extent, centre = _extent_of(dvs)
     c2w = np.stack([dv.c2w for dv in dvs])
     nbrs = neighbours(c2w, centre, min(cfg.register_neighbours, V - 1))
@@ -298,8 +315,48 @@ def register_state(views: list[View], cfg, rng: np.random.Generator):
                 C[i] = np.eye(4)
         if frac >= 1 and max(correction_size(s, centre)[0] for s in step) < cfg.register_converged_deg:
             break
+    C, frame = state_frame(C, sorted(refused), centre, cfg)
     sizes = np.array([correction_size(c, centre) for c in C])
-    return C, sizes[:, 0], sizes[:, 1], inliers, sorted(refused)
+    return C, sizes[:, 0], sizes[:, 1], inliers, sorted(refused), frame
+
+
+def drift_ratio(C: np.ndarray, centre: np.ndarray, prior: np.ndarray) -> float:
+    """The von Neumann ratio of corrections ``C`` (V,4,4) in the views' order: the mean squared
+    step between consecutive views' corrections over twice their variance, each of the six
+    components (:func:`_tangent`) in units of its stated std (``prior``, (6,) inverse variances).
+    About 1 when the views' errors are independent; near 0 when each is the previous one's plus a
+    little (drift along the recording)."""
+    t = np.stack([_tangent(c, centre) for c in C]) * np.sqrt(prior)
+    var = float(((t - t.mean(0)) ** 2).sum()) / (len(t) - 1)
+    return float((np.diff(t, axis=0) ** 2).sum()) / (len(t) - 1) / (2 * var) if var > 0 else 1.0
+
+
+def state_frame(C: np.ndarray, kept: list[int], centre: np.ndarray, cfg) -> tuple[np.ndarray, dict]:
+    """A state's corrections (V,4,4) in the frame ``cfg.register_frame`` names, and what was chosen.
+
+    The corrections come with their mean removed (the given poses' mean frame). With the frame of the
+    first view, all of them are moved by one world-side transform that brings the first registered
+    view back to its given pose; the views' relative poses are kept. ``kept``: views left as given
+    (refused), which neither count nor move. ``auto`` decides on :func:`drift_ratio`: under
+    independent errors its std is sqrt((V-2)/((V-1)(V+1))), and drift is called when the ratio lies
+    ``cfg.register_drift_z`` of those below 1.
+    """
+    if cfg.register_frame not in FRAMES:
+        raise ValueError(f"register_frame {cfg.register_frame!r}: expected one of {', '.join(FRAMES)}")
+    idx = [i for i in range(len(C)) if i not in kept]
+    out = {"frame": "mean"}
+    if len(idx) < 3 or cfg.register_frame == "mean":
+        return C, out
+    n = len(idx)
+    ratio = drift_ratio(C[idx], centre, pose_prior(cfg))
+    limit = 1 - cfg.register_drift_z * np.sqrt((n - 2) / ((n - 1) * (n + 1)))
+    out.update(drift_ratio=round(ratio, 3), drift_limit=round(float(limit), 3))
+    if cfg.register_frame == "first" or ratio < limit:
+        G = np.linalg.inv(C[idx[0]])
+        C = C.copy()
+        C[idx] = G @ C[idx]
+        out.update(frame="first", view=idx[0])
+    return C, out
 
 
 def align_states(start: list[View], end: list[View], cfg, rng: np.random.Generator) -> dict:
@@ -429,10 +486,10 @@ def register_capture(capture: Capture, cfg, seed: int = 0) -> tuple[Capture, Pos
     rng = np.random.default_rng([seed, 29])
     views = {s: dict(capture.views[s]) for s in capture.views}
     for s in STATES:
-        C, ang, mm, fit, refused = register_state(capture.train(s), cfg, rng)
+        C, ang, mm, fit, refused, frame = register_state(capture.train(s), cfg, rng)
         views[s]["train"] = [corrected(v, c) for v, c in zip(capture.train(s), C)]
         report.corrections[s], report.rotation_deg[s], report.translation_mm[s] = C, ang, mm
-        report.fitness[s], report.refused[s] = fit, refused
+        report.fitness[s], report.refused[s], report.frames[s] = fit, refused, frame
     if cfg.register_between_states:
         b = align_states(views["start"]["train"], views["end"]["train"], cfg, rng)
         views["end"]["train"] = [corrected(v, b["correction"]) for v in views["end"]["train"]]

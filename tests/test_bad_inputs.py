@@ -637,6 +637,12 @@ def test_reconstruct_refuses_a_negative_pose_noise_before_any_work(tmp_path, cap
     refuse(tmp_path, capsys, ["reconstruct", flag, "-0.5", "--out", str(out), "--profile", "tiny"], out, flag, ">= 0")
 
 
+def test_reconstruct_refuses_an_unknown_pose_frame_before_any_work(tmp_path, capsys):
+    out = tmp_path / "out"
+    refuse(tmp_path, capsys, ["reconstruct", "--pose-frame", "median", "--out", str(out), "--profile", "tiny"], out,
+           "--pose-frame", "auto, mean, first")
+
+
 def test_part_label_options_set_only_the_fields_given(tmp_path):
     from recon.parts.config import MotionConfig, PartsConfig, read_parts_config
 

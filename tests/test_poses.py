@@ -74,22 +74,24 @@ def test_exact_poses_stay_nearly_exact(storage_capture):
 
 def test_drifting_pose_noise_is_a_walk_round_the_object():
     from twin.camera import Camera, look_at
-    from twin.synth.synthesize import SynthOptions, drift_errors
+    from twin.synth.synthesize import SynthOptions, drift_errors, path_order
 
     K = np.array([[100.0, 0, 50], [0, 100.0, 50], [0, 0, 1]])
     az = np.random.default_rng(1).permutation(np.linspace(0, 2 * np.pi, 40, endpoint=False))
     cams = [Camera(K, look_at(np.array([2 * np.cos(a), 2 * np.sin(a), 1.0]), np.zeros(3)), 100, 100) for a in az]
+    order = path_order(cams, np.zeros(3))
+    assert np.all(np.diff(np.unwrap(az[order])) > 0)  # the walk goes round once
+    cams = [cams[i] for i in order]
     opts = SynthOptions(pose_noise_deg=0.5, pose_noise_mm=5.0, pose_drift=True)
     err = drift_errors(cams, np.zeros(3), opts, np.random.default_rng(0))
-    order = np.argsort(np.arctan2([c.center[1] for c in cams], [c.center[0] for c in cams]))
-    shifts = np.array([err[i][1] for i in order])
-    angles = np.array([np.degrees(np.arccos(np.clip((np.trace(err[i][0]) - 1) / 2, -1, 1))) for i in order])
-    assert np.allclose(shifts[0], 0) and angles[0] < 1e-9  # the first view of the path is exact
+    shifts = np.array([e[1] for e in err])
+    angles = np.array([np.degrees(np.arccos(np.clip((np.trace(e[0]) - 1) / 2, -1, 1))) for e in err])
+    assert np.allclose(shifts[0], 0) and angles[0] < 1e-9  # the recording's first view is exact
     # Neighbours along the path differ by far less than the errors themselves (a walk, not independent).
     step = np.linalg.norm(np.diff(shifts, axis=0), axis=1).mean()
     assert step < 0.35 * np.linalg.norm(shifts, axis=1).mean()
     # Over many walks the last view's error has about the stated std.
-    last = np.array([drift_errors(cams, np.zeros(3), opts, np.random.default_rng(k))[order[-1]][1] for k in range(200)])
+    last = np.array([drift_errors(cams, np.zeros(3), opts, np.random.default_rng(k))[-1][1] for k in range(200)])
     assert 3.5e-3 < last.std(0).mean() < 6.5e-3
 
 
@@ -271,13 +273,17 @@ def test_the_joint_registration_undoes_a_drift_that_steps_view_by_view_leave(sto
     """Pose error that drifts along the camera path (each view's error the previous one's plus a
     little): neighbours agree with each other nearly everywhere, so a view registered alone to them
     barely moves; solved together, every pair's evidence reaches the whole chain."""
-    from twin.synth.synthesize import SynthOptions, _moved, drift_errors
+    from twin.synth.synthesize import SynthOptions, _moved, drift_errors, path_order
 
     exact = load_capture(storage_capture, splits=("train",))
     centre = np.vstack([v.points()[0][::20] for v in exact.train("start")]).mean(0)
     train = exact.train("start")
-    errs = drift_errors([v.camera for v in train], centre, SynthOptions(pose_noise_deg=0.5, pose_noise_mm=5.0,
-                                                                        pose_drift=True), np.random.default_rng(4))
+    order = path_order([v.camera for v in train], centre)
+    walk = drift_errors([train[i].camera for i in order], centre, SynthOptions(pose_noise_deg=0.5, pose_noise_mm=5.0,
+                                                                               pose_drift=True), np.random.default_rng(4))
+    errs = [None] * len(train)
+    for i, e in zip(order, walk):
+        errs[i] = e
     views = {s: dict(exact.views[s]) for s in exact.views}
     views["start"]["train"] = [corrected(v, _moved(v.camera, R, t).c2w @ np.linalg.inv(v.camera.c2w))
                                for v, (R, t) in zip(train, errs)]
@@ -293,3 +299,56 @@ def test_the_joint_registration_undoes_a_drift_that_steps_view_by_view_leave(sto
     joint = spread(register_capture(given, STATED)[0])
     alone = spread(register_capture(given, STATED.with_(register_jointly=False))[0])
     assert joint < 0.6 * alone and joint < 0.5 * spread(given), (spread(given), alone, joint)
+
+
+def test_the_drift_ratio_tells_a_walk_from_independent_errors():
+    """Corrections that are a random walk along the views' order (odometry) have a von Neumann ratio
+    far below 1; independent ones about 1, so "auto" keeps the mean frame for them."""
+    from recon.poses import _twist, drift_ratio, pose_prior, state_frame
+
+    centre, prior = np.zeros(3), pose_prior(STATED)
+    sd = 1 / np.sqrt(prior)
+    rng = np.random.default_rng(3)
+    walks, independent = [], []
+    for _ in range(40):
+        steps = rng.normal(size=(32, 6)) * sd / np.sqrt(31)
+        walks.append(drift_ratio(np.stack([_twist(t, centre) for t in np.cumsum(steps, 0)]), centre, prior))
+        independent.append(drift_ratio(np.stack([_twist(t, centre) for t in rng.normal(size=(32, 6)) * sd]),
+                                       centre, prior))
+    limit = 1 - STATED.register_drift_z * np.sqrt(30 / (31 * 33))
+    assert max(walks) < limit < min(independent), (max(walks), limit, min(independent))
+    assert abs(np.mean(independent) - 1) < 0.1
+    C = np.stack([_twist(t, centre) for t in rng.normal(size=(32, 6)) * sd])
+    assert state_frame(C, [], centre, STATED)[1]["frame"] == "mean"
+    first, info = state_frame(C, [], centre, STATED.with_(register_frame="first"))
+    assert info["frame"] == "first" and np.allclose(first[0], np.eye(4))
+    rel = lambda X: np.linalg.inv(X[0]) @ X[5]  # noqa: E731 - the views' relative poses are kept
+    assert np.allclose(rel(first), rel(C))
+
+
+def test_a_drifting_recording_keeps_its_first_views_frame(storage_capture):
+    """A state recorded as odometry does: views in the order of the walk round the object, the pose
+    error a random walk from an exact first view. The depth cannot see where the whole state sits;
+    the given poses' mean is off by the walk's mean, the first view is not, and the registration
+    notices the drift and keeps the first view's frame."""
+    from twin.synth.synthesize import SynthOptions, _moved, drift_errors, path_order
+
+    exact = load_capture(storage_capture, splits=("train",))
+    centre = np.vstack([v.points()[0][::20] for v in exact.train("start")]).mean(0)
+    train = [exact.train("start")[i] for i in path_order([v.camera for v in exact.train("start")], centre)]
+    walk = drift_errors([v.camera for v in train], centre, SynthOptions(pose_noise_deg=0.5, pose_noise_mm=5.0,
+                                                                        pose_drift=True), np.random.default_rng(6))
+    views = {s: dict(exact.views[s]) for s in exact.views}
+    views["start"]["train"] = [corrected(v, _moved(v.camera, R, t).c2w @ np.linalg.inv(v.camera.c2w))
+                               for v, (R, t) in zip(train, walk)]
+    given = type(exact)(views=views, root=exact.root, meta={})
+    truth = type(exact)(views={**views, "start": {"train": train}}, root=exact.root, meta={})
+
+    def left(cfg):
+        out, report = register_capture(given, cfg)
+        return _errors(out, truth, "start", centre).mean(0), report.frames
+
+    auto, frames = left(STATED)
+    mean, _ = left(STATED.with_(register_frame="mean"))
+    assert frames["start"]["frame"] == "first" and frames["end"]["frame"] == "mean", frames
+    assert auto[0] < 0.5 * mean[0] and auto[0] < 0.1, (auto, mean)

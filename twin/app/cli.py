@@ -113,7 +113,7 @@ def synth(
     exposure_change: float = typer.Option(0.0, "--exposure-change", help="Std of the end recording's exposure and white-balance gain against the start's (0.1 = about 10 %)."),
     pose_noise_deg: float = typer.Option(0.0, "--pose-noise-deg", help="Camera rotation error std written to the capture (deg)."),
     pose_noise_mm: float = typer.Option(0.0, "--pose-noise-mm", help="Camera position error std written to the capture (mm)."),
-    pose_drift: bool = typer.Option(False, "--pose-drift", help="The pose error drifts along the camera path (a random walk reaching the stds at the last view), as SLAM does; otherwise independent per view."),
+    pose_drift: bool = typer.Option(False, "--pose-drift", help="Write each state as a recording: its views in the order of a walk round the object, the pose error a random walk along it from an exact first view, reaching the stds at the last, as SLAM and odometry drift; otherwise the error is independent per view."),
     unregistered: bool = typer.Option(False, "--unregistered", help="Write the end state as a second recording in its own frame (its cameras moved by one random rigid transform), as two phone recordings are."),
     scene: bool = typer.Option(False, "--scene", help="The object stands on a floor with a box beside it (colour and depth show them; alpha stays the object's mask): input for the crop of `twin import`."),
     one_colour: bool = typer.Option(False, "--one-colour", help="Paint every part the first part's colour (no part-coded hue; textures stay)."),
@@ -251,6 +251,7 @@ def reconstruct(
     no_motion_init: bool = typer.Option(False, "--no-motion-init", help="Ablation: every motion base starts at the identity."),
     pose_noise_deg: float = typer.Option(0.0, "--pose-noise-deg", help="How far the capture's camera rotations may be off (std, deg): above 0 each state's views are registered to each other on their depth and shading before the part labels, and after training the other state's views onto the canonical state's static part (docs/robustness.md)."),
     pose_noise_mm: float = typer.Option(0.0, "--pose-noise-mm", help="How far the capture's camera positions may be off (std, mm): above 0 the poses are refined (see --pose-noise-deg)."),
+    pose_frame: str = typer.Option("auto", "--pose-frame", help="The frame the registered views of a state keep (their common offset is invisible to the depth): mean (the given poses' mean: right for independent errors), first (the first view's: right for odometry, whose error grows from its first frame) or auto (first where the corrections drift along the views' order, else mean)."),
     unregistered: bool = typer.Option(False, "--unregistered", help="The two states are separate recordings whose frames are unrelated: register the end recording to the start one first (also done when the capture's capture.json says state_frames separate, as `twin import` writes for phone recordings)."),
     corrected_capture: Optional[Path] = typer.Option(None, "--corrected-capture", help="Also write the training views with the refined camera poses here, as a capture (replaced whole)."),
     as_json: bool = typer.Option(False, "--json", help="Print a JSON summary."),
@@ -264,10 +265,10 @@ def reconstruct(
     pipeline.check_device(device)
     pipeline.check_labels(labels, masks)
     parts_cfg = pipeline.read_parts_options(parts_options)
-    pipeline.check_pose_noise(pose_noise_deg, pose_noise_mm)
+    pipeline.check_pose_noise(pose_noise_deg, pose_noise_mm, pose_frame)
     cfg = pipeline.recon_config(profile, use_sparsity=not no_sparsity, use_trajectory=not no_trajectory,
                                 use_part_init=not no_part_init, motion_init=not no_motion_init,
-                                pose_sigma_deg=pose_noise_deg, pose_sigma_mm=pose_noise_mm)
+                                pose_sigma_deg=pose_noise_deg, pose_sigma_mm=pose_noise_mm, register_frame=pose_frame)
     pipeline.check_out(out, capture, masks)
     if corrected_capture is not None:
         pipeline.check_out(corrected_capture, capture, masks, out)

@@ -160,11 +160,16 @@ def check_device(device: str) -> None:
             raise InputError(None, "CUDA is not available on this machine; use --device cpu", "--device")
 
 
-def check_pose_noise(deg: float, mm: float) -> None:
-    """The stated camera pose error (std, deg and mm) must be a number >= 0."""
+def check_pose_noise(deg: float, mm: float, frame: str = "auto") -> None:
+    """The stated camera pose error (std, deg and mm) must be a number >= 0, and the frame the
+    registered views keep one of recon.poses.FRAMES."""
+    from recon.poses import FRAMES
+
     for name, val in (("--pose-noise-deg", deg), ("--pose-noise-mm", mm)):
         if not val >= 0:
             raise InputError(None, f"got {val}; expected a std >= 0", name)
+    if frame not in FRAMES:
+        raise InputError(None, f"got {frame!r}; expected one of {', '.join(FRAMES)}", "--pose-frame")
 
 
 def run_reconstruction(capture: Capture, labels, config=None, device: str = "cpu", seed: int = 0,

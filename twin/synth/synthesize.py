@@ -1,8 +1,10 @@
 """``twin synth``: render a ground-truth twin as a two-state RGB-D capture, with the peers' ``gt/``.
 
 Writes (atomically) the capture in the ArtGS / MPArt-90 layout, ``gt/trans.json`` and the per-state
-ground-truth meshes under the peers' file names, the ground-truth twin in ``gt/twin/`` and the
-object as a URDF with meshes in ``gt/urdf/``.
+ground-truth meshes under the peers' file names, the ground-truth twin in ``gt/twin/``, the
+object as a URDF with meshes in ``gt/urdf/`` and every view's exact camera-to-world (OpenCV
+convention, metres; the written poses carry the pose noise) in ``gt/cameras.json``
+(``[state][split]`` -> one (4,4) per view, in the views' order).
 """
 
 from __future__ import annotations
@@ -48,9 +50,10 @@ class SynthOptions:
             exposure change and a per-channel white-balance change, each this std), as two
             recordings made apart get.
         pose_noise_deg, pose_noise_mm: std of the error added to the *written* camera poses.
-        pose_drift: the pose error is a random walk along the camera path (views ordered by azimuth
-            around the object, as a hand-held scan goes round it; the first is exact), as SLAM and
-            visual odometry drift, reaching the stds at the last view; otherwise independent per view.
+        pose_drift: each state is written as a recording: its views in the order of a walk round the
+            object (by azimuth, as a hand-held scan goes), the pose error a random walk along it from
+            an exact first view (odometry's frame), as SLAM and visual odometry drift, reaching the
+            stds at the last view; otherwise the error is independent per view.
         unregistered: the end state is written as a second recording in its own frame: every end
             camera (train and test) moved by one random rigid transform (a rotation uniform over all
             directions and angles, a shift of 0.3-1 m), ``state_frames = separate``.
@@ -114,6 +117,7 @@ def render_capture(twin: Twin, opts: SynthOptions, progress: Callable[[int, int]
     scene = make_scene(hull_points, np.random.default_rng([opts.seed, 13])) if opts.scene else None
     elevation = (10.0, 70.0) if opts.scene else (-10.0, 70.0)
     views: dict[str, dict[str, list[View]]] = {}
+    true_cams: dict[str, dict[str, list]] = {}  # [state][split] -> the exact camera-to-world of each view
     total = 2 * (opts.views + opts.test_views)
     done = 0
     for state in STATES:
@@ -121,6 +125,8 @@ def render_capture(twin: Twin, opts: SynthOptions, progress: Callable[[int, int]
         views[state] = {}
         for split, count in (("train", opts.views), ("test", opts.test_views)):
             cams = sample_cameras(rng, count, center, hull_points, opts.resolution, opts.angle_x, elevation)
+            if opts.pose_drift:  # a recording: its frames in the order the camera went round, as odometry saw them
+                cams = [cams[i] for i in path_order(cams, center)]
             drift = drift_errors(cams, center, opts, rng_drift) if opts.pose_drift else None
             out = []
             for i, cam in enumerate(cams):
@@ -142,7 +148,9 @@ def render_capture(twin: Twin, opts: SynthOptions, progress: Callable[[int, int]
                 if progress:
                     progress(done, total)
             views[state][split] = out
+            true_cams.setdefault(state, {})[split] = [np.round(c.c2w, 9).tolist() for c in cams]
     meta = {"end_recording_frame": end_frame.tolist()} if opts.unregistered else {}
+    meta["true_cameras"] = true_cams
     return Capture(views=views, meta=meta, state_frames="separate" if opts.unregistered else "shared")
 
 
@@ -265,29 +273,32 @@ def _moved(cam: Camera, R: np.ndarray, shift: np.ndarray) -> Camera:
     return Camera(K=cam.K.copy(), c2w=c2w, width=cam.width, height=cam.height)
 
 
+def path_order(cams: list[Camera], center: np.ndarray) -> np.ndarray:
+    """Indices of ``cams`` in the order of a walk round ``center``: by azimuth."""
+    d = np.array([c.center - center for c in cams]).reshape(-1, 3)
+    return np.argsort(np.arctan2(d[:, 1], d[:, 0]))
+
+
 def drift_errors(cams: list[Camera], center: np.ndarray, opts: SynthOptions,
                  rng: np.random.Generator) -> list[tuple[np.ndarray, np.ndarray]]:
-    """Per camera, a rotation (3,3) and a shift (3,) m that drift along the path round the object.
+    """Per camera, a rotation (3,3) and a shift (3,) m that drift along the recording.
 
-    The cameras are visited by azimuth about ``center``; the error is a random walk from zero at the
-    first whose rotation vector and shift reach a per-axis std of ``pose_noise_deg`` / sqrt(3) and
-    ``pose_noise_mm`` at the last.
+    The cameras are taken in the order given (the recording's: :func:`path_order` for a walk round
+    the object); the error is a random walk from zero at the first -- odometry's frame is its first
+    view's -- whose rotation vector and shift reach a per-axis std of ``pose_noise_deg`` / sqrt(3)
+    and ``pose_noise_mm`` at the last.
     """
     n = len(cams)
     if n == 0:
         return []
-    d = np.array([c.center - center for c in cams])
-    order = np.argsort(np.arctan2(d[:, 1], d[:, 0]))
     steps_r = rng.normal(size=(n, 3)) * np.radians(opts.pose_noise_deg) / np.sqrt(3 * max(1, n - 1))
     steps_t = rng.normal(size=(n, 3)) * opts.pose_noise_mm / 1000.0 / np.sqrt(max(1, n - 1))
     steps_r[0] = steps_t[0] = 0.0
     walk_r, walk_t = np.cumsum(steps_r, 0), np.cumsum(steps_t, 0)
-    out: list = [None] * n
-    for k, i in enumerate(order):
-        w = walk_r[k]
+    out = []
+    for w, t in zip(walk_r, walk_t):
         angle = float(np.linalg.norm(w))
-        R = rotation_about_axis(w if angle > 0 else np.array([0.0, 0, 1]), angle)
-        out[i] = (R, walk_t[k])
+        out.append((rotation_about_axis(w if angle > 0 else np.array([0.0, 0, 1]), angle), t))
     return out
 
 
@@ -361,7 +372,9 @@ def synthesize(twin: Twin, out: str | Path, opts: SynthOptions, overwrite: bool 
     with atomic_directory(out, overwrite=overwrite) as tmp:
         write_capture_into(capture, tmp)
         write_ground_truth(textured(twin, opts.seed), tmp / "gt")
+        extra = dict(capture.meta)
+        (tmp / "gt" / "cameras.json").write_text(json.dumps(extra.pop("true_cameras")) + "\n")
         meta = {"generator": "twin synth", "object": twin.provenance, "masks": opts.masks,
-                "options": {k: getattr(opts, k) for k in SynthOptions.__dataclass_fields__}, **capture.meta}
+                "options": {k: getattr(opts, k) for k in SynthOptions.__dataclass_fields__}, **extra}
         (tmp / "gt" / "synth.json").write_text(json.dumps(meta, indent=2) + "\n")
     return Path(out)
