@@ -148,6 +148,24 @@ class ArticulatedGaussians(nn.Module):
         qi = F.normalize(torch.einsum("np,npk->nk", w * sign, pq[None].expand(len(w), -1, -1)), dim=-1)
         return means, quat_multiply(qi, self.quats)
 
+    @torch.no_grad()
+    def move_frame(self, H: np.ndarray) -> None:
+        """Move the whole model by the rigid world transform ``H`` (4,4), in place: the Gaussians'
+        means and orientations, and each part's motion conjugated (``R' = Rh R Rh^T``,
+        ``T' = Rh T + th - R' th``), so the model is the same object in the moved frame."""
+        dev = self.means.device
+        Rh = torch.as_tensor(H[:3, :3], dtype=torch.float32, device=dev)
+        th = torch.as_tensor(H[:3, 3], dtype=torch.float32, device=dev)
+        qh = torch.as_tensor(rotmat_to_quat(H[:3, :3]), dtype=torch.float32, device=dev)
+        qh_inv = qh * torch.tensor([1.0, -1, -1, -1], device=dev)
+        Rn = Rh @ quat_to_rotmat(self.part_quats()) @ Rh.T  # as posed: the identity for static and prismatic parts
+        self.means.copy_(self.means @ Rh.T + th)
+        self.quats.copy_(quat_multiply(qh.expand_as(self.quats), self.quats))
+        q = quat_multiply(quat_multiply(qh.expand_as(self.motion_quats), F.normalize(self.motion_quats, dim=-1)),
+                          qh_inv.expand_as(self.motion_quats))
+        self.motion_quats.copy_(q)
+        self.motion_trans.copy_(self.motion_trans @ Rh.T + th - Rn @ th)
+
     # ------------------------------------------------------------------ densification
     GAUSSIAN_PARAMS = ("means", "quats", "log_scales", "opacity_logits", "color_logits", "weight_logits")
 

@@ -25,7 +25,7 @@ from recon.parts.labels import PartLabels, labels_from_capture
 from recon.mesh import fuse_part_meshes, observed_surface
 from recon.poses import correction_size
 from recon.motion_init import FreeSpace, PartMotion, choose_static, estimate_part_motion, part_clouds
-from recon.refine import refine_motions
+from recon.refine import refine_motions, register_other_state, rendered_labels
 from recon.train import Trainer
 from twin.capture import STATES, Capture
 from twin.errors import InputError
@@ -231,6 +231,17 @@ def initial_motions(views: dict[str, list[TrainView]], labels: PartLabels, cfg: 
     return motions, static, traj, filtered
 
 
+def frame_share(capture: Capture, views: dict[str, list[TrainView]], other: str, cfg: ReconConfig) -> float:
+    """The other state's share of the views whose given poses set the twin's frame
+    (:func:`recon.refine.register_other_state`): its views' count over both states', where both
+    states' poses were given in one frame and ``register_both_frames`` is on; 0 for two recordings
+    in unrelated frames (the end one was placed on the start one, its own frame says nothing)."""
+    separate = bool((capture.meta.get("pose_registration") or {}).get("between_recordings"))
+    if separate or not cfg.register_both_frames:
+        return 0.0
+    return len(views[other]) / max(1, sum(len(v) for v in views.values()))
+
+
 def training_steps(cfg: ReconConfig, n_views: int) -> int:
     """Optimisation steps of a reconstruction with ``n_views`` training views (both states): the
     schedule's, plus the pose passes."""
@@ -335,12 +346,16 @@ def reconstruct(capture: Capture, labels: PartLabels | None = None, cfg: ReconCo
                                              events if cfg.refines_poses else [])
     if cfg.refine_motion:
         t0 = time.perf_counter()
+        rendered = rendered_labels(model, views, canonical)
+        if cfg.register_other_state and cfg.poses_uncertain:
+            events += register_other_state(model, views, rendered, canonical, other, prep.centre, cfg,
+                                           frame_share(capture, views, other, cfg))
         events += refine_motions(model, views, canonical, other, prep.extent, prep.matches, cfg.tie_break(),
-                                 FreeSpace.of(views[canonical] + views[other], prep.extent),
-                                 cfg if cfg.register_other_state else None)
+                                 FreeSpace.of(views[canonical] + views[other], prep.extent), rendered)
         timings["refine_motion"] = time.perf_counter() - t0
-        # the other state's views may have been registered onto the canonical state's static part
-        pose_refinement[other]["camera_to_world"] = [np.round(v.camera.c2w, 7).tolist() for v in views[other]]
+        # the views may have been registered onto the canonical state's static part and moved together
+        for s in views:
+            pose_refinement[s]["camera_to_world"] = [np.round(v.camera.c2w, 7).tolist() for v in views[s]]
     fit = render_fit(model, views, canonical)
     events.append("fit to the training views: " + ", ".join(f"{k} {v:.4g}" for k, v in fit.items()))
 

@@ -118,15 +118,17 @@ def _rot(w: np.ndarray) -> np.ndarray:
     return cv2.Rodrigues(np.asarray(w, np.float64).reshape(3, 1))[0]
 
 
+def mean_correction(corrections: np.ndarray, centre: np.ndarray, share: float = 1.0) -> np.ndarray:
+    """(4,4) the mean of corrections (V,4,4) -- rotation vector about ``centre`` and displacement
+    of it, averaged -- times ``share``."""
+    t = np.stack([_tangent(C, centre) for C in corrections]).mean(0)
+    return _twist(share * t, centre)
+
+
 def remove_mean(corrections: np.ndarray, centre: np.ndarray) -> np.ndarray:
-    """(V,4,4) corrections with their mean (rotation about ``centre``, translation of it) removed, so
-    that together they do not move the frame."""
-    w = np.stack([_rotvec(C[:3, :3]) for C in corrections])
-    d = np.stack([C[:3, :3] @ centre + C[:3, 3] - centre for C in corrections])
-    G = np.eye(4)
-    G[:3, :3] = _rot(w.mean(0))
-    G[:3, 3] = centre + d.mean(0) - G[:3, :3] @ centre
-    Gi = np.linalg.inv(G)
+    """(V,4,4) corrections with their mean (:func:`mean_correction`) removed, so that together
+    they do not move the frame."""
+    Gi = np.linalg.inv(mean_correction(corrections, centre))
     return np.stack([Gi @ C for C in corrections])
 
 

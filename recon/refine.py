@@ -44,20 +44,16 @@ def rendered_labels(model: ArticulatedGaussians, views: dict[str, list[TrainView
 
 def refine_motions(model: ArticulatedGaussians, views: dict[str, list[TrainView]], canonical: str, other: str,
                    extent: float, matches: Matches | None = None, tie: TieBreak | None = None,
-                   space: FreeSpace | None = None, poses=None) -> list[str]:
+                   space: FreeSpace | None = None, labels: dict[str, list[np.ndarray]] | None = None) -> list[str]:
     """Refine every movable part's motion in place; returns what was done, for the log.
 
     ``matches``: the lifted matches canonical -> other (all of them, not only those that agree with
     the initial motions); with ``tie``, a turning part whose mirror motion the evidence prefers
-    (with ``space``, where the capture saw empty space) takes it (:func:`_mirror_check`). With
-    ``poses`` (a :class:`recon.config.ReconConfig` stating the poses uncertain), the other state's
-    views are first registered onto the canonical state's static part (:func:`register_other_state`,
-    in place in ``views``), so the motions below are measured within one frame.
+    (with ``space``, where the capture saw empty space) takes it (:func:`_mirror_check`).
+    ``labels``: the views' rendered part labels (:func:`rendered_labels`), rendered here when not given.
     """
     notes = []
-    labels = rendered_labels(model, views, canonical)
-    if poses is not None and poses.poses_uncertain:
-        notes.append(register_other_state(views, labels, canonical, other, model.static, poses))
+    labels = labels if labels is not None else rendered_labels(model, views, canonical)
     R, T = model.part_motion()
     R, T = R.detach().cpu().numpy(), T.detach().cpu().numpy()
     voxel = max(extent / 200.0, 0.003)
@@ -113,30 +109,46 @@ def refine_motions(model: ArticulatedGaussians, views: dict[str, list[TrainView]
     return notes
 
 
-def register_other_state(views: dict[str, list[TrainView]], labels: dict[str, list[np.ndarray]], canonical: str,
-                         other: str, static: int, cfg) -> str:
+def register_other_state(model: ArticulatedGaussians, views: dict[str, list[TrainView]],
+                         labels: dict[str, list[np.ndarray]], canonical: str, other: str, centre: np.ndarray,
+                         cfg, share: float = 0.0) -> list[str]:
     """Register every view of the ``other`` state, on its static part's depth, to the canonical
-    state's static depth, and move its camera there (in place in ``views``); returns the log note.
+    state's static depth, and move its camera there (in place in ``views``); then, with ``share``
+    > 0, move both states' views and ``model`` by that share of the correction back; returns the
+    log notes.
 
     A part's motion is measured between the two states' depth; with pose error, each state's surfaces
     sit where the mean error of the views that see them puts them, differently in each state, and
     the motion takes up the difference. Brought onto the canonical state's static surfaces (by one
     shared correction, then each view alone if ``register_onto_views``), the other state's views
     share the canonical frame (errors and all), so the motion between the states is measured within
-    one frame. ``labels``: the rendered part labels of every view;
-    ``cfg``: a :class:`recon.config.ReconConfig` (``register_*``, the stated pose noise).
+    one frame. That frame is the canonical views' given frame alone; ``share`` (the other state's
+    share of all views, where both states' poses were given in one frame) moves it to the frame of
+    both states' given poses, which independent pose errors put nearer the truth. ``labels``: the
+    rendered part labels of every view; ``centre`` (3,) m: the object's centre, about which the
+    corrections turn; ``cfg``: a :class:`recon.config.ReconConfig` (``register_*``, the stated pose noise).
     """
-    from recon.poses import depth_view, register_to_reference
+    from recon.poses import correction_size, depth_view, mean_correction, register_to_reference
 
     rng = np.random.default_rng(29)
+    static = model.static
     ref = [depth_view(v, cfg.register_points, rng, cfg.register_flat_cos, blur_px=cfg.register_blur_px, keep=lab == static)
            for v, lab in zip(views[canonical], labels[canonical])]
     mov = [depth_view(v, cfg.register_points, rng, cfg.register_flat_cos, blur_px=cfg.register_blur_px, keep=lab == static)
            for v, lab in zip(views[other], labels[other])]
     C, sizes = register_to_reference(mov, ref, cfg)
     views[other] = [v.moved(c) for v, c in zip(views[other], C)]
-    return (f"{other} views registered to the {canonical} state's static surfaces: median {np.median(sizes[:, 0]):.2f} deg"
-            f" / {np.median(sizes[:, 1]):.1f} mm, largest {sizes[:, 0].max():.2f} deg / {sizes[:, 1].max():.1f} mm")
+    notes = [f"{other} views registered to the {canonical} state's static surfaces: median {np.median(sizes[:, 0]):.2f} deg"
+             f" / {np.median(sizes[:, 1]):.1f} mm, largest {sizes[:, 0].max():.2f} deg / {sizes[:, 1].max():.1f} mm"]
+    if share > 0:
+        H = np.linalg.inv(mean_correction(C, centre, share))
+        for s in views:
+            views[s] = [v.moved(H) for v in views[s]]
+        model.move_frame(H)
+        ang, mm = correction_size(H, centre)
+        notes.append(f"both states and the model moved {ang:.3f} deg / {mm:.1f} mm, into the frame of both states' "
+                     f"given poses ({100 * share:.0f} % of the views are the {other} state's)")
+    return notes
 
 
 def _mirror_check(src: np.ndarray, dst: np.ndarray, T0: np.ndarray, others: np.ndarray, matches: Matches | None,

@@ -191,6 +191,35 @@ def test_gaussian_soft_and_hard_motion_agree_for_one_hot_weights():
     torch.testing.assert_close(hard[:25], means[:25])
 
 
+def test_a_model_moved_into_another_frame_is_the_same_object_there():
+    """move_frame(H): both states' Gaussians (means and orientations) are where H puts the old ones,
+    for a turning part and a sliding one whose stored rotation is not the identity (it is frozen)."""
+    import torch
+
+    from recon.gaussians import ArticulatedGaussians, quat_to_rotmat
+    from twin.geometry import rotation_about_axis
+
+    n = 60
+    means = torch.randn(n, 3)
+    logits = torch.full((n, 3), -30.0)
+    for k in range(3):
+        logits[20 * k:20 * (k + 1), k] = 30
+    R = np.stack([np.eye(3), rotation_about_axis(np.array([0.2, 0.1, 1.0]), 0.7), rotation_about_axis(np.array([1.0, 0, 0]), 0.3)])
+    T = np.stack([np.zeros(3), np.array([0.1, 0.2, 0.3]), np.array([0.0, 0.25, 0.0])])
+    m = ArticulatedGaussians(means, torch.rand(n, 3), logits, torch.full((n, 3), 0.01), 0.5, 0, R, T,
+                             torch.nn.functional.normalize(torch.randn(n, 4), dim=-1))
+    m.prismatic[2] = True
+    H = np.eye(4)
+    H[:3, :3], H[:3, 3] = rotation_about_axis(np.array([0.3, -1.0, 0.4]), 0.4), np.array([0.5, -0.2, 0.1])
+    Rh, th = torch.as_tensor(H[:3, :3], dtype=torch.float32), torch.as_tensor(H[:3, 3], dtype=torch.float32)
+    before = [tuple(t.detach().clone() for t in m.posed(o, "hard")) for o in (False, True)]
+    m.move_frame(H)
+    for o, (mu, q) in zip((False, True), before):
+        mu2, q2 = m.posed(o, "hard")
+        torch.testing.assert_close(mu2, mu @ Rh.T + th, atol=1e-5, rtol=0)
+        torch.testing.assert_close(quat_to_rotmat(q2), Rh @ quat_to_rotmat(q), atol=1e-5, rtol=0)
+
+
 def test_ssim_matches_a_reference_convolution():
     import torch
     import torch.nn.functional as F
