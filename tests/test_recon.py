@@ -220,6 +220,20 @@ def test_a_model_moved_into_another_frame_is_the_same_object_there():
         torch.testing.assert_close(quat_to_rotmat(q2), Rh @ quat_to_rotmat(q), atol=1e-5, rtol=0)
 
 
+def test_the_frame_of_both_states_counts_every_given_pose_but_not_a_second_recordings_frame():
+    from recon.config import ReconConfig
+    from recon.pipeline import frame_share
+    from twin.capture import Capture
+
+    views = {"start": [object()] * 30, "end": [object()] * 10}
+    cfg = ReconConfig(pose_sigma_deg=0.5)
+    shared = Capture(views={}, meta={"pose_registration": {"start": {}, "end": {}}})
+    assert frame_share(shared, views, "end", cfg) == 0.25 and frame_share(shared, views, "start", cfg) == 0.75
+    assert frame_share(shared, views, "end", cfg.with_(register_both_frames=False)) == 0.0
+    two = Capture(views={}, meta={"pose_registration": {"between_recordings": {"rotation_deg": 40.0}}})
+    assert frame_share(two, views, "end", cfg) == 0.0
+
+
 def test_ssim_matches_a_reference_convolution():
     import torch
     import torch.nn.functional as F
