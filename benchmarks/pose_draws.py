@@ -54,11 +54,11 @@ def perturbed(capture, opts, rng, centre):
 
 def onto_canonical(capture, cfg, static: int):
     """Every end view registered on its static pixels to the start views' static depth."""
-    from recon.poses import corrected, depth_view, register_to_reference
+    from recon.poses import corrected, register_to_reference, registration_view
     from twin.capture import Capture
 
     rng = np.random.default_rng(0)
-    dv = lambda v: depth_view(v, cfg.register_points, rng, cfg.register_flat_cos, blur_px=cfg.register_blur_px, keep=v.labels == static)  # noqa: E731
+    dv = lambda v: registration_view(v, cfg, rng, keep=v.labels == static)  # noqa: E731
     C, _ = register_to_reference([dv(v) for v in capture.train("end")], [dv(v) for v in capture.train("start")], cfg)
     views = {s: dict(capture.views[s]) for s in capture.views}
     views["end"]["train"] = [corrected(v, c) for v, c in zip(capture.train("end"), C)]

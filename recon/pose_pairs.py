@@ -109,6 +109,13 @@ def depth_view(view: View, max_points: int, rng: np.random.Generator, flat_cos: 
     return DepthView(P, N, valid, np.stack([ii, jj], -1), view.camera.c2w.copy(), K, shade, grad, smooth)
 
 
+
+def registration_view(view: View, cfg, rng: np.random.Generator, keep: np.ndarray | None = None) -> DepthView:
+    """:func:`depth_view` with the registration settings of ``cfg`` (a :class:`recon.config.ReconConfig`:
+    ``register_points``, ``register_flat_cos``, ``register_blur_px``)."""
+    return depth_view(view, cfg.register_points, rng, cfg.register_flat_cos, keep=keep, blur_px=cfg.register_blur_px)
+
+
 def _apply(C: np.ndarray, x: np.ndarray, normals: bool = False) -> np.ndarray:
     return x @ C[:3, :3].T + (0.0 if normals else C[:3, 3])
 

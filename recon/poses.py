@@ -29,7 +29,8 @@ import cv2
 import numpy as np
 
 from twin.capture import STATES, Capture, View
-from recon.pose_pairs import (DepthView, associate, depth_view, robust_scale, view_terms, world_samples,  # noqa: F401
+from recon.pose_pairs import (DepthView, associate, depth_view, registration_view, robust_scale, view_terms,  # noqa: F401
+                              world_samples,
                               tukey_weights)
 
 
@@ -280,7 +281,7 @@ def register_state(views: list[View], cfg, rng: np.random.Generator):
     extent) over the first half of the rounds, and the Tukey scale follows the residuals (so depth
     noise sets it, not a fixed length).
     """
-    dvs = [depth_view(v, cfg.register_points, rng, cfg.register_flat_cos, blur_px=cfg.register_blur_px) for v in views]
+    dvs = [registration_view(v, cfg, rng) for v in views]
     V = len(dvs)
     if V < 2 or sum(len(d.samples) for d in dvs) < MIN_POINTS:
         return np.tile(np.eye(4), (V, 1, 1)), np.zeros(V), np.zeros(V), np.zeros(V), [], {"frame": "given"}
@@ -365,8 +366,8 @@ def align_states(start: list[View], end: list[View], cfg, rng: np.random.Generat
     """One world-side correction of all end-state views onto the start state's surfaces: robust
     Gauss-Newton on the pairs from every end view to its nearest start views (moved parts fall outside
     the Tukey scale of the static surfaces' residuals)."""
-    a = [depth_view(v, cfg.register_points, rng, cfg.register_flat_cos, blur_px=cfg.register_blur_px) for v in start]
-    b = [depth_view(v, cfg.register_points, rng, cfg.register_flat_cos, blur_px=cfg.register_blur_px) for v in end]
+    a = [registration_view(v, cfg, rng) for v in start]
+    b = [registration_view(v, cfg, rng) for v in end]
     if min(sum(len(d.samples) for d in a), sum(len(d.samples) for d in b)) < MIN_POINTS:
         return {"correction": np.eye(4), "rotation_deg": 0.0, "translation_mm": 0.0, "fitness": 0.0,
                 "refused": True}

@@ -34,7 +34,7 @@ import numpy as np
 from twin.capture import STATES, Capture, View
 from twin.deps import open3d
 from twin.errors import TwinError
-from recon.poses import box_extent, correction_size, corrected, depth_view, world_samples
+from recon.poses import box_extent, correction_size, corrected, registration_view, world_samples
 
 
 class RegistrationError(TwinError):
@@ -58,7 +58,7 @@ def state_cloud(views: list[View], cfg, rng: np.random.Generator) -> Cloud:
     """The training views' smooth-patch depth pixels, each view sampled to ``register_points``."""
     P, N, C = [], [], []
     for v in views:
-        dv = depth_view(v, cfg.register_points, rng, cfg.register_flat_cos, blur_px=cfg.register_blur_px)
+        dv = registration_view(v, cfg, rng)
         if not len(dv.samples):
             continue
         p, n = world_samples(dv, dv.c2w)

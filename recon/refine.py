@@ -128,14 +128,12 @@ def register_other_state(model: ArticulatedGaussians, views: dict[str, list[Trai
     rendered part labels of every view; ``centre`` (3,) m: the object's centre, about which the
     corrections turn; ``cfg``: a :class:`recon.config.ReconConfig` (``register_*``, the stated pose noise).
     """
-    from recon.poses import correction_size, depth_view, mean_correction, register_to_reference
+    from recon.poses import correction_size, mean_correction, register_to_reference, registration_view
 
     rng = np.random.default_rng(29)
     static = model.static
-    ref = [depth_view(v, cfg.register_points, rng, cfg.register_flat_cos, blur_px=cfg.register_blur_px, keep=lab == static)
-           for v, lab in zip(views[canonical], labels[canonical])]
-    mov = [depth_view(v, cfg.register_points, rng, cfg.register_flat_cos, blur_px=cfg.register_blur_px, keep=lab == static)
-           for v, lab in zip(views[other], labels[other])]
+    ref = [registration_view(v, cfg, rng, keep=lab == static) for v, lab in zip(views[canonical], labels[canonical])]
+    mov = [registration_view(v, cfg, rng, keep=lab == static) for v, lab in zip(views[other], labels[other])]
     C, sizes = register_to_reference(mov, ref, cfg)
     views[other] = [v.moved(c) for v, c in zip(views[other], C)]
     notes = [f"{other} views registered to the {canonical} state's static surfaces: median {np.median(sizes[:, 0]):.2f} deg"
