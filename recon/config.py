@@ -94,7 +94,8 @@ class ReconConfig:
     register_other_state: bool = True  # (3), recon/refine.py
     register_onto_common: bool = True  # (3) first moves the other state's views together, by one correction
     # (3) then both states' views and the model move into the frame of both states' given poses (by
-    # the other state's share of the correction): every view's given pose counts, not only the canonical state's.
+    # the other state's share of the correction): every view's given pose counts, not only the
+    # canonical state's; of two recordings in unrelated frames, the start one's frame.
     register_both_frames: bool = True
     register_onto_views: bool = False  # (3) then registers each view alone (after the joint registration within the states it undid their consistency)
     refine_poses: bool = False  # (2), recon/camera_pose.py

@@ -233,12 +233,14 @@ def initial_motions(views: dict[str, list[TrainView]], labels: PartLabels, cfg: 
 
 def frame_share(capture: Capture, views: dict[str, list[TrainView]], other: str, cfg: ReconConfig) -> float:
     """The other state's share of the views whose given poses set the twin's frame
-    (:func:`recon.refine.register_other_state`): its views' count over both states', where both
-    states' poses were given in one frame and ``register_both_frames`` is on; 0 for two recordings
-    in unrelated frames (the end one was placed on the start one, its own frame says nothing)."""
-    separate = bool((capture.meta.get("pose_registration") or {}).get("between_recordings"))
-    if separate or not cfg.register_both_frames:
+    (:func:`recon.refine.register_other_state`), with ``register_both_frames`` on: its views'
+    count over both states', where both states' poses were given in one frame; for two recordings
+    in unrelated frames the start recording's frame alone (the end one was placed on it and its
+    own frame says nothing of the object's): 1 when the other state is the start, else 0."""
+    if not cfg.register_both_frames:
         return 0.0
+    if (capture.meta.get("pose_registration") or {}).get("between_recordings"):
+        return 1.0 if other == "start" else 0.0
     return len(views[other]) / max(1, sum(len(v) for v in views.values()))
 
 

@@ -220,7 +220,7 @@ def test_a_model_moved_into_another_frame_is_the_same_object_there():
         torch.testing.assert_close(quat_to_rotmat(q2), Rh @ quat_to_rotmat(q), atol=1e-5, rtol=0)
 
 
-def test_the_frame_of_both_states_counts_every_given_pose_but_not_a_second_recordings_frame():
+def test_the_frame_of_both_states_counts_every_given_pose_and_of_two_recordings_the_first():
     from recon.config import ReconConfig
     from recon.pipeline import frame_share
     from twin.capture import Capture
@@ -231,7 +231,7 @@ def test_the_frame_of_both_states_counts_every_given_pose_but_not_a_second_recor
     assert frame_share(shared, views, "end", cfg) == 0.25 and frame_share(shared, views, "start", cfg) == 0.75
     assert frame_share(shared, views, "end", cfg.with_(register_both_frames=False)) == 0.0
     two = Capture(views={}, meta={"pose_registration": {"between_recordings": {"rotation_deg": 40.0}}})
-    assert frame_share(two, views, "end", cfg) == 0.0
+    assert frame_share(two, views, "end", cfg) == 0.0 and frame_share(two, views, "start", cfg) == 1.0
 
 
 def test_ssim_matches_a_reference_convolution():
