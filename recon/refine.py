@@ -144,8 +144,8 @@ def register_other_state(model: ArticulatedGaussians, views: dict[str, list[Trai
             views[s] = [v.moved(H) for v in views[s]]
         model.move_frame(H)
         ang, mm = correction_size(H, centre)
-        notes.append(f"both states and the model moved {ang:.3f} deg / {mm:.1f} mm, into the frame of both states' "
-                     f"given poses ({100 * share:.0f} % of the views are the {other} state's)")
+        notes.append(f"both states and the model moved {ang:.3f} deg / {mm:.1f} mm ({100 * share:.0f} % of that "
+                     f"correction back), into the frame the given poses set")
     return notes
 
 
