@@ -38,13 +38,13 @@ def perturbed(capture, opts, rng, centre):
     """The capture with new errors on its training poses (the synth's own noise model)."""
     from recon.poses import corrected
     from twin.capture import Capture
-    from twin.synth.synthesize import _moved, _perturbed, drift_errors
+    from twin.synth.synthesize import _moved, _perturbed, drift_round
 
     views = {s: dict(capture.views[s]) for s in capture.views}
     for s in ("start", "end"):
         train = capture.train(s)
         if opts.pose_drift:
-            errs = drift_errors([v.camera for v in train], centre, opts, rng)
+            errs = drift_round([v.camera for v in train], centre, opts, rng)
             cams = [_moved(v.camera, R, t) for v, (R, t) in zip(train, errs)]
         else:
             cams = [_perturbed(v.camera, opts, rng) for v in train]

@@ -164,7 +164,7 @@ def photometric_pairs(src: np.ndarray, src_shade: np.ndarray, dst: DepthView, ds
     ``src_shade``, with the view ``dst`` (at camera-to-world ``dst_c2w``) where it sees them: the
     (M,) residuals (dst's shade there minus the point's, their median removed: a gain between the
     views' exposures is an offset in the log) and their (M,6) Jacobian rows in the increment of
-    :func:`_normal_equations`. A point counts where ``dst`` has smooth depth within ``gate`` (m) of
+    a depth pair's (:func:`view_terms`). A point counts where ``dst`` has smooth depth within ``gate`` (m) of
     the point's (it sees that surface, not one in front). Depth leaves a view free to slide along
     the line where its faces meet; the texture and shading there do not."""
     R, t = dst_c2w[:3, :3], dst_c2w[:3, 3]

@@ -29,9 +29,8 @@ import cv2
 import numpy as np
 
 from twin.capture import STATES, Capture, View
-from recon.pose_pairs import (DepthView, associate, depth_view, registration_view, robust_scale, view_terms,  # noqa: F401
-                              world_samples,
-                              tukey_weights)
+from recon.pose_pairs import (DepthView, associate, depth_view, registration_view, robust_scale,  # noqa: F401
+                              tukey_weights, view_terms, world_samples)
 
 
 @dataclass
@@ -89,7 +88,7 @@ class PoseRegistration:
 def _frame_note(f: dict) -> str:
     if f.get("frame") == "first":
         why = (f"the corrections drift along the views' order, ratio {f['drift_ratio']:.2f} < {f['drift_limit']:.2f}"
-               if "drift_ratio" in f else "as configured")
+               if f.get("drift_ratio", 1.0) < f.get("drift_limit", 0.0) else "as configured")
         return f"; frame of view {f['view']}, the first ({why})"
     if "drift_ratio" in f:
         return f"; frame of the given poses' mean (drift ratio {f['drift_ratio']:.2f}, limit {f['drift_limit']:.2f})"
@@ -330,8 +329,8 @@ def drift_ratio(C: np.ndarray, centre: np.ndarray, prior: np.ndarray) -> float:
     About 1 when the views' errors are independent; near 0 when each is the previous one's plus a
     little (drift along the recording)."""
     t = np.stack([_tangent(c, centre) for c in C]) * np.sqrt(prior)
-    var = float(((t - t.mean(0)) ** 2).sum()) / (len(t) - 1)
-    return float((np.diff(t, axis=0) ** 2).sum()) / (len(t) - 1) / (2 * var) if var > 0 else 1.0
+    spread = float(((t - t.mean(0)) ** 2).sum())  # mean square step and variance both divide by V-1: it cancels
+    return float((np.diff(t, axis=0) ** 2).sum()) / (2 * spread) if spread > 0 else 1.0
 
 
 def state_frame(C: np.ndarray, kept: list[int], centre: np.ndarray, cfg) -> tuple[np.ndarray, dict]:

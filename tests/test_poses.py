@@ -83,7 +83,7 @@ def test_drifting_pose_noise_is_a_walk_round_the_object():
     assert np.all(np.diff(np.unwrap(az[order])) > 0)  # the walk goes round once
     cams = [cams[i] for i in order]
     opts = SynthOptions(pose_noise_deg=0.5, pose_noise_mm=5.0, pose_drift=True)
-    err = drift_errors(cams, np.zeros(3), opts, np.random.default_rng(0))
+    err = drift_errors(cams, opts, np.random.default_rng(0))
     shifts = np.array([e[1] for e in err])
     angles = np.array([np.degrees(np.arccos(np.clip((np.trace(e[0]) - 1) / 2, -1, 1))) for e in err])
     assert np.allclose(shifts[0], 0) and angles[0] < 1e-9  # the recording's first view is exact
@@ -91,7 +91,7 @@ def test_drifting_pose_noise_is_a_walk_round_the_object():
     step = np.linalg.norm(np.diff(shifts, axis=0), axis=1).mean()
     assert step < 0.35 * np.linalg.norm(shifts, axis=1).mean()
     # Over many walks the last view's error has about the stated std.
-    last = np.array([drift_errors(cams, np.zeros(3), opts, np.random.default_rng(k))[-1][1] for k in range(200)])
+    last = np.array([drift_errors(cams, opts, np.random.default_rng(k))[-1][1] for k in range(200)])
     assert 3.5e-3 < last.std(0).mean() < 6.5e-3
 
 
@@ -273,17 +273,13 @@ def test_the_joint_registration_undoes_a_drift_that_steps_view_by_view_leave(sto
     """Pose error that drifts along the camera path (each view's error the previous one's plus a
     little): neighbours agree with each other nearly everywhere, so a view registered alone to them
     barely moves; solved together, every pair's evidence reaches the whole chain."""
-    from twin.synth.synthesize import SynthOptions, _moved, drift_errors, path_order
+    from twin.synth.synthesize import SynthOptions, _moved, drift_round
 
     exact = load_capture(storage_capture, splits=("train",))
     centre = np.vstack([v.points()[0][::20] for v in exact.train("start")]).mean(0)
     train = exact.train("start")
-    order = path_order([v.camera for v in train], centre)
-    walk = drift_errors([train[i].camera for i in order], centre, SynthOptions(pose_noise_deg=0.5, pose_noise_mm=5.0,
-                                                                               pose_drift=True), np.random.default_rng(4))
-    errs = [None] * len(train)
-    for i, e in zip(order, walk):
-        errs[i] = e
+    errs = drift_round([v.camera for v in train], centre, SynthOptions(pose_noise_deg=0.5, pose_noise_mm=5.0,
+                                                                       pose_drift=True), np.random.default_rng(4))
     views = {s: dict(exact.views[s]) for s in exact.views}
     views["start"]["train"] = [corrected(v, _moved(v.camera, R, t).c2w @ np.linalg.inv(v.camera.c2w))
                                for v, (R, t) in zip(train, errs)]
@@ -322,6 +318,12 @@ def test_the_drift_ratio_tells_a_walk_from_independent_errors():
     assert state_frame(C, [], centre, STATED)[1]["frame"] == "mean"
     first, info = state_frame(C, [], centre, STATED.with_(register_frame="first"))
     assert info["frame"] == "first" and np.allclose(first[0], np.eye(4))
+    from recon.poses import PoseRegistration
+
+    one = np.zeros(1)
+    note = PoseRegistration({"start": first}, {"start": one}, {"start": one}, {"start": one}, {"start": []},
+                            {"start": info}).events()[0]
+    assert "as configured" in note and "drift along" not in note, note  # independent errors: no drift claimed
     rel = lambda X: np.linalg.inv(X[0]) @ X[5]  # noqa: E731 - the views' relative poses are kept
     assert np.allclose(rel(first), rel(C))
 
@@ -336,8 +338,8 @@ def test_a_drifting_recording_keeps_its_first_views_frame(storage_capture):
     exact = load_capture(storage_capture, splits=("train",))
     centre = np.vstack([v.points()[0][::20] for v in exact.train("start")]).mean(0)
     train = [exact.train("start")[i] for i in path_order([v.camera for v in exact.train("start")], centre)]
-    walk = drift_errors([v.camera for v in train], centre, SynthOptions(pose_noise_deg=0.5, pose_noise_mm=5.0,
-                                                                        pose_drift=True), np.random.default_rng(6))
+    walk = drift_errors([v.camera for v in train], SynthOptions(pose_noise_deg=0.5, pose_noise_mm=5.0, pose_drift=True),
+                        np.random.default_rng(6))
     views = {s: dict(exact.views[s]) for s in exact.views}
     views["start"]["train"] = [corrected(v, _moved(v.camera, R, t).c2w @ np.linalg.inv(v.camera.c2w))
                                for v, (R, t) in zip(train, walk)]

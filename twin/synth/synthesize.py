@@ -3,7 +3,8 @@
 Writes (atomically) the capture in the ArtGS / MPArt-90 layout, ``gt/trans.json`` and the per-state
 ground-truth meshes under the peers' file names, the ground-truth twin in ``gt/twin/``, the
 object as a URDF with meshes in ``gt/urdf/`` and every view's exact camera-to-world (OpenCV
-convention, metres; the written poses carry the pose noise) in ``gt/cameras.json``
+convention, metres, the object's world frame; the written poses carry the pose noise and, with
+``unregistered``, the end recording's frame) in ``gt/cameras.json``
 (``[state][split]`` -> one (4,4) per view, in the views' order).
 """
 
@@ -127,7 +128,7 @@ def render_capture(twin: Twin, opts: SynthOptions, progress: Callable[[int, int]
             cams = sample_cameras(rng, count, center, hull_points, opts.resolution, opts.angle_x, elevation)
             if opts.pose_drift:  # a recording: its frames in the order the camera went round, as odometry saw them
                 cams = [cams[i] for i in path_order(cams, center)]
-            drift = drift_errors(cams, center, opts, rng_drift) if opts.pose_drift else None
+            drift = drift_errors(cams, opts, rng_drift) if opts.pose_drift else None
             out = []
             for i, cam in enumerate(cams):
                 r = renderer.render(cam, cfg)
@@ -279,8 +280,7 @@ def path_order(cams: list[Camera], center: np.ndarray) -> np.ndarray:
     return np.argsort(np.arctan2(d[:, 1], d[:, 0]))
 
 
-def drift_errors(cams: list[Camera], center: np.ndarray, opts: SynthOptions,
-                 rng: np.random.Generator) -> list[tuple[np.ndarray, np.ndarray]]:
+def drift_errors(cams: list[Camera], opts: SynthOptions, rng: np.random.Generator) -> list[tuple[np.ndarray, np.ndarray]]:
     """Per camera, a rotation (3,3) and a shift (3,) m that drift along the recording.
 
     The cameras are taken in the order given (the recording's: :func:`path_order` for a walk round
@@ -299,6 +299,17 @@ def drift_errors(cams: list[Camera], center: np.ndarray, opts: SynthOptions,
     for w, t in zip(walk_r, walk_t):
         angle = float(np.linalg.norm(w))
         out.append((rotation_about_axis(w if angle > 0 else np.array([0.0, 0, 1]), angle), t))
+    return out
+
+
+def drift_round(cams: list[Camera], center: np.ndarray, opts: SynthOptions,
+                rng: np.random.Generator) -> list[tuple[np.ndarray, np.ndarray]]:
+    """:func:`drift_errors` of a walk round ``center`` (:func:`path_order`), given per camera in the
+    order of ``cams`` (which need not be the walk's)."""
+    order = path_order(cams, center)
+    out: list = [None] * len(cams)
+    for i, e in zip(order, drift_errors([cams[i] for i in order], opts, rng)):
+        out[i] = e
     return out
 
 
