@@ -40,6 +40,13 @@ class ReconConfig:
     # Depth pixels that agree with none of their inner neighbours to this x their depth are mixed
     # pixels at depth edges and are dropped before anything reads the depth (recon.data.flying_pixels); 0: keep all.
     flying_rel: float = 0.02
+    # Depth noise (std) up to this x a pixel's footprint on the surface is kept as it is; noisier depth
+    # (far objects, noise growing with depth squared) is smoothed until it is, before anything reads it
+    # (recon.data.denoised_depth): its normals would be scrambled (registration, ICP, creases). The
+    # bilateral filter keeps steps larger than denoise_edge x the noise (at 3-4 x a step is no noise).
+    # denoise_ratio 0: never smoothed.
+    denoise_ratio: float = 0.2
+    denoise_edge: float = 4.0
 
     # ------------------------------------------------------------------ two recordings (recon/recordings.py)
     # A capture whose states come from two recordings in unrelated frames (capture.json state_frames

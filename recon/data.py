@@ -170,3 +170,68 @@ def camera_normals(depth: np.ndarray, K: np.ndarray) -> np.ndarray:
     valid[:, [0, -1]] = False
     n = np.where(valid[..., None], n / np.maximum(norm, 1e-12), 0.0)
     return np.where((np.sum(n * P, -1) > 0)[..., None], -n, n)  # face the camera (at the origin)
+
+
+def depth_noise(depth: np.ndarray) -> float:
+    """Robust std (m) of a depth map's (H,W) noise, 0 where no depth: the second differences along
+    rows and columns of three pixels with depth (a plane's are ~0, independent noise's have std
+    sqrt(6) x the noise's), their median absolute value x 1.4826 / sqrt(6). Depth edges and creases
+    are few among the pixels, so the median does not see them."""
+    d = np.asarray(depth, np.float64)
+    parts = []
+    for a in (d, d.T):
+        ok = (a[:, 2:] > 0) & (a[:, :-2] > 0) & (a[:, 1:-1] > 0)
+        parts.append((a[:, 2:] + a[:, :-2] - 2 * a[:, 1:-1])[ok])
+    b = np.concatenate(parts)
+    return float(1.4826 * np.median(np.abs(b)) / np.sqrt(6)) if len(b) else 0.0
+
+
+def denoised_depth(depth: np.ndarray, K: np.ndarray, max_ratio: float, edge: float) -> tuple[np.ndarray, float, float]:
+    """``depth`` (H,W) m (0: none) smoothed where its noise would scramble the surface normals, its
+    noise (m, :func:`depth_noise`) and the smoothing's width (pixels; 0: kept as it is).
+
+    A normal from neighbouring pixels tilts by about the depth noise over a pixel's footprint on the
+    surface (median depth / focal length ``K[0, 0]``); up to ``max_ratio`` of it the depth is kept as
+    it is. Noisier depth (far objects, sensors whose noise grows with depth squared) is smoothed by a
+    bilateral filter wide enough to bring the ratio back to ``max_ratio`` (a derivative's noise falls
+    with the square of the filter's width), blind to neighbours more than ``edge`` x the noise away
+    in depth, so steps between surfaces stay steps. Pixels without depth stay without.
+    """
+    noise = depth_noise(depth)
+    has = depth > 0
+    if not has.any() or noise <= 0:
+        return depth, noise, 0.0
+    ratio = noise / (float(np.median(depth[has])) / K[0, 0])
+    if ratio <= max_ratio:
+        return depth, noise, 0.0
+    width = float(np.sqrt(ratio / max_ratio))
+    smooth = cv2.bilateralFilter(np.asarray(depth, np.float32), -1, edge * noise, width)
+    return np.where(has, smooth, 0.0).astype(np.float32), noise, width
+
+
+def without_depth_noise(capture: Capture, max_ratio: float, edge: float) -> tuple[Capture, dict | None]:
+    """The capture with every view's object depth (within its mask) passed through
+    :func:`denoised_depth`, and what was done: ``{"views", "smoothed", "noise_mm", "width_px"}``
+    (the noise and the filter width as [min, max] over the smoothed views), or None where no view
+    needed it (``max_ratio`` <= 0 turns it off). Views are copied, not changed in place."""
+    if max_ratio <= 0:
+        return capture, None
+    views, noise, width, n = {}, [], [], 0
+    for state, splits in capture.views.items():
+        views[state] = {}
+        for split, vs in splits.items():
+            out = []
+            for v in vs:
+                n += 1
+                m = v.mask.astype(bool)
+                d, sigma, w = denoised_depth(np.where(m, v.depth, 0.0).astype(np.float32), v.camera.K, max_ratio, edge)
+                if w > 0:
+                    noise.append(sigma), width.append(w)
+                    v = replace(v, depth=np.where(m, d, v.depth).astype(np.float32))
+                out.append(v)
+            views[state][split] = out
+    if not width:
+        return capture, None
+    return replace(capture, views=views), {"views": n, "smoothed": len(width),
+                                           "noise_mm": [round(1000 * min(noise), 1), round(1000 * max(noise), 1)],
+                                           "width_px": [round(min(width), 2), round(max(width), 2)]}

@@ -198,6 +198,35 @@ def test_an_oblique_face_is_kept_for_the_registration_and_a_depth_edge_is_not():
     assert not dv.valid[47:49].any() and dv.valid[20:40, 2:44].mean() > 0.9
 
 
+def test_noisy_far_depth_is_smoothed_until_its_normals_hold_and_its_steps_stay_steps():
+    """Regression (fridge 3p s1319, issue 25's all-nuisance set, 2026-12-24): at 2.5 m, depth noise of 2 mm
+    at 1 m growing with depth squared (13 mm) is most of a pixel's 17 mm footprint; the normals from
+    neighbouring pixels came out ~20 deg off, the crease test left 2 % of the object's pixels, and the
+    registration kept the views' error (0.50 deg spread before and after). Smoothed until the noise is
+    0.2 footprints, 80 % of the pixels register and the spread falls to 0.10 deg."""
+    from recon.data import denoised_depth, depth_noise
+    from recon.poses import depth_view
+
+    rng = np.random.default_rng(3)
+    clean = _wedge_view((0.3, 0.3), step=0.15)
+    noisy = _wedge_view((0.3, 0.3), step=0.15)
+    noisy.depth = clean.depth + rng.normal(0, 0.006, clean.depth.shape)  # half the 12 mm footprint
+    assert abs(depth_noise(np.where(noisy.mask, noisy.depth, 0)) - 0.006) < 0.001
+    # Depth that is already smooth enough is kept as it is, to the bit.
+    flat = np.where(clean.mask, clean.depth, 0.0)
+    assert denoised_depth(flat, clean.camera.K, 0.2, 4.0)[0] is flat
+    smoothed = _wedge_view((0.3, 0.3), step=0.15)
+    smoothed.depth, noise, width = denoised_depth(np.where(noisy.mask, noisy.depth, 0.0), noisy.camera.K, 0.2, 4.0)
+    assert 1.4 < width < 1.8  # sqrt(0.5 / 0.2)
+    truth = depth_view(clean, 10 ** 6, rng).normals
+    raw, dv = depth_view(noisy, 10 ** 6, rng), depth_view(smoothed, 10 ** 6, rng)
+    face = np.s_[4:44, 4:44]  # the left face, above the step
+    assert raw.valid[face].mean() < 0.3 and dv.valid[face].mean() > 0.8, (raw.valid[face].mean(), dv.valid[face].mean())
+    both = dv.valid & (np.abs(truth).sum(-1) > 0)
+    assert np.median(np.degrees(np.arccos(np.clip((dv.normals * truth).sum(-1)[both], -1, 1)))) < 3.0
+    # A 15 cm step (25 x the noise, 6 x the filter's range) stays a step: the rows next to it are still left out.
+    assert not dv.valid[47:49, :44].any()
+
 def _textured_plane_view(c2w_true: np.ndarray, c2w_given: np.ndarray, gain: float = 1.0, f: float = 100.0,
                          size: int = 96):
     """A view of the textured plane z = 1.2 m (world), seen by a camera looking along +z (OpenCV axes,

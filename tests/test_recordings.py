@@ -226,3 +226,23 @@ def test_prepare_capture_drops_flying_pixels_and_says_so(storage):
     assert any("flying pixels" in e for e in out.meta["pose_registration_events"])
     kept = np.mean([(b.depth > 0).sum() / max(1, (a.depth > 0).sum()) for a, b in zip(shared.train("start"), clean.train("start"))])
     assert kept > 0.98  # a clean capture loses little
+
+
+def test_prepare_capture_smooths_noisy_depth_and_leaves_clean_depth_alone(storage):
+    from twin.app import pipeline
+
+    shared, _ = storage
+    noisy = _render("storage", 3, 7, depth_noise_mm=6.0)  # 6 mm at 1 m, growing with depth squared
+    cfg = ReconConfig.tiny()
+    err = lambda cap: np.mean([np.median(np.abs(a.depth - b.depth)[(a.depth > 0) & (b.depth > 0) & a.mask])
+                               for a, b in zip(cap.train("start"), shared.train("start"))])
+    out = pipeline.prepare_capture(noisy, cfg)
+    assert err(out) < 0.5 * err(noisy), (err(out), err(noisy))
+    report = out.meta["pose_registration"]["depth_denoised"]
+    assert report["smoothed"] == report["views"] and any("noisy depth smoothed" in e for e in out.meta["pose_registration_events"])
+    # Clean depth is read as it is: the same depth, to the bit, as with the smoothing off.
+    clean = pipeline.prepare_capture(shared, cfg)
+    off = pipeline.prepare_capture(shared, cfg.with_(denoise_ratio=0.0))
+    assert "depth_denoised" not in clean.meta["pose_registration"]
+    assert all(np.array_equal(a.depth, b.depth) for a, b in zip(clean.train("start") + clean.train("end"),
+                                                                  off.train("start") + off.train("end")))

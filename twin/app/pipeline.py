@@ -62,18 +62,20 @@ def load_capture(path: str | Path | None = None, splits: tuple[str, ...] = ("tra
 
 def prepare_capture(capture: Capture, config=None, seed: int = 0) -> Capture:
     """The capture as the reconstruction reads it: mixed depth pixels at depth edges dropped
-    (:func:`recon.data.without_flying_pixels`, ``flying_rel``); a capture from two recordings in
+    (:func:`recon.data.without_flying_pixels`, ``flying_rel``); noisy depth smoothed
+    (:func:`recon.data.without_depth_noise`, ``denoise_ratio``); a capture from two recordings in
     unrelated frames (``state_frames == "separate"``) with its end recording moved into the start
     one's frame (:func:`recon.recordings.registered_capture`); then, where the config asks, every
     view's pose registered to the other views' depth (:func:`recon.poses.register_capture`). What was
     done is kept in ``capture.meta["pose_registration"]`` and its events (the reconstruction writes
     them to ``train_log.json``)."""
-    from recon.data import without_flying_pixels
+    from recon.data import without_depth_noise, without_flying_pixels
     from recon.poses import json_ready, register_capture
     from recon.recordings import registered_capture
 
     cfg = config or recon_config()
     cap, dropped = without_flying_pixels(capture, cfg.flying_rel)
+    cap, denoised = without_depth_noise(cap, cfg.denoise_ratio, cfg.denoise_edge)
     cap, found = registered_capture(cap, cfg, seed)
     cap, report = register_capture(cap, cfg, seed)
     summary, events = report.summary(), report.events()
@@ -82,6 +84,11 @@ def prepare_capture(capture: Capture, config=None, seed: int = 0) -> Capture:
         events.insert(0, f"end recording registered to the start recording: {found['rotation_deg']:.1f} deg / "
                          f"{found['translation_mm']:.0f} mm, {100 * found['overlap']:.0f} % of its surface on the start's "
                          f"(best other fit {100 * found['runner_up']:.0f} %)")
+    if denoised:
+        summary["depth_denoised"] = denoised
+        events.insert(0, f"noisy depth smoothed in {denoised['smoothed']} of {denoised['views']} views: noise "
+                         f"{denoised['noise_mm'][0]:.1f}-{denoised['noise_mm'][1]:.1f} mm, bilateral filter of "
+                         f"{denoised['width_px'][0]:.1f}-{denoised['width_px'][1]:.1f} px")
     if dropped:
         events.insert(0, f"{dropped} mixed depth pixels at depth edges dropped (flying pixels)")
     cap.meta = {**cap.meta, "pose_registration": summary, "pose_registration_events": events}
