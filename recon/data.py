@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 
 import cv2
@@ -10,7 +11,7 @@ import torch
 
 from recon.parts.labels import PartLabels
 from twin.camera import Camera
-from twin.capture import STATES, Capture
+from twin.capture import STATES, Capture, View
 
 
 @dataclass
@@ -133,17 +134,21 @@ def without_flying_pixels(capture: Capture, rel: float) -> tuple[Capture, int]:
     many went. Views are copied, not changed in place."""
     if rel <= 0:
         return capture, 0
-    views, dropped = {}, 0
-    for state, splits in capture.views.items():
-        views[state] = {}
-        for split, vs in splits.items():
-            out = []
-            for v in vs:
-                bad = flying_pixels(v.depth, rel)
-                dropped += int(bad.sum())
-                out.append(replace(v, depth=np.where(bad, 0.0, v.depth).astype(np.float32)) if bad.any() else v)
-            views[state][split] = out
-    return replace(capture, views=views), dropped
+    dropped = 0
+
+    def drop(v: View) -> View:
+        nonlocal dropped
+        bad = flying_pixels(v.depth, rel)
+        dropped += int(bad.sum())
+        return replace(v, depth=np.where(bad, 0.0, v.depth).astype(np.float32)) if bad.any() else v
+
+    return each_view(capture, drop), dropped
+
+
+def each_view(capture: Capture, fn: Callable[[View], View]) -> Capture:
+    """A copy of ``capture`` with every view of every state and split replaced by ``fn(view)``."""
+    return replace(capture, views={state: {split: [fn(v) for v in vs] for split, vs in splits.items()}
+                                   for state, splits in capture.views.items()})
 
 
 def camera_normals(depth: np.ndarray, K: np.ndarray) -> np.ndarray:
@@ -216,22 +221,20 @@ def without_depth_noise(capture: Capture, max_ratio: float, edge: float) -> tupl
     needed it (``max_ratio`` <= 0 turns it off). Views are copied, not changed in place."""
     if max_ratio <= 0:
         return capture, None
-    views, noise, width, n = {}, [], [], 0
-    for state, splits in capture.views.items():
-        views[state] = {}
-        for split, vs in splits.items():
-            out = []
-            for v in vs:
-                n += 1
-                m = v.mask.astype(bool)
-                d, sigma, w = denoised_depth(np.where(m, v.depth, 0.0).astype(np.float32), v.camera.K, max_ratio, edge)
-                if w > 0:
-                    noise.append(sigma), width.append(w)
-                    v = replace(v, depth=np.where(m, d, v.depth).astype(np.float32))
-                out.append(v)
-            views[state][split] = out
+    noise, width, n = [], [], 0
+
+    def smooth(v: View) -> View:
+        nonlocal n
+        n += 1
+        m = v.mask.astype(bool)
+        d, sigma, w = denoised_depth(np.where(m, v.depth, 0.0).astype(np.float32), v.camera.K, max_ratio, edge)
+        if w <= 0:
+            return v
+        noise.append(sigma), width.append(w)
+        return replace(v, depth=np.where(m, d, v.depth).astype(np.float32))
+
+    out = each_view(capture, smooth)
     if not width:
         return capture, None
-    return replace(capture, views=views), {"views": n, "smoothed": len(width),
-                                           "noise_mm": [round(1000 * min(noise), 1), round(1000 * max(noise), 1)],
-                                           "width_px": [round(min(width), 2), round(max(width), 2)]}
+    return out, {"views": n, "smoothed": len(width), "noise_mm": [round(1000 * min(noise), 1), round(1000 * max(noise), 1)],
+                 "width_px": [round(min(width), 2), round(max(width), 2)]}

@@ -109,7 +109,6 @@ def depth_view(view: View, max_points: int, rng: np.random.Generator, flat_cos: 
     return DepthView(P, N, valid, np.stack([ii, jj], -1), view.camera.c2w.copy(), K, shade, grad, smooth)
 
 
-
 def registration_view(view: View, cfg, rng: np.random.Generator, keep: np.ndarray | None = None) -> DepthView:
     """:func:`depth_view` with the registration settings of ``cfg`` (a :class:`recon.config.ReconConfig`:
     ``register_points``, ``register_flat_cos``, ``register_blur_px``)."""
