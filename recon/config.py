@@ -25,6 +25,11 @@ class ReconConfig:
     canonical: Literal["auto", "start", "end"] = "auto"  # "auto": the state with better visibility
     motion_init: bool = True  # register each part's points between the states before training
     refine_motion: bool = True  # after training, register each part's depth between the states from the learned motion
+    # Of a part's depth, only the surface both states saw is registered (a face seen in one state alone
+    # is pulled onto whatever lies nearest in the other and biases the motion), and forwards and
+    # backwards (each state's points onto the other's surface), averaged: recon/refine.py.
+    refine_covisible: bool = True
+    refine_symmetric: bool = True
     # When motions fit a part's geometry alike (a symmetric slab's turn and its mirror), what decides:
     # recon.motion_init.TieBreak (matches, free space along the path, the hinge's attachment, colours).
     tie_mirrors: bool = True  # also try each part's mirror motions (half turns about its principal axes)

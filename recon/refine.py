@@ -20,6 +20,7 @@ from recon.data import TrainView, backproject
 from recon.gaussians import ArticulatedGaussians, rotmat_to_quat
 from recon.correspondence import Matches
 from recon.motion_init import FreeSpace, IcpClouds, TieBreak, half_turns, pick_motion, translation_fit, turn_deg
+from recon.poses import mean_correction
 from twin.geometry import geodesic_angle
 from recon.rasterizer import rasterize
 
@@ -44,13 +45,16 @@ def rendered_labels(model: ArticulatedGaussians, views: dict[str, list[TrainView
 
 def refine_motions(model: ArticulatedGaussians, views: dict[str, list[TrainView]], canonical: str, other: str,
                    extent: float, matches: Matches | None = None, tie: TieBreak | None = None,
-                   space: FreeSpace | None = None, labels: dict[str, list[np.ndarray]] | None = None) -> list[str]:
+                   space: FreeSpace | None = None, labels: dict[str, list[np.ndarray]] | None = None,
+                   covisible_only: bool = True, symmetric: bool = True) -> list[str]:
     """Refine every movable part's motion in place; returns what was done, for the log.
 
     ``matches``: the lifted matches canonical -> other (all of them, not only those that agree with
     the initial motions); with ``tie``, a turning part whose mirror motion the evidence prefers
     (with ``space``, where the capture saw empty space) takes it (:func:`_mirror_check`).
     ``labels``: the views' rendered part labels (:func:`rendered_labels`), rendered here when not given.
+    ``covisible_only``, ``symmetric``: as :func:`register_part` (``ReconConfig.refine_covisible`` /
+    ``refine_symmetric``).
     """
     notes = []
     labels = labels if labels is not None else rendered_labels(model, views, canonical)
@@ -77,28 +81,11 @@ def refine_motions(model: ArticulatedGaussians, views: dict[str, list[TrainView]
             T0, note = _mirror_check(src, dst, T0, np.vstack([np.zeros((0, 3))] + others), mk, extent, voxel, tie, space)
             if note:
                 notes.append(f"part {k}: {note}")
-        T1, accepted = T0, []
-        # Coarse to fine: the coarse pass pulls the motion into the fine pass's capture range; the
-        # fine pass sets the accuracy (at extent/200 a drawer's direction stays ~0.7 deg off,
-        # at extent/400 ~0.03 deg on 128 px captures).
-        for vx in (voxel, voxel / 2):
-            md = 2 * vx
-            pair = IcpClouds(src, dst, vx)
-            fit0, rmse0 = pair.fitness(T1, md)
-            if bool(model.prismatic[k]):
-                # forward and backward fits averaged: partial overlap biases each the opposite way
-                fit, rmse, tf = translation_fit(src, dst, T1[:3, 3], md, vx)
-                _, _, tb = translation_fit(dst, src, -T1[:3, 3], md, vx)
-                Tn = np.eye(4)
-                Tn[:3, 3] = (tf - tb) / 2
-                fit, rmse = pair.fitness(Tn, md)
-            else:
-                Tn, fit, rmse = pair.icp(T1, md)
-            # ICP from a close start is reliable; refuse it only if it lost much of the part's overlap.
-            if fit >= 0.95 * fit0:
-                T1 = Tn
-                accepted.append(f"voxel {vx * 1000:.1f} mm: fitness {fit0:.3f} -> {fit:.3f}, "
-                                f"RMSE {rmse0 * 1000:.2f} -> {rmse * 1000:.2f} mm")
+        def seen(T, tol, src=src, dst=dst, k=k):
+            return (covisible(src, T, views[other], labels[other], k, tol),
+                    covisible(dst, np.linalg.inv(T), views[canonical], labels[canonical], k, tol))
+        T1, accepted = register_part(src, dst, T0, bool(model.prismatic[k]), voxel,
+                                     seen if covisible_only else None, symmetric)
         if accepted:
             with torch.no_grad():
                 model.motion_quats[k] = torch.as_tensor(rotmat_to_quat(T1[:3, :3]), dtype=torch.float32)
@@ -107,6 +94,86 @@ def refine_motions(model: ArticulatedGaussians, views: dict[str, list[TrainView]
         else:
             notes.append(f"part {k}: learned motion kept (registration did not fit better)")
     return notes
+
+
+def covisible(points: np.ndarray, T: np.ndarray, views: list[TrainView], labels: list[np.ndarray], k: int,
+              tol: float) -> np.ndarray:
+    """(N,) bool: which of a part's (N,3) points (m, world) in one state, moved by the (4,4) ``T`` into
+    the other state, land within ``tol`` (m) of part ``k``'s measured depth in at least one of that
+    state's ``views`` (with their (H,W) part ``labels``): the part's surface the other state saw too.
+
+    A point is tested at the pixel it projects to, against that pixel's depth along the ray; so a
+    face turned away from, hidden from or outside every view of the other state is not covisible.
+    """
+    moved = points @ T[:3, :3].T + T[:3, 3]
+    seen = np.zeros(len(points), bool)
+    for v, lab in zip(views, labels):
+        uv, z = v.camera.project(moved)
+        ok = np.isfinite(uv).all(1) & (z > 0)
+        col = np.floor(np.where(ok, uv[:, 0], -1)).astype(int)  # project's u is the column + 0.5
+        row = np.floor(np.where(ok, uv[:, 1], -1)).astype(int)
+        ok &= (col >= 0) & (col < v.width) & (row >= 0) & (row < v.height)
+        i = np.flatnonzero(ok)
+        depth = v.depth.cpu().numpy()[row[i], col[i]]
+        hit = (lab[row[i], col[i]] == k) & (depth > 0) & (np.abs(depth - z[i]) < tol)
+        seen[i[hit]] = True
+    return seen
+
+
+def midpoint(A: np.ndarray, B: np.ndarray, centre: np.ndarray) -> np.ndarray:
+    """(4,4) the motion halfway between the (4,4) motions ``A`` and ``B`` of a part that lies about
+    ``centre`` (3,) (m, before the motion): ``A`` followed by half of the step from ``A`` to ``B``
+    (its rotation about ``centre`` and its displacement of it, halved)."""
+    return A @ mean_correction(np.stack([np.eye(4), np.linalg.inv(A) @ B]), centre)
+
+
+def register_part(src: np.ndarray, dst: np.ndarray, T0: np.ndarray, prismatic: bool, voxel: float,
+                  seen=None, symmetric: bool = True, min_points: int = 50) -> tuple[np.ndarray, list[str]]:
+    """A part's (4,4) motion from its (N,3) canonical points ``src`` to its (M,3) other-state points
+    ``dst`` (m), by ICP from ``T0`` -- rigid, or for a ``prismatic`` part a pure translation -- coarse
+    to fine (``voxel``, then half of it, m); and the log notes of the passes that were kept.
+
+    ``seen(T, tol)`` -> ((N,) bool, (M,) bool): the points of each cloud the other state saw under
+    the motion ``T`` (:func:`covisible`); each pass registers only those (when both keep
+    ``min_points``). A face that one state alone saw (a door's edge, its inside) has no counterpart,
+    so ICP pairs it with the nearest surface of the other state and pulls the motion off.
+    ``symmetric``: a turning part's motion is the midpoint of ICP forwards (``src`` onto ``dst``) and
+    the inverse of ICP backwards, whose biases from what each cloud lacks are opposite (a prismatic
+    part's translation is averaged the same way always).
+    A pass is kept unless it lost much of the part's overlap (ICP from a close start is reliable).
+    """
+    T1, accepted = T0, []
+    centre = src.mean(0)
+    # Coarse to fine: the coarse pass pulls the motion into the fine pass's capture range; the
+    # fine pass sets the accuracy (at extent/200 a drawer's direction stays ~0.7 deg off,
+    # at extent/400 ~0.03 deg on 128 px captures).
+    for vx in (voxel, voxel / 2):
+        md = 2 * vx
+        a, b, note = src, dst, ""
+        if seen is not None:
+            ka, kb = seen(T1, md)
+            if ka.sum() >= min_points and kb.sum() >= min_points:
+                a, b = src[ka], dst[kb]
+                note = f", {100 * ka.mean():.0f} / {100 * kb.mean():.0f} % of the points covisible"
+        pair = IcpClouds(a, b, vx)
+        fit0, rmse0 = pair.fitness(T1, md)
+        if prismatic:
+            # forward and backward fits averaged: partial overlap biases each the opposite way
+            _, _, tf = translation_fit(a, b, T1[:3, 3], md, vx)
+            _, _, tb = translation_fit(b, a, -T1[:3, 3], md, vx)
+            Tn = np.eye(4)
+            Tn[:3, 3] = (tf - tb) / 2
+        else:
+            Tn, _, _ = pair.icp(T1, md)
+            if symmetric:
+                back, _, _ = IcpClouds(b, a, vx).icp(np.linalg.inv(T1), md)
+                Tn = midpoint(Tn, np.linalg.inv(back), centre)
+        fit, rmse = pair.fitness(Tn, md)
+        if fit >= 0.95 * fit0:
+            T1 = Tn
+            accepted.append(f"voxel {vx * 1000:.1f} mm: fitness {fit0:.3f} -> {fit:.3f}, "
+                            f"RMSE {rmse0 * 1000:.2f} -> {rmse * 1000:.2f} mm{note}")
+    return T1, accepted
 
 
 def register_other_state(model: ArticulatedGaussians, views: dict[str, list[TrainView]],

@@ -1,0 +1,133 @@
+"""The final motion refinement's registration of a part between the states (recon/refine.py)."""
+
+import numpy as np
+import torch
+from scipy.spatial.transform import Rotation
+
+from recon.data import TrainView
+from recon.metrics import axis_angle_error, joint_from_motion
+from recon.refine import covisible, midpoint, register_part
+from twin.camera import Camera
+from twin.geometry import geodesic_angle
+
+
+def _view(depth: np.ndarray, labels: np.ndarray) -> TrainView:
+    """A 64x64 view from the origin along +z (OpenCV), 80 px focal length."""
+    K = np.array([[80.0, 0, 32], [0, 80.0, 32], [0, 0, 1]])
+    h, w = depth.shape
+    return TrainView(state="end", index=0, rgb=torch.zeros(h, w, 3), mask=torch.as_tensor(depth > 0),
+                     depth=torch.as_tensor(depth, dtype=torch.float32), labels=torch.as_tensor(labels),
+                     viewmat=torch.eye(4), K=torch.as_tensor(K, dtype=torch.float32), camera=Camera(K, np.eye(4), w, h))
+
+
+def _turn(deg: float, axis=(0, 0, 1)) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, :3] = Rotation.from_rotvec(np.radians(deg) * np.asarray(axis, float)).as_matrix()
+    return T
+
+
+def _moved(P: np.ndarray, T: np.ndarray) -> np.ndarray:
+    return P @ T[:3, :3].T + T[:3, 3]
+
+
+def test_covisible_keeps_only_what_a_view_of_the_other_state_saw_of_the_part():
+    # a wall 1 m ahead: its left half is part 1, its right half part 2, a hole in the left half
+    depth = np.ones((64, 64), np.float32)
+    depth[40:50, 10:20] = 0.0
+    labels = np.where(np.arange(64)[None, :] < 32, 1, 2).repeat(64, 0)
+    view = _view(depth, labels)
+    pts = np.array([[-0.1, 0.0, 1.0],    # on part 1's surface: seen
+                    [-0.1, 0.0, 1.1],    # behind it, hidden
+                    [0.1, 0.0, 1.0],     # on the wall, but where part 2 is
+                    [2.0, 0.0, 1.0],     # outside the image
+                    [0.0, 0.0, -1.0],    # behind the camera
+                    [-0.2, 0.14, 1.0],   # in the hole: nothing measured there
+                    [-0.1, 0.0, 0.9]])   # seen only once moved 10 cm on
+    seen = covisible(pts, np.eye(4), [view], [labels], 1, tol=0.02)
+    assert seen.tolist() == [True, False, False, False, False, False, False]
+    on = np.eye(4)
+    on[2, 3] = 0.1
+    assert covisible(pts[6:], on, [view], [labels], 1, tol=0.02).tolist() == [True]
+    # a second view that does see the hidden point makes it covisible
+    behind = _view(np.full((64, 64), 1.1, np.float32), np.ones((64, 64), int))
+    assert covisible(pts[1:2], np.eye(4), [view, behind], [labels, np.ones((64, 64), int)], 1, tol=0.02).tolist() == [True]
+
+
+def _slab(rng, n: int = 6000):
+    """A 40 x 3 x 60 cm door slab hinged on the z axis: its front face (y = 0), its free edge and top."""
+    front = rng.uniform([0, 0, 0], [0.4, 0, 0.6], (n, 3))
+    edge = rng.uniform([0.4, -0.03, 0], [0.4, 0, 0.6], (n // 10, 3))
+    top = rng.uniform([0, -0.03, 0.6], [0.4, 0, 0.6], (n // 15, 3))
+    back = rng.uniform([0, -0.03, 0], [0.4, -0.03, 0.6], (n // 2, 3))
+    return front, edge, top, back
+
+
+def test_only_the_surface_both_states_saw_is_registered():
+    """The canonical state saw the slab's front, free edge and top, the other state its front, free edge
+    and back (the door turned 25 deg; 3 mm depth noise): each pass registers the points ``seen`` keeps
+    and nothing else, and says so in its note."""
+    rng = np.random.default_rng(0)
+    front, edge, top, back = _slab(rng)
+    truth = _turn(25.0)
+    src = np.vstack([front, edge, top])
+    dst = _moved(np.vstack([front, edge, back]), truth)
+    src, dst = src + rng.normal(0, 0.003, src.shape), dst + rng.normal(0, 0.003, dst.shape)
+    n = len(front) + len(edge)
+    both_saw = (np.arange(len(src)) < n, np.arange(len(dst)) < n)
+    start = truth @ _turn(1.0, (0, 1, 0)) @ _turn(0.5)
+    start[:3, 3] += [0.005, 0.0, 0.005]
+    kept, notes = register_part(src, dst, start, False, 0.01, lambda T, tol: both_saw, symmetric=False)
+    alone, _ = register_part(src[:n], dst[:n], start, False, 0.01, None, symmetric=False)
+    assert np.allclose(kept, alone, atol=1e-9)
+    assert axis_angle_error(joint_from_motion(kept)[0], [0, 0, 1]) < 0.5
+    assert len(notes) == 2 and all(f"{100 * n / len(src):.0f} / {100 * n / len(dst):.0f} % of the points covisible" in x
+                                   for x in notes)
+    # too few points kept: the pass registers the whole clouds instead
+    few = (np.arange(len(src)) < 10, np.arange(len(dst)) < 10)
+    whole, notes = register_part(src, dst, start, False, 0.01, lambda T, tol: few, symmetric=False)
+    assert np.allclose(whole, register_part(src, dst, start, False, 0.01, None, symmetric=False)[0], atol=1e-9)
+    assert not any("covisible" in x for x in notes)
+
+
+def test_the_midpoint_of_two_motions_is_half_the_step_between_them_about_the_part():
+    c = np.array([0.2, 0.0, 0.3])
+    A = _turn(30.0)
+    step = np.eye(4)
+    step[:3, :3] = Rotation.from_rotvec([np.radians(2.0), 0, 0]).as_matrix()
+    step[:3, 3] = c - step[:3, :3] @ c + [0.0, 0.0, 0.01]  # 2 deg about a line through c, 1 cm up
+    half = np.eye(4)
+    half[:3, :3] = Rotation.from_rotvec([np.radians(1.0), 0, 0]).as_matrix()
+    half[:3, 3] = c - half[:3, :3] @ c + [0.0, 0.0, 0.005]
+    M = midpoint(A, A @ step, c)
+    assert np.allclose(M, A @ half, atol=1e-9)
+    assert np.allclose(midpoint(A, A, c), A)
+    assert np.isclose(geodesic_angle(M[:3, :3], A[:3, :3]), geodesic_angle(M[:3, :3], (A @ step)[:3, :3]))
+
+
+def test_the_symmetric_registration_finds_the_motion_of_a_part_both_states_saw_whole():
+    """Forwards and backwards averaged about the part's centre: on a box both states saw whole, the
+    midpoint is the true motion (a wrong composition of the two would leave it between them and off)."""
+    rng = np.random.default_rng(3)
+    front, edge, top, back = _slab(rng)
+    src = np.vstack([front, edge, top, back])
+    truth = _turn(30.0)
+    truth[:3, 3] = [0.02, -0.01, 0.0]
+    dst = _moved(src, truth)
+    start = truth @ _turn(1.5, (1, 0, 0)) @ _turn(1.0)
+    T, notes = register_part(src, dst, start, False, 0.01, None, symmetric=True)
+    assert len(notes) == 2
+    assert np.degrees(geodesic_angle(T[:3, :3], truth[:3, :3])) < 0.05
+    assert np.linalg.norm(_moved(src, T) - dst, axis=1).mean() < 0.001
+
+
+def test_a_prismatic_part_keeps_its_rotation_and_finds_its_translation():
+    rng = np.random.default_rng(5)
+    front, edge, top, back = _slab(rng)
+    src = np.vstack([front, edge, top, back])
+    truth = np.eye(4)
+    truth[:3, 3] = [0.0, -0.25, 0.0]
+    start = truth.copy()
+    start[:3, 3] += [0.004, 0.01, -0.003]
+    T, _ = register_part(src, _moved(src, truth), start, True, 0.01, None)
+    assert np.allclose(T[:3, :3], np.eye(3))
+    assert np.linalg.norm(T[:3, 3] - truth[:3, 3]) < 0.001
