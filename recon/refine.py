@@ -5,12 +5,12 @@ on a door), while the captured depth pins it down far better. After training, ev
 labelled by rendering the trained Gaussians (hard assignment), each part's depth points of the two
 states are registered by ICP starting from the learned motion -- rigid for revolute parts, a pure
 translation for prismatic ones -- and the result replaces the learned motion when it fits the
-depth at least as well. Only the surface both states saw is registered (:func:`covisible`), forwards and
-backwards averaged (:func:`register_part`): what one state alone saw of a part has no counterpart in
-the other, and ICP would pair it with whatever lies nearest. Before that, a turning part's learned motion is tested against its mirror
-motions (:func:`recon.motion_init.half_turns`) by the evidence of :class:`recon.motion_init.TieBreak`:
-training cannot leave a mirror solution it started in (both fit the depth alike), so the test is
-repeated on what training made of the part.
+depth at least as well. Only the surface both states saw is registered (:func:`covisible`), forwards
+and backwards averaged (:func:`register_part`): what one state alone saw of a part has no
+counterpart in the other, and ICP would pair it with whatever lies nearest. Before that, a turning
+part's learned motion is tested against its mirror motions (:func:`recon.motion_init.half_turns`) by
+the evidence of :class:`recon.motion_init.TieBreak`: training cannot leave a mirror solution it
+started in (both fit the depth alike), so the test is repeated on what training made of the part.
 """
 
 from __future__ import annotations
