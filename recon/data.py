@@ -230,7 +230,8 @@ def without_depth_noise(capture: Capture, max_ratio: float, edge: float) -> tupl
         d, sigma, w = denoised_depth(np.where(m, v.depth, 0.0).astype(np.float32), v.camera.K, max_ratio, edge)
         if w <= 0:
             return v
-        noise.append(sigma), width.append(w)
+        noise.append(sigma)
+        width.append(w)
         return replace(v, depth=np.where(m, d, v.depth).astype(np.float32))
 
     out = each_view(capture, smooth)

@@ -23,7 +23,7 @@ from recon.gaussians import ArticulatedGaussians, rotmat_to_quat
 from recon.correspondence import Matches
 from recon.motion_init import FreeSpace, IcpClouds, TieBreak, half_turns, pick_motion, translation_fit, turn_deg
 from recon.poses import mean_correction
-from twin.geometry import geodesic_angle
+from twin.geometry import geodesic_angle, make_transform
 from recon.rasterizer import rasterize
 
 
@@ -160,16 +160,13 @@ def register_part(src: np.ndarray, dst: np.ndarray, T0: np.ndarray, prismatic: b
         pair = IcpClouds(a, b, vx)
         fit0, rmse0 = pair.fitness(T1, md)
         if prismatic:
-            # forward and backward fits averaged: partial overlap biases each the opposite way
-            _, _, tf = translation_fit(a, b, T1[:3, 3], md, vx)
-            _, _, tb = translation_fit(b, a, -T1[:3, 3], md, vx)
-            Tn = np.eye(4)
-            Tn[:3, 3] = (tf - tb) / 2
+            forward = make_transform(t=translation_fit(a, b, T1[:3, 3], md, vx)[2])
+            back = make_transform(t=translation_fit(b, a, -T1[:3, 3], md, vx)[2])
         else:
-            Tn, _, _ = pair.icp(T1, md)
-            if symmetric:
-                back, _, _ = IcpClouds(b, a, vx).icp(np.linalg.inv(T1), md)
-                Tn = midpoint(Tn, np.linalg.inv(back), centre)
+            forward = pair.icp(T1, md)[0]
+            back = IcpClouds(b, a, vx).icp(np.linalg.inv(T1), md)[0] if symmetric else None
+        # forwards and backwards averaged: what each cloud lacks biases each the opposite way
+        Tn = forward if back is None else midpoint(forward, np.linalg.inv(back), centre)
         fit, rmse = pair.fitness(Tn, md)
         if fit >= 0.95 * fit0:
             T1 = Tn

@@ -227,6 +227,7 @@ def test_noisy_far_depth_is_smoothed_until_its_normals_hold_and_its_steps_stay_s
     # A 15 cm step (25 x the noise, 6 x the filter's range) stays a step: the rows next to it are still left out.
     assert not dv.valid[47:49, :44].any()
 
+
 def _textured_plane_view(c2w_true: np.ndarray, c2w_given: np.ndarray, gain: float = 1.0, f: float = 100.0,
                          size: int = 96):
     """A view of the textured plane z = 1.2 m (world), seen by a camera looking along +z (OpenCV axes,
