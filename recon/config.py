@@ -30,6 +30,10 @@ class ReconConfig:
     # backwards (each state's points onto the other's surface), averaged: recon/refine.py.
     refine_covisible: bool = True
     refine_symmetric: bool = True
+    # A turning part's registered motion is then moved, within what the depth leaves open, onto a
+    # motion a hinge makes (a turn with no slide along its axis): a round door's turn about its own
+    # centre, a slab's spin in its own plane cost ICP almost nothing, and leave the axis tilted.
+    refine_hinge: bool = True
     # When motions fit a part's geometry alike (a symmetric slab's turn and its mirror), what decides:
     # recon.motion_init.TieBreak (matches, free space along the path, the hinge's attachment, colours).
     tie_mirrors: bool = True  # also try each part's mirror motions (half turns about its principal axes)

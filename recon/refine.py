@@ -17,13 +17,14 @@ from __future__ import annotations
 
 import numpy as np
 import torch
+from scipy.spatial.transform import Rotation
 
 from recon.data import TrainView, backproject
 from recon.gaussians import ArticulatedGaussians, rotmat_to_quat
 from recon.correspondence import Matches
 from recon.motion_init import FreeSpace, IcpClouds, TieBreak, half_turns, pick_motion, translation_fit, turn_deg
 from recon.poses import mean_correction
-from twin.geometry import geodesic_angle, make_transform
+from twin.geometry import geodesic_angle, make_transform, screw_from_motion
 from recon.rasterizer import rasterize
 
 
@@ -48,15 +49,15 @@ def rendered_labels(model: ArticulatedGaussians, views: dict[str, list[TrainView
 def refine_motions(model: ArticulatedGaussians, views: dict[str, list[TrainView]], canonical: str, other: str,
                    extent: float, matches: Matches | None = None, tie: TieBreak | None = None,
                    space: FreeSpace | None = None, labels: dict[str, list[np.ndarray]] | None = None,
-                   covisible_only: bool = True, symmetric: bool = True) -> list[str]:
+                   covisible_only: bool = True, symmetric: bool = True, hinge: bool = True) -> list[str]:
     """Refine every movable part's motion in place; returns what was done, for the log.
 
     ``matches``: the lifted matches canonical -> other (all of them, not only those that agree with
     the initial motions); with ``tie``, a turning part whose mirror motion the evidence prefers
     (with ``space``, where the capture saw empty space) takes it (:func:`_mirror_check`).
     ``labels``: the views' rendered part labels (:func:`rendered_labels`), rendered here when not given.
-    ``covisible_only``, ``symmetric``: as :func:`register_part` (``ReconConfig.refine_covisible`` /
-    ``refine_symmetric``).
+    ``covisible_only``, ``symmetric``, ``hinge``: as :func:`register_part` (``ReconConfig.refine_covisible``
+    / ``refine_symmetric`` / ``refine_hinge``).
     """
     notes = []
     labels = labels if labels is not None else rendered_labels(model, views, canonical)
@@ -87,7 +88,7 @@ def refine_motions(model: ArticulatedGaussians, views: dict[str, list[TrainView]
             return (covisible(src, T, views[other], labels[other], k, tol),
                     covisible(dst, np.linalg.inv(T), views[canonical], labels[canonical], k, tol))
         T1, accepted = register_part(src, dst, T0, bool(model.prismatic[k]), voxel,
-                                     seen if covisible_only else None, symmetric)
+                                     seen if covisible_only else None, symmetric, hinge=hinge)
         if accepted:
             with torch.no_grad():
                 model.motion_quats[k] = torch.as_tensor(rotmat_to_quat(T1[:3, :3]), dtype=torch.float32)
@@ -130,7 +131,8 @@ def midpoint(A: np.ndarray, B: np.ndarray, centre: np.ndarray) -> np.ndarray:
 
 
 def register_part(src: np.ndarray, dst: np.ndarray, T0: np.ndarray, prismatic: bool, voxel: float,
-                  seen=None, symmetric: bool = True, min_points: int = 50) -> tuple[np.ndarray, list[str]]:
+                  seen=None, symmetric: bool = True, min_points: int = 50,
+                  hinge: bool = True) -> tuple[np.ndarray, list[str]]:
     """A part's (4,4) motion from its (N,3) canonical points ``src`` to its (M,3) other-state points
     ``dst`` (m), by ICP from ``T0`` -- rigid, or for a ``prismatic`` part a pure translation -- coarse
     to fine (``voxel``, then half of it, m); and the log notes of the passes that were kept.
@@ -143,6 +145,8 @@ def register_part(src: np.ndarray, dst: np.ndarray, T0: np.ndarray, prismatic: b
     the inverse of ICP backwards, whose biases from what each cloud lacks are opposite (a prismatic
     part's translation is averaged the same way always).
     A pass is kept unless it lost much of the part's overlap (ICP from a close start is reliable).
+    ``hinge``: a turning part's result is then moved onto a hinge's motion (:func:`hinge_motion`,
+    in the last kept pass's cost).
     """
     T1, accepted = T0, []
     centre = src.mean(0)
@@ -169,10 +173,58 @@ def register_part(src: np.ndarray, dst: np.ndarray, T0: np.ndarray, prismatic: b
         Tn = forward if back is None else midpoint(forward, np.linalg.inv(back), centre)
         fit, rmse = pair.fitness(Tn, md)
         if fit >= 0.95 * fit0:
-            T1 = Tn
+            T1, last = Tn, (pair, md)
             accepted.append(f"voxel {vx * 1000:.1f} mm: fitness {fit0:.3f} -> {fit:.3f}, "
                             f"RMSE {rmse0 * 1000:.2f} -> {rmse * 1000:.2f} mm{note}")
+    if hinge and accepted and not prismatic:
+        T2, slide = hinge_motion(T1, *last)
+        if slide:
+            accepted.append(f"onto a hinge: a slide of {slide * 1000:.1f} mm along the axis taken out "
+                            f"(the motion turned by {np.degrees(geodesic_angle(T2[:3, :3], T1[:3, :3])):.2f} deg)")
+            T1 = T2
     return T1, accepted
+
+
+def hinge_motion(T: np.ndarray, pair: IcpClouds, max_dist: float, iterations: int = 5) -> tuple[np.ndarray, float]:
+    """The (4,4) motion a hinge makes -- a turn about a line, with no slide along it -- that costs the
+    registration of ``pair`` (its ``src`` onto ``dst``, pairs within ``max_dist`` m) least more than
+    the (4,4) motion ``T`` it ended with, ``T`` taken as its best fit; and the slide (m) ``T`` had
+    (0 where nothing was done).
+
+    Depth pins most of a part's motion but leaves some directions almost free: a round door turned
+    about its own centre, a slab spun in its own plane, barely move its surface. ICP ends anywhere
+    along them, and a motion moved along them is a screw that slides along its axis, with the axis
+    tilted -- which a hinge cannot do. The registration's cost near ``T`` is its Gauss-Newton quadratic
+    (point-to-plane, a world-side twist about the paired points' centre); the constraint (the screw's
+    slide along its axis, :func:`twin.geometry.screw_from_motion`, zero) is linearised and solved
+    again ``iterations`` times. So a slide the depth pins is taken out by turning where turning is
+    free, and by sliding where that is the cheaper.
+    """
+    moved = pair.points_a @ T[:3, :3].T + T[:3, 3]
+    dist, idx = pair.tree.query(moved, distance_upper_bound=max_dist)
+    ok = np.isfinite(dist)
+    if ok.sum() < 6 or screw_from_motion(T)[2] < 1e-3:  # too few pairs, or too small a turn to have an axis
+        return T, 0.0
+    p, n = moved[ok], pair.normals_b[idx[ok]]
+    centre = p.mean(0)
+    J = np.concatenate([np.cross(p - centre, n), n], 1)  # d(residual) / d(rotation about centre, translation)
+    H = J.T @ J
+    Hi = np.linalg.inv(H + 1e-9 * np.trace(H) * np.eye(6))
+
+    def twist(x: np.ndarray) -> np.ndarray:
+        R = Rotation.from_rotvec(x[:3]).as_matrix()
+        return make_transform(R, centre + x[3:] - R @ centre)
+
+    def slide(x: np.ndarray) -> float:
+        return screw_from_motion(twist(x) @ T)[3]
+
+    x = np.zeros(6)
+    for _ in range(iterations):
+        g = slide(x)
+        G = np.array([(slide(x + 1e-7 * e) - slide(x - 1e-7 * e)) / 2e-7 for e in np.eye(6)])
+        # least x'Hx with the slide's linearisation about x, g + G (x' - x), zero
+        x = -Hi @ G * ((g - G @ x) / (G @ Hi @ G))
+    return twist(x) @ T, abs(slide(np.zeros(6)))
 
 
 def register_other_state(model: ArticulatedGaussians, views: dict[str, list[TrainView]],

@@ -6,9 +6,10 @@ from scipy.spatial.transform import Rotation
 
 from recon.data import TrainView
 from recon.metrics import axis_angle_error, joint_from_motion
-from recon.refine import covisible, midpoint, register_part
+from recon.motion_init import IcpClouds
+from recon.refine import covisible, hinge_motion, midpoint, register_part
 from twin.camera import Camera
-from twin.geometry import geodesic_angle
+from twin.geometry import geodesic_angle, screw_from_motion
 
 
 def _view(depth: np.ndarray, labels: np.ndarray) -> TrainView:
@@ -76,16 +77,16 @@ def test_only_the_surface_both_states_saw_is_registered():
     both_saw = (np.arange(len(src)) < n, np.arange(len(dst)) < n)
     start = truth @ _turn(1.0, (0, 1, 0)) @ _turn(0.5)
     start[:3, 3] += [0.005, 0.0, 0.005]
-    kept, notes = register_part(src, dst, start, False, 0.01, lambda T, tol: both_saw, symmetric=False)
-    alone, _ = register_part(src[:n], dst[:n], start, False, 0.01, None, symmetric=False)
+    kept, notes = register_part(src, dst, start, False, 0.01, lambda T, tol: both_saw, symmetric=False, hinge=False)
+    alone, _ = register_part(src[:n], dst[:n], start, False, 0.01, None, symmetric=False, hinge=False)
     assert np.allclose(kept, alone, atol=1e-9)
     assert axis_angle_error(joint_from_motion(kept)[0], [0, 0, 1]) < 0.5
     assert len(notes) == 2 and all(f"{100 * n / len(src):.0f} / {100 * n / len(dst):.0f} % of the points covisible" in x
                                    for x in notes)
     # too few points kept: the pass registers the whole clouds instead
     few = (np.arange(len(src)) < 10, np.arange(len(dst)) < 10)
-    whole, notes = register_part(src, dst, start, False, 0.01, lambda T, tol: few, symmetric=False)
-    assert np.allclose(whole, register_part(src, dst, start, False, 0.01, None, symmetric=False)[0], atol=1e-9)
+    whole, notes = register_part(src, dst, start, False, 0.01, lambda T, tol: few, symmetric=False, hinge=False)
+    assert np.allclose(whole, register_part(src, dst, start, False, 0.01, None, symmetric=False, hinge=False)[0], atol=1e-9)
     assert not any("covisible" in x for x in notes)
 
 
@@ -114,7 +115,7 @@ def test_the_symmetric_registration_finds_the_motion_of_a_part_both_states_saw_w
     truth[:3, 3] = [0.02, -0.01, 0.0]
     dst = _moved(src, truth)
     start = truth @ _turn(1.5, (1, 0, 0)) @ _turn(1.0)
-    T, notes = register_part(src, dst, start, False, 0.01, None, symmetric=True)
+    T, notes = register_part(src, dst, start, False, 0.01, None, symmetric=True, hinge=False)
     assert len(notes) == 2
     assert np.degrees(geodesic_angle(T[:3, :3], truth[:3, :3])) < 0.05
     assert np.linalg.norm(_moved(src, T) - dst, axis=1).mean() < 0.001
@@ -131,3 +132,67 @@ def test_a_prismatic_part_keeps_its_rotation_and_finds_its_translation():
     T, _ = register_part(src, _moved(src, truth), start, True, 0.01, None)
     assert np.allclose(T[:3, :3], np.eye(3))
     assert np.linalg.norm(T[:3, 3] - truth[:3, 3]) < 0.001
+
+
+def _disc(rng, n: int = 8000):
+    """A round door: a disc of 25 cm radius in the plane y = 0 centred at (0.3, 0, 0.4), 3 cm thick
+    (front face and rim), hinged on the vertical line x = 0.03, y = 0."""
+    r = 0.25 * np.sqrt(rng.uniform(0, 1, n))
+    a = rng.uniform(0, 2 * np.pi, n)
+    face = np.stack([0.3 + r * np.cos(a), np.zeros(n), 0.4 + r * np.sin(a)], 1)
+    b = rng.uniform(0, 2 * np.pi, n // 4)
+    rim = np.stack([0.3 + 0.25 * np.cos(b), rng.uniform(-0.03, 0, n // 4), 0.4 + 0.25 * np.sin(b)], 1)
+    return np.vstack([face, rim])
+
+
+def _about(deg: float, axis, point) -> np.ndarray:
+    R = Rotation.from_rotvec(np.radians(deg) * np.asarray(axis, float)).as_matrix()
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = R, np.asarray(point) - R @ np.asarray(point)
+    return T
+
+
+def test_a_round_doors_spin_about_its_centre_is_turned_back_onto_its_hinge():
+    """Spun about its own centre, a round door's surface stays where it was, so depth cannot see the
+    spin; but the motion is then a screw sliding along a tilted axis. The hinge's motion (no slide)
+    at the same cost is the true one."""
+    rng = np.random.default_rng(2)
+    src = _disc(rng)
+    truth = _about(50.0, (0, 0, 1), (0.03, 0, 0))
+    dst = _moved(src, truth)
+    spun = truth @ _about(2.0, (0, 1, 0), (0.3, 0, 0.4))  # 2 deg about the disc's own axis
+    pair = IcpClouds(src, dst, 0.005)
+    assert pair.fitness(spun, 0.01)[0] > 0.99  # the spun motion fits the depth as well
+    assert axis_angle_error(joint_from_motion(spun)[0], [0, 0, 1]) > 2.0
+    T, slide = hinge_motion(spun, pair, 0.01)
+    assert slide > 0.005 and abs(screw_from_motion(T)[3]) < 1e-5
+    assert axis_angle_error(joint_from_motion(T)[0], [0, 0, 1]) < 0.1
+    assert np.degrees(geodesic_angle(T[:3, :3], truth[:3, :3])) < 0.1
+    # a hinge's motion is left as it is
+    same, none = hinge_motion(truth, pair, 0.01)
+    assert np.allclose(same, truth, atol=1e-6) and none < 1e-6
+
+
+def test_the_hinge_takes_a_slide_out_the_cheapest_way_the_depth_allows():
+    """A slab whose registration found a screw (the turn and 4 mm up the hinge line): the slide can go
+    by sliding back down (which its top and bottom faces resist) or by spinning the slab in its plane
+    (which its top, bottom and free edge resist). What comes out has no slide and costs the
+    registration no more than sliding back does; here that is mostly by spinning."""
+    rng = np.random.default_rng(4)
+    front, edge, top, back = _slab(rng)
+    bottom = rng.uniform([0, -0.03, 0], [0.4, 0, 0], (len(top), 3))
+    src = np.vstack([front, edge, top, back, bottom])
+    screw = _turn(30.0)
+    screw[2, 3] = 0.004
+    pair = IcpClouds(src, _moved(src, screw), 0.005)
+    _, idx = pair.tree.query(_moved(pair.points_a, screw))
+
+    def cost(M):  # point-to-plane, each point with the one it is paired with under the registered motion
+        return np.sum(np.sum(pair.normals_b[idx] * (_moved(pair.points_a, M) - pair.points_b[idx]), 1) ** 2)
+
+    T, slide = hinge_motion(screw, pair, 0.01)
+    assert abs(slide - 0.004) < 1e-6 and abs(screw_from_motion(T)[3]) < 1e-5
+    down = screw.copy()
+    down[2, 3] = 0.0
+    assert cost(T) < 0.6 * cost(down)
+    assert np.degrees(geodesic_angle(T[:3, :3], screw[:3, :3])) > 0.3
