@@ -132,7 +132,7 @@ def remove_mean(corrections: np.ndarray, centre: np.ndarray) -> np.ndarray:
     return np.stack([Gi @ C for C in corrections])
 
 
-def _normal_equations(src: np.ndarray, q: np.ndarray, n: np.ndarray, centre: np.ndarray,
+def normal_equations(src: np.ndarray, q: np.ndarray, n: np.ndarray, centre: np.ndarray,
                       scale: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Point-to-plane Gauss-Newton terms of a world-side increment (rotation about ``centre``, then
     translation) with Tukey weights of scale ``scale`` (m): H (6,6), g (6,), residuals (M,)."""
@@ -389,7 +389,7 @@ def align_states(start: list[View], end: list[View], cfg, rng: np.random.Generat
         if len(s) < 100:
             break
         scale = robust_scale(np.sum(n * (s - q), 1), floor)
-        H, g, r = _normal_equations(s, q, n, centre, scale)
+        H, g, r = normal_equations(s, q, n, centre, scale)
         w = cfg.register_data_weight
         k = w / (scale / 4.685) ** 2
         step = _increment(H * k, g * k, prior, _tangent(C, centre), centre)

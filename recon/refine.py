@@ -23,7 +23,7 @@ from recon.data import TrainView, backproject
 from recon.gaussians import ArticulatedGaussians, rotmat_to_quat
 from recon.correspondence import Matches
 from recon.motion_init import FreeSpace, IcpClouds, TieBreak, half_turns, pick_motion, translation_fit, turn_deg
-from recon.poses import mean_correction
+from recon.poses import mean_correction, normal_equations
 from twin.geometry import geodesic_angle, make_transform, screw_from_motion
 from recon.rasterizer import rasterize
 
@@ -207,8 +207,7 @@ def hinge_motion(T: np.ndarray, pair: IcpClouds, max_dist: float, iterations: in
         return T, 0.0
     p, n = moved[ok], pair.normals_b[idx[ok]]
     centre = p.mean(0)
-    J = np.concatenate([np.cross(p - centre, n), n], 1)  # d(residual) / d(rotation about centre, translation)
-    H = J.T @ J
+    H = normal_equations(p, pair.points_b[idx[ok]], n, centre, np.inf)[0]  # every pair weighed alike
     Hi = np.linalg.inv(H + 1e-9 * np.trace(H) * np.eye(6))
 
     def twist(x: np.ndarray) -> np.ndarray:
