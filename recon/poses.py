@@ -133,7 +133,7 @@ def remove_mean(corrections: np.ndarray, centre: np.ndarray) -> np.ndarray:
 
 
 def normal_equations(src: np.ndarray, q: np.ndarray, n: np.ndarray, centre: np.ndarray,
-                      scale: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                     scale: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Point-to-plane Gauss-Newton terms of a world-side increment (rotation about ``centre``, then
     translation) with Tukey weights of scale ``scale`` (m): H (6,6), g (6,), residuals (M,)."""
     r = np.sum(n * (src - q), 1)

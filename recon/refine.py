@@ -197,8 +197,8 @@ def hinge_motion(T: np.ndarray, pair: IcpClouds, max_dist: float, iterations: in
     tilted -- which a hinge cannot do. The registration's cost near ``T`` is its Gauss-Newton quadratic
     (point-to-plane, a world-side twist about the paired points' centre); the constraint (the screw's
     slide along its axis, :func:`twin.geometry.screw_from_motion`, zero) is linearised and solved
-    again ``iterations`` times. So a slide the depth pins is taken out by turning where turning is
-    free, and by sliding where that is the cheaper.
+    again ``iterations`` times. So the slide is taken out by turning where turning costs the depth
+    nothing, and by sliding where sliding costs it less.
     """
     moved = pair.points_a @ T[:3, :3].T + T[:3, 3]
     dist, idx = pair.tree.query(moved, distance_upper_bound=max_dist)
