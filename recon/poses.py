@@ -122,7 +122,7 @@ def mean_correction(corrections: np.ndarray, centre: np.ndarray, share: float = 
     """(4,4) the mean of corrections (V,4,4) -- rotation vector about ``centre`` and displacement
     of it, averaged -- times ``share``."""
     t = np.stack([_tangent(C, centre) for C in corrections]).mean(0)
-    return _twist(share * t, centre)
+    return twist(share * t, centre)
 
 
 def remove_mean(corrections: np.ndarray, centre: np.ndarray) -> np.ndarray:
@@ -154,10 +154,10 @@ def _increment(H: np.ndarray, g: np.ndarray, prior: np.ndarray, current: np.ndar
     correction so far (:func:`_tangent`). Directions the data leave open (a view of one plane) stay
     near the given pose."""
     P = np.diag(prior)
-    return _twist(-np.linalg.solve(H + P, g + P @ current), centre)
+    return twist(-np.linalg.solve(H + P, g + P @ current), centre)
 
 
-def _twist(delta: np.ndarray, centre: np.ndarray) -> np.ndarray:
+def twist(delta: np.ndarray, centre: np.ndarray) -> np.ndarray:
     """(4,4) world-side transform of ``delta`` (6,): a rotation vector (rad) about ``centre``, then a translation (m)."""
     C = np.eye(4)
     C[:3, :3] = _rot(delta[:3])
@@ -245,7 +245,7 @@ def joint_step(dvs: list[DepthView], poses: np.ndarray, C: np.ndarray, nbrs: lis
     gm = (g[moving] + current * prior).ravel()
     delta = -np.linalg.solve(Hm, gm).reshape(-1, 6)
     for i, d in zip(moving, delta):
-        steps[i] = _twist(d, centre)
+        steps[i] = twist(d, centre)
     return steps, inliers
 
 

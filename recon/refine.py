@@ -17,13 +17,12 @@ from __future__ import annotations
 
 import numpy as np
 import torch
-from scipy.spatial.transform import Rotation
 
 from recon.data import TrainView, backproject
 from recon.gaussians import ArticulatedGaussians, rotmat_to_quat
 from recon.correspondence import Matches
 from recon.motion_init import FreeSpace, IcpClouds, TieBreak, half_turns, pick_motion, translation_fit, turn_deg
-from recon.poses import mean_correction, normal_equations
+from recon.poses import mean_correction, normal_equations, twist
 from twin.geometry import geodesic_angle, make_transform, screw_from_motion
 from recon.rasterizer import rasterize
 
@@ -200,22 +199,19 @@ def hinge_motion(T: np.ndarray, pair: IcpClouds, max_dist: float, iterations: in
     again ``iterations`` times. So the slide is taken out by turning where turning costs the depth
     nothing, and by sliding where sliding costs it less.
     """
+    _, _, angle, along = screw_from_motion(T)
     moved = pair.points_a @ T[:3, :3].T + T[:3, 3]
     dist, idx = pair.tree.query(moved, distance_upper_bound=max_dist)
     ok = np.isfinite(dist)
-    if ok.sum() < 6 or screw_from_motion(T)[2] < 1e-3:  # too few pairs, or too small a turn to have an axis
+    if ok.sum() < 6 or angle < 1e-3:  # too few pairs, or too small a turn to have an axis
         return T, 0.0
     p, n = moved[ok], pair.normals_b[idx[ok]]
     centre = p.mean(0)
     H = normal_equations(p, pair.points_b[idx[ok]], n, centre, np.inf)[0]  # every pair weighed alike
     Hi = np.linalg.inv(H + 1e-9 * np.trace(H) * np.eye(6))
 
-    def twist(x: np.ndarray) -> np.ndarray:
-        R = Rotation.from_rotvec(x[:3]).as_matrix()
-        return make_transform(R, centre + x[3:] - R @ centre)
-
     def slide(x: np.ndarray) -> float:
-        return screw_from_motion(twist(x) @ T)[3]
+        return screw_from_motion(twist(x, centre) @ T)[3]
 
     x = np.zeros(6)
     for _ in range(iterations):
@@ -223,7 +219,7 @@ def hinge_motion(T: np.ndarray, pair: IcpClouds, max_dist: float, iterations: in
         G = np.array([(slide(x + 1e-7 * e) - slide(x - 1e-7 * e)) / 2e-7 for e in np.eye(6)])
         # least x'Hx with the slide's linearisation about x, g + G (x' - x), zero
         x = -Hi @ G * ((g - G @ x) / (G @ Hi @ G))
-    return twist(x) @ T, abs(slide(np.zeros(6)))
+    return twist(x, centre) @ T, abs(along)
 
 
 def register_other_state(model: ArticulatedGaussians, views: dict[str, list[TrainView]],

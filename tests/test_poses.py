@@ -330,7 +330,7 @@ def test_the_joint_registration_undoes_a_drift_that_steps_view_by_view_leave(sto
 def test_the_drift_ratio_tells_a_walk_from_independent_errors():
     """Corrections that are a random walk along the views' order (odometry) have a von Neumann ratio
     far below 1; independent ones about 1, so "auto" keeps the mean frame for them."""
-    from recon.poses import _twist, drift_ratio, pose_prior, state_frame
+    from recon.poses import drift_ratio, pose_prior, state_frame, twist
 
     centre, prior = np.zeros(3), pose_prior(STATED)
     sd = 1 / np.sqrt(prior)
@@ -338,13 +338,13 @@ def test_the_drift_ratio_tells_a_walk_from_independent_errors():
     walks, independent = [], []
     for _ in range(40):
         steps = rng.normal(size=(32, 6)) * sd / np.sqrt(31)
-        walks.append(drift_ratio(np.stack([_twist(t, centre) for t in np.cumsum(steps, 0)]), centre, prior))
-        independent.append(drift_ratio(np.stack([_twist(t, centre) for t in rng.normal(size=(32, 6)) * sd]),
+        walks.append(drift_ratio(np.stack([twist(t, centre) for t in np.cumsum(steps, 0)]), centre, prior))
+        independent.append(drift_ratio(np.stack([twist(t, centre) for t in rng.normal(size=(32, 6)) * sd]),
                                        centre, prior))
     limit = 1 - STATED.register_drift_z * np.sqrt(30 / (31 * 33))
     assert max(walks) < limit < min(independent), (max(walks), limit, min(independent))
     assert abs(np.mean(independent) - 1) < 0.1
-    C = np.stack([_twist(t, centre) for t in rng.normal(size=(32, 6)) * sd])
+    C = np.stack([twist(t, centre) for t in rng.normal(size=(32, 6)) * sd])
     assert state_frame(C, [], centre, STATED)[1]["frame"] == "mean"
     first, info = state_frame(C, [], centre, STATED.with_(register_frame="first"))
     assert info["frame"] == "first" and np.allclose(first[0], np.eye(4))
