@@ -34,6 +34,15 @@ class ReconConfig:
     # motion a hinge makes (a turn with no slide along its axis): a round door's turn about its own
     # centre, a slab's spin in its own plane cost ICP almost nothing, and leave the axis tilted.
     refine_hinge: bool = True
+    # A joint axis within axis_snap_deg of a direction of the static body's square frame (its flat
+    # faces' normals, recon/body_frame.py) is then moved onto that direction, in the registration's
+    # cost: a drawer slides along its cabinet's sides, a door turns about one of its body's edges,
+    # and the body's faces know their directions better than a short slide knows its own.
+    axis_snap_deg: float = 2.0  # 0: never
+    axis_face_share: float = 0.03  # a face holds at least this share of the body's thinned depth points
+    axis_max_faces: int = 8
+    axis_square_deg: float = 10.0  # a face within this of a frame direction counts towards it
+    axis_ransac_tries: int = 300
     # When motions fit a part's geometry alike (a symmetric slab's turn and its mirror), what decides:
     # recon.motion_init.TieBreak (matches, free space along the path, the hinge's attachment, colours).
     tie_mirrors: bool = True  # also try each part's mirror motions (half turns about its principal axes)
@@ -247,6 +256,13 @@ class ReconConfig:
         return TieBreak(self.tie_mirrors, self.tie_cost, self.tie_cost_relative, self.tie_match_gate,
                         self.tie_match_margin, self.tie_evidence_band, self.tie_sweep_steps, self.tie_sweep_margin,
                         self.tie_attach_margin, self.tie_min_turn_deg)
+
+    def axis_snap(self):
+        """The :class:`recon.body_frame.AxisSnap` of these fields."""
+        from recon.body_frame import AxisSnap
+
+        return AxisSnap(self.axis_snap_deg, self.axis_face_share, self.axis_max_faces, self.axis_square_deg,
+                        self.axis_ransac_tries)
 
     def to_json(self) -> dict:
         return asdict(self)

@@ -17,7 +17,9 @@ from __future__ import annotations
 
 import numpy as np
 import torch
+from scipy.spatial.transform import Rotation
 
+from recon.body_frame import AxisSnap, body_frame, faces, nearest_direction
 from recon.data import TrainView, backproject
 from recon.gaussians import ArticulatedGaussians, rotmat_to_quat
 from recon.correspondence import Matches
@@ -48,7 +50,8 @@ def rendered_labels(model: ArticulatedGaussians, views: dict[str, list[TrainView
 def refine_motions(model: ArticulatedGaussians, views: dict[str, list[TrainView]], canonical: str, other: str,
                    extent: float, matches: Matches | None = None, tie: TieBreak | None = None,
                    space: FreeSpace | None = None, labels: dict[str, list[np.ndarray]] | None = None,
-                   covisible_only: bool = True, symmetric: bool = True, hinge: bool = True) -> list[str]:
+                   covisible_only: bool = True, symmetric: bool = True, hinge: bool = True,
+                   snap: AxisSnap | None = None) -> list[str]:
     """Refine every movable part's motion in place; returns what was done, for the log.
 
     ``matches``: the lifted matches canonical -> other (all of them, not only those that agree with
@@ -56,13 +59,21 @@ def refine_motions(model: ArticulatedGaussians, views: dict[str, list[TrainView]
     (with ``space``, where the capture saw empty space) takes it (:func:`_mirror_check`).
     ``labels``: the views' rendered part labels (:func:`rendered_labels`), rendered here when not given.
     ``covisible_only``, ``symmetric``, ``hinge``: as :func:`register_part` (``ReconConfig.refine_covisible``
-    / ``refine_symmetric`` / ``refine_hinge``).
+    / ``refine_symmetric`` / ``refine_hinge``). ``snap``: axes near the static body's square frame
+    (from both states' static depth, :mod:`recon.body_frame`) are moved onto it; None: never.
     """
     notes = []
     labels = labels if labels is not None else rendered_labels(model, views, canonical)
     R, T = model.part_motion()
     R, T = R.detach().cpu().numpy(), T.detach().cpu().numpy()
     voxel = max(extent / 200.0, 0.003)
+    frame = None
+    if snap is not None and snap.snap_deg > 0:
+        body = [backproject(v, torch.as_tensor(lab == model.static))[0]
+                for s in (canonical, other) for v, lab in zip(views[s], labels[s])]
+        found = faces(np.vstack([np.zeros((0, 3))] + body), voxel, snap)
+        frame = body_frame(found, snap)
+        notes.append(f"the body's square frame: {len(frame)} directions from {len(found)} flat faces")
     for k in range(model.n_parts):
         if k == model.static:
             continue
@@ -87,7 +98,8 @@ def refine_motions(model: ArticulatedGaussians, views: dict[str, list[TrainView]
             return (covisible(src, T, views[other], labels[other], k, tol),
                     covisible(dst, np.linalg.inv(T), views[canonical], labels[canonical], k, tol))
         T1, accepted = register_part(src, dst, T0, bool(model.prismatic[k]), voxel,
-                                     seen if covisible_only else None, symmetric, hinge=hinge)
+                                     seen if covisible_only else None, symmetric, hinge=hinge, frame=frame,
+                                     snap_deg=snap.snap_deg if snap is not None else 0.0)
         if accepted:
             with torch.no_grad():
                 model.motion_quats[k] = torch.as_tensor(rotmat_to_quat(T1[:3, :3]), dtype=torch.float32)
@@ -131,7 +143,7 @@ def midpoint(A: np.ndarray, B: np.ndarray, centre: np.ndarray) -> np.ndarray:
 
 def register_part(src: np.ndarray, dst: np.ndarray, T0: np.ndarray, prismatic: bool, voxel: float,
                   seen=None, symmetric: bool = True, min_points: int = 50,
-                  hinge: bool = True) -> tuple[np.ndarray, list[str]]:
+                  hinge: bool = True, frame: np.ndarray | None = None, snap_deg: float = 0.0) -> tuple[np.ndarray, list[str]]:
     """A part's (4,4) motion from its (N,3) canonical points ``src`` to its (M,3) other-state points
     ``dst`` (m), by ICP from ``T0`` -- rigid, or for a ``prismatic`` part a pure translation -- coarse
     to fine (``voxel``, then half of it, m); and the log notes of the passes that were kept.
@@ -146,6 +158,10 @@ def register_part(src: np.ndarray, dst: np.ndarray, T0: np.ndarray, prismatic: b
     A pass is kept unless it lost much of the part's overlap (ICP from a close start is reliable).
     ``hinge``: a turning part's result is then moved onto a hinge's motion (:func:`hinge_motion`,
     in the last kept pass's cost).
+    ``frame`` (K,3): the body's square directions (:func:`recon.body_frame.body_frame`); a joint
+    direction within ``snap_deg`` (deg) of one of them is then moved onto it, in the same cost
+    (:func:`along_constraint`): the body's faces know their directions better than the part's
+    registration knows its axis.
     """
     T1, accepted = T0, []
     centre = src.mean(0)
@@ -175,51 +191,92 @@ def register_part(src: np.ndarray, dst: np.ndarray, T0: np.ndarray, prismatic: b
             T1, last = Tn, (pair, md)
             accepted.append(f"voxel {vx * 1000:.1f} mm: fitness {fit0:.3f} -> {fit:.3f}, "
                             f"RMSE {rmse0 * 1000:.2f} -> {rmse * 1000:.2f} mm{note}")
-    if hinge and accepted and not prismatic:
+    if not accepted:
+        return T1, accepted
+    T2 = T1
+    if hinge and not prismatic:
         T2, slide = hinge_motion(T1, *last)
         if slide:
             accepted.append(f"onto a hinge: a slide of {slide * 1000:.1f} mm along the axis taken out "
                             f"(the motion turned by {np.degrees(geodesic_angle(T2[:3, :3], T1[:3, :3])):.2f} deg)")
-            T1 = T2
-    return T1, accepted
+    if frame is not None and snap_deg > 0:
+        axis, off = nearest_direction(joint_direction(T2, prismatic), frame)
+        T3 = constrained_motion(T1, *last, along_constraint(axis, prismatic, hinge)) if off <= snap_deg else None
+        if T3 is not None:
+            T2 = T3
+            accepted.append(f"axis onto the body's square direction {off:.2f} deg away")
+    return T2, accepted
 
 
 def hinge_motion(T: np.ndarray, pair: IcpClouds, max_dist: float, iterations: int = 5) -> tuple[np.ndarray, float]:
     """The (4,4) motion a hinge makes -- a turn about a line, with no slide along it -- that costs the
     registration of ``pair`` (its ``src`` onto ``dst``, pairs within ``max_dist`` m) least more than
-    the (4,4) motion ``T`` it ended with, ``T`` taken as its best fit; and the slide (m) ``T`` had
-    (0 where nothing was done).
+    the (4,4) motion ``T`` it ended with (:func:`constrained_motion`); and the slide (m) ``T`` had
+    (0 where nothing was done: too few pairs, or too small a turn to have an axis).
 
     Depth pins most of a part's motion but leaves some directions almost free: a round door turned
     about its own centre, a slab spun in its own plane, barely move its surface. ICP ends anywhere
     along them, and a motion moved along them is a screw that slides along its axis, with the axis
-    tilted -- which a hinge cannot do. The registration's cost near ``T`` is its Gauss-Newton quadratic
-    (point-to-plane, a world-side twist about the paired points' centre); the constraint (the screw's
-    slide along its axis, :func:`twin.geometry.screw_from_motion`, zero) is linearised and solved
-    again ``iterations`` times. So the slide is taken out by turning where turning costs the depth
-    nothing, and by sliding where sliding costs it less.
+    tilted -- which a hinge cannot do. So the slide is taken out by turning where turning costs the
+    depth nothing, and by sliding where sliding costs it less.
     """
     _, _, angle, along = screw_from_motion(T)
+    if angle < 1e-3:
+        return T, 0.0
+    T2 = constrained_motion(T, pair, max_dist, lambda M: np.array([screw_from_motion(M)[3]]), iterations)
+    return (T, 0.0) if T2 is None else (T2, abs(along))
+
+
+def constrained_motion(T: np.ndarray, pair: IcpClouds, max_dist: float, constraint, iterations: int = 5) -> np.ndarray | None:
+    """The (4,4) motion with ``constraint(M)`` -> (m,) zero that costs the registration of ``pair``
+    least more than the (4,4) motion ``T`` it ended with, ``T`` taken as its best fit; None with
+    fewer than 6 pairs within ``max_dist`` (m).
+
+    The registration's cost near ``T`` is its Gauss-Newton quadratic (point-to-plane, a world-side
+    twist about the paired points' centre, every pair weighed alike); the constraint is linearised
+    (central differences) and solved again ``iterations`` times.
+    """
     moved = pair.points_a @ T[:3, :3].T + T[:3, 3]
     dist, idx = pair.tree.query(moved, distance_upper_bound=max_dist)
     ok = np.isfinite(dist)
-    if ok.sum() < 6 or angle < 1e-3:  # too few pairs, or too small a turn to have an axis
-        return T, 0.0
+    if ok.sum() < 6:
+        return None
     p, n = moved[ok], pair.normals_b[idx[ok]]
     centre = p.mean(0)
-    H = normal_equations(p, pair.points_b[idx[ok]], n, centre, np.inf)[0]  # every pair weighed alike
+    H = normal_equations(p, pair.points_b[idx[ok]], n, centre, np.inf)[0]
     Hi = np.linalg.inv(H + 1e-9 * np.trace(H) * np.eye(6))
 
-    def slide(x: np.ndarray) -> float:
-        return screw_from_motion(twist(x, centre) @ T)[3]
+    def c(x: np.ndarray) -> np.ndarray:
+        return np.atleast_1d(constraint(twist(x, centre) @ T))
 
     x = np.zeros(6)
     for _ in range(iterations):
-        g = slide(x)
-        G = np.array([(slide(x + 1e-7 * e) - slide(x - 1e-7 * e)) / 2e-7 for e in np.eye(6)])
-        # least x'Hx with the slide's linearisation about x, g + G (x' - x), zero
-        x = -Hi @ G * ((g - G @ x) / (G @ Hi @ G))
-    return twist(x, centre) @ T, abs(along)
+        g = c(x)
+        G = np.stack([(c(x + 1e-7 * e) - c(x - 1e-7 * e)) / 2e-7 for e in np.eye(6)], 1)  # (m,6)
+        # least x'Hx with the constraint's linearisation about x, g + G (x' - x), zero
+        x = -Hi @ G.T @ np.linalg.solve(G @ Hi @ G.T, g - G @ x)
+    return twist(x, centre) @ T
+
+
+def joint_direction(T: np.ndarray, prismatic: bool) -> np.ndarray:
+    """(3,) unit direction of the joint making the (4,4) motion ``T``: a slide's, or a turn's axis."""
+    return T[:3, 3] / max(np.linalg.norm(T[:3, 3]), 1e-12) if prismatic else screw_from_motion(T)[0]
+
+
+def along_constraint(axis: np.ndarray, prismatic: bool, hinge: bool):
+    """The constraint (:func:`constrained_motion`) of a joint along the unit ``axis`` (3,): a slide
+    along it (no turn, nothing across it), or a turn about a line along it (with ``hinge``, and no
+    slide along that line)."""
+    u = np.cross(axis, np.eye(3)[int(np.argmin(np.abs(axis)))])
+    u /= np.linalg.norm(u)
+    v = np.cross(axis, u)
+    if prismatic:
+        return lambda M: np.concatenate([Rotation.from_matrix(M[:3, :3]).as_rotvec(), [M[:3, 3] @ u, M[:3, 3] @ v]])
+
+    def turn(M: np.ndarray) -> np.ndarray:
+        d, _, _, along = screw_from_motion(M)
+        return np.array([d @ u, d @ v] + ([along] if hinge else []))
+    return turn
 
 
 def register_other_state(model: ArticulatedGaussians, views: dict[str, list[TrainView]],

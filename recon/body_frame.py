@@ -1,0 +1,161 @@
+"""The static body's square frame, and a joint axis snapped onto it.
+
+Furniture is built square: a drawer slides along its cabinet's sides, a door turns about a line
+along one of its body's edges. A part's registered axis carries the registration's noise -- a
+slide's direction its lateral error over its travel (1.5 mm over a 6 cm slide is 1.4 deg) --
+while the body's large flat faces, each fitted to thousands of depth points, fix the directions
+of its frame to a few tenths of a degree. So an axis within ``snap_deg`` of a direction of the
+frame is taken to be that direction (:func:`recon.refine.register_part` refits the motion under
+that constraint); an axis further from all of them (an oblique hinge; a body with no flat faces
+has no frame) is kept as measured.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from recon.pose_pairs import robust_scale, tukey_weights
+
+
+@dataclass(frozen=True)
+class AxisSnap:
+    """Settings of the body frame and of snapping axes onto it (``ReconConfig.axis_*``)."""
+
+    snap_deg: float = 2.0  # an axis within this of a frame direction is taken to be it (0: never)
+    face_share: float = 0.03  # a face holds at least this share of the body's (thinned) points
+    max_faces: int = 8  # faces looked for, largest first
+    square_deg: float = 10.0  # a face whose normal lies within this of a frame direction counts towards it
+    tries: int = 300  # RANSAC samples per face
+    seed: int = 0  # RANSAC's random stream (the frame is the same on every run)
+
+
+@dataclass(frozen=True)
+class Face:
+    """A flat face of the body: its unit ``normal`` (3,), the information its points give about the
+    normal's tilt (rad^-2, the weaker in-plane direction: spread over noise), and its point count."""
+
+    normal: np.ndarray
+    weight: float
+    points: int
+
+
+def thin(points: np.ndarray, voxel: float) -> np.ndarray:
+    """(M,3) one point per occupied ``voxel`` (m) cell of the (N,3) ``points``, in their order."""
+    if len(points) == 0:
+        return points.reshape(0, 3)
+    _, first = np.unique(np.floor(points / voxel).astype(np.int64), axis=0, return_index=True)
+    return points[np.sort(first)]
+
+
+def faces(points: np.ndarray, voxel: float, snap: AxisSnap) -> list[Face]:
+    """The flat faces of the body's (N,3) depth points (m), largest first.
+
+    The points are thinned to one per ``voxel`` cell (so a face's share is its area's, not how
+    often it was seen); each face is the RANSAC plane with most points within 2 ``voxel`` of it,
+    refitted by Tukey-weighted least squares (:func:`refit`), and its points leave the search.
+    """
+    P = thin(np.asarray(points, float), voxel)
+    rng = np.random.default_rng(snap.seed)
+    need = max(10, snap.face_share * len(P))
+    tol = 2 * voxel
+    left = np.ones(len(P), bool)
+    out = []
+    for _ in range(snap.max_faces):
+        Q = P[left]
+        if len(Q) < need:
+            break
+        n, c = _ransac(Q, tol, snap.tries, rng)
+        near = np.abs((Q - c) @ n) < tol
+        if near.sum() < need:
+            break
+        n, c, weight = refit(Q[near], n, c, voxel / 4)
+        left[np.flatnonzero(left)[np.abs((Q - c) @ n) < tol]] = False
+        out.append(Face(n, weight, int(near.sum())))
+    return out
+
+
+def _ransac(Q: np.ndarray, tol: float, tries: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """The unit normal (3,) and a point (3,) of the plane through three of the (N,3) points ``Q``
+    that has most of them within ``tol`` (m)."""
+    idx = rng.integers(0, len(Q), (tries, 3))
+    a, b, c = Q[idx[:, 0]], Q[idx[:, 1]], Q[idx[:, 2]]
+    n = np.cross(b - a, c - a)
+    size = np.linalg.norm(n, axis=1)
+    ok = size > 1e-12
+    n, a = n[ok] / size[ok, None], a[ok]
+    best, count = 0, -1
+    for i in range(0, len(n), 32):  # 32 planes against all points at a time
+        hits = (np.abs((Q[None] - a[i:i + 32, None]) @ n[i:i + 32, :, None])[..., 0] < tol).sum(1)
+        j = int(np.argmax(hits))
+        if hits[j] > count:
+            best, count = i + j, int(hits[j])
+    return n[best], a[best]
+
+
+def refit(X: np.ndarray, n: np.ndarray, c: np.ndarray, floor: float, iterations: int = 10) -> tuple[np.ndarray, np.ndarray, float]:
+    """The plane of the (N,3) points ``X`` (m) by Tukey-weighted least squares from the plane (unit
+    normal ``n``, point ``c``): unit normal (3,), centre (3,), and the normal's information (rad^-2).
+
+    The weights shrink onto the densest sheet: points of a parallel surface close by (a wall's
+    other side, a frame's edge) or flying pixels tilt a plain least-squares fit.
+    ``floor`` (m): the smallest Tukey scale.
+    """
+    w = np.ones(len(X))
+    sigma = floor
+    for _ in range(iterations):
+        r = (X - c) @ n
+        scale = robust_scale(r - np.median(r), floor)
+        w = tukey_weights(r - np.median(r), scale)
+        c = (w[:, None] * X).sum(0) / w.sum()
+        Y = (X - c) * np.sqrt(w)[:, None]
+        vals, vecs = np.linalg.eigh(Y.T @ Y)
+        n = vecs[:, 0] * np.sign(vecs[:, 0] @ n or 1.0)
+        sigma = scale / 4.685
+    return n, c, float(vals[1] / sigma ** 2)
+
+
+def body_frame(found: list[Face], snap: AxisSnap) -> np.ndarray:
+    """(K,3) unit directions of the body's square frame from its ``found`` faces: K = 3 (the most
+    informative face's normal, the most informative one square to it, and their cross product,
+    fitted together to every face within ``square_deg`` of one of them), 1 (no face square to the
+    first: its direction alone) or 0 (no faces)."""
+    if not found:
+        return np.zeros((0, 3))
+    order = sorted(found, key=lambda f: -f.weight)
+    d1 = order[0].normal
+    square = [f for f in order[1:] if abs(f.normal @ d1) < np.sin(np.radians(snap.square_deg))]
+    if not square:
+        near = [f for f in order if abs(f.normal @ d1) > np.cos(np.radians(snap.square_deg))]
+        mean = sum(f.weight * np.sign(f.normal @ d1) * f.normal for f in near)
+        return (mean / np.linalg.norm(mean))[None]
+    d2 = square[0].normal - (square[0].normal @ d1) * d1
+    d2 /= np.linalg.norm(d2)
+    frame = np.stack([d1, d2, np.cross(d1, d2)])
+    for _ in range(3):
+        seen, basis, weights = [], [], []
+        for f in order:
+            cos = frame @ f.normal
+            k = int(np.argmax(np.abs(cos)))
+            if abs(cos[k]) >= np.cos(np.radians(snap.square_deg)):
+                seen.append(np.sign(cos[k]) * f.normal)
+                basis.append(np.eye(3)[k])
+                weights.append(f.weight)
+        # the rotation taking the unit axes onto the faces' normals, weighed by their information
+        R = Rotation.align_vectors(np.array(seen), np.array(basis), weights=np.array(weights))[0]
+        frame = R.as_matrix().T
+    return frame
+
+
+def nearest_direction(direction: np.ndarray, frame: np.ndarray) -> tuple[np.ndarray | None, float]:
+    """The direction of the (K,3) ``frame`` nearest the (3,) ``direction`` (sign taken from it), and
+    the angle between them (deg); (None, inf) for an empty frame or a zero direction."""
+    size = float(np.linalg.norm(direction))
+    if len(frame) == 0 or size < 1e-12:
+        return None, float("inf")
+    d = direction / size
+    cos = frame @ d
+    k = int(np.argmax(np.abs(cos)))
+    return np.sign(cos[k]) * frame[k], float(np.degrees(np.arccos(min(1.0, abs(cos[k])))))

@@ -1,0 +1,135 @@
+"""The static body's square frame and joint axes snapped onto it (recon/body_frame.py, recon/refine.py)."""
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from recon.body_frame import AxisSnap, body_frame, faces, nearest_direction
+from recon.metrics import axis_angle_error
+from recon.motion_init import IcpClouds
+from recon.refine import register_part
+from twin.geometry import screw_from_motion
+
+
+def _box_faces(rng, lo, hi, per_m2: float) -> list[np.ndarray]:
+    """Points on the six faces of the box between corners ``lo`` and ``hi``, ``per_m2`` per square metre."""
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    out = []
+    for axis in range(3):
+        for side in (lo, hi):
+            a, b = [i for i in range(3) if i != axis]
+            n = int(per_m2 * (hi[a] - lo[a]) * (hi[b] - lo[b]))
+            P = rng.uniform(lo, hi, (n, 3))
+            P[:, axis] = side[axis]
+            out.append(P)
+    return out
+
+
+def _hollow_body(rng, R: np.ndarray, noise: float = 0.002) -> np.ndarray:
+    """A 60 x 40 x 80 cm cabinet body with 2 cm walls, open at the front (y = 0), turned by ``R``:
+    its outer faces but the front, its inner faces, the front edges of its walls, with depth-like
+    noise (``noise`` m) and 2 % flying pixels strewn in front of it."""
+    outer = _box_faces(rng, [0, 0, 0], [0.6, 0.4, 0.8], 20000)
+    inner = _box_faces(rng, [0.02, 0.0, 0.02], [0.58, 0.38, 0.78], 20000)
+    keep = [outer[0], outer[1], outer[3], outer[4], outer[5], inner[0], inner[1], inner[3], inner[4], inner[5]]
+    rim = rng.uniform([0, 0, 0], [0.6, 0, 0.8], (4000, 3))
+    rim = rim[(rim[:, 0] < 0.02) | (rim[:, 0] > 0.58) | (rim[:, 2] < 0.02) | (rim[:, 2] > 0.78)]
+    P = np.vstack(keep + [rim])
+    P += rng.normal(0, noise, P.shape)
+    flying = rng.uniform([0, -0.1, 0], [0.6, 0, 0.8], (len(P) // 50, 3))
+    return np.vstack([P, flying]) @ R.T
+
+
+def test_the_frame_of_a_turned_hollow_cabinet_is_found_to_a_tenth_of_a_degree():
+    rng = np.random.default_rng(3)
+    R = Rotation.from_euler("zyx", [28.7, 3.0, -2.0], degrees=True).as_matrix()
+    P = _hollow_body(rng, R)
+    snap = AxisSnap()
+    found = faces(P, 0.005, snap)
+    frame = body_frame(found, snap)
+    assert frame.shape == (3, 3)
+    for k in range(3):  # each of the body's true axes has a frame direction within 0.1 deg
+        _, off = nearest_direction(R[:, k], frame)
+        assert off < 0.1
+    # the same points give the same frame (RANSAC's stream is seeded)
+    assert np.array_equal(frame, body_frame(faces(P, 0.005, snap), snap))
+
+
+def test_a_body_with_one_flat_face_has_one_direction_and_no_points_none():
+    rng = np.random.default_rng(4)
+    wall = rng.uniform([0, 0, 0], [1, 0, 1], (20000, 3))
+    wall[:, 1] += rng.normal(0, 0.001, len(wall))
+    snap = AxisSnap()
+    frame = body_frame(faces(wall, 0.005, snap), snap)
+    assert frame.shape == (1, 3) and axis_angle_error(frame[0], [0, 1, 0]) < 0.05
+    assert body_frame(faces(np.zeros((0, 3)), 0.005, snap), snap).shape == (0, 3)
+    assert nearest_direction(np.array([0, 0, 1.0]), np.zeros((0, 3))) == (None, float("inf"))
+
+
+def _slab(rng, n: int = 6000) -> np.ndarray:
+    """A 40 x 3 x 60 cm slab hinged on the z axis: front, back, free edge, top and bottom."""
+    front = rng.uniform([0, 0, 0], [0.4, 0, 0.6], (n, 3))
+    back = rng.uniform([0, -0.03, 0], [0.4, -0.03, 0.6], (n // 2, 3))
+    edge = rng.uniform([0.4, -0.03, 0], [0.4, 0, 0.6], (n // 10, 3))
+    top = rng.uniform([0, -0.03, 0.6], [0.4, 0, 0.6], (n // 15, 3))
+    bottom = rng.uniform([0, -0.03, 0], [0.4, 0, 0], (n // 15, 3))
+    return np.vstack([front, back, edge, top, bottom])
+
+
+def _turn(deg: float, axis, point=(0, 0, 0)) -> np.ndarray:
+    axis = np.asarray(axis, float) / np.linalg.norm(axis)
+    T = np.eye(4)
+    T[:3, :3] = Rotation.from_rotvec(np.radians(deg) * axis).as_matrix()
+    T[:3, 3] = np.asarray(point) - T[:3, :3] @ np.asarray(point)
+    return T
+
+
+def _moved(P: np.ndarray, T: np.ndarray) -> np.ndarray:
+    return P @ T[:3, :3].T + T[:3, 3]
+
+
+def _tilted(deg: float) -> np.ndarray:
+    """The vertical tilted by ``deg`` towards +x."""
+    return np.array([np.sin(np.radians(deg)), 0.0, np.cos(np.radians(deg))])
+
+
+def test_a_door_registered_a_degree_off_its_bodys_edge_is_moved_onto_it_at_least_cost():
+    """The depth says the slab turned about a line 1 deg off vertical. With the body's frame, the
+    motion becomes a turn about a vertical line, chosen in the registration's cost: cheaper there
+    than the same turn about the vertical through the measured axis's point."""
+    rng = np.random.default_rng(6)
+    src = _slab(rng)
+    measured = _turn(40.0, _tilted(1.0), (0.0, 0.0, 0.3))
+    dst = _moved(src, measured)
+    frame = np.eye(3)
+    T, notes = register_part(src, dst, measured, False, 0.01, None, frame=frame, snap_deg=2.0)
+    d, o, angle, slide = screw_from_motion(T)
+    assert axis_angle_error(d, [0, 0, 1]) < 1e-4 and abs(slide) < 1e-6
+    assert "square direction 1.00 deg away" in notes[-1]
+    pair = IcpClouds(src, dst, 0.005)
+    _, idx = pair.tree.query(_moved(pair.points_a, measured))
+
+    def cost(M):  # point-to-plane, each point with its partner under the measured motion
+        return np.sum(np.sum(pair.normals_b[idx] * (_moved(pair.points_a, M) - pair.points_b[idx]), 1) ** 2)
+
+    naive = _turn(np.degrees(angle), [0, 0, 1], screw_from_motion(measured)[1])
+    assert cost(T) < 0.8 * cost(naive)
+    # without a frame, or with the axis further off than snap_deg (an oblique hinge), it stays
+    for kw in ({}, dict(frame=frame, snap_deg=0.5), dict(frame=np.zeros((0, 3)), snap_deg=2.0)):
+        kept, _ = register_part(src, dst, measured, False, 0.01, None, **kw)
+        assert axis_angle_error(screw_from_motion(kept)[0], _tilted(1.0)) < 0.01
+
+
+def test_a_short_slide_a_degree_off_its_cabinets_side_is_moved_onto_it():
+    rng = np.random.default_rng(7)
+    src = _slab(rng)
+    t = 0.06 * np.array([np.sin(np.radians(1.4)), -np.cos(np.radians(1.4)), 0.0])  # 6 cm, 1.4 deg off -y
+    measured = np.eye(4)
+    measured[:3, 3] = t
+    dst = _moved(src, measured)
+    frame = Rotation.from_euler("z", 0.0).as_matrix()
+    T, notes = register_part(src, dst, measured, True, 0.01, None, frame=frame, snap_deg=2.0)
+    assert np.allclose(T[:3, :3], np.eye(3), atol=1e-9)
+    assert axis_angle_error(T[:3, 3], [0, -1, 0]) < 1e-4
+    assert abs(np.linalg.norm(T[:3, 3]) - 0.06) < 0.001
+    kept, _ = register_part(src, dst, measured, True, 0.01, None, frame=frame, snap_deg=1.0)
+    assert axis_angle_error(kept[:3, 3], t) < 0.01
