@@ -55,7 +55,9 @@ def faces(points: np.ndarray, voxel: float, snap: AxisSnap) -> list[Face]:
 
     The points are thinned to one per ``voxel`` cell (so a face's share is its area's, not how
     often it was seen); each face is the RANSAC plane with most points within 2 ``voxel`` of it,
-    refitted by Tukey-weighted least squares (:func:`refit`), and its points leave the search.
+    refitted by Tukey-weighted least squares (:func:`refit`), and its points leave the search. A
+    plane whose points bow by more than ``voxel`` across it (:func:`bow`: a strip of a round
+    surface, which any direction of a cylinder's side would give) is not a face.
     """
     P = thin(np.asarray(points, float), voxel)
     rng = np.random.default_rng(snap.seed)
@@ -73,8 +75,29 @@ def faces(points: np.ndarray, voxel: float, snap: AxisSnap) -> list[Face]:
             break
         n, c, weight = refit(Q[near], n, c, voxel / 4)
         left[np.flatnonzero(left)[np.abs((Q - c) @ n) < tol]] = False
-        out.append(Face(n, weight, int(near.sum())))
+        if bow(Q[near], n, c, tol) <= voxel:
+            out.append(Face(n, weight, int(near.sum())))
     return out
+
+
+def bow(X: np.ndarray, n: np.ndarray, c: np.ndarray, tol: float) -> float:
+    """How far (m) the (N,3) points ``X`` near the plane (unit normal ``n``, point ``c``) bow away
+    from it: the range (2nd to 98th percentile) over them of the quadratic part of a quadric fitted
+    to their offsets within ``tol`` (m) of the plane. About 0 for a flat face however noisy; a
+    strip of a cylinder's side bows by about the strip's depth."""
+    u = np.cross(n, np.eye(3)[int(np.argmin(np.abs(n)))])
+    u /= np.linalg.norm(u)
+    v = np.cross(n, u)
+    r = (X - c) @ n
+    X, r = X[np.abs(r) < tol], r[np.abs(r) < tol]
+    if len(X) < 10:
+        return 0.0
+    a, b = (X - c) @ u, (X - c) @ v
+    A = np.stack([a * a, a * b, b * b, a, b, np.ones_like(a)], 1)
+    coef = np.linalg.lstsq(A, r, rcond=None)[0]
+    q = A[:, :3] @ coef[:3]
+    lo, hi = np.percentile(q, [2, 98])
+    return float(hi - lo)
 
 
 def _ransac(Q: np.ndarray, tol: float, tries: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:

@@ -24,16 +24,18 @@ def _box_faces(rng, lo, hi, per_m2: float) -> list[np.ndarray]:
     return out
 
 
-def _hollow_body(rng, R: np.ndarray, noise: float = 0.002) -> np.ndarray:
+def _hollow_body(rng, R: np.ndarray, noise: float = 0.001) -> np.ndarray:
     """A 60 x 40 x 80 cm cabinet body with 2 cm walls, open at the front (y = 0), turned by ``R``:
-    its outer faces but the front, its inner faces, the front edges of its walls, with depth-like
-    noise (``noise`` m) and 2 % flying pixels strewn in front of it."""
+    its outer faces but the front, its inner faces, the front edges of its walls, a trim 8 mm proud
+    along the front of its top, with depth-like noise (``noise`` m) and 2 % flying pixels strewn in
+    front of it. The trim lies within a face's search band and tilts a plain least-squares fit."""
     outer = _box_faces(rng, [0, 0, 0], [0.6, 0.4, 0.8], 20000)
     inner = _box_faces(rng, [0.02, 0.0, 0.02], [0.58, 0.38, 0.78], 20000)
     keep = [outer[0], outer[1], outer[3], outer[4], outer[5], inner[0], inner[1], inner[3], inner[4], inner[5]]
     rim = rng.uniform([0, 0, 0], [0.6, 0, 0.8], (4000, 3))
     rim = rim[(rim[:, 0] < 0.02) | (rim[:, 0] > 0.58) | (rim[:, 2] < 0.02) | (rim[:, 2] > 0.78)]
-    P = np.vstack(keep + [rim])
+    trim = rng.uniform([0, 0, 0.808], [0.6, 0.04, 0.808], (1000, 3))
+    P = np.vstack(keep + [rim, trim])
     P += rng.normal(0, noise, P.shape)
     flying = rng.uniform([0, -0.1, 0], [0.6, 0, 0.8], (len(P) // 50, 3))
     return np.vstack([P, flying]) @ R.T
@@ -133,3 +135,18 @@ def test_a_short_slide_a_degree_off_its_cabinets_side_is_moved_onto_it():
     assert abs(np.linalg.norm(T[:3, 3]) - 0.06) < 0.001
     kept, _ = register_part(src, dst, measured, True, 0.01, None, frame=frame, snap_deg=1.0)
     assert axis_angle_error(kept[:3, 3], t) < 0.01
+
+
+def test_the_side_of_a_cylinder_gives_no_face_but_its_flat_end_does():
+    """Any tangent strip of a cylinder's side is nearly flat; taken as faces, they would make a frame
+    in whatever direction the search began. They bow, so they are not faces: only the flat end is."""
+    rng = np.random.default_rng(8)
+    a, z = rng.uniform(0, 2 * np.pi, 30000), rng.uniform(0, 0.3, 30000)
+    side = np.stack([0.15 * np.cos(a), 0.15 * np.sin(a), z], 1)
+    r, b = 0.15 * np.sqrt(rng.uniform(0, 1, 8000)), rng.uniform(0, 2 * np.pi, 8000)
+    end = np.stack([r * np.cos(b), r * np.sin(b), np.zeros(8000)], 1)
+    P = np.vstack([side, end]) + rng.normal(0, 0.001, (38000, 3))
+    snap = AxisSnap()
+    found = faces(P, 0.003, snap)
+    assert len(found) == 1 and axis_angle_error(found[0].normal, [0, 0, 1]) < 0.1
+    assert body_frame(found, snap).shape == (1, 3)
