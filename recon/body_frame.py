@@ -27,7 +27,8 @@ class AxisSnap:
     snap_deg: float = 2.0  # an axis within this of a frame direction is taken to be it (0: never)
     face_share: float = 0.03  # a face holds at least this share of the body's (thinned) points
     max_faces: int = 8  # faces looked for, largest first
-    square_deg: float = 10.0  # a face whose normal lies within this of a frame direction counts towards it
+    square_deg: float = 10.0  # a face whose normal lies within this of a frame direction counts towards it ...
+    agree_deg: float = 1.0  # ... and is dropped if, once the frame is fitted, it lies further than this off it
     tries: int = 300  # RANSAC samples per face
     seed: int = 0  # RANSAC's random stream (the frame is the same on every run)
 
@@ -141,17 +142,38 @@ def refit(X: np.ndarray, n: np.ndarray, c: np.ndarray, floor: float, iterations:
 
 
 def body_frame(found: list[Face], snap: AxisSnap) -> np.ndarray:
-    """(K,3) unit directions of the body's square frame from its ``found`` faces: K = 3 (the most
-    informative face's normal, the most informative one square to it, and their cross product,
-    fitted together to every face within ``square_deg`` of one of them), 1 (no face square to the
-    first: its direction alone) or 0 (no faces)."""
-    if not found:
-        return np.zeros((0, 3))
-    order = sorted(found, key=lambda f: -f.weight)
-    d1 = order[0].normal
-    square = [f for f in order[1:] if abs(f.normal @ d1) < np.sin(np.radians(snap.square_deg))]
+    """(K,3) unit directions of the body's square frame from its ``found`` faces.
+
+    The frame is fitted to the faces (:func:`_square_fit`); a face more than ``agree_deg`` off its
+    direction is dropped (the worst first) and the frame fitted again, until every face left agrees.
+    K = 3 where faces on two square directions agree with it; 1 where they all lie on one
+    direction (a body seen only from above: its turn about that direction is unknown); 0 for none.
+    """
+    faces = sorted(found, key=lambda f: -f.weight)
+    frame = np.zeros((0, 3))
+    while faces:
+        frame = _square_fit(faces, snap)
+        cos = np.abs(np.array([f.normal for f in faces]) @ frame.T)  # (F,K)
+        nearest, off = cos.argmax(1), np.degrees(np.arccos(np.clip(cos.max(1), -1.0, 1.0)))
+        square = off <= snap.square_deg  # faces slanted to every direction do not count
+        worst = int(np.argmax(np.where(square, off, -1.0)))
+        if not square[worst] or off[worst] <= snap.agree_deg:
+            if len(frame) == 3 and len(set(nearest[square].tolist())) < 2:
+                frame = frame[nearest[square][:1]]
+            return frame
+        faces.pop(worst)
+    return frame
+
+
+def _square_fit(faces: list[Face], snap: AxisSnap) -> np.ndarray:
+    """(3,3) or (1,3): the first face's normal, the first face square to it (within ``square_deg``)
+    and their cross product, fitted to every face within ``square_deg`` of one of them, each
+    weighed by its information; or, with no face square to the first, the weighted mean of the
+    normals along it."""
+    d1 = faces[0].normal
+    square = [f for f in faces[1:] if abs(f.normal @ d1) < np.sin(np.radians(snap.square_deg))]
     if not square:
-        near = [f for f in order if abs(f.normal @ d1) > np.cos(np.radians(snap.square_deg))]
+        near = [f for f in faces if abs(f.normal @ d1) > np.cos(np.radians(snap.square_deg))]
         mean = sum(f.weight * np.sign(f.normal @ d1) * f.normal for f in near)
         return (mean / np.linalg.norm(mean))[None]
     d2 = square[0].normal - (square[0].normal @ d1) * d1
@@ -159,7 +181,7 @@ def body_frame(found: list[Face], snap: AxisSnap) -> np.ndarray:
     frame = np.stack([d1, d2, np.cross(d1, d2)])
     for _ in range(3):
         seen, basis, weights = [], [], []
-        for f in order:
+        for f in faces:
             cos = frame @ f.normal
             k = int(np.argmax(np.abs(cos)))
             if abs(cos[k]) >= np.cos(np.radians(snap.square_deg)):

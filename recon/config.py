@@ -41,7 +41,8 @@ class ReconConfig:
     axis_snap_deg: float = 2.0  # 0: never
     axis_face_share: float = 0.03  # a face holds at least this share of the body's thinned depth points
     axis_max_faces: int = 8
-    axis_square_deg: float = 10.0  # a face within this of a frame direction counts towards it
+    axis_square_deg: float = 10.0  # a face within this of a frame direction counts towards it ...
+    axis_face_agree_deg: float = 1.0  # ... unless, with the frame fitted, it lies further than this off it
     axis_ransac_tries: int = 300
     # When motions fit a part's geometry alike (a symmetric slab's turn and its mirror), what decides:
     # recon.motion_init.TieBreak (matches, free space along the path, the hinge's attachment, colours).
@@ -262,7 +263,7 @@ class ReconConfig:
         from recon.body_frame import AxisSnap
 
         return AxisSnap(self.axis_snap_deg, self.axis_face_share, self.axis_max_faces, self.axis_square_deg,
-                        self.axis_ransac_tries)
+                        self.axis_face_agree_deg, self.axis_ransac_tries)
 
     def to_json(self) -> dict:
         return asdict(self)

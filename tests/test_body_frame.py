@@ -3,7 +3,7 @@
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from recon.body_frame import AxisSnap, body_frame, faces, nearest_direction
+from recon.body_frame import AxisSnap, Face, body_frame, faces, nearest_direction
 from recon.metrics import axis_angle_error
 from recon.motion_init import IcpClouds
 from recon.refine import register_part
@@ -150,3 +150,20 @@ def test_the_side_of_a_cylinder_gives_no_face_but_its_flat_end_does():
     found = faces(P, 0.003, snap)
     assert len(found) == 1 and axis_angle_error(found[0].normal, [0, 0, 1]) < 0.1
     assert body_frame(found, snap).shape == (1, 3)
+
+
+def test_a_face_that_disagrees_with_the_frame_is_dropped_and_a_frame_it_alone_turned_is_not_kept():
+    """A table seen from above: its top and shelf face up; one more face (the fronts of two legs,
+    which RANSAC joined) stands 3 deg off square. Fitted with it, the frame's turn about the vertical
+    would be that face's say alone; dropped, the frame is the vertical only. With a true side face
+    too, the frame is the square one and the bad face leaves it."""
+    up = Face(np.array([0.0, 0.0, 1.0]), 2e7, 16000)
+    shelf = Face(_tilted(0.1), 4e6, 3400)
+    legs = Face(Rotation.from_rotvec([np.radians(3.0), 0, 0]).apply([0.0, 1.0, 0.0]), 4e5, 1500)
+    snap = AxisSnap()
+    frame = body_frame([up, shelf, legs], snap)
+    assert frame.shape == (1, 3) and axis_angle_error(frame[0], [0, 0, 1]) < 0.1
+    side = Face(Rotation.from_rotvec([0, 0, np.radians(0.05)]).apply([1.0, 0.0, 0.0]), 3e6, 3000)
+    frame = body_frame([up, shelf, legs, side], snap)
+    assert frame.shape == (3, 3)
+    assert nearest_direction(np.array([0, 1.0, 0]), frame)[1] < 0.1
