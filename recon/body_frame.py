@@ -18,6 +18,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from recon.pose_pairs import robust_scale, tukey_weights
+from twin.geometry import perpendiculars
 
 
 @dataclass(frozen=True)
@@ -86,9 +87,7 @@ def bow(X: np.ndarray, n: np.ndarray, c: np.ndarray, tol: float) -> float:
     from it: the range (2nd to 98th percentile) over them of the quadratic part of a quadric fitted
     to their offsets within ``tol`` (m) of the plane. About 0 for a flat face however noisy; a
     strip of a cylinder's side bows by about the strip's depth."""
-    u = np.cross(n, np.eye(3)[int(np.argmin(np.abs(n)))])
-    u /= np.linalg.norm(u)
-    v = np.cross(n, u)
+    u, v = perpendiculars(n)
     r = (X - c) @ n
     X, r = X[np.abs(r) < tol], r[np.abs(r) < tol]
     if len(X) < 10:

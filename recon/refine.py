@@ -25,7 +25,7 @@ from recon.gaussians import ArticulatedGaussians, rotmat_to_quat
 from recon.correspondence import Matches
 from recon.motion_init import FreeSpace, IcpClouds, TieBreak, half_turns, pick_motion, translation_fit, turn_deg
 from recon.poses import mean_correction, normal_equations, twist
-from twin.geometry import geodesic_angle, make_transform, screw_from_motion
+from twin.geometry import geodesic_angle, make_transform, perpendiculars, screw_from_motion
 from recon.rasterizer import rasterize
 
 
@@ -199,7 +199,7 @@ def register_part(src: np.ndarray, dst: np.ndarray, T0: np.ndarray, prismatic: b
         if slide:
             accepted.append(f"onto a hinge: a slide of {slide * 1000:.1f} mm along the axis taken out "
                             f"(the motion turned by {np.degrees(geodesic_angle(T2[:3, :3], T1[:3, :3])):.2f} deg)")
-    if frame is not None and snap_deg > 0:
+    if frame is not None and snap_deg > 0 and (prismatic or screw_from_motion(T2)[2] >= 1e-3):  # a turn has an axis
         axis, off = nearest_direction(joint_direction(T2, prismatic), frame)
         T3 = constrained_motion(T1, *last, along_constraint(axis, prismatic, hinge)) if off <= snap_deg else None
         if T3 is not None:
@@ -267,9 +267,7 @@ def along_constraint(axis: np.ndarray, prismatic: bool, hinge: bool):
     """The constraint (:func:`constrained_motion`) of a joint along the unit ``axis`` (3,): a slide
     along it (no turn, nothing across it), or a turn about a line along it (with ``hinge``, and no
     slide along that line)."""
-    u = np.cross(axis, np.eye(3)[int(np.argmin(np.abs(axis)))])
-    u /= np.linalg.norm(u)
-    v = np.cross(axis, u)
+    u, v = perpendiculars(axis)
     if prismatic:
         return lambda M: np.concatenate([Rotation.from_matrix(M[:3, :3]).as_rotvec(), [M[:3, 3] @ u, M[:3, 3] @ v]])
 

@@ -16,6 +16,15 @@ def rotation_about_axis(axis: np.ndarray, angle: float) -> np.ndarray:
     return Rotation.from_rotvec(axis / np.linalg.norm(axis) * float(angle)).as_matrix()
 
 
+def perpendiculars(axis: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Two (3,) unit vectors square to the (3,) ``axis`` and to each other (``axis``, u, v right-handed
+    for a unit ``axis``)."""
+    axis = np.asarray(axis, dtype=np.float64)
+    u = np.cross(axis, np.eye(3)[int(np.argmin(np.abs(axis)))])
+    u /= np.linalg.norm(u)
+    return u, np.cross(axis / np.linalg.norm(axis), u)
+
+
 def make_transform(R: np.ndarray | None = None, t: np.ndarray | None = None) -> np.ndarray:
     """(4,4) from a (3,3) rotation and a (3,) translation (either may be omitted)."""
     T = np.eye(4)

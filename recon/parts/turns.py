@@ -17,6 +17,7 @@ from scipy.spatial.transform import Rotation
 from recon.motion_init import PartMotion, hinge_axis, hinge_fit, icp, translation_fit
 from recon.parts.evidence import Scene, as_matrix
 from twin.capture import STATES
+from twin.geometry import perpendiculars
 
 
 def hinged(m: PartMotion, max_pitch: float, slide_deg: float) -> PartMotion:
@@ -102,9 +103,7 @@ def polish_turn(scene: Scene, m: PartMotion, sel: dict[str, np.ndarray]) -> Part
     pts = {s: scene.clouds[s][idx[s][:: step[s]]] for s in STATES}
     nrm = {s: scene.facing[s][idx[s][:: step[s]]] for s in STATES}
     p0, u = hinge_axis(m.R, m.T)
-    e1 = np.cross(u, np.eye(3)[int(np.argmin(np.abs(u)))])
-    e1 /= np.linalg.norm(e1)
-    e2 = np.cross(u, e1)
+    e1, e2 = perpendiculars(u)
     rv0 = Rotation.from_matrix(m.R).as_rotvec()
 
     def motion(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
