@@ -118,6 +118,8 @@ def run(category: str, parts: int, seed: int, nuisance: str, refine: bool, label
         rec = pipeline.run_reconstruction(cap, part_labels, cfg, seed=seed)
         res = evaluate(rec.twin, cap_dir)
         row.update({"metrics": res["mean"], "types_correct": res["types_correct"],
+                    "joints": [{k: j[k] for k in ("gt_type", "pred_type", "axis_ang", "axis_pos", "part_motion")}
+                               for j in res["joints"]],
                     "parts_found": len(rec.twin.parts),
                     "pose_error": pose_error(rec.log.get("pose_refinement"), cap, exact, truth),
                     "given_pose_error": pose_error(None, load_capture(cap_dir, splits=("train",)), exact, truth),
@@ -129,17 +131,25 @@ def run(category: str, parts: int, seed: int, nuisance: str, refine: bool, label
     return row
 
 
+def worst(joints: list[dict]) -> str:
+    """The largest Axis Ang (deg) and Axis Pos (mm, revolute joints) over an object's matched joints."""
+    ang = [j["axis_ang"] for j in joints if j["axis_ang"] is not None]
+    pos = [j["axis_pos"] for j in joints if j["axis_pos"] is not None and j["gt_type"] == "revolute"]
+    return f"{max(ang):.3f} / {100 * max(pos, default=0.0):.1f}" if ang else "--"
+
+
 def table(rows: list[dict]) -> str:
-    lines = ["| object | nuisance | labels | refinement | Axis Ang (deg) | Axis Pos (mm) | types right | CD-m | "
-             "pose error left, start / end (deg, mm) | s |", "|---|---|---|---|---|---|---|---|---|---|"]
+    lines = ["| object | nuisance | labels | refinement | Axis Ang (deg) | Axis Pos (mm) | worst joint (deg / mm) | "
+             "types right | CD-m | pose error left, start / end (deg, mm) | s |", "|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         if "error" in r:
             lines.append(f"| {r['object']} | {r['nuisance']} | {r['labels']} | {'yes' if r['refinement'] else 'no'} | "
-                         f"refused: {r['error']} | | | | | {r['seconds']:.0f} |")
+                         f"refused: {r['error']} | | | | | | {r['seconds']:.0f} |")
             continue
         m, pe = r["metrics"], r["pose_error"]
         lines.append(f"| {r['object']} | {r['nuisance']} | {r['labels']} | {'yes' if r['refinement'] else 'no'} | "
-                     f"{m['axis_ang']:.3f} | {100 * m['axis_pos']:.1f} | {'yes' if r['types_correct'] else 'no'} | "
+                     f"{m['axis_ang']:.3f} | {100 * m['axis_pos']:.1f} | {worst(r.get('joints', []))} | "
+                     f"{'yes' if r['types_correct'] else 'no'} | "
                      f"{m['cd_m']:.2f} | {pe['start'][0]:.2f}, {pe['start'][1]:.1f} / {pe['end'][0]:.2f}, {pe['end'][1]:.1f} | "
                      f"{r['seconds']:.0f} |")
     return "\n".join(lines)

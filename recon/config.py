@@ -29,6 +29,7 @@ class ReconConfig:
     # is pulled onto whatever lies nearest in the other and biases the motion), and forwards and
     # backwards (each state's points onto the other's surface), averaged: recon/refine.py.
     refine_covisible: bool = True
+    refine_covisible_min: float = 0.5  # under a start leaving less than this share covisible, every point is registered first
     refine_symmetric: bool = True
     # A turning part's registered motion is then moved, within what the depth leaves open, onto a
     # motion a hinge makes (a turn with no slide along its axis): a round door's turn about its own

@@ -51,16 +51,17 @@ def refine_motions(model: ArticulatedGaussians, views: dict[str, list[TrainView]
                    extent: float, matches: Matches | None = None, tie: TieBreak | None = None,
                    space: FreeSpace | None = None, labels: dict[str, list[np.ndarray]] | None = None,
                    covisible_only: bool = True, symmetric: bool = True, hinge: bool = True,
-                   snap: AxisSnap | None = None) -> list[str]:
+                   snap: AxisSnap | None = None, min_covisible: float = 0.5) -> list[str]:
     """Refine every movable part's motion in place; returns what was done, for the log.
 
     ``matches``: the lifted matches canonical -> other (all of them, not only those that agree with
     the initial motions); with ``tie``, a turning part whose mirror motion the evidence prefers
     (with ``space``, where the capture saw empty space) takes it (:func:`_mirror_check`).
     ``labels``: the views' rendered part labels (:func:`rendered_labels`), rendered here when not given.
-    ``covisible_only``, ``symmetric``, ``hinge``: as :func:`register_part` (``ReconConfig.refine_covisible``
-    / ``refine_symmetric`` / ``refine_hinge``). ``snap``: axes near the static body's square frame
-    (from both states' static depth, :mod:`recon.body_frame`) are moved onto it; None: never.
+    ``covisible_only``, ``symmetric``, ``hinge``, ``min_covisible``: as :func:`register_part`
+    (``ReconConfig.refine_covisible`` / ``refine_symmetric`` / ``refine_hinge`` / ``refine_covisible_min``).
+    ``snap``: axes near the static body's square frame (from both states' static depth,
+    :mod:`recon.body_frame`) are moved onto it; None: never.
     """
     notes = []
     labels = labels if labels is not None else rendered_labels(model, views, canonical)
@@ -98,7 +99,8 @@ def refine_motions(model: ArticulatedGaussians, views: dict[str, list[TrainView]
             return (covisible(src, T, views[other], labels[other], k, tol),
                     covisible(dst, np.linalg.inv(T), views[canonical], labels[canonical], k, tol))
         T1, accepted = register_part(src, dst, T0, bool(model.prismatic[k]), voxel,
-                                     seen if covisible_only else None, symmetric, hinge=hinge, frame=frame,
+                                     seen if covisible_only else None, symmetric, min_covisible=min_covisible,
+                                     hinge=hinge, frame=frame,
                                      snap_deg=snap.snap_deg if snap is not None else 0.0)
         if accepted:
             with torch.no_grad():
@@ -142,7 +144,7 @@ def midpoint(A: np.ndarray, B: np.ndarray, centre: np.ndarray) -> np.ndarray:
 
 
 def register_part(src: np.ndarray, dst: np.ndarray, T0: np.ndarray, prismatic: bool, voxel: float,
-                  seen=None, symmetric: bool = True, min_points: int = 50,
+                  seen=None, symmetric: bool = True, min_points: int = 50, min_covisible: float = 0.5,
                   hinge: bool = True, frame: np.ndarray | None = None, snap_deg: float = 0.0) -> tuple[np.ndarray, list[str]]:
     """A part's (4,4) motion from its (N,3) canonical points ``src`` to its (M,3) other-state points
     ``dst`` (m), by ICP from ``T0`` -- rigid, or for a ``prismatic`` part a pure translation -- coarse
@@ -168,10 +170,19 @@ def register_part(src: np.ndarray, dst: np.ndarray, T0: np.ndarray, prismatic: b
     # Coarse to fine: the coarse pass pulls the motion into the fine pass's capture range; the
     # fine pass sets the accuracy (at extent/200 a drawer's direction stays ~0.7 deg off,
     # at extent/400 ~0.03 deg on 128 px captures).
-    for vx in (voxel, voxel / 2):
+    passes, first, last = [(voxel, True), (voxel / 2, True)], [], None
+    if seen is not None:
+        ka, kb = seen(T0, 2 * voxel)
+        if min(ka.mean(), kb.mean()) < min_covisible:
+            # the start is too far off for what the other state saw of the part to be told: every
+            # point is registered first, and what is covisible is judged under that motion
+            passes = [(voxel, False), (voxel / 2, False)] + passes
+            first = [f"{100 * ka.mean():.0f} / {100 * kb.mean():.0f} % of the points covisible from the start: "
+                     f"all of them registered first"]
+    for vx, covis in passes:
         md = 2 * vx
         a, b, note = src, dst, ""
-        if seen is not None:
+        if seen is not None and covis:
             ka, kb = seen(T1, md)
             if ka.sum() >= min_points and kb.sum() >= min_points:
                 a, b = src[ka], dst[kb]
@@ -191,8 +202,9 @@ def register_part(src: np.ndarray, dst: np.ndarray, T0: np.ndarray, prismatic: b
             T1, last = Tn, (pair, md)
             accepted.append(f"voxel {vx * 1000:.1f} mm: fitness {fit0:.3f} -> {fit:.3f}, "
                             f"RMSE {rmse0 * 1000:.2f} -> {rmse * 1000:.2f} mm{note}")
-    if not accepted:
+    if last is None:
         return T1, accepted
+    accepted = first + accepted
     T2 = T1
     if hinge and not prismatic:
         T2, slide = hinge_motion(T1, *last)

@@ -85,9 +85,43 @@ def test_only_the_surface_both_states_saw_is_registered():
                                    for x in notes)
     # too few points kept: the pass registers the whole clouds instead
     few = (np.arange(len(src)) < 10, np.arange(len(dst)) < 10)
-    whole, notes = register_part(src, dst, start, False, 0.01, lambda T, tol: few, symmetric=False, hinge=False)
+    whole, notes = register_part(src, dst, start, False, 0.01, lambda T, tol: few, symmetric=False, hinge=False,
+                                 min_covisible=0.0)
     assert np.allclose(whole, register_part(src, dst, start, False, 0.01, None, symmetric=False, hinge=False)[0], atol=1e-9)
     assert not any("covisible" in x for x in notes)
+
+
+def test_a_start_too_far_off_to_tell_what_is_covisible_registers_every_point_first():
+    """A flap turned 40 deg about its own centre line, the start turned about a line 3 cm off: under
+    it, 2 % of the points land on the other state's surface. Registering those alone leaves the axis
+    centimetres off; every point registered first, the covisible passes then start close."""
+    from scipy.spatial import cKDTree
+
+    rng = np.random.default_rng(9)
+    front, edge, top, back = _slab(rng)
+    src = np.vstack([front, edge, top, back]) - [0.2, 0.0, 0.3]  # centred on its own centre line (z)
+    truth = _turn(40.0)
+    dst = _moved(src, truth)
+    start = np.eye(4)
+    start[:3, :3] = truth[:3, :3]
+    start[:3, 3] = [0.03, 0.0, 0.0] - truth[:3, :3] @ [0.03, 0.0, 0.0]  # about the line x = 3 cm
+
+    def seen(T, tol):  # points within tol of the other cloud under T
+        fwd = cKDTree(dst).query(_moved(src, T))[0] < tol
+        back = cKDTree(src).query(_moved(dst, np.linalg.inv(T)))[0] < tol
+        return fwd, back
+
+    assert seen(start, 0.01)[0].mean() < 0.5
+
+    def axis_pos(T):
+        d, o, _, _ = screw_from_motion(T)
+        return np.linalg.norm(np.cross(o, d)[:2]) if abs(d[2]) > 0.99 else np.inf  # the true axis is the z axis
+
+    T, notes = register_part(src, dst, start, False, 0.005, seen, hinge=False)
+    assert "all of them registered first" in notes[0]
+    assert axis_pos(T) < 0.001 and axis_angle_error(screw_from_motion(T)[0], [0, 0, 1]) < 0.1
+    stuck, _ = register_part(src, dst, start, False, 0.005, seen, hinge=False, min_covisible=0.0)
+    assert axis_pos(stuck) > 0.005
 
 
 def test_the_midpoint_of_two_motions_is_half_the_step_between_them_about_the_part():
