@@ -45,38 +45,44 @@ class Face:
 
 
 def thin(points: np.ndarray, voxel: float) -> np.ndarray:
-    """(M,3) one point per occupied ``voxel`` (m) cell of the (N,3) ``points``, in their order."""
+    """(M,) indices of one point per occupied ``voxel`` (m) cell of the (N,3) ``points``, in their order."""
     if len(points) == 0:
-        return points.reshape(0, 3)
+        return np.zeros(0, int)
     _, first = np.unique(np.floor(points / voxel).astype(np.int64), axis=0, return_index=True)
-    return points[np.sort(first)]
+    return np.sort(first)
 
 
-def faces(points: np.ndarray, voxel: float, snap: AxisSnap) -> list[Face]:
-    """The flat faces of the body's (N,3) depth points (m), largest first.
+def faces(points: np.ndarray, eyes: np.ndarray, voxel: float, snap: AxisSnap) -> list[Face]:
+    """The flat faces of the body's (N,3) depth points (m), each seen from the camera centre in
+    ``eyes`` (N,3) (m), largest first.
 
     The points are thinned to one per ``voxel`` cell (so a face's share is its area's, not how
     often it was seen); each face is the RANSAC plane with most points within 2 ``voxel`` of it,
-    refitted by Tukey-weighted least squares (:func:`refit`), and its points leave the search. A
-    plane whose points bow by more than ``voxel`` across it (:func:`bow`: a strip of a round
-    surface, which any direction of a cylinder's side would give) is not a face.
+    of those the ones seen from its busier side (a thin wall's two faces lie within that band, one
+    seen from outside, the other from inside; fitted together, where each was seen tilts the
+    plane), refitted by Tukey-weighted least squares (:func:`refit`); they leave the search. A plane
+    whose points bow by more than ``voxel`` across it (:func:`bow`: a strip of a round surface,
+    which any direction of a cylinder's side would give) is not a face.
     """
-    P = thin(np.asarray(points, float), voxel)
+    keep = thin(np.asarray(points, float), voxel)
+    P, E = np.asarray(points, float)[keep], np.asarray(eyes, float)[keep]
     rng = np.random.default_rng(snap.seed)
     need = max(10, snap.face_share * len(P))
     tol = 2 * voxel
     left = np.ones(len(P), bool)
     out = []
     for _ in range(snap.max_faces):
-        Q = P[left]
+        Q, QE = P[left], E[left]
         if len(Q) < need:
             break
         n, c = _ransac(Q, tol, snap.tries, rng)
+        front = np.sum((QE - Q) * n, 1) > 0
         near = np.abs((Q - c) @ n) < tol
+        near &= front if (near & front).sum() >= (near & ~front).sum() else ~front
         if near.sum() < need:
             break
         n, c, weight = refit(Q[near], n, c, voxel / 4)
-        left[np.flatnonzero(left)[np.abs((Q - c) @ n) < tol]] = False
+        left[np.flatnonzero(left)[near & (np.abs((Q - c) @ n) < tol)]] = False
         if bow(Q[near], n, c, tol) <= voxel:
             out.append(Face(n, weight, int(near.sum())))
     return out

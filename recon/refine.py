@@ -70,9 +70,12 @@ def refine_motions(model: ArticulatedGaussians, views: dict[str, list[TrainView]
     voxel = max(extent / 200.0, 0.003)
     frame = None
     if snap is not None and snap.snap_deg > 0:
-        body = [backproject(v, torch.as_tensor(lab == model.static))[0]
-                for s in (canonical, other) for v, lab in zip(views[s], labels[s])]
-        found = faces(np.vstack([np.zeros((0, 3))] + body), voxel, snap)
+        body, eyes = [np.zeros((0, 3))], [np.zeros((0, 3))]
+        for s in (canonical, other):
+            for v, lab in zip(views[s], labels[s]):
+                body.append(backproject(v, torch.as_tensor(lab == model.static))[0])
+                eyes.append(np.broadcast_to(v.camera.c2w[:3, 3], body[-1].shape))
+        found = faces(np.vstack(body), np.vstack(eyes), voxel, snap)
         frame = body_frame(found, snap)
         notes.append(f"the body's square frame: {len(frame)} directions from {len(found)} flat faces")
     for k in range(model.n_parts):

@@ -10,50 +10,72 @@ from recon.refine import register_part
 from twin.geometry import screw_from_motion
 
 
-def _box_faces(rng, lo, hi, per_m2: float) -> list[np.ndarray]:
-    """Points on the six faces of the box between corners ``lo`` and ``hi``, ``per_m2`` per square metre."""
+def _box_faces(rng, lo, hi, per_m2: float, inward: bool = False) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Points on the six faces of the box between corners ``lo`` and ``hi``, ``per_m2`` per square
+    metre, each face with the camera centres it was seen from (1 m off it, outside the box, or inside
+    with ``inward``)."""
     lo, hi = np.asarray(lo, float), np.asarray(hi, float)
     out = []
     for axis in range(3):
-        for side in (lo, hi):
+        for side, sign in ((lo, -1.0), (hi, 1.0)):
             a, b = [i for i in range(3) if i != axis]
             n = int(per_m2 * (hi[a] - lo[a]) * (hi[b] - lo[b]))
             P = rng.uniform(lo, hi, (n, 3))
             P[:, axis] = side[axis]
-            out.append(P)
+            eyes = P.copy()
+            eyes[:, axis] += -sign if inward else sign
+            out.append((P, eyes))
     return out
 
 
-def _hollow_body(rng, R: np.ndarray, noise: float = 0.001) -> np.ndarray:
+def _hollow_body(rng, R: np.ndarray, noise: float = 0.001) -> tuple[np.ndarray, np.ndarray]:
     """A 60 x 40 x 80 cm cabinet body with 2 cm walls, open at the front (y = 0), turned by ``R``:
     its outer faces but the front, its inner faces, the front edges of its walls, a trim 8 mm proud
     along the front of its top, with depth-like noise (``noise`` m) and 2 % flying pixels strewn in
-    front of it. The trim lies within a face's search band and tilts a plain least-squares fit."""
+    front of it; and the camera centres (N,3) each point was seen from. The trim lies within a
+    face's search band and tilts a plain least-squares fit."""
     outer = _box_faces(rng, [0, 0, 0], [0.6, 0.4, 0.8], 20000)
-    inner = _box_faces(rng, [0.02, 0.0, 0.02], [0.58, 0.38, 0.78], 20000)
-    keep = [outer[0], outer[1], outer[3], outer[4], outer[5], inner[0], inner[1], inner[3], inner[4], inner[5]]
+    inner = _box_faces(rng, [0.02, 0.0, 0.02], [0.58, 0.38, 0.78], 20000, inward=True)
+    keep = [outer[i] for i in (0, 1, 3, 4, 5)] + [inner[i] for i in (0, 1, 3, 4, 5)]
     rim = rng.uniform([0, 0, 0], [0.6, 0, 0.8], (4000, 3))
     rim = rim[(rim[:, 0] < 0.02) | (rim[:, 0] > 0.58) | (rim[:, 2] < 0.02) | (rim[:, 2] > 0.78)]
     trim = rng.uniform([0, 0, 0.808], [0.6, 0.04, 0.808], (1000, 3))
-    P = np.vstack(keep + [rim, trim])
-    P += rng.normal(0, noise, P.shape)
-    flying = rng.uniform([0, -0.1, 0], [0.6, 0, 0.8], (len(P) // 50, 3))
-    return np.vstack([P, flying]) @ R.T
+    flying = rng.uniform([0, -0.1, 0], [0.6, 0, 0.8], (len(rim) * 5, 3))
+    keep += [(rim, rim - [0, 1, 0]), (trim, trim + [0, 0, 1]), (flying, flying - [0, 1, 0])]
+    P = np.vstack([p for p, _ in keep])
+    P[:-len(flying)] += rng.normal(0, noise, (len(P) - len(flying), 3))
+    return P @ R.T, np.vstack([e for _, e in keep]) @ R.T
 
 
 def test_the_frame_of_a_turned_hollow_cabinet_is_found_to_a_tenth_of_a_degree():
     rng = np.random.default_rng(3)
     R = Rotation.from_euler("zyx", [28.7, 3.0, -2.0], degrees=True).as_matrix()
-    P = _hollow_body(rng, R)
+    P, eyes = _hollow_body(rng, R)
     snap = AxisSnap()
-    found = faces(P, 0.005, snap)
+    found = faces(P, eyes, 0.005, snap)
     frame = body_frame(found, snap)
     assert frame.shape == (3, 3)
     for k in range(3):  # each of the body's true axes has a frame direction within 0.1 deg
         _, off = nearest_direction(R[:, k], frame)
         assert off < 0.1
     # the same points give the same frame (RANSAC's stream is seeded)
-    assert np.array_equal(frame, body_frame(faces(P, 0.005, snap), snap))
+    assert np.array_equal(frame, body_frame(faces(P, eyes, 0.005, snap), snap))
+
+
+def test_a_thin_walls_two_faces_are_told_apart_by_the_side_they_were_seen_from():
+    """A wall 6 mm thick: its outer face seen whole from outside, its inner face only its upper half
+    (from above, over the rim). Both lie within the search band; fitted together, the plane tilts
+    towards the inner face at the top. Each face is the points seen from one side."""
+    rng = np.random.default_rng(5)
+    outer = rng.uniform([0, 0, 0], [0.4, 0, 0.3], (12000, 3))
+    inner = rng.uniform([0, 0.006, 0.15], [0.4, 0.006, 0.3], (6000, 3))
+    P = np.vstack([outer, inner]) + rng.normal(0, 0.001, (18000, 3))
+    eyes = np.vstack([outer - [0, 1, 0], inner + [0, 1, 0]])
+    snap = AxisSnap()
+    found = faces(P, eyes, 0.005, snap)
+    assert len(found) == 2 and all(axis_angle_error(f.normal, [0, 1, 0]) < 0.1 for f in found)
+    mixed = faces(P, P - [0, 1, 0], 0.005, snap)  # every point as if seen from outside
+    assert axis_angle_error(mixed[0].normal, [0, 1, 0]) > 0.3
 
 
 def test_a_body_with_one_flat_face_has_one_direction_and_no_points_none():
@@ -61,9 +83,9 @@ def test_a_body_with_one_flat_face_has_one_direction_and_no_points_none():
     wall = rng.uniform([0, 0, 0], [1, 0, 1], (20000, 3))
     wall[:, 1] += rng.normal(0, 0.001, len(wall))
     snap = AxisSnap()
-    frame = body_frame(faces(wall, 0.005, snap), snap)
+    frame = body_frame(faces(wall, wall - [0, 1, 0], 0.005, snap), snap)
     assert frame.shape == (1, 3) and axis_angle_error(frame[0], [0, 1, 0]) < 0.05
-    assert body_frame(faces(np.zeros((0, 3)), 0.005, snap), snap).shape == (0, 3)
+    assert body_frame(faces(np.zeros((0, 3)), np.zeros((0, 3)), 0.005, snap), snap).shape == (0, 3)
     assert nearest_direction(np.array([0, 0, 1.0]), np.zeros((0, 3))) == (None, float("inf"))
 
 
@@ -146,8 +168,9 @@ def test_the_side_of_a_cylinder_gives_no_face_but_its_flat_end_does():
     r, b = 0.15 * np.sqrt(rng.uniform(0, 1, 8000)), rng.uniform(0, 2 * np.pi, 8000)
     end = np.stack([r * np.cos(b), r * np.sin(b), np.zeros(8000)], 1)
     P = np.vstack([side, end]) + rng.normal(0, 0.001, (38000, 3))
+    eyes = np.vstack([side * [10, 10, 1], end - [0, 0, 1]])  # seen from outside
     snap = AxisSnap()
-    found = faces(P, 0.003, snap)
+    found = faces(P, eyes, 0.003, snap)
     assert len(found) == 1 and axis_angle_error(found[0].normal, [0, 0, 1]) < 0.1
     assert body_frame(found, snap).shape == (1, 3)
 
