@@ -164,9 +164,9 @@ def register_part(src: np.ndarray, dst: np.ndarray, T0: np.ndarray, prismatic: b
     ``hinge``: a turning part's result is then moved onto a hinge's motion (:func:`hinge_motion`,
     in the last kept pass's cost).
     ``frame`` (K,3): the body's square directions (:func:`recon.body_frame.body_frame`); a joint
-    direction within ``snap_deg`` (deg) of one of them is then moved onto it, in the same cost
-    (:func:`along_constraint`): the body's faces know their directions better than the part's
-    registration knows its axis.
+    direction (after the hinge step, or else ICP's) within ``snap_deg`` (deg) of one of them is
+    then moved onto it, in the same cost (:func:`along_constraint`): the body's faces know their
+    directions better than the part's registration knows its axis.
     """
     T1, accepted = T0, []
     centre = src.mean(0)
@@ -214,9 +214,13 @@ def register_part(src: np.ndarray, dst: np.ndarray, T0: np.ndarray, prismatic: b
         if slide:
             accepted.append(f"onto a hinge: a slide of {slide * 1000:.1f} mm along the axis taken out "
                             f"(the motion turned by {np.degrees(geodesic_angle(T2[:3, :3], T1[:3, :3])):.2f} deg)")
-    if frame is not None and snap_deg > 0 and (prismatic or screw_from_motion(T2)[2] >= 1e-3):  # a turn has an axis
-        axis, off = nearest_direction(joint_direction(T2, prismatic), frame)
-        T3 = constrained_motion(T1, *last, along_constraint(axis, prismatic, hinge)) if off <= snap_deg else None
+    if frame is not None and snap_deg > 0:
+        # the frame direction nearest the hinge's motion or, failing that, ICP's (the hinge's
+        # turn that takes a slide out can tilt the axis further off)
+        near = [nearest_direction(joint_direction(M, prismatic), frame) for M in (T2, T1)
+                if prismatic or screw_from_motion(M)[2] >= 1e-3]  # a turn too small has no axis
+        axis, off = next(((a, o) for a, o in near if o <= snap_deg), (None, np.inf))
+        T3 = constrained_motion(T1, *last, along_constraint(axis, prismatic, hinge)) if axis is not None else None
         if T3 is not None:
             T2 = T3
             accepted.append(f"axis onto the body's square direction {off:.2f} deg away")

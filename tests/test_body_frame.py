@@ -190,3 +190,18 @@ def test_a_face_that_disagrees_with_the_frame_is_dropped_and_a_frame_it_alone_tu
     frame = body_frame([up, shelf, legs, side], snap)
     assert frame.shape == (3, 3)
     assert nearest_direction(np.array([0, 1.0, 0]), frame)[1] < 0.1
+
+
+def test_where_the_hinge_step_tilts_the_axis_past_the_snap_icps_own_axis_decides():
+    """ICP ends on a screw about the vertical with 4 mm of slide; the hinge step takes the slide out
+    by turning (the cheaper way here), tilting the axis 1.2 deg. With a snap of 1 deg, the frame
+    direction is still the vertical ICP's own axis lies on, and the motion is moved onto it."""
+    rng = np.random.default_rng(4)
+    src = _slab(rng)
+    screw = _turn(30.0, [0, 0, 1])
+    screw[2, 3] = 0.004
+    dst = _moved(src, screw)
+    T, notes = register_part(src, dst, screw, False, 0.005, None, frame=np.eye(3), snap_deg=1.0)
+    d, _, _, slide = screw_from_motion(T)
+    assert any("onto a hinge" in x for x in notes) and "square direction 0.00 deg away" in notes[-1]
+    assert axis_angle_error(d, [0, 0, 1]) < 1e-4 and abs(slide) < 1e-6
