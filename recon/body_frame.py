@@ -64,8 +64,9 @@ def faces(points: np.ndarray, eyes: np.ndarray, voxel: float, snap: AxisSnap) ->
     whose points bow by more than ``voxel`` across it (:func:`bow`: a strip of a round surface,
     which any direction of a cylinder's side would give) is not a face.
     """
-    keep = thin(np.asarray(points, float), voxel)
-    P, E = np.asarray(points, float)[keep], np.asarray(eyes, float)[keep]
+    points = np.asarray(points, float)
+    keep = thin(points, voxel)
+    P, E = points[keep], np.asarray(eyes, float)[keep]
     rng = np.random.default_rng(snap.seed)
     need = max(10, snap.face_share * len(P))
     tol = 2 * voxel
@@ -132,18 +133,16 @@ def refit(X: np.ndarray, n: np.ndarray, c: np.ndarray, floor: float, iterations:
     other side, a frame's edge) or flying pixels tilt a plain least-squares fit.
     ``floor`` (m): the smallest Tukey scale.
     """
-    w = np.ones(len(X))
-    sigma = floor
     for _ in range(iterations):
         r = (X - c) @ n
-        scale = robust_scale(r - np.median(r), floor)
-        w = tukey_weights(r - np.median(r), scale)
+        r = r - np.median(r)
+        scale = robust_scale(r, floor)
+        w = tukey_weights(r, scale)
         c = (w[:, None] * X).sum(0) / w.sum()
         Y = (X - c) * np.sqrt(w)[:, None]
         vals, vecs = np.linalg.eigh(Y.T @ Y)
         n = vecs[:, 0] * np.sign(vecs[:, 0] @ n or 1.0)
-        sigma = scale / 4.685
-    return n, c, float(vals[1] / sigma ** 2)
+    return n, c, float(vals[1] / (scale / 4.685) ** 2)
 
 
 def body_frame(found: list[Face], snap: AxisSnap) -> np.ndarray:

@@ -175,7 +175,7 @@ def register_part(src: np.ndarray, dst: np.ndarray, T0: np.ndarray, prismatic: b
     # at extent/400 ~0.03 deg on 128 px captures).
     passes, first, last = [(voxel, True), (voxel / 2, True)], [], None
     if seen is not None:
-        ka, kb = seen(T0, 2 * voxel)
+        at_start = ka, kb = seen(T0, 2 * voxel)  # also the first covisible pass's, while no pass has moved T1
         if min(ka.mean(), kb.mean()) < min_covisible:
             # the start is too far off for what the other state saw of the part to be told: every
             # point is registered first, and what is covisible is judged under that motion
@@ -186,7 +186,7 @@ def register_part(src: np.ndarray, dst: np.ndarray, T0: np.ndarray, prismatic: b
         md = 2 * vx
         a, b, note = src, dst, ""
         if seen is not None and covis:
-            ka, kb = seen(T1, md)
+            ka, kb = at_start if T1 is T0 and vx == voxel else seen(T1, md)
             if ka.sum() >= min_points and kb.sum() >= min_points:
                 a, b = src[ka], dst[kb]
                 note = f", {100 * ka.mean():.0f} / {100 * kb.mean():.0f} % of the points covisible"
