@@ -3,11 +3,14 @@ of PartNet-Mobility-style models (one sub-folder per model, each with its ``mobi
 
     python benchmarks/real_models.py DIR [--scale S] [--out bench_out/real_models]
     python benchmarks/real_models.py DIR --reconstruct [--views 40 --resolution 128 --labels capture]
+        [--nuisances all]
 
 The first form checks intake: synth (8 views, 64 px), export, validate. ``--reconstruct`` renders each
 model at the given resolution and views per state, runs `twin reconstruct` (capture labels by
 default: `twin synth`'s labels are perfect ones) and scores the twin with `twin eval` against the
-model's own ground truth. One table row per model, failures listed with their one-line error, never dropped. The models
+model's own ground truth. ``--nuisances all`` renders issue 25's sensor nuisances all at once (depth
+noise 2 mm at 1 m growing with depth squared, 5 % holes, flying pixels, pose noise 0.5 deg / 5 mm, the
+end state as a second, unregistered recording) and states the pose noise to the reconstruction. One table row per model, failures listed with their one-line error, never dropped. The models
 themselves are not in the repository (their terms forbid redistribution); say where they came
 from when you publish the table.
 """
@@ -24,6 +27,13 @@ from datetime import datetime, timezone
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
+# `twin synth` / `twin reconstruct` flags of each nuisance set (`all`: issue 25's acceptance, as
+# benchmarks/robustness.py's "all").
+NUISANCE_FLAGS = {
+    "none": ([], []),
+    "all": (["--depth-noise", "2", "--depth-holes", "0.05", "--flying-pixels", "0.5", "--pose-noise-deg", "0.5",
+             "--pose-noise-mm", "5", "--unregistered"], ["--pose-noise-deg", "0.5", "--pose-noise-mm", "5"]),
+}
 
 
 def _twin(*args: str, timeout: float = 3600) -> tuple[int, str, str, float]:
@@ -69,21 +79,23 @@ def run_model(urdf: Path, out: Path, scale: float) -> dict:
 
 
 def reconstruct_model(urdf: Path, out: Path, scale: float, views: int, resolution: int, labels: str,
-                      seed: int) -> dict:
+                      seed: int, nuisances: str = "none") -> dict:
     """Render, reconstruct and score one model; ``row['metrics']`` is `twin eval`'s mean over joints."""
     row: dict = {"model": urdf.parent.name}
     meta = urdf.parent / "meta.json"
     if meta.exists():
         row["category"] = json.loads(meta.read_text()).get("model_cat", "")
     cap = out / "capture"
+    synth_flags, recon_flags = NUISANCE_FLAGS[nuisances]
     code, so, se, dt = _twin("synth", "--urdf", str(urdf), "--scale", str(scale), "--out", str(cap), "--seed", str(seed),
-                             "--views", str(views), "--test-views", "4", "--resolution", str(resolution), "--json")
+                             "--views", str(views), "--test-views", "4", "--resolution", str(resolution), "--json",
+                             *synth_flags)
     row["synth"] = "ok" if code == 0 else f"exit {code}: {_last_line(se)}"
     if code != 0:
         return row
     row["parts"] = json.loads(so)["parts"]
     code, so, se, dt = _twin("reconstruct", str(cap), "--labels", labels, "--seed", str(seed), "--out", str(out / "twin"),
-                             "--json")
+                             "--json", *recon_flags)
     row["reconstruct"] = "ok" if code == 0 else f"exit {code}: {_last_line(se)}"
     row["reconstruct_s"] = round(dt, 1)
     if code != 0:
@@ -120,6 +132,8 @@ def main() -> int:
     ap.add_argument("--resolution", type=int, default=128, help="image size in pixels (with --reconstruct)")
     ap.add_argument("--labels", default="capture", help="`twin reconstruct --labels` (with --reconstruct)")
     ap.add_argument("--seed", type=int, default=0, help="seeds the rendering and the reconstruction")
+    ap.add_argument("--nuisances", default="none", choices=tuple(NUISANCE_FLAGS),
+                    help="sensor nuisances rendered and stated (with --reconstruct; all: issue 25's set at once)")
     args = ap.parse_args()
     urdfs = sorted(args.models.glob("*/mobility.urdf"))
     if not urdfs:
@@ -157,13 +171,13 @@ def _main_reconstruct(args, urdfs: list[Path], started: str, cpu: str) -> int:
     for k, urdf in enumerate(urdfs):
         print(f"[{k + 1}/{len(urdfs)}] {urdf.parent.name}: synth, reconstruct, eval", flush=True)
         rows.append(reconstruct_model(urdf, args.out / urdf.parent.name, args.scale, args.views, args.resolution,
-                                      args.labels, args.seed))
+                                      args.labels, args.seed, args.nuisances))
         print("   ", json.dumps({k: v for k, v in rows[-1].items() if k != "joints"}), flush=True)
         args.out.mkdir(parents=True, exist_ok=True)
         (args.out / "results_reconstruct.json").write_text(json.dumps(rows, indent=2) + "\n")
     print(f"\nMachine: {platform.node()} ({cpu}), started {started}. `python benchmarks/real_models.py {args.models} "
           f"--scale {args.scale:g} --reconstruct --views {args.views} --resolution {args.resolution} "
-          f"--labels {args.labels} --seed {args.seed}`\n")
+          f"--labels {args.labels} --seed {args.seed} --nuisances {args.nuisances}`\n")
     print("\n".join(_recon_table(rows)))
     failed = [r["model"] for r in rows if r.get("eval") != "ok"]
     print(f"\nfailed: {failed or 'none'}")
