@@ -21,8 +21,8 @@ Decisions where the peer description leaves room (see also :mod:`recon.metrics`)
   :func:`recon.metrics.filter_small_components`) before parts are posed and concatenated into the
   static and the whole-object meshes; ground-truth meshes are used as they are. Filtering the whole
   object at once would delete small true parts (a door of 5% of the body's area).
-* Matching: cost(pred k, true i) = CD-m (on the first :data:`MATCH_SAMPLES` of each mesh's samples,
-  for speed) + Axis Ang + Axis Pos (as reported) plus
+* Matching: cost(pred k, true i) = CD-m of the state where it is smaller (on the first
+  :data:`MATCH_SAMPLES` of each mesh's samples, for speed) + Axis Ang + Axis Pos (as reported) plus
   :data:`TYPE_MISMATCH_COST` if the joint types differ, so types agree wherever the counts allow.
   All assignments are tried when both counts are <= 6, else the Hungarian algorithm.
 """
@@ -236,8 +236,9 @@ def _mean(values: list[float | None]) -> float | None:
 
 
 def _pair_metrics(movable, pred_axis, pred_motion, gt_joints, pr_s, gt_s):
-    """Every (predicted k, true i) pair's metrics and the matching cost [K, I] (coarse CD-m + axis
-    errors + a type-mismatch penalty), from the predicted axes/motions and both sides' surface samples."""
+    """Every (predicted k, true i) pair's metrics and the matching cost [K, I] (coarse CD-m in the state
+    where it is smaller + axis errors + a type-mismatch penalty), from the predicted axes/motions and
+    both sides' surface samples."""
     n_gt = len(gt_joints)
     pair: dict[tuple[int, int], dict[str, Any]] = {}
     cost = np.zeros((len(movable), n_gt))
@@ -253,8 +254,10 @@ def _pair_metrics(movable, pred_axis, pred_motion, gt_joints, pr_s, gt_s):
             else:
                 pos = None
             motion = part_motion_error(pred_motion[k], g["motion"], g["type"])
-            cd_coarse = float(np.mean([_cd(pr_s[s]["dynamic"][k], gt_s[s]["dynamic"][i], coarse=True)
-                                       for s in STATES]))
+            # A part is identified by the state its shape fits best: a wrong motion moves only the
+            # other state's copy away, and there a small part lies nearer a large wrong part's surface
+            # than its own (a mean over the states let such a part take the large one's match).
+            cd_coarse = min(_cd(pr_s[s]["dynamic"][k], gt_s[s]["dynamic"][i], coarse=True) for s in STATES)
             pair[k, i] = {"axis_ang": ang, "axis_pos": pos, "part_motion": motion,
                           "type_correct": p_kind == g["type"]}
             cost[k, i] = cd_coarse + ang + (pos or 0.0) + (0.0 if p_kind == g["type"] else TYPE_MISMATCH_COST)

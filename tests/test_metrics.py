@@ -368,3 +368,44 @@ def test_many_parts_go_through_the_hungarian_algorithm(tmp_path):
     assert r["types_correct"] is True
     assert r["mean"]["cd_m"] == pytest.approx(0.0, abs=1e-6)
     assert r["mean"]["axis_ang"] == pytest.approx(0.0, abs=1e-6)
+
+
+def test_a_small_part_thrown_far_keeps_its_own_match(tmp_path):
+    """A PartNet-style cabinet's knob given a nonsense motion (its end copy 2.5 m off, past the door)
+    is still matched to the true knob, and the door to the true door: a part is identified by the
+    state its shape fits best. Scoring both states' mean let the far knob, nearer the large door's
+    surface than its own, take the door's match (Axis Ang 79 deg on a door that was exact)."""
+    from recon.metrics import screw_from_motion
+    from twin.geometry import invert
+    from twin.synth.objects import urdf_object
+    from twin.synth.partnet_style import write_cabinet
+    from twin.synth.synthesize import SynthOptions, synthesize
+
+    model = write_cabinet(tmp_path / "model", size=(0.8, 0.45, 1.0), seed=7)
+    synthesize(urdf_object(model.urdf, seed=5), tmp_path / "cap", SynthOptions(views=1, test_views=0, resolution=16,
+                                                                              seed=5))
+    gt = Twin.load(tmp_path / "cap" / "gt" / "twin")
+    poses = {s: gt.part_poses(gt.state_config(s)) for s in ("start", "end")}
+
+    def centre(name: str, state: str) -> np.ndarray:
+        m = gt.mesh(name).copy()
+        m.apply_transform(poses[state][name])
+        return m.centroid
+
+    parts, joints = [], []  # the truth as a flat twin in its start state, every joint on the body
+    for p in gt.parts:
+        m = gt.mesh(p).copy()
+        m.apply_transform(poses["start"][p.name])
+        parts.append(Part(p.name, f"meshes/{p.name}.ply", trimesh=m))
+    for j in gt.movable_joints:
+        d, o, angle, along = screw_from_motion(poses["end"][j.child] @ invert(poses["start"][j.child]))
+        if j.child == "link_knob":  # half a turn about a line 1.25 m from the knob, towards the door's end copy
+            k, door = centre("link_knob", "start"), centre("link_door", "end")
+            d, o, angle = np.array([0.0, 0.0, 1.0]), k + 1.25 * (door - k) / np.linalg.norm(door - k), math.pi
+        joints.append(Joint(f"joint_{j.child}", j.type, gt.root.name, j.child, o, d, -3.0, 3.0,
+                            {"start": 0.0, "end": angle if j.type == "revolute" else along}))
+    pred = Twin("pred", parts, joints, canonical_state="start")
+    r = by_name(evaluate(pred, tmp_path / "cap", n_samples=2000))
+    assert r["link_door"]["axis_ang"] == pytest.approx(0.0, abs=1e-6)
+    assert r["link_drawer"]["axis_ang"] == pytest.approx(0.0, abs=1e-6)
+    assert r["link_knob"]["axis_ang"] > 10.0
