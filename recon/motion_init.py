@@ -137,7 +137,9 @@ class IcpClouds:
     def icp(self, init: np.ndarray, max_dist: float, iterations: int = 60) -> tuple[np.ndarray, float, float]:
         """Point-to-plane ICP from the (4,4) ``init`` in three rounds of shrinking correspondence distance
         (4, 2, 1 x ``max_dist``, m), each until fitness and RMSE change by less than 1e-8 (relative) or
-        ``iterations``; (T, fitness, inlier RMSE) at ``max_dist``."""
+        ``iterations``; (T, fitness, inlier RMSE) at ``max_dist``. A registration that ends fitting worse
+        than it started (:func:`fit_cost`) returns ``init``: on a part of a few dozen points the plane
+        normals are too few to hold point-to-plane steps, which then run off the part."""
         reg = open3d().pipelines.registration
         crit = reg.ICPConvergenceCriteria(relative_fitness=1e-8, relative_rmse=1e-8, max_iteration=iterations)
         result = init
@@ -145,7 +147,11 @@ class IcpClouds:
             r = reg.registration_icp(self.a, self.b, d, result, reg.TransformationEstimationPointToPlane(), crit)
             result = r.transformation
         final = reg.evaluate_registration(self.a, self.b, max_dist, result)
-        return np.asarray(result), float(final.fitness), float(final.inlier_rmse)
+        fit, rmse = float(final.fitness), float(final.inlier_rmse)
+        start_fit, start_rmse = self.fitness(init, max_dist)
+        if fit_cost(start_fit, start_rmse, max_dist) < fit_cost(fit, rmse, max_dist):
+            return np.array(init, dtype=np.float64), start_fit, start_rmse
+        return np.asarray(result), fit, rmse
 
 
 def icp(src: np.ndarray, dst: np.ndarray, init: np.ndarray, max_dist: float, voxel: float, iterations: int = 60):

@@ -217,3 +217,25 @@ def test_a_loose_fit_of_more_points_does_not_beat_a_tight_fit_of_most():
     T, _, _ = pick_motion([(mirror, 0.901, 0.0081), (turn, 0.859, 0.0046)], slab, dst, None, "a", "b", 0.015)
     assert np.allclose(T, turn)
     assert fit_cost(1.0, 0.0, 0.01) == 0.0 and fit_cost(0.0, 0.0, 0.01) == 1.0 and fit_cost(0.5, 1.0, 0.01) == 1.0
+
+
+def test_icp_on_a_knobs_face_never_ends_worse_than_it_starts():
+    """A knob's flat face seen from the front: a few dozen points whose plane fixes only three of the
+    six motion directions. Open3D's point-to-plane steps run off it (to fitness 0, 0.1-1.2 m away) even
+    from the exact motion; the registration then keeps its start."""
+    from recon.motion_init import IcpClouds
+    from twin.geometry import rotation_about_axis
+
+    rng = np.random.default_rng(0)
+
+    def disk(n: int) -> np.ndarray:  # a 45 mm face with 2 mm depth noise (m)
+        r, t = 0.0225 * np.sqrt(rng.uniform(0, 1, n)), rng.uniform(0, 2 * np.pi, n)
+        return np.column_stack([r * np.cos(t), rng.normal(0, 0.002, n), r * np.sin(t)])
+
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = rotation_about_axis([0, 0, 1], 0.44), [0.17, 0.12, 0.0]
+    clouds = IcpClouds(disk(120), disk(120) @ T[:3, :3].T + T[:3, 3], 0.0057)
+    start_fit, _ = clouds.fitness(T, 0.0114)
+    moved, fit, rmse = clouds.icp(T, 0.0114)
+    assert start_fit == 1.0 and fit == start_fit and rmse < 0.005
+    assert np.linalg.norm(moved[:3, 3] - T[:3, 3]) < 1e-3
