@@ -8,11 +8,14 @@ Decisions where the peer description leaves room (see also :mod:`recon.metrics`)
 
 * A predicted *part* is a rigid group: a part reached through a movable joint (or the root) plus
   every part hanging below it through fixed joints only. The static part is the root's group.
-* The predicted motion of a movable part is ``pose_end @ inv(pose_start)`` of the joint's child;
-  its axis comes from that motion (:func:`recon.metrics.joint_from_motion`) using the predicted
+* The predicted motion of a movable part is its joint's own: ``pose_end @ inv(pose_start)`` of the
+  joint's child with its parent's motion taken out (:func:`joint_own_motion`; for a joint on the
+  body, the child's world motion); its axis comes from that motion (:func:`recon.metrics.joint_from_motion`) using the predicted
   joint's type. If the motion does not determine an axis (the two states are equal), the predicted
   joint's declared axis and origin, placed by its parent's start pose, are used instead.
-* The true axis is ``trans.json``'s ``(o, d)``; the true motion is rebuilt from it (rotation about
+* The true axis is ``trans.json``'s ``(o, d)`` (for a nested joint, `twin synth` writes the joint's
+  own axis placed by its parent's start pose, :func:`twin.synth.synthesize.trans_info`); the true
+  motion is rebuilt from it (rotation about
   the line by ``r - l`` degrees, or translation along the normalised ``d`` by ``r - l``).
 * Part Motion uses the *true* joint's type (degrees or metres). Axis Pos is 0 for a prismatic true
   joint and ``null`` for a revolute true joint matched to a prismatic prediction (a prismatic motion
@@ -153,6 +156,14 @@ def rigid_groups(twin: Twin) -> dict[str, list[str]]:
     for p in twin.parts:
         groups.setdefault(head(p.name), []).append(p.name)
     return groups
+
+
+def joint_own_motion(poses: dict[str, dict[str, np.ndarray]], parent: str, child: str) -> np.ndarray:
+    """(4,4) start-to-end motion of ``child`` relative to ``parent``, in the world at the start state:
+    the child's world motion with its parent's taken out (``poses[state][part]``: world poses). For a
+    part on the body it is its world motion; for a knob on a door, the knob's own turn."""
+    parent_motion = poses["end"][parent] @ invert(poses["start"][parent])
+    return invert(parent_motion) @ poses["end"][child] @ invert(poses["start"][child])
 
 
 def _predicted_axis(twin: Twin, joint, motion: np.ndarray, start_poses: dict[str, np.ndarray]):
@@ -315,7 +326,7 @@ def evaluate(pred: Twin, gt_dir: str | Path, n_samples: int = 10000, seed: int =
     poses = {s: pred.part_poses(pred.state_config(s)) for s in STATES}
     pred_motion, pred_axis = [], []
     for j in movable:
-        M = poses["end"][j.child] @ invert(poses["start"][j.child])
+        M = joint_own_motion(poses, j.parent, j.child)
         pred_motion.append(M)
         pred_axis.append(_predicted_axis(pred, j, M, poses["start"]))
 

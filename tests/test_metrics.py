@@ -370,21 +370,42 @@ def test_many_parts_go_through_the_hungarian_algorithm(tmp_path):
     assert r["mean"]["axis_ang"] == pytest.approx(0.0, abs=1e-6)
 
 
-def test_a_small_part_thrown_far_keeps_its_own_match(tmp_path):
-    """A PartNet-style cabinet's knob given a nonsense motion (its end copy 2.5 m off, past the door)
-    is still matched to the true knob, and the door to the true door: a part is identified by the
-    state its shape fits best. Scoring both states' mean let the far knob, nearer the large door's
-    surface than its own, take the door's match (Axis Ang 79 deg on a door that was exact)."""
-    from recon.metrics import screw_from_motion
-    from twin.geometry import invert
+@pytest.fixture(scope="module")
+def cabinet(tmp_path_factory):
+    """A `twin synth` capture (1 view) of a PartNet-style cabinet: body, door, a knob on the door on its
+    own continuous joint, drawer."""
     from twin.synth.objects import urdf_object
     from twin.synth.partnet_style import write_cabinet
     from twin.synth.synthesize import SynthOptions, synthesize
 
-    model = write_cabinet(tmp_path / "model", size=(0.8, 0.45, 1.0), seed=7)
-    synthesize(urdf_object(model.urdf, seed=5), tmp_path / "cap", SynthOptions(views=1, test_views=0, resolution=16,
-                                                                              seed=5))
-    gt = Twin.load(tmp_path / "cap" / "gt" / "twin")
+    tmp = tmp_path_factory.mktemp("cabinet")
+    model = write_cabinet(tmp / "model", size=(0.8, 0.45, 1.0), seed=7)
+    return synthesize(urdf_object(model.urdf, seed=5), tmp / "cap", SynthOptions(views=1, test_views=0, resolution=16,
+                                                                               seed=5))
+
+
+def test_a_nested_joint_is_scored_on_its_own_motion(cabinet):
+    """The knob's joint is the knob's turn on the door: a door hinge 0.1 rad off moves the knob with
+    it, but the knob's own joint is exact."""
+    tw = Twin.load(cabinet / "gt" / "twin")
+    assert tw.joint("joint_knob").parent == "link_door"
+    tw.joint("joint_door").states["end"] += 0.1
+    r = by_name(evaluate(tw, cabinet, n_samples=2000))
+    assert r["link_door"]["part_motion"] == pytest.approx(math.degrees(0.1), abs=1e-6)
+    for key in ("axis_ang", "axis_pos", "part_motion"):
+        assert r["link_knob"][key] == pytest.approx(0.0, abs=1e-6), key
+    assert r["link_knob"]["cd_m"] > 0.01  # the knob's surfaces did move with the door
+
+
+def test_a_small_part_thrown_far_keeps_its_own_match(cabinet):
+    """The cabinet's knob given a nonsense motion (its end copy 2.5 m off, past the door) is still
+    matched to the true knob, and the door to the true door: a part is identified by the state its
+    shape fits best. Scoring both states' mean let the far knob, nearer the large door's surface than
+    its own, take the door's match (Axis Ang 79 deg on a door that was exact)."""
+    from recon.metrics import screw_from_motion
+    from twin.geometry import invert
+
+    gt = Twin.load(cabinet / "gt" / "twin")
     poses = {s: gt.part_poses(gt.state_config(s)) for s in ("start", "end")}
 
     def centre(name: str, state: str) -> np.ndarray:
@@ -405,7 +426,7 @@ def test_a_small_part_thrown_far_keeps_its_own_match(tmp_path):
         joints.append(Joint(f"joint_{j.child}", j.type, gt.root.name, j.child, o, d, -3.0, 3.0,
                             {"start": 0.0, "end": angle if j.type == "revolute" else along}))
     pred = Twin("pred", parts, joints, canonical_state="start")
-    r = by_name(evaluate(pred, tmp_path / "cap", n_samples=2000))
+    r = by_name(evaluate(pred, cabinet, n_samples=2000))
     assert r["link_door"]["axis_ang"] == pytest.approx(0.0, abs=1e-6)
     assert r["link_drawer"]["axis_ang"] == pytest.approx(0.0, abs=1e-6)
     assert r["link_knob"]["axis_ang"] > 10.0

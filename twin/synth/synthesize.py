@@ -21,7 +21,7 @@ import trimesh
 from twin.atomic import atomic_directory
 from twin.camera import Camera
 from twin.capture import STATES, Capture, View, write_capture_into
-from twin.geometry import invert, rotation_about_axis, screw_from_motion
+from twin.geometry import rotation_about_axis
 from twin.model import Twin
 from twin.synth.render import Renderer, sample_cameras, textured
 from twin.synth.scene import add_scene, make_scene
@@ -315,19 +315,18 @@ def drift_round(cams: list[Camera], center: np.ndarray, opts: SynthOptions,
 
 # ---------------------------------------------------------------------------------- ground truth
 def trans_info(twin: Twin) -> list[dict]:
-    """The peers' ``trans.json`` entries, one per movable joint, from the start-to-end motion of its part."""
-    poses = {s: twin.part_poses(twin.state_config(s)) for s in STATES}
+    """The peers' ``trans.json`` entries, one per movable joint: its own axis (``o``, ``d``) placed in
+    the world by its parent's start pose, and its own start/end values. A joint on the body is the
+    peers' entry; a nested joint (a knob on a door) is the joint, not the screw of its part's whole
+    world motion, which mixes in the parent's (``recon.evaluate`` scores the child's motion relative
+    to its parent's)."""
+    start = twin.part_poses(twin.state_config("start"))
     out = []
     for j in twin.movable_joints:
-        if j.parent == twin.root.name:
-            d, o = j.axis, j.origin
-            kind = "rotate" if j.type == "revolute" else "translate"
-            a, b = j.states["start"], j.states["end"]
-        else:  # a nested joint: describe the part's world motion as a screw
-            M = poses["end"][j.child] @ invert(poses["start"][j.child])
-            d, o, angle, along = screw_from_motion(M)
-            kind = "rotate" if j.type == "revolute" else "translate"
-            a, b = 0.0, angle if kind == "rotate" else along
+        P = start[j.parent]
+        d, o = P[:3, :3] @ np.asarray(j.axis, dtype=np.float64), P[:3, :3] @ np.asarray(j.origin) + P[:3, 3]
+        kind = "rotate" if j.type == "revolute" else "translate"
+        a, b = j.states["start"], j.states["end"]
         entry = {"axis": {"o": [float(v) for v in o], "d": [float(v) for v in d]}, "type": kind,
                  "rotate": {"l": 0.0, "r": 0.0}, "translate": {"l": 0.0, "r": 0.0}}
         if kind == "rotate":
