@@ -180,6 +180,13 @@ class ReconConfig:
     use_trajectory: bool = True
     use_part_init: bool = True  # initialise part weights from the masks (else uniform)
     # ------------------------------------------------------------------ mesh extraction
+    # A small part touching a moving part, left in place by its own motion once the moving part's is
+    # taken out (a knob on a door), is hung below that part (recon/carriers.py): 0 size ratio: never.
+    carry_size_ratio: float = 0.3  # its extent at most this share of its carrier's
+    carry_contact: float = 0.015  # m: within this of the carrier's surface
+    carry_in_place: float = 0.25  # relative to the carrier its centroid moves less than this share of its
+    # extent and of the carrier's displacement of it
+    carry_face_cone_deg: float = 10.0  # the carrier's face it turns square to: its triangles this near the normal beside it
     mesh_voxel: float = 0.004  # grid of the part surfaces' signed field (m)
     mesh_shell: float = 0.006  # the part meshes lie this far outside the observed surface (m)
     mesh_min_component: float = 0.1  # drop connected components below this fraction of the largest
@@ -265,6 +272,12 @@ class ReconConfig:
 
         return AxisSnap(self.axis_snap_deg, self.axis_face_share, self.axis_max_faces, self.axis_square_deg,
                         self.axis_face_agree_deg, self.axis_ransac_tries)
+
+    def carry_rule(self):
+        """The :class:`recon.carriers.CarryRule` of these fields."""
+        from recon.carriers import CarryRule
+
+        return CarryRule(self.carry_size_ratio, self.carry_contact, self.carry_in_place, self.carry_face_cone_deg)
 
     def to_json(self) -> dict:
         return asdict(self)

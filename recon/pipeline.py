@@ -20,7 +20,8 @@ from recon.config import ReconConfig
 from recon.correspondence import Matches, locality_filter, match_states
 from recon.data import TrainView, backproject, camera_normals, training_views
 from recon.gaussians import ArticulatedGaussians
-from recon.joints import extract_joint, observed_limits
+from recon.carriers import carried_parts
+from recon.joints import JointEstimate, extract_joint, observed_limits
 from recon.parts.labels import PartLabels, labels_from_capture
 from recon.mesh import fuse_part_meshes, observed_surface
 from recon.poses import correction_size
@@ -157,7 +158,8 @@ def _same_part_matches(m: Matches) -> Matches:
 def twin_from_model(model: ArticulatedGaussians, views: dict[str, list[TrainView]], canonical: str,
                     cfg: ReconConfig, name: str, provenance: dict, source: Path | None = None) -> Twin:
     """The twin of a trained model: part meshes (:func:`recon.mesh.fuse_part_meshes`) in the canonical
-    frame, joints from the part motions, the static part as the root."""
+    frame, joints from the part motions, the static part as the root; a part its neighbour carries
+    (:mod:`recon.carriers`) on its own joint below that neighbour."""
     other = "end" if canonical == "start" else "start"
     static = model.static
     R, T = model.part_motion()
@@ -169,10 +171,12 @@ def twin_from_model(model: ArticulatedGaussians, views: dict[str, list[TrainView
     fused = fuse_part_meshes(model, views, canonical, cfg.mesh_voxel, cfg.mesh_shell, cfg.mesh_min_component,
                              cfg.mesh_views_other_state, cfg.mesh_source, cfg.mesh_upsample,
                              support=cfg.mesh_label_support if discovered else 0.0, max_cells=cfg.mesh_max_cells)
-    parts, joints = [], []
     for k in range(model.n_parts):
         if fused[k] is None:
             raise InputError(source, f"part {k} ended with no surface (too few pixels of it in the capture?)")
+    carried = carried_parts(fused, R, T, static, cfg.carry_rule())
+    parts, joints = [], []
+    for k in range(model.n_parts):
         mesh = simplify(fused[k], cfg.mesh_max_faces, cfg.mesh_flat_tolerance)
         color = tuple(float(c) for c in np.asarray(mesh.visual.vertex_colors)[:, :3].mean(0) / 255.0)
         visual = observed_surface(mesh, cfg.mesh_shell) if cfg.mesh_visual else None
@@ -180,10 +184,14 @@ def twin_from_model(model: ArticulatedGaussians, views: dict[str, list[TrainView
                           visual=None if visual is None else f"meshes/{names[k]}_visual.ply", visual_trimesh=visual))
         if k == static:
             continue
-        kind = "prismatic" if bool(model.prismatic[k]) else "revolute"
-        jt = extract_joint(R[k], T[k], kind, centroid=np.asarray(mesh.vertices).mean(0))
+        if k in carried:  # a knob on a door: its own turn, below its carrier
+            c = carried[k]
+            kind, parent, jt = "revolute", c.carrier, JointEstimate(c.axis, c.origin, c.value)
+        else:
+            kind, parent = "prismatic" if bool(model.prismatic[k]) else "revolute", static
+            jt = extract_joint(R[k], T[k], kind, centroid=np.asarray(mesh.vertices).mean(0))
         lower, upper = observed_limits(kind, jt.value, cfg)
-        joints.append(Joint(name=f"joint_{names[k]}", type=kind, parent=names[static], child=names[k],
+        joints.append(Joint(name=f"joint_{names[k]}", type=kind, parent=names[parent], child=names[k],
                             origin=jt.origin, axis=jt.axis, lower=lower, upper=upper,
                             states={canonical: 0.0, other: float(jt.value)}))
     return Twin(name=name, parts=parts, joints=joints, canonical_state=canonical, provenance=provenance)
