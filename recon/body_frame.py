@@ -15,6 +15,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.spatial import ConvexHull, QhullError
 from scipy.spatial.transform import Rotation
 
 from recon.pose_pairs import robust_scale, tukey_weights
@@ -26,10 +27,12 @@ class AxisSnap:
     """Settings of the body frame and of snapping axes onto it (``ReconConfig.axis_*``)."""
 
     snap_deg: float = 2.0  # an axis within this of a frame direction is taken to be it (0: never)
+    slide_reach: float = 0.003  # m: a slide within this sideways over its travel of one, too (a short slide's direction is poor)
     face_share: float = 0.03  # a face holds at least this share of the body's (thinned) points
     max_faces: int = 8  # faces looked for, largest first
     square_deg: float = 10.0  # a face whose normal lies within this of a frame direction counts towards it ...
     agree_deg: float = 1.0  # ... and is dropped if, once the frame is fitted, it lies further than this off it
+    outline_fill: float = 0.9  # a face's outline is a rectangle where its hull fills this share of the smallest round it
     tries: int = 300  # RANSAC samples per face
     seed: int = 0  # RANSAC's random stream (the frame is the same on every run)
 
@@ -42,6 +45,7 @@ class Face:
     normal: np.ndarray
     weight: float
     points: int
+    outline: np.ndarray | None = None  # (3,) unit, in its plane: an edge of its rectangular outline (:func:`outline`)
 
 
 def thin(points: np.ndarray, voxel: float) -> np.ndarray:
@@ -85,8 +89,54 @@ def faces(points: np.ndarray, eyes: np.ndarray, voxel: float, snap: AxisSnap) ->
         n, c, weight = refit(Q[near], n, c, voxel / 4)
         left[np.flatnonzero(left)[near & (np.abs((Q - c) @ n) < tol)]] = False
         if bow(Q[near], n, c, tol) <= voxel:
-            out.append(Face(n, weight, int(near.sum())))
+            out.append(Face(n, weight, int(near.sum()), outline(Q[near], n, c, voxel, snap)))
     return out
+
+
+def outline(X: np.ndarray, n: np.ndarray, c: np.ndarray, voxel: float, snap: AxisSnap) -> np.ndarray | None:
+    """Unit (3,) in-plane direction of an edge of the rectangle that outlines the (N,3) points ``X`` of
+    a face (unit normal ``n``, point ``c``), or None where their outline is no rectangle (their hull
+    fills less than ``snap.outline_fill`` of the smallest rectangle round it: a round top).
+
+    The smallest-area rectangle round their hull gives the edges roughly (to a pixel over the
+    face); then a line is fitted to the points within 2 ``voxel`` (m) of each side, twice, and the
+    sides' turns, each weighed by its points and length squared, turn the rectangle.
+    """
+    u, v = perpendiculars(n)
+    Y = np.column_stack([(X - c) @ u, (X - c) @ v])
+    if len(Y) < 10:
+        return None
+    try:
+        hull = ConvexHull(Y)
+    except QhullError:  # all on a line
+        return None
+    H = Y[hull.vertices]
+    edges = np.diff(np.vstack([H, H[:1]]), axis=0)
+    best, theta = np.inf, 0.0
+    for a in np.arctan2(edges[:, 1], edges[:, 0]):
+        rot = H @ np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
+        area = float(np.prod(rot.max(0) - rot.min(0)))
+        if area < best:
+            best, theta = area, float(a)
+    if hull.volume < snap.outline_fill * best:  # a 2-D hull's volume is its area
+        return None
+    for _ in range(2):
+        rot = Y @ np.array([[np.cos(theta), -np.sin(theta)], [np.sin(theta), np.cos(theta)]])
+        turns, weights = [], []
+        for axis in (0, 1):  # sides across axis 0 (x' = const), then across axis 1
+            along = rot[:, 1 - axis]
+            for edge in (rot[:, axis].min(), rot[:, axis].max()):
+                side = np.abs(rot[:, axis] - edge) < 2 * voxel
+                if side.sum() < 10:
+                    continue
+                t, o = along[side], rot[side, axis]
+                slope = np.polyfit(t, o, 1)[0]  # the side's offset across, against where along it
+                turns.append(np.arctan(slope) * (1 if axis == 1 else -1))
+                weights.append(side.sum() * np.ptp(t) ** 2)
+        if not weights:
+            break
+        theta += float(np.average(turns, weights=weights))
+    return np.cos(theta) * u + np.sin(theta) * v
 
 
 def bow(X: np.ndarray, n: np.ndarray, c: np.ndarray, tol: float) -> float:
@@ -150,9 +200,25 @@ def body_frame(found: list[Face], snap: AxisSnap) -> np.ndarray:
 
     The frame is fitted to the faces (:func:`_square_fit`); a face more than ``agree_deg`` off its
     direction is dropped (the worst first) and the frame fitted again, until every face left agrees.
-    K = 3 where faces on two square directions agree with it; 1 where they all lie on one
-    direction (a body seen only from above: its turn about that direction is unknown); 0 for none.
+    K = 3 where faces on two square directions agree with it, or where they all lie on one direction
+    and the largest of them has a rectangular outline (a window's frame, a table's top seen from
+    above: the outline's edges give the other two); 1 where they all lie on one direction and no
+    such outline says how the frame turns about it; 0 for none.
     """
+    frame = _faces_frame(found, snap)
+    if len(frame) == 1:
+        along = [f for f in found if f.outline is not None
+                 and abs(f.normal @ frame[0]) >= np.cos(np.radians(snap.square_deg))]
+        if along:
+            edge = max(along, key=lambda f: f.points).outline
+            edge = edge - (edge @ frame[0]) * frame[0]
+            edge /= np.linalg.norm(edge)
+            frame = np.stack([frame[0], edge, np.cross(frame[0], edge)])
+    return frame
+
+
+def _faces_frame(found: list[Face], snap: AxisSnap) -> np.ndarray:
+    """:func:`body_frame` from the faces' normals alone: (3,3), (1,3) or (0,3)."""
     faces = sorted(found, key=lambda f: -f.weight)
     frame = np.zeros((0, 3))
     while faces:

@@ -40,10 +40,12 @@ class ReconConfig:
     # cost: a drawer slides along its cabinet's sides, a door turns about one of its body's edges,
     # and the body's faces know their directions better than a short slide knows its own.
     axis_snap_deg: float = 2.0  # 0: never
+    axis_snap_slide_reach: float = 0.003  # m: a slide is also snapped within this sideways over its travel
     axis_face_share: float = 0.03  # a face holds at least this share of the body's thinned depth points
     axis_max_faces: int = 8
     axis_square_deg: float = 10.0  # a face within this of a frame direction counts towards it ...
     axis_face_agree_deg: float = 1.0  # ... unless, with the frame fitted, it lies further than this off it
+    axis_outline_fill: float = 0.9  # where all faces share one normal, the largest one's outline, if its hull fills this share of a rectangle, gives the others
     axis_ransac_tries: int = 300
     # When motions fit a part's geometry alike (a symmetric slab's turn and its mirror), what decides:
     # recon.motion_init.TieBreak (matches, free space along the path, the hinge's attachment, colours).
@@ -270,8 +272,10 @@ class ReconConfig:
         """The :class:`recon.body_frame.AxisSnap` of these fields."""
         from recon.body_frame import AxisSnap
 
-        return AxisSnap(self.axis_snap_deg, self.axis_face_share, self.axis_max_faces, self.axis_square_deg,
-                        self.axis_face_agree_deg, self.axis_ransac_tries)
+        return AxisSnap(snap_deg=self.axis_snap_deg, slide_reach=self.axis_snap_slide_reach,
+                        face_share=self.axis_face_share, max_faces=self.axis_max_faces, square_deg=self.axis_square_deg,
+                        agree_deg=self.axis_face_agree_deg, outline_fill=self.axis_outline_fill,
+                        tries=self.axis_ransac_tries)
 
     def carry_rule(self):
         """The :class:`recon.carriers.CarryRule` of these fields."""

@@ -109,6 +109,12 @@ def part_clouds(views: dict[str, list[TrainView]], part: int, max_points: int = 
     return out, cols
 
 
+# An ICP run off its part loses most of its fit (0.15 -> 1 on fit_cost's 0-1 scale); one that ends
+# a hair worse by the voxel grid's count is still a registration, and both directions of a
+# symmetric registration must be kept alike.
+ICP_WORSE_BY = 0.05
+
+
 class IcpClouds:
     """Two point clouds made ready for registration once: ``src`` (A,3) and ``dst`` (B,3) (m)
     voxel-downsampled to ``voxel`` (m), ``dst``'s normals estimated. The motion hypotheses of a part
@@ -137,9 +143,10 @@ class IcpClouds:
     def icp(self, init: np.ndarray, max_dist: float, iterations: int = 60) -> tuple[np.ndarray, float, float]:
         """Point-to-plane ICP from the (4,4) ``init`` in three rounds of shrinking correspondence distance
         (4, 2, 1 x ``max_dist``, m), each until fitness and RMSE change by less than 1e-8 (relative) or
-        ``iterations``; (T, fitness, inlier RMSE) at ``max_dist``. A registration that ends fitting worse
-        than it started (:func:`fit_cost`) returns ``init``: on a part of a few dozen points the plane
-        normals are too few to hold point-to-plane steps, which then run off the part."""
+        ``iterations``; (T, fitness, inlier RMSE) at ``max_dist``. A registration that ends fitting clearly
+        worse than it started (:func:`fit_cost` up by more than :data:`ICP_WORSE_BY`) returns ``init``:
+        on a part of a few dozen points the plane normals are too few to hold point-to-plane steps,
+        which then run off the part."""
         reg = open3d().pipelines.registration
         crit = reg.ICPConvergenceCriteria(relative_fitness=1e-8, relative_rmse=1e-8, max_iteration=iterations)
         result = init
@@ -149,7 +156,7 @@ class IcpClouds:
         final = reg.evaluate_registration(self.a, self.b, max_dist, result)
         fit, rmse = float(final.fitness), float(final.inlier_rmse)
         start_fit, start_rmse = self.fitness(init, max_dist)
-        if fit_cost(start_fit, start_rmse, max_dist) < fit_cost(fit, rmse, max_dist):
+        if fit_cost(fit, rmse, max_dist) > fit_cost(start_fit, start_rmse, max_dist) + ICP_WORSE_BY:
             return np.array(init, dtype=np.float64), start_fit, start_rmse
         return np.asarray(result), fit, rmse
 

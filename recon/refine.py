@@ -104,7 +104,8 @@ def refine_motions(model: ArticulatedGaussians, views: dict[str, list[TrainView]
         T1, accepted = register_part(src, dst, T0, bool(model.prismatic[k]), voxel,
                                      seen if covisible_only else None, symmetric, min_covisible=min_covisible,
                                      hinge=hinge, frame=frame,
-                                     snap_deg=snap.snap_deg if snap is not None else 0.0)
+                                     snap_deg=snap.snap_deg if snap is not None else 0.0,
+                                     snap_reach=snap.slide_reach if snap is not None else 0.0)
         if accepted:
             with torch.no_grad():
                 model.motion_quats[k] = torch.as_tensor(rotmat_to_quat(T1[:3, :3]), dtype=torch.float32)
@@ -148,7 +149,8 @@ def midpoint(A: np.ndarray, B: np.ndarray, centre: np.ndarray) -> np.ndarray:
 
 def register_part(src: np.ndarray, dst: np.ndarray, T0: np.ndarray, prismatic: bool, voxel: float,
                   seen=None, symmetric: bool = True, min_points: int = 50, min_covisible: float = 0.5,
-                  hinge: bool = True, frame: np.ndarray | None = None, snap_deg: float = 0.0) -> tuple[np.ndarray, list[str]]:
+                  hinge: bool = True, frame: np.ndarray | None = None, snap_deg: float = 0.0,
+                  snap_reach: float = 0.0) -> tuple[np.ndarray, list[str]]:
     """A part's (4,4) motion from its (N,3) canonical points ``src`` to its (M,3) other-state points
     ``dst`` (m), by ICP from ``T0`` -- rigid, or for a ``prismatic`` part a pure translation -- coarse
     to fine (``voxel``, then half of it, m); and the log notes of the passes that were kept.
@@ -166,7 +168,9 @@ def register_part(src: np.ndarray, dst: np.ndarray, T0: np.ndarray, prismatic: b
     ``frame`` (K,3): the body's square directions (:func:`recon.body_frame.body_frame`); a joint
     direction (after the hinge step, or else ICP's) within ``snap_deg`` (deg) of one of them is
     then moved onto it, in the same cost (:func:`along_constraint`): the body's faces know their
-    directions better than the part's registration knows its axis.
+    directions better than the part's registration knows its axis. A slide's direction is as good
+    as its end's sideways error over its travel, so a short one is snapped from further off: within
+    the larger of ``snap_deg`` and the angle of ``snap_reach`` (m) sideways over its travel.
     """
     T1, accepted = T0, []
     centre = src.mean(0)
@@ -219,7 +223,10 @@ def register_part(src: np.ndarray, dst: np.ndarray, T0: np.ndarray, prismatic: b
         # turn that takes a slide out can tilt the axis further off)
         near = [nearest_direction(joint_direction(M, prismatic), frame) for M in (T2, T1)
                 if prismatic or screw_from_motion(M)[2] >= 1e-3]  # a turn too small has no axis
-        axis, off = next(((a, o) for a, o in near if o <= snap_deg), (None, np.inf))
+        reach = snap_deg
+        if prismatic and snap_reach > 0:
+            reach = max(snap_deg, float(np.degrees(np.arctan2(snap_reach, np.linalg.norm(T1[:3, 3])))))
+        axis, off = next(((a, o) for a, o in near if o <= reach), (None, np.inf))
         T3 = constrained_motion(T1, *last, along_constraint(axis, prismatic, hinge)) if axis is not None else None
         if T3 is not None:
             T2 = T3

@@ -78,14 +78,34 @@ def test_a_thin_walls_two_faces_are_told_apart_by_the_side_they_were_seen_from()
     assert axis_angle_error(mixed[0].normal, [0, 1, 0]) > 0.3
 
 
-def test_a_body_with_one_flat_face_has_one_direction_and_no_points_none():
+def test_a_body_with_one_round_flat_face_has_one_direction_and_no_points_none():
     rng = np.random.default_rng(4)
-    wall = rng.uniform([0, 0, 0], [1, 0, 1], (20000, 3))
-    wall[:, 1] += rng.normal(0, 0.001, len(wall))
+    r, a = 0.5 * np.sqrt(rng.uniform(0, 1, 20000)), rng.uniform(0, 2 * np.pi, 20000)
+    disk = np.column_stack([r * np.cos(a), rng.normal(0, 0.001, len(r)), r * np.sin(a)])  # a round top, on edge
     snap = AxisSnap()
-    frame = body_frame(faces(wall, wall - [0, 1, 0], 0.005, snap), snap)
+    frame = body_frame(faces(disk, disk - [0, 1, 0], 0.005, snap), snap)
     assert frame.shape == (1, 3) and axis_angle_error(frame[0], [0, 1, 0]) < 0.05
     assert body_frame(faces(np.zeros((0, 3)), np.zeros((0, 3)), 0.005, snap), snap).shape == (0, 3)
+
+
+def test_a_window_frames_one_face_gives_the_other_directions_by_its_outline():
+    """A window's frame seen from the front: one flat face, a rectangular ring turned 0.3 deg in its
+    plane. Its normal is one direction; the ring's outer edges, fitted, give the other two (the
+    hull's smallest rectangle alone rests on a few ragged extremes)."""
+    rng = np.random.default_rng(5)
+    P = rng.uniform([-0.6, 0, -0.5], [0.6, 0, 0.5], (60000, 3))
+    P = P[(np.abs(P[:, 0]) > 0.54) | (np.abs(P[:, 2]) > 0.44)]  # a 6 cm ring round the opening
+    turn = Rotation.from_rotvec(np.radians(0.3) * np.array([0, 1.0, 0])).as_matrix()
+    P = P @ turn.T
+    P[:, [0, 2]] += rng.uniform(-0.005, 0.005, (len(P), 2))  # each point anywhere in its 1 cm pixel: ragged edges
+    P += rng.normal(0, 0.001, P.shape)
+    snap = AxisSnap()
+    frame = body_frame(faces(P, P - [0, 1, 0], 0.005, snap), snap)
+    assert frame.shape == (3, 3)
+    for truth in turn.T:  # the turned x, y and z
+        assert min(axis_angle_error(f, truth) for f in frame) < 0.05
+    strict = AxisSnap(outline_fill=1.01)  # no hull fills more than its rectangle: no outline, one direction
+    assert body_frame(faces(P, P - [0, 1, 0], 0.005, strict), strict).shape == (1, 3)
     assert nearest_direction(np.array([0, 0, 1.0]), np.zeros((0, 3))) == (None, float("inf"))
 
 
