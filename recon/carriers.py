@@ -61,15 +61,14 @@ def extent(points: np.ndarray) -> float:
 def face_normal(carrier: trimesh.Trimesh, samples: np.ndarray, point: np.ndarray, radius: float,
                 cone_deg: float) -> np.ndarray:
     """Unit (3,) normal, towards ``point`` (3,), of the face of the ``carrier`` mesh that the point
-    stands on. The plane of the carrier's surface ``samples`` (N,3) within ``radius`` (m) of the point (the nearest
-    ``radius`` x 2^i that holds three) says which face; its normal is then the area-weighted mean
-    of the carrier's triangle normals within ``cone_deg`` of it (twice): the whole face, not the
-    patch beside the part, which the part hides from the cameras."""
-    v = samples
-    dist = np.linalg.norm(v - point, axis=1)
+    stands on. The plane of the carrier's surface ``samples`` (N,3) within ``radius`` (m) of the
+    point (the nearest ``radius`` x 2^i that holds three) says which face; its normal is then the
+    area-weighted mean of the carrier's triangle normals within ``cone_deg`` of it (twice): the
+    whole face, not the patch beside the part, which the part hides from the cameras."""
+    dist = np.linalg.norm(samples - point, axis=1)
     while np.count_nonzero(dist <= radius) < 3:
         radius *= 2.0
-    near = v[dist <= radius]
+    near = samples[dist <= radius]
     c = near.mean(0)
     n = np.linalg.eigh((near - c).T @ (near - c))[1][:, 0]
     n = n if n @ (point - c) >= 0 else -n

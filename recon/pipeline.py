@@ -379,6 +379,9 @@ def reconstruct(capture: Capture, labels: PartLabels | None = None, cfg: ReconCo
     twin = twin_from_model(model, views, canonical, cfg, name_from(name or (capture.root.name if capture.root else ""), "twin"),
                            provenance, capture.root)
     timings["meshes"] = time.perf_counter() - t0
+    events += [f"{j.child}: carried by {j.parent} (it moves with it; its own joint turns about the normal of the face "
+               f"it stands on, by {np.degrees(j.states[other]):.1f} deg)" for j in twin.movable_joints
+               if j.parent != twin.root.name]
     twin.provenance["seconds"] = round(time.perf_counter() - t_start, 1)
     twin.validate()
     log = {"config": cfg.to_json(), "events": events, "timings_s": {k: round(v, 2) for k, v in timings.items()},
