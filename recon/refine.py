@@ -219,19 +219,28 @@ def register_part(src: np.ndarray, dst: np.ndarray, T0: np.ndarray, prismatic: b
             accepted.append(f"onto a hinge: a slide of {slide * 1000:.1f} mm along the axis taken out "
                             f"(the motion turned by {np.degrees(geodesic_angle(T2[:3, :3], T1[:3, :3])):.2f} deg)")
     if frame is not None and snap_deg > 0:
-        # the frame direction nearest the hinge's motion or, failing that, ICP's (the hinge's
-        # turn that takes a slide out can tilt the axis further off)
-        near = [nearest_direction(joint_direction(M, prismatic), frame) for M in (T2, T1)
-                if prismatic or screw_from_motion(M)[2] >= 1e-3]  # a turn too small has no axis
-        reach = snap_deg
-        if prismatic and snap_reach > 0:
-            reach = max(snap_deg, float(np.degrees(np.arctan2(snap_reach, np.linalg.norm(T1[:3, 3])))))
-        axis, off = next(((a, o) for a, o in near if o <= reach), (None, np.inf))
-        T3 = constrained_motion(T1, *last, along_constraint(axis, prismatic, hinge)) if axis is not None else None
+        T3, off = _snapped(T1, T2, last, prismatic, hinge, frame, snap_deg, snap_reach)
         if T3 is not None:
             T2 = T3
             accepted.append(f"axis onto the body's square direction {off:.2f} deg away")
     return T2, accepted
+
+
+def _snapped(T1: np.ndarray, T2: np.ndarray, last: tuple, prismatic: bool, hinge: bool, frame: np.ndarray,
+             snap_deg: float, snap_reach: float) -> tuple[np.ndarray | None, float]:
+    """:func:`register_part`'s snap: the (4,4) motion nearest ICP's ``T1`` in ``last``'s cost with its
+    axis on the ``frame`` direction nearest the hinge's motion ``T2`` or, failing that, ``T1``'s (the
+    hinge's turn that takes a slide out can tilt the axis further off), and how far off it was (deg);
+    (None, inf) where none is within reach."""
+    near = [nearest_direction(joint_direction(M, prismatic), frame) for M in (T2, T1)
+            if prismatic or screw_from_motion(M)[2] >= 1e-3]  # a turn too small has no axis
+    reach = snap_deg
+    if prismatic and snap_reach > 0:
+        reach = max(snap_deg, float(np.degrees(np.arctan2(snap_reach, np.linalg.norm(T1[:3, 3])))))
+    axis, off = next(((a, o) for a, o in near if o <= reach), (None, np.inf))
+    if axis is None:
+        return None, off
+    return constrained_motion(T1, *last, along_constraint(axis, prismatic, hinge)), off
 
 
 def hinge_motion(T: np.ndarray, pair: IcpClouds, max_dist: float, iterations: int = 5) -> tuple[np.ndarray, float]:
