@@ -201,20 +201,40 @@ def body_frame(found: list[Face], snap: AxisSnap) -> np.ndarray:
     The frame is fitted to the faces (:func:`_square_fit`); a face more than ``agree_deg`` off its
     direction is dropped (the worst first) and the frame fitted again, until every face left agrees.
     K = 3 where faces on two square directions agree with it, or where they all lie on one direction
-    and the largest of them has a rectangular outline (a window's frame, a table's top seen from
-    above: the outline's edges give the other two); 1 where they all lie on one direction and no
-    such outline says how the frame turns about it; 0 for none.
+    and two or more of them have rectangular outlines that agree (a window frame's front and back, a
+    table's top: the outlines' edges give the other two, :func:`_outlines_edge`); 1 where they all
+    lie on one direction and no such outlines say how the frame turns about it; 0 for none.
     """
     frame = _faces_frame(found, snap)
     if len(frame) == 1:
         along = [f for f in found if f.outline is not None
                  and abs(f.normal @ frame[0]) >= np.cos(np.radians(snap.square_deg))]
-        if along:
-            edge = max(along, key=lambda f: f.points).outline
-            edge = edge - (edge @ frame[0]) * frame[0]
-            edge /= np.linalg.norm(edge)
+        edge = _outlines_edge(along, frame[0], snap)
+        if edge is not None:
             frame = np.stack([frame[0], edge, np.cross(frame[0], edge)])
     return frame
+
+
+def _outlines_edge(along: list[Face], n: np.ndarray, snap: AxisSnap) -> np.ndarray | None:
+    """Unit (3,) edge direction, square to ``n``, that the outlines of the faces ``along`` it agree
+    on: their in-plane angles (modulo a quarter turn) averaged by point count, the one furthest off
+    dropped while it lies more than ``agree_deg`` from the mean; None unless two agree (one
+    outline alone is one unchecked measurement)."""
+    if len(along) < 2:
+        return None
+    u, v = perpendiculars(n)
+    angle = np.array([np.arctan2(f.outline @ v, f.outline @ u) for f in along])
+    angle = (angle - angle[0] + np.pi / 4) % (np.pi / 2) - np.pi / 4 + angle[0]  # onto the first's quarter
+    weight = np.array([float(f.points) for f in along])
+    keep = np.ones(len(along), bool)
+    while keep.sum() >= 2:
+        mean = float(np.average(angle[keep], weights=weight[keep]))
+        off = np.where(keep, np.abs(angle - mean), -1.0)
+        worst = int(np.argmax(off))
+        if off[worst] <= np.radians(snap.agree_deg):
+            return np.cos(mean) * u + np.sin(mean) * v
+        keep[worst] = False
+    return None
 
 
 def _faces_frame(found: list[Face], snap: AxisSnap) -> np.ndarray:

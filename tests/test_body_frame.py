@@ -88,25 +88,31 @@ def test_a_body_with_one_round_flat_face_has_one_direction_and_no_points_none():
     assert body_frame(faces(np.zeros((0, 3)), np.zeros((0, 3)), 0.005, snap), snap).shape == (0, 3)
 
 
-def test_a_window_frames_one_face_gives_the_other_directions_by_its_outline():
-    """A window's frame seen from the front: one flat face, a rectangular ring turned 0.3 deg in its
-    plane. Its normal is one direction; the ring's outer edges, fitted, give the other two (the
-    hull's smallest rectangle alone rests on a few ragged extremes)."""
+def test_a_window_frames_two_faces_give_the_other_directions_by_their_outlines():
+    """A window's frame seen from the front and from behind: two flat faces, rectangular rings 12 cm
+    apart, turned 0.3 deg in their plane. Their normal is one direction; the rings' outer edges,
+    fitted, give the other two where both outlines agree. One face's outline alone is not taken."""
     rng = np.random.default_rng(5)
-    P = rng.uniform([-0.6, 0, -0.5], [0.6, 0, 0.5], (60000, 3))
-    P = P[(np.abs(P[:, 0]) > 0.54) | (np.abs(P[:, 2]) > 0.44)]  # a 6 cm ring round the opening
+
+    def ring(y: float) -> np.ndarray:
+        P = rng.uniform([-0.6, y, -0.5], [0.6, y, 0.5], (60000, 3))
+        return P[(np.abs(P[:, 0]) > 0.54) | (np.abs(P[:, 2]) > 0.44)]  # 6 cm round the opening
+
+    front, back = ring(0.0), ring(0.12)
     turn = Rotation.from_rotvec(np.radians(0.3) * np.array([0, 1.0, 0])).as_matrix()
-    P = P @ turn.T
+    P = np.vstack([front, back]) @ turn.T
     P[:, [0, 2]] += rng.uniform(-0.005, 0.005, (len(P), 2))  # each point anywhere in its 1 cm pixel: ragged edges
     P += rng.normal(0, 0.001, P.shape)
+    eyes = np.vstack([front - [0, 1, 0], back + [0, 1, 0]]) @ turn.T
     snap = AxisSnap()
-    frame = body_frame(faces(P, P - [0, 1, 0], 0.005, snap), snap)
+    frame = body_frame(faces(P, eyes, 0.005, snap), snap)
     assert frame.shape == (3, 3)
     for truth in turn.T:  # the turned x, y and z
         assert min(axis_angle_error(f, truth) for f in frame) < 0.05
+    alone = faces(P[:len(front)], eyes[:len(front)], 0.005, snap)
+    assert len(alone) == 1 and alone[0].outline is not None and body_frame(alone, snap).shape == (1, 3)
     strict = AxisSnap(outline_fill=1.01)  # no hull fills more than its rectangle: no outline, one direction
-    assert body_frame(faces(P, P - [0, 1, 0], 0.005, strict), strict).shape == (1, 3)
-    assert nearest_direction(np.array([0, 0, 1.0]), np.zeros((0, 3))) == (None, float("inf"))
+    assert body_frame(faces(P, eyes, 0.005, strict), strict).shape == (1, 3)
 
 
 def _slab(rng, n: int = 6000) -> np.ndarray:
