@@ -27,13 +27,26 @@ from datetime import datetime, timezone
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-# `twin synth` / `twin reconstruct` flags of each nuisance set (`all`: issue 25's acceptance, as
-# benchmarks/robustness.py's "all").
-NUISANCE_FLAGS = {
-    "none": ([], []),
-    "all": (["--depth-noise", "2", "--depth-holes", "0.05", "--flying-pixels", "0.5", "--pose-noise-deg", "0.5",
-             "--pose-noise-mm", "5", "--unregistered"], ["--pose-noise-deg", "0.5", "--pose-noise-mm", "5"]),
-}
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from robustness import NUISANCES  # noqa: E402 - the one list of the nuisance sets
+
+# `twin synth` flag of each SynthOptions field of a nuisance set; the pose noise is also stated to
+# `twin reconstruct` (its pose refinement, as robustness.py's "refinement on").
+SYNTH_FLAGS = {"depth_noise_mm": "--depth-noise", "depth_holes": "--depth-holes", "flying_pixels": "--flying-pixels",
+               "pose_noise_deg": "--pose-noise-deg", "pose_noise_mm": "--pose-noise-mm", "unregistered": "--unregistered"}
+STATED_FLAGS = ("pose_noise_deg", "pose_noise_mm")
+NUISANCE_SETS = ("none", "all")
+
+
+def nuisance_flags(name: str) -> tuple[list[str], list[str]]:
+    """`twin synth` and `twin reconstruct` flags of robustness.py's nuisance set ``name``."""
+    synth, recon = [], []
+    for key, value in NUISANCES[name].items():
+        flag = [SYNTH_FLAGS[key]] if value is True else [SYNTH_FLAGS[key], f"{value:g}"]
+        synth += flag
+        if key in STATED_FLAGS:
+            recon += flag
+    return synth, recon
 
 
 def _twin(*args: str, timeout: float = 3600) -> tuple[int, str, str, float]:
@@ -86,7 +99,7 @@ def reconstruct_model(urdf: Path, out: Path, scale: float, views: int, resolutio
     if meta.exists():
         row["category"] = json.loads(meta.read_text()).get("model_cat", "")
     cap = out / "capture"
-    synth_flags, recon_flags = NUISANCE_FLAGS[nuisances]
+    synth_flags, recon_flags = nuisance_flags(nuisances)
     code, so, se, dt = _twin("synth", "--urdf", str(urdf), "--scale", str(scale), "--out", str(cap), "--seed", str(seed),
                              "--views", str(views), "--test-views", "4", "--resolution", str(resolution), "--json",
                              *synth_flags)
@@ -132,7 +145,7 @@ def main() -> int:
     ap.add_argument("--resolution", type=int, default=128, help="image size in pixels (with --reconstruct)")
     ap.add_argument("--labels", default="capture", help="`twin reconstruct --labels` (with --reconstruct)")
     ap.add_argument("--seed", type=int, default=0, help="seeds the rendering and the reconstruction")
-    ap.add_argument("--nuisances", default="none", choices=tuple(NUISANCE_FLAGS),
+    ap.add_argument("--nuisances", default="none", choices=NUISANCE_SETS,
                     help="sensor nuisances rendered and stated (with --reconstruct; all: issue 25's set at once)")
     args = ap.parse_args()
     urdfs = sorted(args.models.glob("*/mobility.urdf"))

@@ -114,14 +114,14 @@ def outline(X: np.ndarray, n: np.ndarray, c: np.ndarray, voxel: float, snap: Axi
     edges = np.diff(np.vstack([H, H[:1]]), axis=0)
     best, theta = np.inf, 0.0
     for a in np.arctan2(edges[:, 1], edges[:, 0]):
-        rot = H @ np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
+        rot = _in_axes(H, a)
         area = float(np.prod(rot.max(0) - rot.min(0)))
         if area < best:
             best, theta = area, float(a)
     if hull.volume < snap.outline_fill * best:  # a 2-D hull's volume is its area
         return None
     for _ in range(2):
-        rot = Y @ np.array([[np.cos(theta), -np.sin(theta)], [np.sin(theta), np.cos(theta)]])
+        rot = _in_axes(Y, theta)
         turns, weights = [], []
         for axis in (0, 1):  # sides across axis 0 (x' = const), then across axis 1
             along = rot[:, 1 - axis]
@@ -137,6 +137,12 @@ def outline(X: np.ndarray, n: np.ndarray, c: np.ndarray, voxel: float, snap: Axi
             break
         theta += float(np.average(turns, weights=weights))
     return np.cos(theta) * u + np.sin(theta) * v
+
+
+def _in_axes(Y: np.ndarray, a: float) -> np.ndarray:
+    """The (N,2) points ``Y`` in the axes turned by ``a`` (rad): their coordinates along
+    (cos a, sin a) and (-sin a, cos a)."""
+    return Y @ np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
 
 
 def bow(X: np.ndarray, n: np.ndarray, c: np.ndarray, tol: float) -> float:

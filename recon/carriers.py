@@ -82,7 +82,7 @@ def face_normal(carrier: trimesh.Trimesh, samples: np.ndarray, point: np.ndarray
     return n
 
 
-def twist(R: np.ndarray, axis: np.ndarray) -> float:
+def turn_about(R: np.ndarray, axis: np.ndarray) -> float:
     """The turn (rad, in (-pi, pi]) of the (3,3) rotation ``R`` about the unit ``axis``: its twist in
     the swing-twist split."""
     x, y, z, w = Rotation.from_matrix(R).as_quat()
@@ -104,26 +104,25 @@ def carried_parts(meshes: list[trimesh.Trimesh], R: np.ndarray, T: np.ndarray, s
     size = {k: extent(points[k]) for k in moving}
     motion = {k: make_transform(R[k], T[k]) for k in moving}
     trees = {k: cKDTree(points[k]) for k in moving}
-    found: dict[int, tuple[float, int]] = {}
+    centre = {k: points[k].mean(0) for k in moving}
+    found: dict[int, tuple[float, int, np.ndarray]] = {}  # part: (shift, carrier, motion relative to it)
     for k in moving:
-        centre = points[k].mean(0)
+        c = centre[k]
         for p in moving:
             if p == k or size[k] > rule.size_ratio * size[p]:
                 continue
             if trees[p].query(points[k], distance_upper_bound=rule.contact)[0].min() > rule.contact:
                 continue
             rel = invert(motion[p]) @ motion[k]
-            shift = float(np.linalg.norm(rel[:3, :3] @ centre + rel[:3, 3] - centre))
-            carried = float(np.linalg.norm(motion[p][:3, :3] @ centre + motion[p][:3, 3] - centre))
+            shift = float(np.linalg.norm(rel[:3, :3] @ c + rel[:3, 3] - c))
+            carried = float(np.linalg.norm(motion[p][:3, :3] @ c + motion[p][:3, 3] - c))
             if shift <= rule.in_place * min(size[k], carried) and (k not in found or shift < found[k][0]):
-                found[k] = (shift, p)
-    carriers = {p for _, p in found.values()}
+                found[k] = (shift, p, rel)
+    carriers = {p for _, p, _ in found.values()}
     out = {}
-    for k, (_, p) in found.items():
+    for k, (_, p, rel) in found.items():
         if k in carriers:
             continue
-        centre = points[k].mean(0)
-        axis = face_normal(meshes[p], points[p], centre, size[k], rule.face_cone_deg)
-        rel = invert(motion[p]) @ motion[k]
-        out[k] = Carried(carrier=p, axis=axis, origin=centre, value=twist(rel[:3, :3], axis))
+        axis = face_normal(meshes[p], points[p], centre[k], size[k], rule.face_cone_deg)
+        out[k] = Carried(carrier=p, axis=axis, origin=centre[k], value=turn_about(rel[:3, :3], axis))
     return out

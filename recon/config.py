@@ -45,7 +45,7 @@ class ReconConfig:
     axis_max_faces: int = 8
     axis_square_deg: float = 10.0  # a face within this of a frame direction counts towards it ...
     axis_face_agree_deg: float = 1.0  # ... unless, with the frame fitted, it lies further than this off it
-    axis_outline_fill: float = 0.9  # where all faces share one normal, the largest one's outline, if its hull fills this share of a rectangle, gives the others
+    axis_outline_fill: float = 0.9  # where all faces share one normal, the outlines whose hull fills this share of a rectangle, if two agree, give the others
     axis_ransac_tries: int = 300
     # When motions fit a part's geometry alike (a symmetric slab's turn and its mirror), what decides:
     # recon.motion_init.TieBreak (matches, free space along the path, the hinge's attachment, colours).
@@ -281,7 +281,8 @@ class ReconConfig:
         """The :class:`recon.carriers.CarryRule` of these fields."""
         from recon.carriers import CarryRule
 
-        return CarryRule(self.carry_size_ratio, self.carry_contact, self.carry_in_place, self.carry_face_cone_deg)
+        return CarryRule(size_ratio=self.carry_size_ratio, contact=self.carry_contact, in_place=self.carry_in_place,
+                         face_cone_deg=self.carry_face_cone_deg)
 
     def to_json(self) -> dict:
         return asdict(self)

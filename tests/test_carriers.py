@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from recon.carriers import CarryRule, carried_parts, twist
+from recon.carriers import CarryRule, carried_parts, turn_about
 from recon.metrics import axis_angle_error
 from twin.geometry import joint_motion, rotation_about_axis
 
@@ -74,13 +74,13 @@ def test_a_knob_that_does_not_touch_the_door_is_not_carried():
     assert carried_parts(cabinet(), R, T, static=0, rule=CarryRule(size_ratio=0.0)) == {}  # off
 
 
-def test_twist_is_the_turn_about_the_axis():
+def test_turn_about_is_the_twist_of_a_rotation_about_the_axis():
     axis = np.array([0.0, 0.6, 0.8])
     swing = rotation_about_axis(np.cross(axis, [1.0, 0, 0]), 0.3)
-    assert twist(rotation_about_axis(axis, 2.5), axis) == pytest.approx(2.5)
-    assert twist(rotation_about_axis(axis, -1.0), -axis) == pytest.approx(1.0)
-    assert twist(rotation_about_axis(axis, 3.5), axis) == pytest.approx(3.5 - 2 * math.pi)
-    assert abs(twist(swing, axis)) < 1e-9
+    assert turn_about(rotation_about_axis(axis, 2.5), axis) == pytest.approx(2.5)
+    assert turn_about(rotation_about_axis(axis, -1.0), -axis) == pytest.approx(1.0)
+    assert turn_about(rotation_about_axis(axis, 3.5), axis) == pytest.approx(3.5 - 2 * math.pi)
+    assert abs(turn_about(swing, axis)) < 1e-9
 
 
 def test_a_small_drawer_beside_a_door_that_barely_moved_is_not_its_load():
