@@ -106,7 +106,8 @@ def main() -> None:
     from twin.synth.synthesize import SynthOptions
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--objects", default="storage:3:31", help="category:parts:seed, comma-separated")
+    ap.add_argument("--objects", default="storage:3:31", type=common.object_specs,
+                    help="category:parts:seed, comma-separated")
     ap.add_argument("--draws", type=int, default=8)
     ap.add_argument("--drift", action="store_true", help="the error drifts along the camera path")
     ap.add_argument("--out", type=Path, default=Path("bench_out/pose_draws"))
@@ -121,8 +122,7 @@ def main() -> None:
     print(f"# {platform.node()} {platform.processor() or platform.machine()}, {time.strftime('%Y-%m-%d %H:%M')}; "
           f"{a.deg} deg / {a.mm} mm {'drift' if a.drift else 'i.i.d.'}, {a.draws} draws; set {a.set or {}}", flush=True)
     rows = []
-    for obj in a.objects.split(","):
-        cat, parts, seed = obj.split(":")
+    for cat, parts, seed in a.objects:
         root = common.ensure_capture(cat, int(parts), int(seed), a.out / "captures" / f"{cat}{parts}_s{seed}_exact")
         exact = load_capture(root, splits=("train",))
         gt = load_trans_info(root / "gt" / "trans.json")

@@ -158,7 +158,8 @@ def table(rows: list[dict]) -> str:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--out", type=Path, default=Path("bench_out/robustness"))
-    ap.add_argument("--objects", default="storage:3:23", help="category:parts:seed, comma-separated")
+    ap.add_argument("--objects", default="storage:3:23", type=common.object_specs,
+                    help="category:parts:seed, comma-separated")
     ap.add_argument("--nuisances", default="none,pose", help=f"comma-separated of {', '.join(NUISANCES)}")
     ap.add_argument("--labels", default="capture", choices=tuple(MASKS),
                     help="capture (the synth's perfect labels), inconsistent (per-view masks) or none (motion discovery)")
@@ -171,11 +172,10 @@ def main() -> None:
     a = ap.parse_args()
     overrides = a.set or None
     a.out.mkdir(parents=True, exist_ok=True)
-    objects = [(c, int(p), int(s)) for c, p, s in (o.split(":") for o in a.objects.split(","))]
     modes = {"both": (False, True), "on": (True,), "off": (False,)}[a.refinement]
     rows = []
     print(f"# {platform.node()} {platform.processor() or platform.machine()}, {time.strftime('%Y-%m-%d')}", flush=True)
-    for (cat, parts, seed) in objects:
+    for (cat, parts, seed) in a.objects:
         for nuisance in a.nuisances.split(","):
             for refine in modes:
                 row = run(cat, parts, seed, nuisance, refine, a.labels, a.out, a.as_separate, overrides)
