@@ -123,6 +123,7 @@ def main() -> None:
           f"{a.deg} deg / {a.mm} mm {'drift' if a.drift else 'i.i.d.'}, {a.draws} draws; set {a.set or {}}", flush=True)
     rows = []
     for cat, parts, seed in a.objects:
+        obj = f"{cat}:{parts}:{seed}"
         root = common.ensure_capture(cat, int(parts), int(seed), a.out / "captures" / f"{cat}{parts}_s{seed}_exact")
         exact = load_capture(root, splits=("train",))
         gt = load_trans_info(root / "gt" / "trans.json")
