@@ -31,6 +31,12 @@ class ReconConfig:
     refine_covisible: bool = True
     refine_covisible_min: float = 0.5  # under a start leaving less than this share covisible, every point is registered first
     refine_symmetric: bool = True
+    # The fine registration pass is repeated, its covisible points chosen again each time, until a
+    # pass moves no point of the part by refine_settle (m), at most refine_rounds passes: each pass
+    # keeps the points its start aligns, so along what the depth barely pins (a door slid in its own
+    # plane: the hinge line off along the door's normal) one pass goes only part of the way.
+    refine_rounds: int = 8
+    refine_settle: float = 0.0001
     # A turning part's registered motion is then moved, within what the depth leaves open, onto a
     # motion a hinge makes (a turn with no slide along its axis): a round door's turn about its own
     # centre, a slab's spin in its own plane cost ICP almost nothing, and leave the axis tilted.

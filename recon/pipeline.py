@@ -363,7 +363,8 @@ def reconstruct(capture: Capture, labels: PartLabels | None = None, cfg: ReconCo
         events += refine_motions(model, views, canonical, other, prep.extent, prep.matches, cfg.tie_break(),
                                  FreeSpace.of(views[canonical] + views[other], prep.extent), rendered,
                                  cfg.refine_covisible, cfg.refine_symmetric, cfg.refine_hinge,
-                                 cfg.axis_snap(), cfg.refine_covisible_min)
+                                 cfg.axis_snap(), cfg.refine_covisible_min, rounds=cfg.refine_rounds,
+                                 settle=cfg.refine_settle)
         timings["refine_motion"] = time.perf_counter() - t0
         # the views may have been registered onto the canonical state's static part and moved together
         for s in views:

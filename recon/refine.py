@@ -51,7 +51,8 @@ def refine_motions(model: ArticulatedGaussians, views: dict[str, list[TrainView]
                    extent: float, matches: Matches | None = None, tie: TieBreak | None = None,
                    space: FreeSpace | None = None, labels: dict[str, list[np.ndarray]] | None = None,
                    covisible_only: bool = True, symmetric: bool = True, hinge: bool = True,
-                   snap: AxisSnap | None = None, min_covisible: float = 0.5) -> list[str]:
+                   snap: AxisSnap | None = None, min_covisible: float = 0.5, rounds: int = 1,
+                   settle: float = 0.0) -> list[str]:
     """Refine every movable part's motion in place; returns what was done, for the log.
 
     ``matches``: the lifted matches canonical -> other (all of them, not only those that agree with
@@ -60,6 +61,8 @@ def refine_motions(model: ArticulatedGaussians, views: dict[str, list[TrainView]
     ``labels``: the views' rendered part labels (:func:`rendered_labels`), rendered here when not given.
     ``covisible_only``, ``symmetric``, ``hinge``, ``min_covisible``: as :func:`register_part`
     (``ReconConfig.refine_covisible`` / ``refine_symmetric`` / ``refine_hinge`` / ``refine_covisible_min``).
+    ``rounds``, ``settle``: the fine pass's repeats, as :func:`register_part` (``ReconConfig.refine_rounds``
+    / ``refine_settle``).
     ``snap``: axes near the static body's square frame (from both states' static depth,
     :mod:`recon.body_frame`) are moved onto it; None: never.
     """
@@ -105,7 +108,8 @@ def refine_motions(model: ArticulatedGaussians, views: dict[str, list[TrainView]
                                      seen if covisible_only else None, symmetric, min_covisible=min_covisible,
                                      hinge=hinge, frame=frame,
                                      snap_deg=snap.snap_deg if snap is not None else 0.0,
-                                     snap_reach=snap.slide_reach if snap is not None else 0.0)
+                                     snap_reach=snap.slide_reach if snap is not None else 0.0,
+                                     rounds=rounds, settle=settle)
         if accepted:
             with torch.no_grad():
                 model.motion_quats[k] = torch.as_tensor(rotmat_to_quat(T1[:3, :3]), dtype=torch.float32)
@@ -150,7 +154,7 @@ def midpoint(A: np.ndarray, B: np.ndarray, centre: np.ndarray) -> np.ndarray:
 def register_part(src: np.ndarray, dst: np.ndarray, T0: np.ndarray, prismatic: bool, voxel: float,
                   seen=None, symmetric: bool = True, min_points: int = 50, min_covisible: float = 0.5,
                   hinge: bool = True, frame: np.ndarray | None = None, snap_deg: float = 0.0,
-                  snap_reach: float = 0.0) -> tuple[np.ndarray, list[str]]:
+                  snap_reach: float = 0.0, rounds: int = 1, settle: float = 0.0) -> tuple[np.ndarray, list[str]]:
     """A part's (4,4) motion from its (N,3) canonical points ``src`` to its (M,3) other-state points
     ``dst`` (m), by ICP from ``T0`` -- rigid, or for a ``prismatic`` part a pure translation -- coarse
     to fine (``voxel``, then half of it, m); and the log notes of the passes that were kept.
@@ -159,6 +163,12 @@ def register_part(src: np.ndarray, dst: np.ndarray, T0: np.ndarray, prismatic: b
     the motion ``T`` (:func:`covisible`); each pass registers only those (when both keep
     ``min_points``). A face that one state alone saw (a door's edge, its inside) has no counterpart,
     so ICP pairs it with the nearest surface of the other state and pulls the motion off.
+    The fine pass is repeated, its covisible points chosen again under the motion it ended with,
+    up to ``rounds`` times in all, until a pass moves no point of the part by ``settle`` (m) or more:
+    the points a pass keeps are those its start motion aligns, so along a direction the depth barely
+    pins (a door slid in its own plane, which puts its hinge line off along the door's normal) each
+    pass goes only part of the way, and the rim that would pull it further is left out until the
+    motion has come nearer.
     ``symmetric``: a turning part's motion is the midpoint of ICP forwards (``src`` onto ``dst``) and
     the inverse of ICP backwards, whose biases from what each cloud lacks are opposite (a prismatic
     part's translation is averaged the same way always).
@@ -177,7 +187,8 @@ def register_part(src: np.ndarray, dst: np.ndarray, T0: np.ndarray, prismatic: b
     # Coarse to fine: the coarse pass pulls the motion into the fine pass's capture range; the
     # fine pass sets the accuracy (at extent/200 a drawer's direction stays ~0.7 deg off,
     # at extent/400 ~0.03 deg on 128 px captures).
-    passes, first, last = [(voxel, True), (voxel / 2, True)], [], None
+    passes, first, last = [(voxel, True), (voxel / 2, True)] + [(voxel / 2, True)] * max(rounds - 1, 0), [], None
+    at_start = None
     if seen is not None:
         at_start = ka, kb = seen(T0, 2 * voxel)  # also the first covisible pass's, while no pass has moved T1
         if min(ka.mean(), kb.mean()) < min_covisible:
@@ -186,32 +197,30 @@ def register_part(src: np.ndarray, dst: np.ndarray, T0: np.ndarray, prismatic: b
             passes = [(voxel, False), (voxel / 2, False)] + passes
             first = [f"{100 * ka.mean():.0f} / {100 * kb.mean():.0f} % of the points covisible from the start: "
                      f"all of them registered first"]
-    for vx, covis in passes:
-        md = 2 * vx
-        a, b, note = src, dst, ""
-        if seen is not None and covis:
-            ka, kb = at_start if T1 is T0 and vx == voxel else seen(T1, md)
-            if ka.sum() >= min_points and kb.sum() >= min_points:
-                a, b = src[ka], dst[kb]
-                note = f", {100 * ka.mean():.0f} / {100 * kb.mean():.0f} % of the points covisible"
-        pair = IcpClouds(a, b, vx)
-        fit0, rmse0 = pair.fitness(T1, md)
-        if prismatic:
-            forward = make_transform(t=translation_fit(a, b, T1[:3, 3], md, vx)[2])
-            back = make_transform(t=translation_fit(b, a, -T1[:3, 3], md, vx)[2])
+    probe = src[:: max(1, len(src) // 2000)]
+    repeats = 0
+    for i, (vx, covis) in enumerate(passes):
+        start = at_start if T1 is T0 and vx == voxel else None
+        Tn, fit0, fit, rmse0, rmse, note, pair = _register_pass(src, dst, T1, vx, seen if covis else None, start,
+                                                                prismatic, symmetric, centre, min_points)
+        if fit < 0.95 * fit0:
+            if i > len(passes) - rounds:
+                break  # a repeat that did not fit starts the next one from the same motion: the same again
+            continue
+        step = float(np.linalg.norm(probe @ (Tn - T1)[:3, :3].T + (Tn - T1)[:3, 3], axis=1).max())
+        T1, last = Tn, (pair, 2 * vx)
+        if i >= len(passes) - max(rounds - 1, 0):
+            repeats += 1
         else:
-            forward = pair.icp(T1, md)[0]
-            back = IcpClouds(b, a, vx).icp(np.linalg.inv(T1), md)[0] if symmetric else None
-        # forwards and backwards averaged: what each cloud lacks biases each the opposite way
-        Tn = forward if back is None else midpoint(forward, np.linalg.inv(back), centre)
-        fit, rmse = pair.fitness(Tn, md)
-        if fit >= 0.95 * fit0:
-            T1, last = Tn, (pair, md)
             accepted.append(f"voxel {vx * 1000:.1f} mm: fitness {fit0:.3f} -> {fit:.3f}, "
                             f"RMSE {rmse0 * 1000:.2f} -> {rmse * 1000:.2f} mm{note}")
+        if i >= len(passes) - rounds and step < settle:
+            break
     if last is None:
         return T1, accepted
     accepted = first + accepted
+    if repeats:
+        accepted.append(f"the fine pass repeated {repeats} times, its last step {step * 1000:.2f} mm")
     T2 = T1
     if hinge and not prismatic:
         T2, slide = hinge_motion(T1, *last)
@@ -224,6 +233,32 @@ def register_part(src: np.ndarray, dst: np.ndarray, T0: np.ndarray, prismatic: b
             T2 = T3
             accepted.append(f"axis onto the body's square direction {off:.2f} deg away")
     return T2, accepted
+
+
+def _register_pass(src: np.ndarray, dst: np.ndarray, T1: np.ndarray, vx: float, seen, at_start, prismatic: bool,
+                   symmetric: bool, centre: np.ndarray, min_points: int) -> tuple:
+    """One pass of :func:`register_part` at voxel ``vx`` (m) from the (4,4) ``T1``, on the points
+    ``seen(T1, 2 vx)`` keeps (``at_start``: that pair already computed; ``seen`` None: every point):
+    (the (4,4) motion, fitness before, after, RMSE before, after (m), a log note, the :class:`IcpClouds`)."""
+    md = 2 * vx
+    a, b, note = src, dst, ""
+    if seen is not None:
+        ka, kb = at_start if at_start is not None else seen(T1, md)
+        if ka.sum() >= min_points and kb.sum() >= min_points:
+            a, b = src[ka], dst[kb]
+            note = f", {100 * ka.mean():.0f} / {100 * kb.mean():.0f} % of the points covisible"
+    pair = IcpClouds(a, b, vx)
+    fit0, rmse0 = pair.fitness(T1, md)
+    if prismatic:
+        forward = make_transform(t=translation_fit(a, b, T1[:3, 3], md, vx)[2])
+        back = make_transform(t=translation_fit(b, a, -T1[:3, 3], md, vx)[2])
+    else:
+        forward = pair.icp(T1, md)[0]
+        back = IcpClouds(b, a, vx).icp(np.linalg.inv(T1), md)[0] if symmetric else None
+    # forwards and backwards averaged: what each cloud lacks biases each the opposite way
+    Tn = forward if back is None else midpoint(forward, np.linalg.inv(back), centre)
+    fit, rmse = pair.fitness(Tn, md)
+    return Tn, fit0, fit, rmse0, rmse, note, pair
 
 
 def _snapped(T1: np.ndarray, T2: np.ndarray, last: tuple, prismatic: bool, hinge: bool, frame: np.ndarray,

@@ -230,3 +230,40 @@ def test_the_hinge_takes_a_slide_out_the_cheapest_way_the_depth_allows():
     down[2, 3] = 0.0
     assert cost(T) < 0.6 * cost(down)
     assert np.degrees(geodesic_angle(T[:3, :3], screw[:3, :3])) > 0.3
+
+
+def test_dishwasher_s1378_the_fine_pass_is_repeated_until_the_hinge_line_settles():
+    """A slab turned 25 deg (4 mm depth noise), the start's hinge line 12 mm off along the door's mean
+    normal: the slide in the door's own plane that this is costs the depth little, and a pass
+    registers only the points its start aligns, so one pass leaves the line most of the way off.
+    Repeating the pass, its points chosen again each time, walks the line in (all-nuisance
+    dishwasher 2p s1378: 10.0 mm after one pass, 1.9 mm repeated)."""
+    from scipy.spatial import cKDTree
+
+    rng = np.random.default_rng(0)
+    front, edge, top, back = _slab(rng)
+    truth = _turn(25.0)
+    src = np.vstack([front, edge, top])
+    dst = _moved(np.vstack([front, edge, back]), truth)
+    src, dst = src + rng.normal(0, 0.004, src.shape), dst + rng.normal(0, 0.004, dst.shape)
+    normal = np.array([np.sin(np.radians(12.5)), -np.cos(np.radians(12.5)), 0.0])  # the front's, half way
+    start = np.eye(4)
+    start[:3, :3] = truth[:3, :3]
+    start[:3, 3] = 0.012 * normal - truth[:3, :3] @ (0.012 * normal)
+
+    def seen(T, tol):  # points within tol of the other cloud under T
+        return (cKDTree(dst).query(_moved(src, T))[0] < tol,
+                cKDTree(src).query(_moved(dst, np.linalg.inv(T)))[0] < tol)
+
+    def off_mm(T):  # the line's distance from the true hinge (the z axis)
+        d, o, _, _ = screw_from_motion(T)
+        assert abs(d[2]) > 0.999
+        return 1000 * np.linalg.norm((o - d * (o @ d))[:2])
+
+    once, notes = register_part(src, dst, start, False, 0.006, seen, rounds=1)
+    assert off_mm(once) > 7.0 and not any("repeated" in n for n in notes)
+    repeated, notes = register_part(src, dst, start, False, 0.006, seen, rounds=8, settle=1e-4)
+    assert off_mm(repeated) < 5.5
+    assert any("the fine pass repeated" in n for n in notes)
+    # a settle larger than any step ends the repeats after the first fine pass: one pass's answer
+    assert np.allclose(register_part(src, dst, start, False, 0.006, seen, rounds=8, settle=1.0)[0], once, atol=1e-12)
