@@ -221,13 +221,20 @@ def register_part(src: np.ndarray, dst: np.ndarray, T0: np.ndarray, prismatic: b
     accepted = first + accepted
     if repeats:
         accepted.append(f"the fine pass repeated {repeats} times, its last step {step * 1000:.2f} mm")
+    return _onto_joint(T1, last, prismatic, hinge, frame if snap_deg > 0 else None, snap_deg, snap_reach, accepted)
+
+
+def _onto_joint(T1: np.ndarray, last: tuple, prismatic: bool, hinge: bool, frame: np.ndarray | None,
+                snap_deg: float, snap_reach: float, accepted: list[str]) -> tuple[np.ndarray, list[str]]:
+    """:func:`register_part`'s last steps on its registered (4,4) ``T1``: onto a hinge's motion, then
+    the axis onto the body's square ``frame`` (None: not); the motion and ``accepted`` with their notes."""
     T2 = T1
     if hinge and not prismatic:
         T2, slide = hinge_motion(T1, *last)
         if slide:
             accepted.append(f"onto a hinge: a slide of {slide * 1000:.1f} mm along the axis taken out "
                             f"(the motion turned by {np.degrees(geodesic_angle(T2[:3, :3], T1[:3, :3])):.2f} deg)")
-    if frame is not None and snap_deg > 0:
+    if frame is not None:
         T3, off = _snapped(T1, T2, last, prismatic, hinge, frame, snap_deg, snap_reach)
         if T3 is not None:
             T2 = T3
