@@ -63,17 +63,24 @@ def _slab(rng, n: int = 6000):
     return front, edge, top, back
 
 
-def test_only_the_surface_both_states_saw_is_registered():
-    """The canonical state saw the slab's front, free edge and top, the other state its front, free edge
-    and back (the door turned 25 deg; 3 mm depth noise): each pass registers the points ``seen`` keeps
-    and nothing else, and says so in its note."""
-    rng = np.random.default_rng(0)
+def _turned_slab(noise: float, seed: int = 0):
+    """The slab seen in two states 25 deg apart about the z axis, with ``noise`` (m) depth noise: the
+    canonical state saw its front, free edge and top, the other state its front, free edge and back.
+    (4,4) truth, (N,3) canonical points, (M,3) other-state points, and how many of each are front + edge."""
+    rng = np.random.default_rng(seed)
     front, edge, top, back = _slab(rng)
     truth = _turn(25.0)
     src = np.vstack([front, edge, top])
     dst = _moved(np.vstack([front, edge, back]), truth)
-    src, dst = src + rng.normal(0, 0.003, src.shape), dst + rng.normal(0, 0.003, dst.shape)
-    n = len(front) + len(edge)
+    src, dst = src + rng.normal(0, noise, src.shape), dst + rng.normal(0, noise, dst.shape)
+    return truth, src, dst, len(front) + len(edge)
+
+
+def test_only_the_surface_both_states_saw_is_registered():
+    """The canonical state saw the slab's front, free edge and top, the other state its front, free edge
+    and back (the door turned 25 deg; 3 mm depth noise): each pass registers the points ``seen`` keeps
+    and nothing else, and says so in its note."""
+    truth, src, dst, n = _turned_slab(0.003)
     both_saw = (np.arange(len(src)) < n, np.arange(len(dst)) < n)
     start = truth @ _turn(1.0, (0, 1, 0)) @ _turn(0.5)
     start[:3, 3] += [0.005, 0.0, 0.005]
@@ -240,12 +247,7 @@ def test_dishwasher_s1378_the_fine_pass_is_repeated_until_the_hinge_line_settles
     dishwasher 2p s1378: 10.0 mm after one pass, 1.9 mm repeated)."""
     from scipy.spatial import cKDTree
 
-    rng = np.random.default_rng(0)
-    front, edge, top, back = _slab(rng)
-    truth = _turn(25.0)
-    src = np.vstack([front, edge, top])
-    dst = _moved(np.vstack([front, edge, back]), truth)
-    src, dst = src + rng.normal(0, 0.004, src.shape), dst + rng.normal(0, 0.004, dst.shape)
+    truth, src, dst, _ = _turned_slab(0.004)
     normal = np.array([np.sin(np.radians(12.5)), -np.cos(np.radians(12.5)), 0.0])  # the front's, half way
     start = np.eye(4)
     start[:3, :3] = truth[:3, :3]
