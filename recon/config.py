@@ -84,7 +84,9 @@ class ReconConfig:
     recordings_inlier: float = 0.01  # x object extent: a point this close to the other recording's surface overlaps it
     recordings_noise_gate: float = 3.0  # ... or this x the surfaces' thickness std, where noise makes them thicker
     recordings_hypotheses: int = 4  # seeded RANSAC runs (the identity is always tried too)
-    recordings_tie: float = 0.05  # hypotheses whose overlap is within this of the best are told apart by colour
+    recordings_drift: float = 0.01  # an ICP step that drops the agreeing overlap this far below its best is not taken
+    recordings_half_turns: bool = True  # also try the best hypothesis half a turn about each principal axis
+    recordings_colour_tol: float = 0.05  # a pair agrees where its colours differ by less than this (0-1) in every channel
     recordings_min_overlap: float = 0.45  # below this share of the end surface on the start's, the registration is refused
 
     # ------------------------------------------------------------------ camera poses (recon/poses.py)

@@ -10,16 +10,21 @@ surface the two recordings share: the static part. The moved parts are outliers 
    of the depth maps and the pixels' colours.
 2. Global hypotheses: FPFH features of the clouds voxelised at ``recordings_voxel`` x the object's
    extent, matched by RANSAC (open3d), ``recordings_hypotheses`` seeded runs; plus the identity (two
-   recordings that share a frame after all).
-3. Each hypothesis is refined by robust point-to-plane ICP (Tukey loss), coarse to fine, and scored by
-   its overlap: the share of the end cloud within a gate of the start cloud -- ``recordings_inlier`` x
-   extent, or ``recordings_noise_gate`` x the clouds' surface thickness (:func:`surface_noise`) where
-   depth noise and pose error make them thicker -- (the static part's share of the surface, plus any
-   part that did not move far).
-4. Geometry decides; colour breaks near ties: among the hypotheses whose overlap is within
-   ``recordings_tie`` of the best, the one whose paired points agree best in colour (after one gain per
-   channel, which absorbs an exposure / white-balance change between the recordings) is kept. A
-   symmetric static part (a plain box) gives several geometric fits; its texture does not.
+   recordings that share a frame after all); then the best one after half a turn about each of the
+   start cloud's principal axes (``recordings_half_turns``): a symmetric static part fits itself so,
+   and RANSAC may propose only the turned fit.
+3. Each hypothesis is refined by robust point-to-plane ICP (Tukey loss), coarse to fine, and scored
+   by its agreeing overlap (:class:`Overlap`): the share of the end cloud within a gate of the start
+   cloud -- ``recordings_inlier`` x extent, or ``recordings_noise_gate`` x the clouds' surface
+   thickness (:func:`surface_noise`) where depth noise and pose error make them thicker -- whose
+   colour agrees with its pair's within ``recordings_colour_tol`` (after one gain per channel, which
+   absorbs an exposure / white-balance change between the recordings): the static part's share of
+   the surface, plus any part that did not move far. An ICP step that drops it more than
+   ``recordings_drift`` below its best is not taken: walls that leave a direction free let the
+   moved parts' points walk the fit along it.
+4. The hypothesis with the largest agreeing overlap is kept. Geometry alone cannot tell a symmetric
+   static part's fits apart (a plain box's half turns), nor a fit that lays a moved lid on the
+   body's face; the texture can. On an object of one colour it reduces to the geometric overlap.
 5. An overlap below ``recordings_min_overlap`` is refused (:class:`RegistrationError`): no rigid
    transform puts a good part of one recording on the other, so the recordings do not show the same
    object, or the moved parts make up most of it.
@@ -102,29 +107,78 @@ def global_hypotheses(src, dst, voxel: float, count: int, seed: int) -> list[np.
     return out
 
 
-def refine(src, dst, T: np.ndarray, gates: list[float]) -> np.ndarray:
-    """Robust point-to-plane ICP from ``T``, once per pairing gate in ``gates`` (m, coarse to fine);
-    the Tukey scale is half the gate, so a moved part beyond it does not pull."""
+def refine(stages: list[tuple], T: np.ndarray, judge, margin: float, chunk: int = 5, chunks: int = 8) -> np.ndarray:
+    """Robust point-to-plane ICP from ``T`` (4,4) through ``stages``, coarse to fine: each a (src,
+    dst, gate) of open3d clouds and a pairing gate (m); the Tukey scale is half the gate, so a moved
+    part beyond it does not pull.
+
+    ``judge(T)`` -> the fit's score (:class:`Overlap`). Each stage's ICP runs ``chunk`` iterations at
+    a time, at most ``chunks`` times, and stops before a step that puts the score more than
+    ``margin`` below the best the stage had, or once a chunk moves no point
+    of ``src`` by a hundredth of the gate. Walls that leave a direction free (an open box's sides)
+    let the moved parts' points within the gate walk the fit along it, centimetres off, while the
+    score falls; a fit made finer moves it a little either way (a moved part's points near the static
+    part's come and go), so the margin lets that pass."""
     o3d = open3d()
     reg = o3d.pipelines.registration
-    for g in gates:
+    for src, dst, g in stages:
+        best = judge(T)  # per stage: a finer gate's true fit may score a little below a coarser one's
+        lo, hi = np.asarray(src.points).min(0), np.asarray(src.points).max(0)
+        corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
         est = reg.TransformationEstimationPointToPlane(reg.TukeyLoss(k=g / 2))
-        T = np.asarray(reg.registration_icp(src, dst, g, T, est, reg.ICPConvergenceCriteria(max_iteration=40)).transformation)
+        crit = reg.ICPConvergenceCriteria(max_iteration=chunk)
+        for _ in range(chunks):
+            Tn = np.asarray(reg.registration_icp(src, dst, g, T, est, crit).transformation)
+            now = judge(Tn)
+            if now < best - margin:
+                break
+            moved = _moved(Tn, T, corners)
+            T, best = Tn, max(best, now)
+            if moved < 0.01 * g:  # the chunk moved no point by a hundredth of the gate: converged
+                break
     return T.copy()
 
 
-def score(src, dst, T: np.ndarray, gate: float) -> tuple[float, float]:
-    """Overlap (share of ``src`` points within ``gate`` m of ``dst`` after ``T``) and the paired points'
-    colour disagreement (mean abs difference after a least-squares gain per channel)."""
-    o3d = open3d()
-    res = o3d.pipelines.registration.evaluate_registration(src, dst, gate, T)
-    pairs = np.asarray(res.correspondence_set)
-    if len(pairs) < 10:
-        return float(res.fitness), 1.0
-    a = np.asarray(src.colors)[pairs[:, 0]]
-    b = np.asarray(dst.colors)[pairs[:, 1]]
-    gain = (a * b).sum(0) / np.maximum((a * a).sum(0), 1e-9)
-    return float(res.fitness), float(np.abs(a * gain - b).mean())
+def _moved(T1: np.ndarray, T2: np.ndarray, corners: np.ndarray) -> float:
+    """The furthest (m) the (8,3) bounding-box ``corners`` land apart under the (4,4) ``T1`` and ``T2``:
+    for a rigid change, the furthest any point inside the box moves."""
+    d = corners @ (T1[:3, :3] - T2[:3, :3]).T + (T1[:3, 3] - T2[:3, 3])
+    return float(np.linalg.norm(d, axis=1).max())
+
+
+class Overlap:
+    """The end cloud ``src`` against the start cloud ``dst`` (open3d clouds), a point paired with its
+    nearest within ``gate`` m; the start cloud's tree is built once for every transform judged.
+
+    A pair *agrees* where its colours, after one least-squares gain per channel over all pairs (an
+    exposure / white-balance change between the recordings), differ by less than ``colour_tol`` in
+    every channel (0-1 scale). Geometry alone cannot tell a symmetric static part's fits apart, nor
+    a fit that lays a moved lid on the body's face; the texture can. A one-colour object agrees
+    everywhere it overlaps, and geometry decides alone."""
+
+    def __init__(self, src, dst, gate: float, colour_tol: float):
+        from scipy.spatial import cKDTree
+
+        self.points, self.colours = np.asarray(src.points), np.asarray(src.colors)
+        self.dst_colours, self.gate, self.colour_tol = np.asarray(dst.colors), gate, colour_tol
+        self.tree = cKDTree(np.asarray(dst.points))
+
+    def score(self, T: np.ndarray) -> tuple[float, float, float]:
+        """After the (4,4) ``T``: the overlap (share of ``src`` points paired), the agreeing overlap
+        (share paired and agreeing in colour) and the pairs' mean colour difference."""
+        d, j = self.tree.query(self.points @ T[:3, :3].T + T[:3, 3], distance_upper_bound=self.gate)
+        near = np.isfinite(d)
+        n = max(len(self.points), 1)
+        if near.sum() < 10:
+            return near.sum() / n, 0.0, 1.0
+        a, b = self.colours[near], self.dst_colours[j[near]]
+        gain = (a * b).sum(0) / np.maximum((a * a).sum(0), 1e-9)
+        diff = np.abs(a * gain - b)
+        return near.sum() / n, (diff.max(1) < self.colour_tol).sum() / n, float(diff.mean())
+
+    def __call__(self, T: np.ndarray) -> float:
+        """The agreeing overlap after ``T``: what a fit and an ICP step are judged by."""
+        return self.score(T)[1]
 
 
 def surface_noise(pc) -> float:
@@ -146,7 +200,7 @@ def register_recordings(start: list[View], end: list[View], cfg, seed: int = 0) 
     """The world-side transform (4,4) taking the end recording's frame onto the start recording's.
 
     ``cfg``: a :class:`recon.config.ReconConfig` (``recordings_*`` and ``register_points`` fields).
-    Returns ``{"correction", "overlap", "colour_error", "rotation_deg", "translation_mm",
+    Returns ``{"correction", "overlap", "agreeing_overlap", "colour_error", "rotation_deg", "translation_mm",
     "hypotheses", "runner_up"}`` where ``runner_up`` is the best fit more than 5 deg or 5 % of the
     extent away (its overlap), the measure of how ambiguous the geometry alone was. Raises
     :class:`RegistrationError` when no hypothesis overlaps ``recordings_min_overlap``.
@@ -163,25 +217,44 @@ def register_recordings(start: list[View], end: list[View], cfg, seed: int = 0) 
     fa, fb = _o3d_cloud(a, fine), _o3d_cloud(b, fine)
     noise = max(surface_noise(fa), surface_noise(fb))
     gate = max(cfg.recordings_inlier * extent, cfg.recordings_noise_gate * noise)
-    fits = []
-    for T in global_hypotheses(sb, sa, coarse, cfg.recordings_hypotheses, seed):
-        T = refine(sb, sa, T, [3 * coarse, 1.5 * coarse])
-        T = refine(fb, fa, T, [3 * gate, gate])
-        fits.append((T, *score(fb, fa, T, gate)))
-    best_overlap = max(f[1] for f in fits)
-    near = [f for f in fits if f[1] >= best_overlap - cfg.recordings_tie]
-    T, overlap, colour = min(near, key=lambda f: f[2])
+    overlap = Overlap(fb, fa, gate, cfg.recordings_colour_tol)
+
+    def fitted(T: np.ndarray) -> tuple[np.ndarray, float, float, float]:
+        stages = [(sb, sa, 3 * coarse), (sb, sa, 1.5 * coarse), (fb, fa, 3 * gate), (fb, fa, gate)]
+        T = refine(stages, T, overlap, cfg.recordings_drift)
+        return (T, *overlap.score(T))
+
+    fits = [fitted(T) for T in global_hypotheses(sb, sa, coarse, cfg.recordings_hypotheses, seed)]
+    # a symmetric static part (a plain box) fits itself half a turn about its principal axes: RANSAC
+    # may propose only one of those fits, so the best one's half turns are tried too, for colour to decide
+    best = max(fits, key=lambda f: f[2])[0]
+    fits += [fitted(F @ best) for F in half_turns_of(a.points)] if cfg.recordings_half_turns else []
+    T, share, agreeing, colour = max(fits, key=lambda f: f[2])
     centre = np.median(a.points, 0)
-    others = [f[1] for f in fits if _apart(f[0], T, centre, extent)]
+    others = [f[1] for f in fits if _apart(f[0], T, centre, extent)]  # geometric overlap: the ambiguity
     ang, mm = correction_size(T, centre)
-    out = {"correction": T, "overlap": overlap, "colour_error": colour, "rotation_deg": ang, "translation_mm": mm,
+    out = {"correction": T, "overlap": share, "agreeing_overlap": agreeing, "colour_error": colour, "rotation_deg": ang, "translation_mm": mm,
            "hypotheses": len(fits), "runner_up": max(others) if others else 0.0, "gate_mm": 1000 * gate}
-    if overlap < cfg.recordings_min_overlap:
+    if share < cfg.recordings_min_overlap:
         raise RegistrationError(
             f"the end recording cannot be registered to the start recording: the best rigid fit puts only "
-            f"{100 * overlap:.0f} % of its surface on the start's (at least {100 * cfg.recordings_min_overlap:.0f} % "
+            f"{100 * share:.0f} % of its surface on the start's (at least {100 * cfg.recordings_min_overlap:.0f} % "
             "expected: the static part). Check that both recordings show the same object, cropped to it, with "
             "the static part in view; or record both states in one session (one frame)")
+    return out
+
+
+def half_turns_of(points: np.ndarray) -> list[np.ndarray]:
+    """The three (4,4) half turns of world space about the principal axes of the (N,3) ``points``
+    (m) through their centroid: the turns that map a box-like cloud onto itself."""
+    centre = points.mean(0)
+    _, axes = np.linalg.eigh(np.cov((points - centre).T))
+    out = []
+    for u in axes.T:
+        F = np.eye(4)
+        F[:3, :3] = 2.0 * np.outer(u, u) - np.eye(3)  # half a turn about u
+        F[:3, 3] = centre - F[:3, :3] @ centre
+        out.append(F)
     return out
 
 

@@ -246,3 +246,39 @@ def test_prepare_capture_smooths_noisy_depth_and_leaves_clean_depth_alone(storag
     assert "depth_denoised" not in clean.meta["pose_registration"]
     assert all(np.array_equal(a.depth, b.depth) for a, b in zip(clean.train("start") + clean.train("end"),
                                                                   off.train("start") + off.train("end")))
+
+
+def test_box_s1395_an_open_box_is_registered_neither_slid_nor_turned_over():
+    """All nuisances on a 3-part box, its two flaps moved: the open box's walls leave up and down
+    free, and ICP walked the fit 10 cm along it while its overlap fell (97 mm off at 96 px); at 128 px
+    RANSAC proposed only the box half turned. An ICP step that drops the overlap below its best is
+    now not taken, and the best fit's half turns are tried too, for colour to decide."""
+    from recon.data import without_depth_noise, without_flying_pixels
+
+    kw = dict(depth_noise_mm=2.0, depth_holes=0.05, flying_pixels=0.5, pose_noise_deg=0.5, pose_noise_mm=5.0)
+    shared, apart = (_render("box", 3, 1395, **kw), _render("box", 3, 1395, unregistered=True, **kw))
+    cfg = ReconConfig.cpu()
+    cap, _ = without_flying_pixels(apart, cfg.flying_rel)
+    cap, _ = without_depth_noise(cap, cfg.denoise_ratio, cfg.denoise_edge)
+    back, found = registered_capture(cap, cfg, 1395)
+    centre = np.vstack([v.points()[0] for v in shared.train("start")]).mean(0)
+    errs = np.array([correction_size(b.camera.c2w @ np.linalg.inv(a.camera.c2w), centre)
+                     for a, b in zip(shared.train("end"), back.train("end"))])
+    assert errs[:, 0].mean() < 3.0 and errs[:, 1].mean() < 20.0, errs.mean(0)
+    assert found["runner_up"] > 0.5  # the half-turned box fits about as well: the geometry alone was ambiguous
+
+
+def test_suitcase_s1404_a_lid_laid_on_the_body_overlaps_more_but_its_colours_disagree():
+    """A 3-part suitcase (32 views, 128 px), its lid opened between the recordings, no nuisances: a fit 25 deg off that
+    lays the lid on the body's face overlaps 0.58 of the end surface, the true fit 0.52 -- more than
+    a tie apart, so geometry first and colour on near ties chose it. The fit whose pairs agree in
+    colour too is the true one; with colour left out (every pair agreeing) it is not."""
+    apart = _render("suitcase", 3, 1404, unregistered=True, test_views=0, views=32, resolution=128)
+    T = np.array(apart.meta["end_recording_frame"])
+    centre = np.vstack([v.points()[0] for v in apart.train("start")]).mean(0)
+    errors = {}
+    for tol in (ReconConfig.cpu().recordings_colour_tol, 2.0):
+        r = register_recordings(apart.train("start"), apart.train("end"), ReconConfig.cpu(recordings_colour_tol=tol), 1404)
+        errors[tol] = correction_size(r["correction"] @ T, centre)
+    assert errors[ReconConfig.cpu().recordings_colour_tol][0] < 0.5, errors
+    assert errors[2.0][0] > 5.0, errors  # geometry alone picks the lid on the body

@@ -82,7 +82,8 @@ def prepare_capture(capture: Capture, config=None, seed: int = 0) -> Capture:
     if found:
         summary["between_recordings"] = json_ready(found)
         events.insert(0, f"end recording registered to the start recording: {found['rotation_deg']:.1f} deg / "
-                         f"{found['translation_mm']:.0f} mm, {100 * found['overlap']:.0f} % of its surface on the start's "
+                         f"{found['translation_mm']:.0f} mm, {100 * found['overlap']:.0f} % of its surface on the start's, "
+                         f"{100 * found['agreeing_overlap']:.0f} % agreeing in colour "
                          f"(best other fit {100 * found['runner_up']:.0f} %)")
     if denoised:
         summary["depth_denoised"] = denoised
