@@ -2,7 +2,7 @@
 against the transform `twin synth --unregistered` applied. The depth is prepared first as the
 reconstruction prepares it (flying pixels dropped, noisy depth smoothed: twin.app.pipeline.prepare_capture).
 
-    python benchmarks/recordings_registration.py [--objects storage:3:101,storage:3:102] [--nuisances none,depth,flying,pose,exposure,all,all+exposure] [--one-colour]
+    python benchmarks/recordings_registration.py [--objects storage:3:101,storage:3:102] [--nuisances none,depth,flying,pose,exposure,all,all+exposure] [--one-colour] [--part-ids]
 """
 
 from __future__ import annotations
@@ -43,6 +43,8 @@ def main() -> None:
                     help="category:parts:seed, comma-separated")
     ap.add_argument("--nuisances", default=",".join(NUISANCES))
     ap.add_argument("--one-colour", action="store_true", help="every part painted the first part's colour")
+    ap.add_argument("--part-ids", action="store_true",
+                    help="register on the capture's largest labelled part (as `twin reconstruct --labels capture`)")
     a = ap.parse_args()
     print(f"# {platform.node()} {platform.machine()}, {time.strftime('%Y-%m-%d %H:%M')}\n")
     print("| object | nuisance | rotation error (deg) | translation error (mm) | overlap | best other fit | s |\n"
@@ -60,7 +62,7 @@ def main() -> None:
             centre = np.vstack([v.points()[0] for v in cap.train("start")]).mean(0)
             t0 = time.perf_counter()
             try:
-                r = register_recordings(cap.train("start"), cap.train("end"), cfg)
+                r = register_recordings(cap.train("start"), cap.train("end"), cfg, part_ids=a.part_ids)
             except RegistrationError as e:
                 print(f"| {spec} | {n} | refused: {e} | | | | |")
                 continue

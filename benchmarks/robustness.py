@@ -113,7 +113,7 @@ def run(category: str, parts: int, seed: int, nuisance: str, refine: bool, label
         cap = pipeline.load_capture(cap_dir)
         if separate:  # as `twin reconstruct --unregistered`: the states aligned on the static part first
             cap.state_frames = "separate"
-        cap = pipeline.prepare_capture(cap, cfg, seed)
+        cap = pipeline.prepare_capture(cap, cfg, seed, part_ids=LABELS[labels] == "capture")
         part_labels = pipeline.find_labels(cap, LABELS[labels])
         rec = pipeline.run_reconstruction(cap, part_labels, cfg, seed=seed)
         res = evaluate(rec.twin, cap_dir)
@@ -147,8 +147,9 @@ def table(rows: list[dict]) -> str:
                          f"refused: {r['error']} | | | | | | {r['seconds']:.0f} |")
             continue
         m, pe = r["metrics"], r["pose_error"]
+        pos = "--" if m["axis_pos"] is None else f"{100 * m['axis_pos']:.1f}"  # None: no revolute joint matched
         lines.append(f"| {r['object']} | {r['nuisance']} | {r['labels']} | {'yes' if r['refinement'] else 'no'} | "
-                     f"{m['axis_ang']:.3f} | {100 * m['axis_pos']:.1f} | {worst(r.get('joints', []))} | "
+                     f"{m['axis_ang']:.3f} | {pos} | {worst(r.get('joints', []))} | "
                      f"{'yes' if r['types_correct'] else 'no'} | "
                      f"{m['cd_m']:.2f} | {pe['start'][0]:.2f}, {pe['start'][1]:.1f} / {pe['end'][0]:.2f}, {pe['end'][1]:.1f} | "
                      f"{r['seconds']:.0f} |")

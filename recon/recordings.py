@@ -59,11 +59,12 @@ class Cloud:
     colours: np.ndarray
 
 
-def state_cloud(views: list[View], cfg, rng: np.random.Generator) -> Cloud:
-    """The training views' smooth-patch depth pixels, each view sampled to ``register_points``."""
+def state_cloud(views: list[View], cfg, rng: np.random.Generator, label: int | None = None) -> Cloud:
+    """The training views' smooth-patch depth pixels, each view sampled to ``register_points``; with
+    ``label``, that part's pixels only (the views' ``labels``)."""
     P, N, C = [], [], []
     for v in views:
-        dv = registration_view(v, cfg, rng)
+        dv = registration_view(v, cfg, rng, keep=None if label is None else v.labels == label)
         if not len(dv.samples):
             continue
         p, n = world_samples(dv, dv.c2w)
@@ -196,8 +197,22 @@ def surface_noise(pc) -> float:
     return float(1.4826 * np.median(np.sqrt(np.maximum(lam, 0.0))))
 
 
-def register_recordings(start: list[View], end: list[View], cfg, seed: int = 0) -> dict:
+def largest_part(views: list[View]) -> int | None:
+    """The part label seen in the most pixels of ``views`` (all of them labelled), else None."""
+    if not views or any(v.labels is None for v in views):
+        return None
+    counts = np.bincount(np.concatenate([v.labels[v.labels >= 0].ravel() for v in views] + [np.zeros(0, int)]))
+    return int(np.argmax(counts)) if counts.sum() else None
+
+
+def register_recordings(start: list[View], end: list[View], cfg, seed: int = 0, part_ids: bool = False) -> dict:
     """The world-side transform (4,4) taking the end recording's frame onto the start recording's.
+
+    ``part_ids``: the views' labels name the same part alike in every view of both recordings (a
+    capture's own labels, taken as they are): the recordings are then registered on the part seen
+    in the most pixels alone (:func:`largest_part`), which the reconstruction then finds static.
+    Where half of an object moved (a stapler's arm, a door in its frame), the whole surface fits as
+    well on the moved half as on the still one, and fits between the two as well as either.
 
     ``cfg``: a :class:`recon.config.ReconConfig` (``recordings_*`` and ``register_points`` fields).
     Returns ``{"correction", "overlap", "agreeing_overlap", "colour_error", "rotation_deg", "translation_mm",
@@ -206,7 +221,11 @@ def register_recordings(start: list[View], end: list[View], cfg, seed: int = 0) 
     :class:`RegistrationError` when no hypothesis overlaps ``recordings_min_overlap``.
     """
     rng = np.random.default_rng([seed, 25])
-    a, b = state_cloud(start, cfg, rng), state_cloud(end, cfg, rng)
+    label = largest_part(start + end) if part_ids else None
+    a, b = state_cloud(start, cfg, rng, label), state_cloud(end, cfg, rng, label)
+    if label is not None and min(len(a.points), len(b.points)) < 500:  # too little of it seen: the whole object
+        label = None
+        a, b = state_cloud(start, cfg, rng), state_cloud(end, cfg, rng)
     if min(len(a.points), len(b.points)) < 500:
         raise RegistrationError("the end recording cannot be registered to the start recording: too little "
                                 f"smooth depth on the object ({len(a.points)} / {len(b.points)} points; at least 500 each)")
@@ -234,7 +253,8 @@ def register_recordings(start: list[View], end: list[View], cfg, seed: int = 0) 
     others = [f[1] for f in fits if _apart(f[0], T, centre, extent)]  # geometric overlap: the ambiguity
     ang, mm = correction_size(T, centre)
     out = {"correction": T, "overlap": share, "agreeing_overlap": agreeing, "colour_error": colour, "rotation_deg": ang, "translation_mm": mm,
-           "hypotheses": len(fits), "runner_up": max(others) if others else 0.0, "gate_mm": 1000 * gate}
+           "hypotheses": len(fits), "runner_up": max(others) if others else 0.0, "gate_mm": 1000 * gate,
+           "part": label}
     if share < cfg.recordings_min_overlap:
         raise RegistrationError(
             f"the end recording cannot be registered to the start recording: the best rigid fit puts only "
@@ -263,12 +283,13 @@ def _apart(T1: np.ndarray, T2: np.ndarray, centre: np.ndarray, extent: float) ->
     return ang > 5.0 or mm > 50.0 * extent
 
 
-def registered_capture(capture: Capture, cfg, seed: int = 0) -> tuple[Capture, dict]:
+def registered_capture(capture: Capture, cfg, seed: int = 0, part_ids: bool = False) -> tuple[Capture, dict]:
     """The capture with every end-state view (train and test) moved into the start recording's frame,
-    and what :func:`register_recordings` found. A capture whose states share a frame comes back as is."""
+    and what :func:`register_recordings` found (``part_ids`` as there). A capture whose states share a
+    frame comes back as is."""
     if capture.state_frames == "shared":
         return capture, {}
-    found = register_recordings(capture.train(STATES[0]), capture.train(STATES[1]), cfg, seed)
+    found = register_recordings(capture.train(STATES[0]), capture.train(STATES[1]), cfg, seed, part_ids)
     views = {s: dict(capture.views[s]) for s in capture.views}
     views[STATES[1]] = {split: [corrected(v, found["correction"]) for v in vs]
                         for split, vs in capture.views[STATES[1]].items()}

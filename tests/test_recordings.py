@@ -282,3 +282,31 @@ def test_suitcase_s1404_a_lid_laid_on_the_body_overlaps_more_but_its_colours_dis
         errors[tol] = correction_size(r["correction"] @ T, centre)
     assert errors[ReconConfig.cpu().recordings_colour_tol][0] < 0.5, errors
     assert errors[2.0][0] > 5.0, errors  # geometry alone picks the lid on the body
+
+
+def test_stapler_s1405_with_its_own_labels_the_recordings_are_registered_on_one_part():
+    """A stapler whose arm turned between the recordings, every nuisance: half the surface moved, so
+    no rigid fit puts most of the whole surface on the other recording's (here 42 %: refused; at 128 px
+    a fit between the base's and the arm's, and the hinge 12 deg / 57 mm off). Given labels that name
+    each part alike in every view (``part_ids``, `--labels capture`), the recordings are registered
+    on the part seen most, which then lies on itself to the depth noise."""
+    from scipy.spatial import cKDTree
+
+    from recon.data import without_depth_noise, without_flying_pixels
+    from recon.recordings import largest_part, state_cloud
+
+    kw = dict(depth_noise_mm=2.0, depth_holes=0.05, flying_pixels=0.5, pose_noise_deg=0.5, pose_noise_mm=5.0)
+    cfg = ReconConfig.cpu()
+    apart, _ = without_flying_pixels(_render("stapler", 2, 1405, unregistered=True, test_views=0, **kw), cfg.flying_rel)
+    apart, _ = without_depth_noise(apart, cfg.denoise_ratio, cfg.denoise_edge)
+    start, end = apart.train("start"), apart.train("end")
+    part = largest_part(start + end)
+    r = register_recordings(start, end, cfg, 1405, part_ids=True)
+    a = state_cloud(start, cfg, np.random.default_rng(0), part).points
+    b = state_cloud(end, cfg, np.random.default_rng(1), part).points @ r["correction"][:3, :3].T + r["correction"][:3, 3]
+    assert r["part"] == part and np.median(cKDTree(a).query(b)[0]) < 0.002
+    try:
+        whole = register_recordings(start, end, cfg, 1405)["overlap"]
+    except RegistrationError:
+        whole = 0.0
+    assert r["overlap"] > whole + 0.1, (r["overlap"], whole)

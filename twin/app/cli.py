@@ -277,7 +277,7 @@ def reconstruct(
         cap.state_frames = "separate"
     with _status("registering the end recording to the start recording" if cap.state_frames == "separate" else
                  "registering the camera poses" if cfg.registers_views else "reading the depth"):
-        cap = pipeline.prepare_capture(cap, cfg, seed)
+        cap = pipeline.prepare_capture(cap, cfg, seed, part_ids=labels == "capture" and masks is None)
     with _status("finding the part labels"):
         part_labels = pipeline.find_labels(cap, labels, masks, parts_cfg)
     with _progress() as prog:

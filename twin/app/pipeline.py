@@ -60,12 +60,14 @@ def load_capture(path: str | Path | None = None, splits: tuple[str, ...] = ("tra
     return read(Path(path) if path is not None else BUNDLED_CAPTURE, splits=splits)
 
 
-def prepare_capture(capture: Capture, config=None, seed: int = 0) -> Capture:
+def prepare_capture(capture: Capture, config=None, seed: int = 0, part_ids: bool = False) -> Capture:
     """The capture as the reconstruction reads it: mixed depth pixels at depth edges dropped
     (:func:`recon.data.without_flying_pixels`, ``flying_rel``); noisy depth smoothed
     (:func:`recon.data.without_depth_noise`, ``denoise_ratio``); a capture from two recordings in
     unrelated frames (``state_frames == "separate"``) with its end recording moved into the start
-    one's frame (:func:`recon.recordings.registered_capture`); then, where the config asks, every
+    one's frame (:func:`recon.recordings.registered_capture`; with ``part_ids``, the capture's labels
+    are taken as they are, ``--labels capture``, and the recordings registered on its largest part);
+    then, where the config asks, every
     view's pose registered to the other views' depth (:func:`recon.poses.register_capture`). What was
     done is kept in ``capture.meta["pose_registration"]`` and its events (the reconstruction writes
     them to ``train_log.json``)."""
@@ -76,7 +78,7 @@ def prepare_capture(capture: Capture, config=None, seed: int = 0) -> Capture:
     cfg = config or recon_config()
     cap, dropped = without_flying_pixels(capture, cfg.flying_rel)
     cap, denoised = without_depth_noise(cap, cfg.denoise_ratio, cfg.denoise_edge)
-    cap, found = registered_capture(cap, cfg, seed)
+    cap, found = registered_capture(cap, cfg, seed, part_ids)
     cap, report = register_capture(cap, cfg, seed)
     summary, events = report.summary(), report.events()
     if found:
@@ -218,7 +220,8 @@ def reconstruct(capture: Capture | str | Path | None = None, labels: str = DEFAU
     source = None if isinstance(capture, Capture) else Path(capture) if capture is not None else BUNDLED_CAPTURE
     if out is not None:
         check_out(out, source, masks)
-    cap = prepare_capture(capture if isinstance(capture, Capture) else load_capture(source), cfg, seed)
+    cap = prepare_capture(capture if isinstance(capture, Capture) else load_capture(source), cfg, seed,
+                          part_ids=labels == "capture" and masks is None)
     return run_reconstruction(cap, find_labels(cap, labels, masks, parts_config), cfg, device, seed, progress,
                               out).twin
 
