@@ -90,6 +90,17 @@ def _triangle_moments(tri: np.ndarray) -> np.ndarray:
 MAX_RAY_FACES = 3000  # faces a wall thickness is measured at; the others take their nearest one's
 
 
+def closed_faces(mesh: trimesh.Trimesh) -> np.ndarray:
+    """(F,) bool: the faces of the mesh's closed, consistently wound connected pieces."""
+    comp = trimesh.graph.connected_component_labels(mesh.face_adjacency, node_count=len(mesh.faces))
+    out = np.zeros(len(mesh.faces), bool)
+    for k in np.unique(comp):
+        faces = np.flatnonzero(comp == k)
+        piece = mesh.submesh([faces], append=True)
+        out[faces] = piece.is_watertight and piece.is_winding_consistent
+    return out
+
+
 def wall_thickness(mesh: trimesh.Trimesh, default: float, max_wall: float, min_cos: float,
                    min_gap: float) -> tuple[np.ndarray, np.ndarray]:
     """How much wall each face of a surface stands for: (F,) metres of material behind one side,
@@ -97,7 +108,9 @@ def wall_thickness(mesh: trimesh.Trimesh, default: float, max_wall: float, min_c
 
     A ray is cast from each face's centre along both of its normals. Parallel surfaces (|cos| >=
     ``min_cos``) closer than ``min_gap`` are the same surface more than once (a dataset's
-    duplicated shards): the face shares its material with them. If the next surface the ray meets
+    duplicated shards): the face shares its material with them -- except two closed pieces' faces
+    that face each other, which are two bodies touching (boards butted together), each its own
+    material (the mesh repaired first, so a closed piece's faces point out). If the next surface the ray meets
     is parallel and within ``max_wall``, the two are the two sides of one wall of that thickness
     ``d`` and each side carries ``d / 2``. A face with no such partner is a one-sided sheet (an
     open surface, or the outside of a body too thick to be a wall) and carries ``default``:
@@ -105,6 +118,7 @@ def wall_thickness(mesh: trimesh.Trimesh, default: float, max_wall: float, min_c
     """
     n_all = np.asarray(mesh.face_normals, float)
     c_all = np.asarray(mesh.triangles_center, float)
+    closed = closed_faces(mesh)
     # Rays from at most MAX_RAY_FACES faces (a fused scan has tens of thousands); every other face
     # takes the value of the nearest one cast from (walls vary slowly across a part).
     cast = np.arange(len(n_all))
@@ -124,8 +138,10 @@ def wall_thickness(mesh: trimesh.Trimesh, default: float, max_wall: float, min_c
         dist = np.einsum("ij,ij->i", loc - c[idx_ray], d[idx_ray])
         front = dist > -min_gap
         idx_ray, idx_tri, dist = idx_ray[front], idx_tri[front], np.abs(dist[front])
-        parallel = np.abs(np.einsum("ij,ij->i", n[idx_ray], n_all[idx_tri])) >= min_cos
-        near = parallel & (dist < min_gap)
+        cos = np.einsum("ij,ij->i", n[idx_ray], n_all[idx_tri])
+        parallel = np.abs(cos) >= min_cos
+        touching = (cos < 0) & closed[cast[idx_ray]] & closed[idx_tri]
+        near = parallel & (dist < min_gap) & ~touching
         np.add.at(copies, idx_ray[near], 0.5)  # each copy is seen from both directions
         far = dist >= min_gap
         order = np.lexsort((dist[far], idx_ray[far]))

@@ -109,3 +109,16 @@ def test_repair_merges_split_vertices_and_drops_defects():
     m = repaired(raw)
     assert m.is_watertight and m.is_winding_consistent and m.volume > 0
     assert len(m.vertices) == 8 and len(m.faces) == 12
+
+
+def test_boards_butted_together_are_two_bodies():
+    """Coincident faces of two closed boards butted face to face are two bodies touching, not one
+    surface twice: each board keeps all its material (the hollow box's back board weighed 0.75 of
+    itself where the ray caster met its neighbours' faces)."""
+    from export.mass import wall_thickness
+
+    a = trimesh.creation.box(extents=(0.2, 0.2, 0.018))
+    b = trimesh.creation.box(extents=(0.1, 0.12, 0.018))
+    b.apply_translation((0, 0, 0.018))  # a smaller board on top of a, touching it
+    _, share = wall_thickness(repaired(trimesh.util.concatenate([a, b])), WALL, MAX_WALL, 0.9, 1e-3)
+    assert np.all(share == 1.0)
