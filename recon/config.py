@@ -88,6 +88,7 @@ class ReconConfig:
     recordings_half_turns: bool = True  # also try the best hypothesis half a turn about each principal axis
     recordings_colour_tol: float = 0.05  # a pair agrees where its colours differ by less than this (0-1) in every channel
     recordings_min_overlap: float = 0.45  # below this share of the end surface on the start's, the registration is refused
+    recordings_min_points: int = 500  # fewer smooth depth points per recording: refused (on one part: the whole object)
 
     # ------------------------------------------------------------------ camera poses (recon/poses.py)
     # The poses are refined only when the capture states them uncertain (pose_sigma_deg / _mm > 0,

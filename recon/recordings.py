@@ -216,19 +216,21 @@ def register_recordings(start: list[View], end: list[View], cfg, seed: int = 0, 
 
     ``cfg``: a :class:`recon.config.ReconConfig` (``recordings_*`` and ``register_points`` fields).
     Returns ``{"correction", "overlap", "agreeing_overlap", "colour_error", "rotation_deg", "translation_mm",
-    "hypotheses", "runner_up"}`` where ``runner_up`` is the best fit more than 5 deg or 5 % of the
-    extent away (its overlap), the measure of how ambiguous the geometry alone was. Raises
+    "hypotheses", "runner_up", "gate_mm", "part"}`` where ``runner_up`` is the best fit more than 5 deg
+    or 5 % of the extent away (its overlap), the measure of how ambiguous the geometry alone was, and
+    ``part`` the label registered on (None: the whole object). Raises
     :class:`RegistrationError` when no hypothesis overlaps ``recordings_min_overlap``.
     """
     rng = np.random.default_rng([seed, 25])
     label = largest_part(start + end) if part_ids else None
     a, b = state_cloud(start, cfg, rng, label), state_cloud(end, cfg, rng, label)
-    if label is not None and min(len(a.points), len(b.points)) < 500:  # too little of it seen: the whole object
+    if label is not None and min(len(a.points), len(b.points)) < cfg.recordings_min_points:  # too little of it seen
         label = None
         a, b = state_cloud(start, cfg, rng), state_cloud(end, cfg, rng)
-    if min(len(a.points), len(b.points)) < 500:
+    if min(len(a.points), len(b.points)) < cfg.recordings_min_points:
         raise RegistrationError("the end recording cannot be registered to the start recording: too little "
-                                f"smooth depth on the object ({len(a.points)} / {len(b.points)} points; at least 500 each)")
+                                f"smooth depth on the object ({len(a.points)} / {len(b.points)} points; at least "
+                                f"{cfg.recordings_min_points} each)")
     extent = box_extent(a.points)[0]
     coarse = cfg.recordings_voxel * extent
     fine = cfg.recordings_fine_voxel * extent
@@ -252,9 +254,9 @@ def register_recordings(start: list[View], end: list[View], cfg, seed: int = 0, 
     centre = np.median(a.points, 0)
     others = [f[1] for f in fits if _apart(f[0], T, centre, extent)]  # geometric overlap: the ambiguity
     ang, mm = correction_size(T, centre)
-    out = {"correction": T, "overlap": share, "agreeing_overlap": agreeing, "colour_error": colour, "rotation_deg": ang, "translation_mm": mm,
-           "hypotheses": len(fits), "runner_up": max(others) if others else 0.0, "gate_mm": 1000 * gate,
-           "part": label}
+    out = {"correction": T, "overlap": share, "agreeing_overlap": agreeing, "colour_error": colour,
+           "rotation_deg": ang, "translation_mm": mm, "hypotheses": len(fits),
+           "runner_up": max(others) if others else 0.0, "gate_mm": 1000 * gate, "part": label}
     if share < cfg.recordings_min_overlap:
         raise RegistrationError(
             f"the end recording cannot be registered to the start recording: the best rigid fit puts only "
