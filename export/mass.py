@@ -90,19 +90,20 @@ def _triangle_moments(tri: np.ndarray) -> np.ndarray:
 MAX_RAY_FACES = 3000  # faces a wall thickness is measured at; the others take their nearest one's
 
 
-def closed_faces(mesh: trimesh.Trimesh) -> np.ndarray:
-    """(F,) bool: the faces of the mesh's closed, consistently wound connected pieces."""
+def closed_pieces(mesh: trimesh.Trimesh) -> list[tuple[np.ndarray, trimesh.Trimesh]]:
+    """The mesh's closed, consistently wound connected pieces: (face indices, the piece) each."""
     comp = trimesh.graph.connected_component_labels(mesh.face_adjacency, node_count=len(mesh.faces))
-    out = np.zeros(len(mesh.faces), bool)
+    out = []
     for k in np.unique(comp):
         faces = np.flatnonzero(comp == k)
         piece = mesh.submesh([faces], append=True)
-        out[faces] = piece.is_watertight and piece.is_winding_consistent
+        if piece.is_watertight and piece.is_winding_consistent:
+            out.append((faces, piece))
     return out
 
 
 def wall_thickness(mesh: trimesh.Trimesh, default: float, max_wall: float, min_cos: float,
-                   min_gap: float) -> tuple[np.ndarray, np.ndarray]:
+                   min_gap: float, pieces: list | None = None) -> tuple[np.ndarray, np.ndarray]:
     """How much wall each face of a surface stands for: (F,) metres of material behind one side,
     and (F,) the share of it the face carries (1 / the number of copies of the surface).
 
@@ -110,15 +111,18 @@ def wall_thickness(mesh: trimesh.Trimesh, default: float, max_wall: float, min_c
     ``min_cos``) closer than ``min_gap`` are the same surface more than once (a dataset's
     duplicated shards): the face shares its material with them -- except two closed pieces' faces
     that face each other, which are two bodies touching (boards butted together), each its own
-    material (the mesh repaired first, so a closed piece's faces point out). If the next surface the ray meets
-    is parallel and within ``max_wall``, the two are the two sides of one wall of that thickness
-    ``d`` and each side carries ``d / 2``. A face with no such partner is a one-sided sheet (an
+    material (the mesh repaired first, so a closed piece's faces point out; ``pieces``: its
+    :func:`closed_pieces`, found here when not given). If the next surface the ray meets is
+    parallel and within ``max_wall``, the two are the two sides of one wall of that thickness ``d``
+    and each side carries ``d / 2``. A face with no such partner is a one-sided sheet (an
     open surface, or the outside of a body too thick to be a wall) and carries ``default``:
     hollow furniture is a shell, whatever its mesh encloses.
     """
     n_all = np.asarray(mesh.face_normals, float)
     c_all = np.asarray(mesh.triangles_center, float)
-    closed = closed_faces(mesh)
+    closed = np.zeros(len(n_all), bool)
+    for faces, _ in closed_pieces(mesh) if pieces is None else pieces:
+        closed[faces] = True
     # Rays from at most MAX_RAY_FACES faces (a fused scan has tens of thousands); every other face
     # takes the value of the nearest one cast from (walls vary slowly across a part).
     cast = np.arange(len(n_all))
@@ -172,19 +176,15 @@ def from_surface(mesh: trimesh.Trimesh, density: float, default_wall: float, max
     """
     if len(mesh.faces) == 0:
         raise InertiaError("no surface to compute mass properties from")
-    w, share = wall_thickness(mesh, default_wall, max_wall, min_cos, min_gap)
+    pieces = closed_pieces(mesh)
+    w, share = wall_thickness(mesh, default_wall, max_wall, min_cos, min_gap, pieces)
     area = np.asarray(mesh.area_faces, float)
     tri = np.asarray(mesh.triangles, float)
     shift = tri.reshape(-1, 3).mean(0)  # moments about a nearby point, for precision
     tri = tri - shift
     on_surface = np.ones(len(w), bool)
     M, first, J = 0.0, np.zeros(3), np.zeros((3, 3))  # kg, kg m, kg m^2 (integral of r r^T dm)
-    comp = trimesh.graph.connected_component_labels(mesh.face_adjacency, node_count=len(mesh.faces))
-    for k in np.unique(comp):
-        faces = np.flatnonzero(comp == k)
-        piece = mesh.submesh([faces], append=True)
-        if not (piece.is_watertight and piece.is_winding_consistent):
-            continue
+    for faces, piece in pieces:
         if piece.volume < 0:
             piece.invert()
         part = float(np.median(share[faces]))  # a duplicated piece carries its share of the solid

@@ -39,6 +39,7 @@ import numpy as np
 from twin.capture import STATES, Capture, View
 from twin.deps import open3d
 from twin.errors import TwinError
+from twin.geometry import furthest_move
 from recon.poses import box_extent, correction_size, corrected, registration_view, world_samples
 
 
@@ -115,8 +116,8 @@ def refine(stages: list[tuple], T: np.ndarray, judge, margin: float, chunk: int 
 
     ``judge(T)`` -> the fit's score (:class:`Overlap`). Each stage's ICP runs ``chunk`` iterations at
     a time, at most ``chunks`` times, and stops before a step that puts the score more than
-    ``margin`` below the best the stage had, or once a chunk moves no point
-    of ``src`` by a hundredth of the gate. Walls that leave a direction free (an open box's sides)
+    ``margin`` below the best the stage had, or once a chunk moves no point of ``src`` by a
+    hundredth of the gate. Walls that leave a direction free (an open box's sides)
     let the moved parts' points within the gate walk the fit along it, centimetres off, while the
     score falls; a fit made finer moves it a little either way (a moved part's points near the static
     part's come and go), so the margin lets that pass."""
@@ -133,18 +134,11 @@ def refine(stages: list[tuple], T: np.ndarray, judge, margin: float, chunk: int 
             now = judge(Tn)
             if now < best - margin:
                 break
-            moved = _moved(Tn, T, corners)
+            moved = furthest_move(Tn, T, corners)  # for a rigid change, the box's corners move furthest
             T, best = Tn, max(best, now)
             if moved < 0.01 * g:  # the chunk moved no point by a hundredth of the gate: converged
                 break
     return T.copy()
-
-
-def _moved(T1: np.ndarray, T2: np.ndarray, corners: np.ndarray) -> float:
-    """The furthest (m) the (8,3) bounding-box ``corners`` land apart under the (4,4) ``T1`` and ``T2``:
-    for a rigid change, the furthest any point inside the box moves."""
-    d = corners @ (T1[:3, :3] - T2[:3, :3]).T + (T1[:3, 3] - T2[:3, 3])
-    return float(np.linalg.norm(d, axis=1).max())
 
 
 class Overlap:
@@ -201,7 +195,7 @@ def largest_part(views: list[View]) -> int | None:
     """The part label seen in the most pixels of ``views`` (all of them labelled), else None."""
     if not views or any(v.labels is None for v in views):
         return None
-    counts = np.bincount(np.concatenate([v.labels[v.labels >= 0].ravel() for v in views] + [np.zeros(0, int)]))
+    counts = np.bincount(np.concatenate([v.labels[v.labels >= 0].ravel() for v in views]))
     return int(np.argmax(counts)) if counts.sum() else None
 
 

@@ -25,7 +25,7 @@ from recon.gaussians import ArticulatedGaussians, rotmat_to_quat
 from recon.correspondence import Matches
 from recon.motion_init import FreeSpace, IcpClouds, TieBreak, half_turns, pick_motion, translation_fit, turn_deg
 from recon.poses import mean_correction, normal_equations, twist
-from twin.geometry import geodesic_angle, make_transform, perpendiculars, screw_from_motion
+from twin.geometry import furthest_move, geodesic_angle, make_transform, perpendiculars, screw_from_motion
 from recon.rasterizer import rasterize
 
 
@@ -198,23 +198,23 @@ def register_part(src: np.ndarray, dst: np.ndarray, T0: np.ndarray, prismatic: b
             first = [f"{100 * ka.mean():.0f} / {100 * kb.mean():.0f} % of the points covisible from the start: "
                      f"all of them registered first"]
     probe = src[:: max(1, len(src) // 2000)]
-    repeats = 0
+    fine, repeats = len(passes) - max(rounds, 1), 0  # the fine pass's index; those after it are its repeats
     for i, (vx, covis) in enumerate(passes):
         start = at_start if T1 is T0 and vx == voxel else None
         Tn, fit0, fit, rmse0, rmse, note, pair = _register_pass(src, dst, T1, vx, seen if covis else None, start,
                                                                 prismatic, symmetric, centre, min_points)
         if fit < 0.95 * fit0:
-            if i > len(passes) - rounds:
+            if i > fine:
                 break  # a repeat that did not fit starts the next one from the same motion: the same again
             continue
-        step = float(np.linalg.norm(probe @ (Tn - T1)[:3, :3].T + (Tn - T1)[:3, 3], axis=1).max())
+        step = furthest_move(Tn, T1, probe)
         T1, last = Tn, (pair, 2 * vx)
-        if i >= len(passes) - max(rounds - 1, 0):
+        if i > fine:
             repeats += 1
         else:
             accepted.append(f"voxel {vx * 1000:.1f} mm: fitness {fit0:.3f} -> {fit:.3f}, "
                             f"RMSE {rmse0 * 1000:.2f} -> {rmse * 1000:.2f} mm{note}")
-        if i >= len(passes) - rounds and step < settle:
+        if i >= fine and step < settle:
             break
     if last is None:
         return T1, accepted

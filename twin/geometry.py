@@ -59,6 +59,12 @@ def transform_points(T: np.ndarray, points: np.ndarray) -> np.ndarray:
     return points @ T[:3, :3].T + T[:3, 3]
 
 
+def furthest_move(A: np.ndarray, B: np.ndarray, points: np.ndarray) -> float:
+    """The furthest (m) any of the (N,3) ``points`` lands apart under the (4,4) transforms ``A`` and ``B``."""
+    D = A - B
+    return float(np.linalg.norm(np.asarray(points, np.float64) @ D[:3, :3].T + D[:3, 3], axis=1).max())
+
+
 def invert(T: np.ndarray) -> np.ndarray:
     """Inverse of a rigid (4,4) transform."""
     R, t = T[:3, :3], T[:3, 3]
